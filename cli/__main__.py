@@ -1,0 +1,3 @@
+from aura.app import main
+
+main()

@@ -1,0 +1,170 @@
+"""The Zenoh adapter every service uses: a session, its liveliness token, and samples as an inbox.
+
+Zenoh runs callbacks on its own threads, so the callbacks here only put the raw bytes into the
+service's :class:`Inbox`; the service's own loop decodes and does the work.
+"""
+
+import contextlib
+import itertools
+import json
+import logging
+import queue
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from aura.common.config import BusConfig
+from aura.common.keys import Keys
+from aura.common.schemas import Envelope, encode
+
+log = logging.getLogger("aura.bus")
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    """Zenoh's config: the user's JSON5 file if any, then the explicit mode and endpoints on top."""
+    conf = zenoh.Config.from_file(bus.zenoh) if bus.zenoh else zenoh.Config()
+    if bus.mode:
+        conf.insert_json5("mode", json.dumps(bus.mode))
+    if bus.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(bus.connect))
+    if bus.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(bus.listen))
+    if not bus.zenoh or bus.scouting:
+        # A file decides scouting for itself; otherwise peers meet only through explicit endpoints.
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bus.scouting))
+    return conf
+
+
+@dataclass(frozen=True)
+class Message:
+    """One thing that arrived: a sample (``query`` is None) or a query to answer."""
+
+    tag: str
+    key: str
+    payload: bytes
+    query: zenoh.Query | None = None
+
+
+class Inbox:
+    """A bounded channel from Zenoh's threads to the service loop; the oldest sample goes when full."""
+
+    def __init__(self, capacity: int = 4096) -> None:
+        self._queue: queue.Queue[Message] = queue.Queue(maxsize=capacity)
+        self.dropped = 0
+
+    def put(self, message: Message) -> None:
+        while True:
+            try:
+                self._queue.put_nowait(message)
+                return
+            except queue.Full:
+                with contextlib.suppress(queue.Empty):
+                    self._queue.get_nowait()
+                    self.dropped += 1
+
+    def get(self, timeout: float | None) -> Message | None:
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def __len__(self) -> int:
+        return self._queue.qsize()
+
+
+def _payload_bytes(payload: zenoh.ZBytes | None) -> bytes:
+    return b"" if payload is None else payload.to_bytes()
+
+
+@dataclass
+class Bus:
+    """An open session for one service: publish payloads, subscribe and serve into an inbox, ask."""
+
+    session: zenoh.Session
+    keys: Keys
+    service: str
+    vehicle: str
+    _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
+    _publishers: dict[str, zenoh.Publisher] = field(default_factory=dict)
+    _seq: Iterator[int] = field(default_factory=lambda: itertools.count(1))
+
+    def next_seq(self) -> int:
+        return next(self._seq)
+
+    def put(self, key: str, payload: Envelope) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self._stack.enter_context(self.session.declare_publisher(key))
+            self._publishers[key] = publisher
+        publisher.put(encode(payload))
+
+    def subscribe(self, key: str, inbox: Inbox, tag: str | None = None) -> None:
+        label = tag or key
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            inbox.put(Message(label, str(sample.key_expr), _payload_bytes(sample.payload)))
+
+        self._stack.enter_context(self.session.declare_subscriber(key, on_sample))
+
+    def serve(self, key: str, inbox: Inbox, tag: str | None = None) -> None:
+        """Declare a queryable; each query arrives in ``inbox`` and is answered with :func:`reply`."""
+        label = tag or key
+
+        def on_query(query: zenoh.Query) -> None:
+            inbox.put(Message(label, str(query.key_expr), _payload_bytes(query.payload), query))
+
+        self._stack.enter_context(self.session.declare_queryable(key, on_query))
+
+    def ask(self, key: str, payload: Envelope, timeout: float = 2.0) -> list[bytes]:
+        """Send a query and collect the payloads of the replies that came within ``timeout`` seconds."""
+        answers: list[bytes] = []
+        for reply in self.session.get(key, payload=encode(payload), timeout=timeout):
+            if reply.ok is not None:
+                answers.append(_payload_bytes(reply.ok.payload))
+            else:
+                err = reply.err
+                detail = _payload_bytes(err.payload if err else None)
+                log.warning("query %s got an error reply: %s", key, detail)
+        return answers
+
+    def watch_health(self, inbox: Inbox, tag: str = "health") -> None:
+        """Liveliness of every service: a sample per token appearing (PUT) or vanishing (DELETE)."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            kind = "up" if sample.kind == zenoh.SampleKind.PUT else "down"
+            inbox.put(Message(tag, str(sample.key_expr), kind.encode()))
+
+        self._stack.enter_context(
+            self.session.liveliness().declare_subscriber(self.keys.health_all, on_token, history=True)
+        )
+
+    def alive(self, timeout: float = 1.0) -> set[str]:
+        """The services whose liveliness token is present now."""
+        prefix = self.keys.health("telemetry").rsplit("/", 1)[0] + "/"
+        found = set()
+        for reply in self.session.liveliness().get(self.keys.health_all, timeout=timeout):
+            if reply.ok is not None:
+                found.add(str(reply.ok.key_expr).removeprefix(prefix))
+        return found
+
+    def close(self) -> None:
+        self._stack.close()
+
+
+def reply(query: zenoh.Query, payload: Envelope) -> None:
+    query.reply(query.key_expr, encode(payload))
+
+
+@contextlib.contextmanager
+def open_bus(config: BusConfig, service: str, **_: Any) -> Iterator[Bus]:
+    """A Zenoh session for ``service`` with its liveliness token ``<root>/health/<service>``."""
+    keys = Keys(config.root)
+    with zenoh.open(zenoh_config(config)) as session:
+        bus = Bus(session, keys, service, config.vehicle)
+        try:
+            with session.liveliness().declare_token(keys.health(service)):
+                yield bus
+        finally:
+            bus.close()

@@ -1,0 +1,73 @@
+"""The telemetry channels: AURA's SI name for each value and where it lives in the vehicle's MAVLink terms.
+
+Payloads carry SI values (m, m/s, rad, rad/s, s, V; depth positive down; PWM in µs). The signature of
+an anomaly speaks the vehicle's own language instead, so each channel knows its MAVLink message, field,
+unit and the factor from SI to that unit.
+"""
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Channel:
+    name: str
+    unit: str  # SI unit of the payload value
+    mavlink_msg: str
+    field: str
+    mavlink_unit: str
+    to_mavlink: float  # mavlink value = to_mavlink * SI value
+    angle: bool = False  # wraps at 2 pi (compare with a wrapped difference)
+
+    def as_mavlink(self, value: float) -> float:
+        if self.name == "heading":
+            return math.degrees(value) % 360.0
+        return value * self.to_mavlink
+
+
+def _servo(n: int) -> Channel:
+    return Channel(f"servo{n}", "us", "SERVO_OUTPUT_RAW", f"servo{n}_raw", "us", 1.0)
+
+
+# ArduSub's pilot input arrives as RC channels 1-6 in this order.
+PILOT_AXES = ("pitch", "roll", "throttle", "yaw", "forward", "lateral")
+
+
+def _pilot(n: int, axis: str) -> Channel:
+    return Channel(f"pilot_{axis}", "us", "RC_CHANNELS", f"chan{n}_raw", "us", 1.0)
+
+
+_CHANNELS: tuple[Channel, ...] = (
+    Channel("roll", "rad", "ATTITUDE", "roll", "rad", 1.0, angle=True),
+    Channel("pitch", "rad", "ATTITUDE", "pitch", "rad", 1.0, angle=True),
+    Channel("yaw", "rad", "ATTITUDE", "yaw", "rad", 1.0, angle=True),
+    Channel("roll_rate", "rad/s", "ATTITUDE", "rollspeed", "rad/s", 1.0),
+    Channel("pitch_rate", "rad/s", "ATTITUDE", "pitchspeed", "rad/s", 1.0),
+    Channel("yaw_rate", "rad/s", "ATTITUDE", "yawspeed", "rad/s", 1.0),
+    Channel("heading", "rad", "VFR_HUD", "heading", "deg", math.degrees(1.0), angle=True),
+    Channel("groundspeed", "m/s", "VFR_HUD", "groundspeed", "m/s", 1.0),
+    Channel("climb", "m/s", "VFR_HUD", "climb", "m/s", 1.0),  # positive up, as VFR_HUD has it
+    Channel("depth", "m", "GLOBAL_POSITION_INT", "relative_alt", "mm", -1000.0),
+    Channel("vn", "m/s", "GLOBAL_POSITION_INT", "vx", "cm/s", 100.0),
+    Channel("ve", "m/s", "GLOBAL_POSITION_INT", "vy", "cm/s", 100.0),
+    Channel("vd", "m/s", "GLOBAL_POSITION_INT", "vz", "cm/s", 100.0),
+    Channel("battery_voltage", "V", "SYS_STATUS", "voltage_battery", "mV", 1000.0),
+    *(_servo(n) for n in range(1, 9)),
+    *(_pilot(n, axis) for n, axis in enumerate(PILOT_AXES, start=1)),
+)
+
+CHANNELS: dict[str, Channel] = {c.name: c for c in _CHANNELS}
+SERVO_CHANNELS: tuple[str, ...] = tuple(f"servo{n}" for n in range(1, 9))
+PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
+
+
+def channel(name: str) -> Channel:
+    try:
+        return CHANNELS[name]
+    except KeyError:
+        raise ValueError(f"unknown channel {name!r}; known: {', '.join(CHANNELS)}") from None
+
+
+def wrap_angle(x: float) -> float:
+    """An angle difference folded into [-pi, pi)."""
+    return (x + math.pi) % (2.0 * math.pi) - math.pi

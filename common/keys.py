@@ -1,0 +1,90 @@
+"""Every Zenoh key expression AURA uses, defined once.
+
+The root (``aura`` by default) is configurable so that one bus can carry a fleet: one root per vehicle.
+"""
+
+from dataclasses import dataclass
+
+SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator")
+
+
+@dataclass(frozen=True)
+class Keys:
+    root: str = "aura"
+
+    @property
+    def telemetry_real(self) -> str:
+        return f"{self.root}/telemetry/real"
+
+    @property
+    def telemetry_twin(self) -> str:
+        return f"{self.root}/telemetry/twin"
+
+    @property
+    def anomaly(self) -> str:
+        return f"{self.root}/anomaly"
+
+    @property
+    def characterisation(self) -> str:
+        return f"{self.root}/characterisation"
+
+    def dialog_agent(self, session: str) -> str:
+        return f"{self.root}/dialog/{session}/agent"
+
+    def dialog_operator(self, session: str) -> str:
+        return f"{self.root}/dialog/{session}/operator"
+
+    @property
+    def dialog_all(self) -> str:
+        return f"{self.root}/dialog/**"
+
+    @property
+    def dialog_operator_all(self) -> str:
+        return f"{self.root}/dialog/*/operator"
+
+    @property
+    def diagnosis(self) -> str:
+        return f"{self.root}/diagnosis"
+
+    def diagnosis_ack(self, session: str) -> str:
+        return f"{self.root}/diagnosis/ack/{session}"
+
+    @property
+    def diagnosis_ack_all(self) -> str:
+        return f"{self.root}/diagnosis/ack/*"
+
+    @property
+    def detector_control(self) -> str:
+        return f"{self.root}/detector/control"
+
+    @property
+    def memory_search(self) -> str:
+        return f"{self.root}/memory/search"
+
+    @property
+    def knowledge_search(self) -> str:
+        return f"{self.root}/knowledge/search"
+
+    def health(self, service: str) -> str:
+        if service not in SERVICES:
+            raise ValueError(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+        return f"{self.root}/health/{service}"
+
+    @property
+    def health_all(self) -> str:
+        return f"{self.root}/health/*"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.root}/**"
+
+    def session_of(self, key: str) -> str | None:
+        """The session id inside a dialog or acknowledgement key, or None for any other key."""
+        parts = key.split("/")
+        root_len = len(self.root.split("/"))
+        rest = parts[root_len:]
+        if len(rest) == 3 and rest[0] == "dialog":
+            return rest[1]
+        if len(rest) == 3 and rest[:2] == ["diagnosis", "ack"]:
+            return rest[2]
+        return None

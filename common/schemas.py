@@ -1,0 +1,361 @@
+"""Every AURA payload schema, defined once, and the msgpack codec that reads and writes them.
+
+Each payload is a msgpack map with an envelope (``schema``, ``vehicle``, ``t``, ``seq``). ``schema`` is
+the schema's name and major version; a reader rejects another major version with a clear message.
+Fields may be added within a major version: readers ignore fields they do not know.
+"""
+
+import math
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
+
+import msgspec
+
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=200)]
+Label = Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}$")]
+
+
+class PayloadError(ValueError):
+    """A payload that cannot be read: not msgpack, another schema, another major version, or invalid."""
+
+
+class Envelope(msgspec.Struct, kw_only=True):
+    SCHEMA: ClassVar[str] = ""
+    schema: str = ""
+    vehicle: Name = "rov1"
+    t: NonNegative = 0.0
+    seq: Count = 0
+
+    def __post_init__(self) -> None:
+        if not self.schema:
+            self.schema = self.SCHEMA
+        if not math.isfinite(self.t):
+            raise ValueError("t must be a finite vehicle time in seconds")
+
+
+# --- aura.telemetry/1 --------------------------------------------------------------------------------
+
+
+class Reading(msgspec.Struct, kw_only=True):
+    """One value in SI units, with the MAVLink message and field it came from and its age."""
+
+    value: float
+    msg: str
+    field: str
+    unit: str
+    age: NonNegative = 0.0
+
+
+class StatusText(msgspec.Struct, kw_only=True):
+    t: NonNegative
+    severity: Annotated[int, msgspec.Meta(ge=0, le=7)]
+    text: str
+
+
+class Telemetry(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.telemetry/1"
+    source: Literal["real", "twin"] = "real"
+    mode: str | None = None  # ArduSub mode name, e.g. "STABILIZE"
+    mode_number: int | None = None  # HEARTBEAT.custom_mode
+    armed: bool | None = None
+    frame: str | None = None  # "vectored" or "vectored_6dof" where known
+    link: Literal["ok", "silent"] = "ok"
+    values: dict[str, Reading] = {}
+    statustext: list[StatusText] = []
+    reanchored: bool = False  # twin only: this sample re-anchored to the real state
+
+    def get(self, name: str) -> float | None:
+        reading = self.values.get(name)
+        return None if reading is None else reading.value
+
+
+# --- aura.anomaly/1 ----------------------------------------------------------------------------------
+
+
+class SignatureEntry(msgspec.Struct, kw_only=True):
+    """One deviation in the vehicle's own terms, e.g. SERVO_OUTPUT_RAW.servo3_raw in µs."""
+
+    channel: str
+    mavlink_msg: str
+    field: str
+    unit: str
+    expected: float
+    observed: float
+    deviation: float  # observed - expected, in `unit`, angle-aware
+
+
+class Gate(msgspec.Struct, kw_only=True):
+    """A stretch during which detection was held off, and why."""
+
+    reason: Literal["disarmed", "motor_detect", "settling", "surface", "link_silent", "no_partner"]
+    since: NonNegative
+    until: NonNegative | None = None
+
+
+class TracePoint(msgspec.Struct, array_like=True):
+    t: float
+    md2: float
+
+
+class Anomaly(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.anomaly/1"
+    id: Name
+    onset_t: NonNegative
+    detected_t: NonNegative
+    md2: NonNegative
+    threshold: NonNegative
+    dof: Annotated[int, msgspec.Meta(ge=1)]
+    p_value: Probability
+    contributions: dict[str, float] = {}  # each channel's share of MD², summing to 1
+    signature: list[SignatureEntry] = []
+    mode: str | None = None
+    frame: str | None = None
+    gated: list[Gate] = []
+    trace: list[TracePoint] = []  # MD² around onset, for plots
+    window_real: list[Telemetry] = []
+    window_twin: list[Telemetry] = []
+
+
+# --- aura.characterisation/1 -------------------------------------------------------------------------
+
+
+class SuspectedCause(msgspec.Struct, kw_only=True):
+    label: Label
+    confidence: Probability
+
+
+class RetrievedCase(msgspec.Struct, kw_only=True):
+    case_id: Name
+    label: Label
+    score: float
+    lesson: str = ""
+
+
+class Characterisation(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.characterisation/1"
+    anomaly: Anomaly
+    text: str
+    symptoms: list[str] = []
+    suspected: SuspectedCause | None = None
+    check: str | None = None  # a check-catalogue id that would confirm the suspected cause
+    retrieved: list[RetrievedCase] = []
+    backend: Name  # "ollama", or "rules (deterministic)"
+    model: str | None = None
+    elapsed_ms: NonNegative = 0.0
+
+
+class CharacterisationSummary(msgspec.Struct, kw_only=True):
+    """Agent A's first word on an anomaly, kept in the diagnosis without the anomaly twice."""
+
+    text: str
+    suspected: SuspectedCause | None = None
+    check: str | None = None
+    backend: str = ""
+
+
+# --- aura.dialog/1 -----------------------------------------------------------------------------------
+
+AGENT_KINDS = ("hypotheses", "question", "conclusion")
+OPERATOR_KINDS = ("answer", "context", "challenge", "confirm", "reject", "false_alarm")
+DialogKind = Literal["hypotheses", "question", "conclusion", "answer", "context", "challenge", "confirm",
+                     "reject", "false_alarm"]
+
+
+class Hypothesis(msgspec.Struct, kw_only=True):
+    label: Label
+    probability: Probability
+    evidence: list[str] = []
+    sources: list[str] = []
+    test: str | None = None  # a check-catalogue id
+
+
+class CheckAnswer(msgspec.Struct, kw_only=True):
+    check: Name
+    value: Name
+
+
+class Confirmation(msgspec.Struct, kw_only=True):
+    """The operator's confirmed cause: a taxonomy label, or a new one with its description."""
+
+    label: Label
+    description: str | None = None
+    new: bool = False
+
+    def __post_init__(self) -> None:
+        if self.new and not self.description:
+            raise ValueError("a new cause needs a description in the operator's words")
+
+
+class DialogTurn(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.dialog/1"
+    session: Name
+    turn: Count
+    who: Literal["agent", "operator"]
+    kind: DialogKind
+    text: str = ""
+    hypotheses: list[Hypothesis] = []
+    check: str | None = None  # the check the agent asks for
+    answer: CheckAnswer | None = None  # the operator's answer to a check
+    confirm: Confirmation | None = None
+    backend: str | None = None
+    attachments: list[str] = []  # files worth looking at, e.g. the residual plot
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        allowed = AGENT_KINDS if self.who == "agent" else OPERATOR_KINDS
+        if self.kind not in allowed:
+            raise ValueError(f"{self.who} turns are {', '.join(allowed)}; not {self.kind!r}")
+        if self.kind == "answer" and self.answer is None:
+            raise ValueError("an answer turn needs the check and its catalogue value")
+        if self.kind == "confirm" and self.confirm is None:
+            raise ValueError("a confirm turn needs the confirmed label")
+
+
+# --- aura.diagnosis/1 --------------------------------------------------------------------------------
+
+
+class RootCause(msgspec.Struct, kw_only=True):
+    label: Label
+    text: str
+    description: str | None = None
+    new: bool = False  # the taxonomy did not know this cause
+
+
+class Diagnosis(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.diagnosis/1"
+    session: Name
+    anomaly: Anomaly
+    root_cause: RootCause | None = None
+    confirmed_by: str = "operator"
+    turns: Count = 0
+    first_characterisation: CharacterisationSummary | None = None
+    corrected_characterisation: str = ""  # the lesson
+    transcript: list[DialogTurn] = []
+    false_alarm: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.false_alarm and self.root_cause is None:
+            raise ValueError("a diagnosis that is not a false alarm needs its confirmed root cause")
+
+
+class DiagnosisAck(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.diagnosis_ack/1"
+    session: Name
+    case_id: str | None = None
+    stored: bool
+    error: str | None = None
+
+
+# --- aura.control/1 ----------------------------------------------------------------------------------
+
+
+class Control(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.control/1"
+    command: Literal["nominal", "false_alarm"]
+    nominal: bool | None = None
+    anomaly_id: str | None = None
+    by: str = "operator"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.command == "nominal" and self.nominal is None:
+            raise ValueError("a nominal command says on (true) or off (false)")
+        if self.command == "false_alarm" and not self.anomaly_id:
+            raise ValueError("a false_alarm command names the anomaly id")
+
+
+# --- aura.search/1 -----------------------------------------------------------------------------------
+
+
+class SearchQuery(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.search/1"
+    kind: Literal["query"] = "query"
+    anomaly: Anomaly | None = None
+    text: str | None = None
+    k: Annotated[int, msgspec.Meta(ge=1, le=100)] = 3
+    filters: dict[str, str] = {}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.anomaly is None and not self.text:
+            raise ValueError("a search query needs an anomaly or a text")
+
+
+class SearchHit(msgspec.Struct, kw_only=True):
+    id: str
+    score: float
+    payload: dict[str, Any] = {}
+
+
+class SearchResult(Envelope, kw_only=True):
+    SCHEMA: ClassVar[str] = "aura.search/1"
+    kind: Literal["result"] = "result"
+    hits: list[SearchHit] = []
+    error: str | None = None
+    elapsed_ms: NonNegative = 0.0
+
+
+# --- the codec ---------------------------------------------------------------------------------------
+
+PAYLOADS: tuple[type[Envelope], ...] = (
+    Telemetry, Anomaly, Characterisation, DialogTurn, Diagnosis, DiagnosisAck, Control, SearchQuery,
+    SearchResult,
+)
+
+E = TypeVar("E", bound=Envelope)
+
+
+class _Head(msgspec.Struct):
+    schema: str
+
+
+_encoder = msgspec.msgpack.Encoder()
+_head_decoder = msgspec.msgpack.Decoder(_Head)
+_decoders: dict[type[Envelope], msgspec.msgpack.Decoder[Any]] = {}
+
+
+def encode(payload: Envelope) -> bytes:
+    return _encoder.encode(payload)
+
+
+def schema_of(data: bytes) -> str:
+    """The ``schema`` field of a payload, or PayloadError if it has none."""
+    try:
+        return _head_decoder.decode(data).schema
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise PayloadError(f"not an AURA payload (a msgpack map with a 'schema' field): {exc}") from None
+
+
+def decode(data: bytes, payload_type: type[E]) -> E:
+    """Read ``data`` as ``payload_type``, or raise PayloadError saying exactly what is wrong."""
+    found = schema_of(data)
+    name, _, major = found.rpartition("/")
+    want_name, _, want_major = payload_type.SCHEMA.rpartition("/")
+    if name != want_name:
+        raise PayloadError(f"expected a {payload_type.SCHEMA} payload, got {found!r}")
+    if major != want_major:
+        raise PayloadError(
+            f"unsupported major version {found!r}: this reader speaks {payload_type.SCHEMA}"
+        )
+    decoder = _decoders.get(payload_type)
+    if decoder is None:
+        decoder = _decoders[payload_type] = msgspec.msgpack.Decoder(payload_type)
+    try:
+        return decoder.decode(data)  # type: ignore[no-any-return]
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise PayloadError(f"invalid {payload_type.SCHEMA} payload: {exc}") from None
+
+
+def to_builtins(payload: msgspec.Struct) -> Any:
+    """Plain dicts and lists (for JSON files, prompts and archives)."""
+    return msgspec.to_builtins(payload)
+
+
+def from_builtins(obj: Any, payload_type: type[E]) -> E:
+    try:
+        return msgspec.convert(obj, payload_type)
+    except msgspec.ValidationError as exc:
+        raise PayloadError(f"invalid {payload_type.SCHEMA} record: {exc}") from None

@@ -1,0 +1,63 @@
+"""The service lifecycle: a loop over the inbox that survives bad input and stops on SIGINT/SIGTERM."""
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from types import FrameType
+
+from aura.common.bus import Inbox, Message
+from aura.common.schemas import PayloadError
+
+
+@contextmanager
+def shutdown_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM; the previous handlers come back afterwards."""
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        logging.getLogger("aura").info("received %s, stopping", signal.Signals(signum).name)
+        stop.set()
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
+    try:
+        yield stop
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def run_loop(
+    inbox: Inbox,
+    handle: Callable[[Message], None],
+    stop: threading.Event,
+    log: logging.Logger,
+    *,
+    tick: Callable[[float], None] | None = None,
+    tick_interval: float = 0.5,
+) -> None:
+    """Hand every message to ``handle`` until ``stop`` is set; ``tick`` runs on wall-clock time.
+
+    A payload that cannot be read is logged and skipped; any other error in ``handle`` is logged with
+    its traceback and the loop goes on, so that one bad message never takes a service down.
+    """
+    next_tick = time.monotonic() + tick_interval
+    while not stop.is_set():
+        timeout = max(0.0, next_tick - time.monotonic()) if tick else 0.2
+        message = inbox.get(timeout=min(timeout, 0.2))
+        if message is not None:
+            try:
+                handle(message)
+            except PayloadError as exc:
+                log.warning("ignored a payload on %s: %s", message.key, exc)
+            except Exception:
+                log.exception("failed to handle a message on %s; carrying on", message.key)
+        if tick and time.monotonic() >= next_tick:
+            next_tick = time.monotonic() + tick_interval
+            try:
+                tick(time.monotonic())
+            except Exception:
+                log.exception("periodic work failed; carrying on")
