@@ -1,0 +1,72 @@
+"""ArduSub-like measurements of the true state, with noise from a seeded numpy Generator."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aura.common.vehicle.controller import Measured
+from aura.common.vehicle.faults import Effects
+from aura.common.vehicle.model import TrueState
+
+
+@dataclass(frozen=True)
+class Noise:
+    """One standard deviation of each measurement (SI)."""
+
+    attitude: float = math.radians(0.2)  # EKF roll/pitch
+    heading: float = math.radians(0.5)  # EKF yaw (compass)
+    rate: float = 0.005  # gyro, rad/s
+    depth: float = 0.02  # EKF depth (GLOBAL_POSITION_INT.relative_alt)
+    pressure_depth: float = 0.1  # raw SCALED_PRESSURE2 depth: about ±0.2 m
+    climb: float = 0.01
+    velocity: float = 0.03  # EKF NED velocity: dead reckoning on a vehicle with no DVL
+    voltage: float = 0.02
+
+
+QUIET = Noise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement(Measured):
+    """Measured: what the controller uses, plus what the telemetry reports besides."""
+
+    heading: float  # rad in [0, 2 pi)
+    pressure_depth: float
+    vn: float
+    ve: float
+    vd: float
+    voltage: float
+
+
+class Sensors:
+    def __init__(self, rng: np.random.Generator, noise: Noise = Noise()) -> None:
+        self.rng = rng
+        self.noise = noise
+        self._sigma = (
+            noise.attitude, noise.attitude, noise.heading, noise.rate, noise.rate, noise.rate,
+            noise.depth, noise.pressure_depth, noise.climb, noise.velocity, noise.velocity, noise.velocity,
+            noise.voltage,
+        )  # fmt: skip
+
+    def measure(self, s: TrueState, t: float, voltage: float, e: Effects) -> Measurement:
+        n = self.rng.standard_normal(13).tolist()
+        sg = self._sigma
+        drift = e.depth_drift_rate * max(0.0, t - e.depth_drift_since)
+        yaw = (s.yaw + e.heading_bias + sg[2] * n[2] + math.pi) % (2.0 * math.pi) - math.pi
+        return Measurement(
+            roll=s.roll + sg[0] * n[0],
+            pitch=s.pitch + sg[1] * n[1],
+            yaw=yaw,
+            p=s.p + sg[3] * n[3],
+            q=s.q + sg[4] * n[4],
+            r=s.r + sg[5] * n[5],
+            depth=s.depth - drift + sg[6] * n[6],
+            climb=-s.vd + e.depth_drift_rate * (drift > 0.0) + sg[8] * n[8],
+            heading=yaw % (2.0 * math.pi),
+            pressure_depth=s.depth - drift + sg[7] * n[7],
+            vn=s.vn + sg[9] * n[9],
+            ve=s.ve + sg[10] * n[10],
+            vd=s.vd + sg[11] * n[11],
+            voltage=voltage + sg[12] * n[12],
+        )
