@@ -91,8 +91,8 @@ class Plant:
         self._cob = tuple(b - c for b, c in zip(params.cob, params.cog, strict=True))
         # Each thruster's unit wrench in the body frame: axis and position x axis.
         self._thruster_wrench: list[tuple[float, float, float, float, float, float]] = []
-        for (px, py, pz), (ax, ay, az) in zip(params.thruster_position, params.thruster_axis, strict=True):
-            px, py, pz = px - params.cog[0], py - params.cog[1], pz - params.cog[2]
+        for (tx, ty, tz), (ax, ay, az) in zip(params.thruster_position, params.thruster_axis, strict=True):
+            px, py, pz = tx - params.cog[0], ty - params.cog[1], tz - params.cog[2]
             self._thruster_wrench.append((ax, ay, az, py * az - pz * ay, pz * ax - px * az, px * ay - py * ax))
         self.thrust = [0.0] * params.n_thrusters
         self.current_draw = 0.0
@@ -212,7 +212,10 @@ class Plant:
         )
 
 
-def _rot(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float, float, float, float, float, float]:
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def _rot(w: float, x: float, y: float, z: float) -> Mat3:
     """Rotation matrix (body → world), row-major, of a unit quaternion."""
     return (
         1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),

@@ -1,6 +1,7 @@
 """The T200 thruster: Blue Robotics' published 16 V bollard-pull table, interpolated."""
 
 import csv
+import itertools
 import math
 from functools import lru_cache
 from importlib.resources import files
@@ -45,7 +46,7 @@ class T200:
 
 
 def voltage_scale(voltage: float) -> float:
-    return (max(voltage, 0.0) / TABLE_VOLTAGE) ** VOLTAGE_EXPONENT
+    return float((max(voltage, 0.0) / TABLE_VOLTAGE) ** VOLTAGE_EXPONENT)
 
 
 @lru_cache(maxsize=1)
@@ -53,7 +54,7 @@ def _table() -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
     text = (files("aura.common") / "data" / "t200_16v.csv").read_text("utf-8")
     rows = list(csv.DictReader(text.splitlines()))
     pwm = tuple(float(r["pwm_us"]) for r in rows)
-    steps = {b - a for a, b in zip(pwm, pwm[1:], strict=False)}
+    steps = {b - a for a, b in itertools.pairwise(pwm)}
     if len(steps) != 1:
         raise ValueError("t200_16v.csv must be on a uniform PWM grid")
     return (
