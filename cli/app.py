@@ -11,22 +11,30 @@ app = typer.Typer(
 )
 
 # (command name, module with a typer `app`). Each service owns its own sub-app.
-SUB_APPS: tuple[tuple[str, str], ...] = (
-    ("sim", "aura.sim.cli"),
-    ("telemetry", "aura.services.telemetry.cli"),
-    ("twin", "aura.services.twin.cli"),
-    ("detector", "aura.services.detector.cli"),
-    ("agent-a", "aura.services.agent_a.cli"),
-    ("agent-b", "aura.services.agent_b.cli"),
-    ("memory", "aura.services.memory.cli"),
-    ("operator", "aura.services.operator.cli"),
+SUB_APPS: tuple[tuple[str, str, str], ...] = (
+    ("sim", "aura.sim.cli", "app"),
+    ("telemetry", "aura.services.telemetry.cli", "app"),
+    ("twin", "aura.services.twin.cli", "app"),
+    ("detector", "aura.services.detector.cli", "app"),
+    ("agent-a", "aura.services.agent_a.cli", "app"),
+    ("agent-b", "aura.services.agent_b.cli", "app"),
+    ("memory", "aura.services.memory.cli", "app"),
+    ("operator", "aura.services.operator.cli", "app"),
+)
+
+# (command name, module, function): single commands that compose several parts.
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("bench", "aura.bench", "bench"),
 )
 
 
 def _wire() -> None:
-    for name, module_name in SUB_APPS:
+    for name, module_name, attribute in SUB_APPS:
         module = importlib.import_module(module_name)
-        app.add_typer(module.app, name=name)
+        app.add_typer(getattr(module, attribute), name=name)
+    for name, module_name, attribute in COMMANDS:
+        module = importlib.import_module(module_name)
+        app.command(name)(getattr(module, attribute))
 
 
 _wire()

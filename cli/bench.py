@@ -1,0 +1,79 @@
+"""`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
+
+Each benchmark is a module with `run(quick: bool, seed: int) -> dict`; this module only finds it,
+runs it and prints what it measured.
+"""
+
+import importlib
+import json
+from collections.abc import Callable, Mapping
+from typing import Annotated, Any
+
+import typer
+
+# name -> modules whose `run` results are merged (agents: both agents' figures in one object).
+BENCHES: dict[str, tuple[str, ...]] = {
+    "telemetry": ("aura.sim.bench",),
+    "twin": ("aura.services.twin.bench",),
+    "detect": ("aura.bench_detect",),
+    "memory": ("aura.services.memory.bench",),
+    "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
+    "paper": ("aura.bench_paper",),
+}
+
+Runner = Callable[[bool, int], dict[str, Any]]
+
+
+def runners(name: str) -> list[Runner]:
+    if name not in BENCHES:
+        raise typer.BadParameter(f"unknown benchmark {name!r}; choose one of: {', '.join(BENCHES)}")
+    found: list[Runner] = []
+    for module_name in BENCHES[name]:
+        module = importlib.import_module(module_name)
+        found.append(module.run)
+    return found
+
+
+def measure(name: str, quick: bool, seed: int) -> dict[str, Any]:
+    result: dict[str, Any] = {"bench": name, "quick": quick, "seed": seed}
+    for run in runners(name):
+        result.update(run(quick, seed))
+    return result
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """Nested figures as (dotted name, value) rows for the table."""
+    rows: list[tuple[str, str]] = []
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            rows.extend(flatten(value, f"{name}."))
+        elif isinstance(value, float):
+            rows.append((name, f"{value:.4g}"))
+        elif isinstance(value, list) and len(value) > 8:
+            rows.append((name, f"[{len(value)} values]"))
+        else:
+            rows.append((name, str(value)))
+    return rows
+
+
+def bench(
+    name: Annotated[str, typer.Argument(help=f"One of: {', '.join(BENCHES)}.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="A reduced run (for smoke tests).")] = False,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the benchmark's scenarios.")] = 1000,
+) -> None:
+    """Run a benchmark and print what it measured."""
+    result = measure(name, quick, seed)
+    if as_json:
+        typer.echo(json.dumps(result, default=str))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"aura bench {name}" + (" (quick)" if quick else ""))
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for row in flatten(result):
+        table.add_row(*row)
+    Console().print(table)
