@@ -10,7 +10,8 @@ import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from types import UnionType
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
 import msgspec
 
@@ -64,11 +65,37 @@ def _env_value(raw: str) -> Any:
         return raw
 
 
-def env_overrides(section: str, environ: Mapping[str, str] | None = None) -> dict[str, Any]:
+def _text_fields(settings_type: type[msgspec.Struct]) -> set[str]:
+    """The settings whose type is text only (``str`` or ``str | None``): their variables stay verbatim."""
+    text = set()
+    for info in msgspec.structs.fields(settings_type):
+        kind = info.type
+        if get_origin(kind) is Annotated:
+            kind = get_args(kind)[0]
+        members = get_args(kind) if get_origin(kind) in (Union, UnionType) else (kind,)
+        if str in members and all(m in (str, type(None)) for m in members):
+            text.add(info.encode_name)
+    return text
+
+
+def env_overrides(
+    section: str,
+    environ: Mapping[str, str] | None = None,
+    settings_type: type[msgspec.Struct] | None = None,
+) -> dict[str, Any]:
+    """``AURA_SECTION__KEY`` values read as TOML; with ``settings_type``, text settings stay verbatim.
+
+    (So that ``AURA_BUS__VEHICLE=7`` is the vehicle id "7", not the number 7.)
+    """
     env = os.environ if environ is None else environ
     prefix = f"AURA_{section.upper()}__"
-    return {name[len(prefix):].lower(): _env_value(value) for name, value in env.items()
-            if name.startswith(prefix)}
+    text = _text_fields(settings_type) if settings_type is not None else set()
+    found = {}
+    for name, value in env.items():
+        if name.startswith(prefix):
+            key = name[len(prefix):].lower()
+            found[key] = value if key in text else _env_value(value)
+    return found
 
 
 def load_section(
@@ -84,13 +111,24 @@ def load_section(
     Overrides whose value is None (a flag not given) are ignored.
     """
     path = config_file(file, environ)
-    values: dict[str, Any] = dict(read_file(path).get(section, {}))
-    values.update(env_overrides(section, environ))
+    where = f"{path} " if path else ""
+    from_file = read_file(path).get(section, {})
+    if not isinstance(from_file, dict):
+        raise ConfigError(f"{where}[{section}] must be a table of settings")
+    values: dict[str, Any] = dict(from_file)
+    env = env_overrides(section, environ, settings_type)
+    values.update(env)
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    known = {info.encode_name for info in msgspec.structs.fields(settings_type)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        origin = [f"AURA_{section.upper()}__{k.upper()}" if k in env else k for k in unknown]
+        raise ConfigError(
+            f"{where}[{section}]: unknown setting {', '.join(origin)}; known: {', '.join(sorted(known))}"
+        )
     try:
         return msgspec.convert(values, settings_type)
     except msgspec.ValidationError as exc:
-        where = f"{path} " if path else ""
         raise ConfigError(f"{where}[{section}]: {exc}") from None
 
 
