@@ -80,10 +80,10 @@ class Keys:
 
     def session_of(self, key: str) -> str | None:
         """The session id inside a dialog or acknowledgement key, or None for any other key."""
-        parts = key.split("/")
-        root_len = len(self.root.split("/"))
-        rest = parts[root_len:]
-        if len(rest) == 3 and rest[0] == "dialog":
+        if not key.startswith(f"{self.root}/"):
+            return None  # another root: another vehicle's key
+        rest = key[len(self.root) + 1:].split("/")
+        if len(rest) == 3 and rest[0] == "dialog" and rest[2] in ("agent", "operator"):
             return rest[1]
         if len(rest) == 3 and rest[:2] == ["diagnosis", "ack"]:
             return rest[2]
