@@ -1,0 +1,57 @@
+"""A picture of an anomaly, for the pilot who would rather look than read.
+
+One PNG per session: the channels that carry most of MD² (real against twin) and MD² against the
+threshold, around onset. Rendered off-screen with matplotlib's Agg backend.
+"""
+
+from pathlib import Path
+
+from aura.common.schemas import Anomaly
+
+# The channels drawn: those with the largest shares of MD², at most this many.
+MAX_CHANNELS = 4
+
+
+def top_channels(anomaly: Anomaly, limit: int = MAX_CHANNELS) -> list[str]:
+    ranked = sorted(anomaly.contributions.items(), key=lambda item: item[1], reverse=True)
+    return [name for name, _ in ranked[:limit]]
+
+
+def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
+    """Write the anomaly's residual picture to ``path`` (PNG) and return it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    channels = top_channels(anomaly)
+    rows = len(channels) + 1
+    figure, axes = plt.subplots(rows, 1, figsize=(8, 1.8 * rows), sharex=True, squeeze=False)
+    for axis, channel in zip(axes[:, 0], channels, strict=False):
+        for samples, style, label in ((anomaly.window_real, "-", "vehicle"), (anomaly.window_twin, "--", "twin")):
+            points = [(s.t, s.values[channel].value) for s in samples if channel in s.values]
+            if points:
+                axis.plot([p[0] for p in points], [p[1] for p in points], style, label=label)
+        unit = next((s.values[channel].unit for s in anomaly.window_real if channel in s.values), "")
+        share = anomaly.contributions.get(channel, 0.0)
+        axis.set_ylabel(f"{channel}\n[{unit}]", fontsize=8)
+        axis.set_title(f"{channel}: {share:.0%} of MD²", fontsize=9, loc="left")
+        axis.axvline(anomaly.onset_t, color="grey", linewidth=0.8)
+        if axis.get_legend_handles_labels()[0]:
+            axis.legend(fontsize=7, loc="upper left")
+    md2_axis = axes[-1, 0]
+    if anomaly.trace:
+        md2_axis.semilogy([p.t for p in anomaly.trace], [max(p.md2, 1e-3) for p in anomaly.trace], label="MD²")
+    md2_axis.axhline(anomaly.threshold, color="red", linewidth=1.0, label="threshold")
+    md2_axis.axvline(anomaly.onset_t, color="grey", linewidth=0.8, label="onset")
+    md2_axis.set_xlabel("vehicle time [s]")
+    md2_axis.set_ylabel("MD²")
+    md2_axis.legend(fontsize=7, loc="upper left")
+    figure.suptitle(f"anomaly {anomaly.id} ({anomaly.vehicle}, {anomaly.mode or 'mode unknown'})", fontsize=10)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    figure.savefig(partial, format="png", dpi=90)
+    plt.close(figure)
+    partial.replace(path)
+    return path

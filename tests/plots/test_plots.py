@@ -1,0 +1,35 @@
+"""The anomaly picture: a real PNG with one panel per leading channel and MD² against the threshold."""
+
+from pathlib import Path
+
+from aura.common.plots import render_anomaly, top_channels
+from aura.common.schemas import Anomaly, Reading, Telemetry, TracePoint
+
+
+def sample(t: float, source: str, yaw_rate: float) -> Telemetry:
+    reading = Reading(value=yaw_rate, msg="ATTITUDE", field="yawspeed", unit="rad/s")
+    depth = Reading(value=5.0, msg="GLOBAL_POSITION_INT", field="relative_alt", unit="m")
+    return Telemetry(t=t, source=source, values={"yaw_rate": reading, "depth": depth})  # type: ignore[arg-type]
+
+
+def anomaly() -> Anomaly:
+    times = [10 + 0.1 * i for i in range(40)]
+    return Anomaly(
+        id="a1", t=13.0, onset_t=12.0, detected_t=12.4, md2=80.0, threshold=30.0, dof=12, p_value=1e-9,
+        contributions={"yaw_rate": 0.7, "depth": 0.2, "servo1": 0.1},
+        trace=[TracePoint(t, 5.0 if t < 12 else 90.0) for t in times],
+        window_real=[sample(t, "real", 0.0 if t < 12 else 0.4) for t in times],
+        window_twin=[sample(t, "twin", 0.0) for t in times],
+    )
+
+
+def test_top_channels_are_ranked_by_share() -> None:
+    assert top_channels(anomaly(), limit=2) == ["yaw_rate", "depth"]
+
+
+def test_render_writes_a_png(tmp_path: Path) -> None:
+    out = render_anomaly(anomaly(), tmp_path / "session" / "residuals.png")
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(data) > 5000  # panels were drawn, not an empty canvas
+    assert not list(tmp_path.rglob("*.partial"))
