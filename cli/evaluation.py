@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 from aura.common.schemas import CheckAnswer, Confirmation, DialogKind, DialogTurn, SuspectedCause
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 
-# The leading hypothesis is confirmed at once when the agent is this sure of the true cause; below
-# it, the operator first answers the check the agent asked for, as a careful pilot would.
-CONFIRM_AT = 0.8
+# The paper ends a dialog at an agreed hypothesis held with over 90% confidence: the leading
+# hypothesis is confirmed at once when the agent is that sure of the true cause; below it, the
+# operator first answers the check the agent asked for, as a careful pilot would.
+CONFIRM_AT = 0.9
 # A cause the taxonomy does not know is named once the agent has asked this many checks.
 NAME_NEW_CAUSE_AFTER = 3
 # The paper's protocol: a dialog that passes this many operator turns fails.
