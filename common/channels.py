@@ -71,3 +71,27 @@ def channel(name: str) -> Channel:
 def wrap_angle(x: float) -> float:
     """An angle difference folded into [-pi, pi)."""
     return (x + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def manual_control_to_rc(
+    x: float, y: float, z: float, r: float, *, gain: float = 0.5, pitch: float | None = None, roll: float | None = None
+) -> tuple[float, float, float, float, float, float]:
+    """MANUAL_CONTROL as ArduSub turns it into its RC 1-6 (pitch, roll, throttle, yaw, forward, lateral), µs.
+
+    x (forward), y (lateral), r (yaw) and the optional pitch/roll extensions range -1000..1000, z (throttle)
+    0..1000 with 500 neutral; full stick moves a channel 400 * gain µs from 1500 (JS_GAIN, 0.5 by
+    default), clipped to 1100..1900.
+    """
+    scale = 0.4 * gain
+
+    def us(v: float) -> float:
+        return min(1900.0, max(1100.0, 1500.0 + v * scale))
+
+    return (
+        1500.0 if pitch is None else us(pitch),
+        1500.0 if roll is None else us(roll),
+        us(2.0 * (z - 500.0)),
+        us(r),
+        us(x),
+        us(y),
+    )
