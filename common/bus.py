@@ -15,7 +15,7 @@ from typing import Any
 
 import zenoh
 
-from aura.common.config import BusConfig
+from aura.common.config import BusConfig, ConfigError
 from aura.common.keys import Keys
 from aura.common.schemas import Envelope, encode
 
@@ -23,17 +23,30 @@ log = logging.getLogger("aura.bus")
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
-    """Zenoh's config: the user's JSON5 file if any, then the explicit mode and endpoints on top."""
-    conf = zenoh.Config.from_file(bus.zenoh) if bus.zenoh else zenoh.Config()
+    """Zenoh's config: the user's JSON5 file if any, then the explicit mode and endpoints on top.
+
+    A file or setting Zenoh cannot use is a ConfigError that names it.
+    """
+    try:
+        conf = zenoh.Config.from_file(bus.zenoh) if bus.zenoh else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ConfigError(f"Zenoh configuration file {bus.zenoh}: {exc}") from None
+
+    def insert(key: str, value: object, setting: str) -> None:
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"[bus] {setting} = {value!r} is not a valid Zenoh {key}: {exc}") from None
+
     if bus.mode:
-        conf.insert_json5("mode", json.dumps(bus.mode))
+        insert("mode", bus.mode, "mode")
     if bus.connect:
-        conf.insert_json5("connect/endpoints", json.dumps(bus.connect))
+        insert("connect/endpoints", bus.connect, "connect")
     if bus.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(bus.listen))
+        insert("listen/endpoints", bus.listen, "listen")
     if not bus.zenoh or bus.scouting:
         # A file decides scouting for itself; otherwise peers meet only through explicit endpoints.
-        conf.insert_json5("scouting/multicast/enabled", json.dumps(bus.scouting))
+        insert("scouting/multicast/enabled", bus.scouting, "scouting")
     return conf
 
 
