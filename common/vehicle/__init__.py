@@ -13,6 +13,9 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
   `armed`, `rc` (RC 1-6), `servo` (SERVO_OUTPUT_RAW), `measured` (Measurement: roll, pitch, yaw, p, q,
   r, depth, climb, heading, pressure_depth, vn, ve, vd, voltage), `true` (TrueState), `voltage`,
   `current`, `faults`. With `pilot=None`, drive it with `.command(mode, rc, armed)`.
+- `LinkModel(frame=..., rates=ARDUSUB_RATES, publish_hz=10)(sample) -> Telemetry | None`: what
+  `aura telemetry` would publish for a Sample (each message at its own rate, values with their age),
+  for feeding the twin and calibrating the detector without MAVLink; `sample_values(sample)`.
 - Parts: `Plant` (MuJoCo physics; `advance(pwm, voltage, effects)`, `state()`, `set_state(...)`),
   `Controller(frame).update(mode, armed, rc, measured, dt) -> pwm`, `Mixer(frame)`, `T200`,
   `Sensors`/`Noise`/`QUIET`, `parse_fault(spec, onset)`, `FaultSet`, `FAULT_PARAMETERS`,
@@ -21,6 +24,7 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
 
 from aura.common.vehicle.controller import MODE_NUMBERS, MODES, NEUTRAL_RC, Controller, Gains, Measured
 from aura.common.vehicle.faults import FAULT_PARAMETERS, Effects, Fault, FaultSet, parse_fault
+from aura.common.vehicle.link import ARDUSUB_RATES, FAST_RATES, LinkModel, sample_values
 from aura.common.vehicle.mixer import FRAMES, Mixer, output_to_pwm
 from aura.common.vehicle.model import Plant, TrueState, build_mjcf
 from aura.common.vehicle.params import BUILTIN_SETS, GRAVITY, VehicleParams, load_params
@@ -30,7 +34,9 @@ from aura.common.vehicle.simulation import Battery, Sample, Simulation
 from aura.common.vehicle.thruster import T200
 
 __all__ = [
+    "ARDUSUB_RATES",
     "BUILTIN_SETS",
+    "FAST_RATES",
     "FAULT_PARAMETERS",
     "FRAMES",
     "GRAVITY",
@@ -46,6 +52,7 @@ __all__ = [
     "Fault",
     "FaultSet",
     "Gains",
+    "LinkModel",
     "Measured",
     "Measurement",
     "Mixer",
@@ -62,4 +69,5 @@ __all__ = [
     "output_to_pwm",
     "parse_fault",
     "profile",
+    "sample_values",
 ]

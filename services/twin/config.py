@@ -1,0 +1,48 @@
+"""The twin's settings: the `[twin]` section of AURA's configuration file."""
+
+from typing import Annotated, Literal
+
+import msgspec
+
+# The real channels a re-anchor may adopt.
+ANCHOR_CHANNELS = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd")
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+
+
+class TwinSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    # A built-in parameter set (bluerov2, heavy_vonbenzon2022, heavy_wu2018) or a TOML file from `aura twin fit`.
+    params: str = "bluerov2"
+    # The frame the twin expects; None takes the parameter set's. A real sample naming another is refused.
+    frame: Literal["vectored", "vectored_6dof"] | None = None
+    # pilot: the pilot's six channels and the mode go through the controller (servo outputs predicted);
+    # servo: the real SERVO_OUTPUT_RAW drives the thrusters (open loop, servo outputs not predicted).
+    input: Literal["pilot", "servo"] = "pilot"
+    # Scheduled re-anchor to the real state every this many seconds of vehicle time (0: never).
+    reanchor_period: NonNegative = 10.0
+    # No two re-anchors closer than this in vehicle time (mode changes and arming re-anchor too).
+    reanchor_min_interval: NonNegative = 1.0
+    # The real channels the twin adopts when it re-anchors (leave out velocities a vehicle without a DVL
+    # only dead-reckons); vd falls back to -climb.
+    anchor: list[str] = msgspec.field(default_factory=lambda: list(ANCHOR_CHANNELS))
+    # A real value older than this (s) is not used to re-anchor.
+    max_age: Positive = 1.0
+    # Real samples further apart than this (s) are a gap: the twin re-anchors instead of predicting across.
+    max_gap: Positive = 2.0
+    # Vehicle time going back more than this (s) is a restart of the vehicle's clock; less is out of order.
+    restart_after: Positive = 5.0
+    # Physics step (s) and physics steps per control period (controller and hydrodynamic wrench).
+    physics_dt: Annotated[float, msgspec.Meta(gt=0.0, le=0.004)] = 0.004
+    substeps: Annotated[int, msgspec.Meta(ge=1, le=50)] = 5
+    # At most one log line per kind of bad input per this many seconds of wall time.
+    log_interval: Positive = 30.0
+
+    def __post_init__(self) -> None:
+        unknown = set(self.anchor) - set(ANCHOR_CHANNELS)
+        if unknown:
+            raise ValueError(f"anchor: unknown channels {sorted(unknown)}; valid: {', '.join(ANCHOR_CHANNELS)}")
+        if self.max_gap < self.reanchor_min_interval:
+            # A gap re-anchors; keeping it above the minimum interval keeps gaps from storming.
+            raise ValueError("max_gap must be at least reanchor_min_interval")
+        if 0.0 < self.reanchor_period < self.reanchor_min_interval:
+            raise ValueError("reanchor_period must be at least reanchor_min_interval")
