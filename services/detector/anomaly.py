@@ -1,0 +1,80 @@
+"""The `aura.anomaly/1` payload: MD², threshold, shares, and the signature in the vehicle's own terms."""
+
+import math
+from collections.abc import Sequence
+
+from aura.common.channels import CHANNELS, SERVO_CHANNELS, Channel
+from aura.common.schemas import Anomaly, Gate, SignatureEntry, Telemetry, TracePoint
+
+# The paper's signature always names every thruster output, VFR_HUD's heading and speed and
+# GLOBAL_POSITION_INT's relative altitude; other channels join when they carry part of MD².
+PAPER_CHANNELS: tuple[str, ...] = (*SERVO_CHANNELS, "heading", "groundspeed", "depth")
+
+
+def _deviation(ch: Channel, expected: float, observed: float) -> float:
+    if ch.name == "heading":
+        return (observed - expected + 180.0) % 360.0 - 180.0
+    if ch.angle:
+        return (observed - expected + math.pi) % (2.0 * math.pi) - math.pi
+    return observed - expected
+
+
+def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float], share: float) -> list[SignatureEntry]:
+    """Expected (twin) against observed (real) for the paper's channels and the big contributors.
+
+    Entries come by share of MD², largest first; a channel absent on either side is left out.
+    """
+    names = [c for c, v in sorted(contributions.items(), key=lambda kv: -kv[1]) if v >= share]
+    names += [c for c in PAPER_CHANNELS if c not in names]
+    entries = []
+    for name in names:
+        ch = CHANNELS.get(name)
+        a, b = real.get(name), twin.get(name)
+        if ch is None or a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
+            continue
+        expected, observed = ch.as_mavlink(b), ch.as_mavlink(a)
+        entries.append(SignatureEntry(
+            channel=name, mavlink_msg=ch.mavlink_msg, field=ch.field, unit=ch.mavlink_unit,
+            expected=expected, observed=observed, deviation=_deviation(ch, expected, observed),
+        ))  # fmt: skip
+    return entries
+
+
+def _decimate(items: Sequence[tuple[Telemetry, Telemetry]], limit: int) -> list[tuple[Telemetry, Telemetry]]:
+    if len(items) <= limit:
+        return list(items)
+    step = len(items) / limit
+    picked = [items[int(i * step)] for i in range(limit - 1)]
+    return [*picked, items[-1]]  # the detection sample is always kept
+
+
+def build_anomaly(
+    *,
+    event_id: str,
+    vehicle: str,
+    seq: int,
+    onset_t: float,
+    detected_t: float,
+    md2: float,
+    threshold: float,
+    dof: int,
+    p_value: float,
+    contributions: dict[str, float],
+    real: Telemetry,
+    twin: Telemetry,
+    frame: str | None,
+    gated: list[Gate],
+    trace: list[tuple[float, float]],
+    window: Sequence[tuple[Telemetry, Telemetry]],
+    max_window: int,
+    share: float,
+) -> Anomaly:
+    kept = _decimate(window, max_window)
+    return Anomaly(
+        vehicle=vehicle, t=detected_t, seq=seq, id=event_id, onset_t=onset_t, detected_t=detected_t,
+        md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
+        contributions=contributions, signature=signature(real, twin, contributions, share),
+        mode=real.mode, frame=frame or real.frame, gated=gated,
+        trace=[TracePoint(t, m) for t, m in trace],
+        window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],
+    )  # fmt: skip

@@ -1,0 +1,54 @@
+"""The detector's settings: the `[detector]` section of AURA's configuration file."""
+
+from typing import Annotated
+
+import msgspec
+
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+
+
+class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    # The normative model file; None takes the shipped default for `frame`.
+    model: str | None = None
+    frame: str = "vectored"
+    # What the model must have been calibrated for; None accepts what the file says.
+    twin_mode: str | None = None
+    reanchor: str | None = None
+    # Per-sample false-alarm probability of the chi-squared threshold.
+    false_alarm_probability: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 1e-6
+    # k of the last n samples must exceed the threshold before an event is raised.
+    persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
+    persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5
+    # After an event, MD² must stay below the threshold this long (vehicle time) to re-arm.
+    rearm_s: NonNegative = 5.0
+    # No detection this long after arming or a mode change.
+    settling_s: NonNegative = 3.0
+    # Shallower than this (m, depth positive down) the vehicle may breach: no detection.
+    surface_depth: NonNegative = 0.3
+    # A reading older than this (s) counts as missing.
+    max_age_s: Positive = 1.0
+    # A real and a twin sample pair when their t agree within this (s).
+    pair_tolerance_s: Positive = 0.005
+    # A real sample with no twin partner after this much vehicle time is dropped (gate no_partner).
+    partner_timeout_s: Positive = 0.5
+    # Exponentially weighted adaptation rate under operator-verified nominal running.
+    alpha: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.002
+    # Where the adapted mean and covariance survive a restart; None keeps them in memory only.
+    state_file: str | None = None
+    # Save the adapted state at most this often (vehicle time, s).
+    save_every_s: Positive = 10.0
+    # Raw samples kept in an anomaly: this long before onset (s), at most max_window samples each.
+    window_before_s: NonNegative = 3.0
+    max_window: Annotated[int, msgspec.Meta(ge=1)] = 80
+    # MD² trace in an anomaly: this long before detection (s).
+    trace_s: NonNegative = 10.0
+    # Signature: the paper's channels always, and any other channel with at least this share of MD².
+    signature_share: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.05
+    # Residual windows of events kept for a later false_alarm mark.
+    keep_events: Annotated[int, msgspec.Meta(ge=0)] = 20
+    keep_event_samples: Annotated[int, msgspec.Meta(ge=0)] = 500
+
+    def __post_init__(self) -> None:
+        if self.persistence_k > self.persistence_n:
+            raise ValueError("persistence_k must not exceed persistence_n")

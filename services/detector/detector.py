@@ -1,0 +1,452 @@
+"""The online detector: residual pairs in, `aura.anomaly/1` events out (the paper's Section III-B).
+
+MD² = (r - mu)ᵀ Σ⁻¹ (r - mu) against a chi-squared threshold at the configured per-sample false-alarm
+probability, with k-of-n persistence and re-arming. Missing channels are left out: the statistic is
+then computed on the marginal distribution of the channels present, against the threshold for that
+many degrees of freedom. Detection is gated (disarmed, MOTOR_DETECT, settling after arming or a mode
+change, at the surface, link silent, no twin partner), and each event says what was gated around it.
+
+mu and Σ adapt by exponentially weighted estimates only while the operator has marked running as
+nominal, and only with residuals that left the persistence window without raising an event; the
+residuals of an event's window count as nominal only once it is marked a false alarm.
+"""
+
+import logging
+import math
+import secrets
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+from aura.common.schemas import Anomaly, Control, Gate, Telemetry
+from aura.services.detector.anomaly import build_anomaly
+from aura.services.detector.config import DetectorSettings
+from aura.services.detector.model import ModelError, NormativeModel, min_std_of, regularise
+from aura.services.detector.persistence import Persistence
+from aura.services.detector.residuals import ResidualBuilder
+
+log = logging.getLogger("aura.detector")
+
+GateReason = str
+_REFRESH_EVERY = 20  # adapted updates between re-inversions of Σ
+
+
+def chi2_threshold(p: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.isf(p, dof))
+
+
+def chi2_sf(x: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.sf(x, dof))
+
+
+@dataclass
+class StepResult:
+    """What one pair did: its residual, its MD² (None when gated or empty) and any event raised."""
+
+    t: float
+    residual: np.ndarray | None
+    md2: float | None = None
+    threshold: float | None = None
+    dof: int = 0
+    exceed: bool = False
+    gated: GateReason | None = None
+    anomaly: Anomaly | None = None
+    ended: str | None = None  # the id of an event that re-armed on this sample
+
+
+class EventRecord(msgspec.Struct, kw_only=True):
+    """An event the detector raised, with its residual window kept for a later false_alarm mark."""
+
+    id: str
+    onset_t: float
+    detected_t: float
+    end_t: float | None = None
+    false_alarm: bool = False
+    residuals: list[list[float]] = []  # rows of t followed by the residual vector
+
+
+class DetectorState(msgspec.Struct, kw_only=True):
+    """What survives a restart: the adapted statistics and the operator's marks."""
+
+    format: str = "aura.detector_state/1"
+    channels: list[str]
+    frame: str
+    twin_mode: str
+    reanchor: str
+    model_mean: list[float]  # the model the adaptation started from, to notice a new model file
+    mean: list[float]
+    covariance: list[list[float]]
+    updates: int = 0
+    nominal: bool = False
+    t: float = 0.0
+    events: list[EventRecord] = []
+
+
+@dataclass
+class _Gating:
+    reason: GateReason | None = None
+    since: float = 0.0
+    history: deque[Gate] = field(default_factory=lambda: deque(maxlen=32))
+
+
+class Detector:
+    def __init__(
+        self,
+        model: NormativeModel,
+        settings: DetectorSettings | None = None,
+        *,
+        vehicle: str = "rov1",
+        new_id: Callable[[float], str] | None = None,
+    ) -> None:
+        self.settings = s = settings or DetectorSettings()
+        model.check(frame=s.frame, twin_mode=s.twin_mode, reanchor=s.reanchor)
+        self.model = model
+        self.vehicle = vehicle
+        self.channels = tuple(model.channels)
+        self.builder = ResidualBuilder(self.channels, s.max_age_s)
+        self._floors = min_std_of(self.channels)
+        self._new_id = new_id or _random_id(vehicle)
+        self.mu = model.mu.copy()
+        self.sigma = model.sigma.copy()
+        self._thresholds: dict[int, float] = {}
+        self._inverses: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._refresh()
+        self.dim = len(self.channels)
+        self.threshold = self.threshold_for(self.dim)
+        self.persistence = Persistence(s.persistence_k, s.persistence_n, s.rearm_s)
+        self.nominal = False
+        self.updates = 0
+        self._pending_updates = 0
+        self._pending: deque[tuple[float, np.ndarray]] = deque()
+        self._gating = _Gating()
+        self._last_mode: str | None = None
+        self._last_armed: bool | None = None
+        self._settle_until = -math.inf
+        self._trace: deque[tuple[float, float]] = deque()
+        self._window: deque[tuple[Telemetry, Telemetry]] = deque()
+        self.events: dict[str, EventRecord] = {}
+        self.active: EventRecord | None = None
+        self._seq = 0
+        self._last_t = -math.inf
+        self._last_saved_t = -math.inf
+        self.dirty = False
+
+    # --- statistics ------------------------------------------------------------------------------
+
+    def threshold_for(self, dof: int) -> float:
+        th = self._thresholds.get(dof)
+        if th is None:
+            th = self._thresholds[dof] = chi2_threshold(self.settings.false_alarm_probability, dof)
+        return th
+
+    def _refresh(self) -> None:
+        self._precision = np.linalg.inv(self.sigma)
+        self._inverses.clear()
+
+    def _sub_precision(self, present: np.ndarray) -> np.ndarray:
+        key = present.tobytes()
+        cached = self._inverses.get(key)
+        if cached is None:
+            idx = np.flatnonzero(present)
+            cached = (idx, np.linalg.inv(self.sigma[np.ix_(idx, idx)]))
+            self._inverses[key] = cached
+        return cached[1]
+
+    def md2(self, r: np.ndarray) -> tuple[float, int]:
+        """MD² of a residual vector on the channels present, and its degrees of freedom."""
+        d = r - self.mu
+        present = ~np.isnan(d)
+        if present.all():
+            return float(d @ self._precision @ d), self.dim
+        n = int(present.sum())
+        if n == 0:
+            return math.nan, 0
+        dp = d[present]
+        return float(dp @ self._sub_precision(present) @ dp), n
+
+    def contributions(self, r: np.ndarray) -> dict[str, float]:
+        """Each channel's share of MD²: d_i (Σ⁻¹ d)_i, negatives clipped, normalised to sum to 1."""
+        d = r - self.mu
+        present = ~np.isnan(d)
+        if not present.any():
+            return {}
+        idx = np.flatnonzero(present)
+        prec = self._precision if present.all() else self._sub_precision(present)
+        dp = d[idx]
+        parts = np.maximum(dp * (prec @ dp), 0.0)
+        total = float(parts.sum())
+        if total <= 0.0 or not math.isfinite(total):
+            return {}
+        return {self.channels[i]: float(p / total) for i, p in zip(idx, parts, strict=True)}
+
+    # --- gating ----------------------------------------------------------------------------------
+
+    def _gate_reason(self, real: Telemetry) -> GateReason | None:
+        s = self.settings
+        t = real.t
+        if real.mode != self._last_mode or (real.armed is True and self._last_armed is not True):
+            if self._last_mode is not None or real.armed is True:
+                self._settle_until = t + s.settling_s
+            self._last_mode = real.mode
+        self._last_armed = real.armed
+        if real.link == "silent":
+            return "link_silent"
+        if real.armed is False:
+            return "disarmed"
+        if real.mode == "MOTOR_DETECT":
+            return "motor_detect"
+        depth = real.values.get("depth")
+        if depth is not None and depth.value < s.surface_depth:
+            return "surface"
+        if t < self._settle_until:
+            return "settling"
+        return None
+
+    def _set_gate(self, reason: GateReason | None, t: float) -> None:
+        g = self._gating
+        if reason == g.reason:
+            return
+        if g.reason is not None:
+            g.history.append(Gate(reason=g.reason, since=g.since, until=t))  # type: ignore[arg-type]
+        g.reason = reason
+        g.since = t
+        if reason is not None:
+            # An event never straddles a gate, and nothing inside one is learnt.
+            self.persistence.clear()
+            self._pending.clear()
+
+    def gates_since(self, t0: float) -> list[Gate]:
+        g = self._gating
+        out = [gate for gate in g.history if gate.until is None or gate.until >= t0]
+        if g.reason is not None:
+            out.append(Gate(reason=g.reason, since=g.since))  # type: ignore[arg-type]
+        return out
+
+    def no_partner(self, real: Telemetry) -> None:
+        """A real sample whose twin never came: detection is held off over it."""
+        g = self._gating
+        if g.reason is None:
+            g.history.append(Gate(reason="no_partner", since=real.t, until=real.t))
+
+    # --- the step --------------------------------------------------------------------------------
+
+    def step(self, real: Telemetry, twin: Telemetry) -> StepResult:
+        s = self.settings
+        t = real.t
+        if t < self._last_t - 5.0:
+            self._restart_clock(t)
+        self._last_t = t
+        reason = self._gate_reason(real)
+        self._set_gate(reason, t)
+        self._remember(t, real, twin)
+        if reason is not None:
+            return StepResult(t, None, gated=reason)
+        r = self.builder.build(real, twin)
+        m2, dof = self.md2(r)
+        if dof == 0:
+            return StepResult(t, r)
+        th = self._thresholds.get(dof) or self.threshold_for(dof)
+        exceed = m2 > th
+        self._trace.append((t, m2))
+        result = StepResult(t, r, m2, th, dof, exceed)
+        was_active = self.persistence.active
+        trigger = self.persistence.update(t, exceed)
+        if trigger is not None:
+            result.anomaly = self._raise(trigger.onset_t, t, real, twin, r=r, m2=m2, th=th, dof=dof)
+        elif was_active and not self.persistence.active and self.active is not None:
+            self.active.end_t = t
+            result.ended = self.active.id
+            self.active = None
+        if self.active is not None:
+            self._keep_event_residual(self.active, t, r)
+            if self.active.false_alarm and self.nominal:
+                self._adapt(r)
+        else:
+            self._queue_nominal(t, r)
+        if self.dirty and s.state_file and t - self._last_saved_t >= s.save_every_s:
+            self.save_state(s.state_file)
+        return result
+
+    def _restart_clock(self, t: float) -> None:
+        log.warning("vehicle time went back to %.2f s (a reboot?): starting the windows afresh", t)
+        self.persistence.end()
+        self._pending.clear()
+        self._trace.clear()
+        self._window.clear()
+        self._last_mode = None
+        self._last_saved_t = -math.inf
+        if self.active is not None:
+            self.active.end_t = self._last_t
+            self.active = None
+
+    def _remember(self, t: float, real: Telemetry, twin: Telemetry) -> None:
+        s = self.settings
+        self._window.append((real, twin))
+        horizon = t - max(s.window_before_s, s.trace_s) - s.persistence_n * 0.5
+        while self._window and self._window[0][0].t < horizon:
+            self._window.popleft()
+        while self._trace and self._trace[0][0] < t - s.trace_s:
+            self._trace.popleft()
+
+    def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
+               m2: float, th: float, dof: int) -> Anomaly:
+        s = self.settings
+        self._seq += 1
+        event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
+        # The residuals from onset on were waiting in the adaptation queue: they belong to the event.
+        for tp, rp in self._pending:
+            if tp >= onset:
+                self._keep_event_residual(event, tp, rp)
+        self._pending = deque((tp, rp) for tp, rp in self._pending if tp < onset)
+        self.events[event.id] = event
+        while len(self.events) > s.keep_events:
+            self.events.pop(next(iter(self.events)))
+        self.active = event
+        self.dirty = True
+        window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
+        return build_anomaly(
+            event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
+            md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=self.contributions(r),
+            real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
+            trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share,
+        )  # fmt: skip
+
+    def _keep_event_residual(self, event: EventRecord, t: float, r: np.ndarray) -> None:
+        if len(event.residuals) < self.settings.keep_event_samples:
+            event.residuals.append([t, *r.tolist()])
+
+    # --- adaptation ------------------------------------------------------------------------------
+
+    def _queue_nominal(self, t: float, r: np.ndarray) -> None:
+        """Hold a residual until it has left the persistence window without raising an event."""
+        if not self.nominal:
+            return
+        self._pending.append((t, r))
+        while len(self._pending) > self.settings.persistence_n:
+            _, old = self._pending.popleft()
+            self._adapt(old)
+
+    def _adapt(self, r: np.ndarray) -> None:
+        if not np.isfinite(r).all():
+            return  # only complete residual vectors are learnt from
+        a = self.settings.alpha
+        mu = (1.0 - a) * self.mu + a * r
+        d = r - mu
+        self.mu = mu
+        self.sigma = (1.0 - a) * self.sigma + a * np.outer(d, d)
+        self.updates += 1
+        self._pending_updates += 1
+        self.dirty = True
+        if self._pending_updates >= _REFRESH_EVERY:
+            self._pending_updates = 0
+            self._refresh_adapted()
+
+    def _refresh_adapted(self) -> None:
+        if (np.diag(self.sigma) < self._floors**2).any():
+            # Residuals calmer than the telemetry's resolution must not make the detector hair-triggered.
+            self.sigma = regularise(self.sigma, shrinkage=0.0, min_std=self._floors)
+        try:
+            self._refresh()
+        except np.linalg.LinAlgError:
+            log.warning("the adapted covariance became singular: going back to the model's")
+            self.mu, self.sigma = self.model.mu.copy(), self.model.sigma.copy()
+            self._refresh()
+
+    def control(self, message: Control) -> str:
+        """Apply an operator or agent mark; returns what was done, for the log."""
+        if message.command == "nominal":
+            self.nominal = bool(message.nominal)
+            self._pending.clear()
+            self.dirty = True
+            return f"nominal running {'on: adapting' if self.nominal else 'off: not adapting'} (by {message.by})"
+        event = self.events.get(message.anomaly_id or "")
+        if event is None:
+            raise KeyError(f"false_alarm for unknown event {message.anomaly_id!r}: nothing adapted")
+        if event.false_alarm:
+            return f"event {event.id} was already marked a false alarm"
+        event.false_alarm = True
+        used = 0
+        for row in event.residuals:
+            r = np.asarray(row[1:])
+            if np.isfinite(r).all():
+                self._adapt(r)
+                used += 1
+        self._refresh_adapted()
+        self.dirty = True
+        return f"event {event.id} marked a false alarm by {message.by}: its window ({used} samples) learnt as nominal"
+
+    # --- persistence across restarts -------------------------------------------------------------
+
+    def state(self) -> DetectorState:
+        m = self.model
+        return DetectorState(
+            channels=list(self.channels), frame=m.frame, twin_mode=m.twin_mode, reanchor=m.reanchor,
+            model_mean=list(m.mean), mean=self.mu.tolist(), covariance=self.sigma.tolist(),
+            updates=self.updates, nominal=self.nominal, t=self._last_t if math.isfinite(self._last_t) else 0.0,
+            events=list(self.events.values()),
+        )  # fmt: skip
+
+    def save_state(self, path: str | Path) -> None:
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_suffix(target.suffix + ".tmp")
+        tmp.write_bytes(msgspec.json.encode(self.state()))
+        tmp.replace(target)
+        self.dirty = False
+        self._last_saved_t = self._last_t
+
+    def restore(self, state: DetectorState) -> None:
+        m = self.model
+        if (state.channels, state.frame, state.twin_mode, state.reanchor) != (
+            m.channels, m.frame, m.twin_mode, m.reanchor
+        ):
+            raise ModelError("the saved detector state belongs to another state vector, frame or twin set-up")
+        if not np.allclose(state.model_mean, m.mean):
+            raise ModelError("the saved detector state was adapted from another normative model")
+        mu, sigma = np.asarray(state.mean), np.asarray(state.covariance)
+        if mu.shape != (self.dim,) or sigma.shape != (self.dim, self.dim) or not (
+            np.isfinite(mu).all() and np.isfinite(sigma).all()
+        ):
+            raise ModelError("the saved detector state is malformed")
+        try:
+            np.linalg.cholesky(sigma)
+        except np.linalg.LinAlgError:
+            raise ModelError("the saved detector state has a covariance that is not positive definite") from None
+        self.mu, self.sigma = mu, sigma
+        self._refresh()
+        self.updates = state.updates
+        self.nominal = state.nominal
+        self.events = {e.id: e for e in state.events}
+        self.dirty = False
+
+    def load_state(self, path: str | Path) -> bool:
+        """Restore the adapted state from `path` if it is there and fits; False (and a log line) if not."""
+        p = Path(path)
+        if not p.is_file():
+            return False
+        try:
+            state = msgspec.json.decode(p.read_bytes(), type=DetectorState)
+            self.restore(state)
+        except (msgspec.DecodeError, msgspec.ValidationError, ModelError) as exc:
+            log.warning("ignored the saved detector state %s (%s): starting from the model", p, exc)
+            return False
+        log.info("restored the adapted detector state from %s (%d updates)", p, self.updates)
+        return True
+
+
+def _random_id(vehicle: str) -> Callable[[float], str]:
+    boot = secrets.token_hex(3)
+    counter = iter(range(1, 1 << 62))
+
+    def new_id(t: float) -> str:
+        return f"{vehicle}-{boot}-{next(counter)}-{int(t * 1000)}"
+
+    return new_id

@@ -1,0 +1,208 @@
+"""The normative residual model: mean, regularised positive-definite covariance, and what it was made for.
+
+A model is a JSON file (`aura.normative/1`). Its metadata name the state vector, the frame, the twin's
+mode and its re-anchoring policy: residuals mean different things under another twin set-up, so a
+detector refuses a file made for another one instead of raising alarms from the wrong statistics.
+"""
+
+import datetime as dt
+import math
+from collections.abc import Sequence
+from importlib.resources import files
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+import numpy as np
+
+FORMAT = "aura.normative/1"
+
+
+class ModelError(ValueError):
+    """A model file that cannot be used: unreadable, singular, or made for another set-up."""
+
+
+class Accumulator:
+    """Running sums of residual vectors (complete ones only), mergeable across runs and processes."""
+
+    def __init__(self, dim: int) -> None:
+        self.n = 0
+        self.sum = np.zeros(dim)
+        self.outer = np.zeros((dim, dim))
+
+    def add(self, residuals: np.ndarray) -> int:
+        """Add rows of a (samples, dim) array; rows with a missing channel are skipped. Returns rows used."""
+        r = np.atleast_2d(residuals)
+        r = r[np.isfinite(r).all(axis=1)]
+        self.n += len(r)
+        self.sum += r.sum(axis=0)
+        self.outer += r.T @ r
+        return len(r)
+
+    def merge(self, other: "Accumulator") -> None:
+        self.n += other.n
+        self.sum += other.sum
+        self.outer += other.outer
+
+    def moments(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.n < 2:
+            raise ModelError("too few complete residual samples to estimate a covariance")
+        mean = self.sum / self.n
+        cov = (self.outer - self.n * np.outer(mean, mean)) / (self.n - 1)
+        return mean, (cov + cov.T) / 2.0
+
+
+class Provenance(msgspec.Struct, kw_only=True):
+    """How the model was made, enough to make it again."""
+
+    source: str = "simulation"  # "simulation", "logs", or "simulation+logs"
+    command: str = ""
+    seed: int | None = None
+    runs: int = 0
+    seconds_per_run: float = 0.0
+    profiles: list[str] = []
+    vehicles: str = ""  # e.g. "bluerov2 randomised"
+    logs: list[str] = []
+    samples: int = 0
+    rate_hz: float = 0.0
+    created: str = ""
+    aura_version: str = ""
+
+
+class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
+    format: str = FORMAT
+    channels: list[str]
+    frame: str
+    twin_mode: str
+    reanchor: str
+    mean: list[float]
+    covariance: list[list[float]]
+    shrinkage: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    min_std: dict[str, float] = {}
+    provenance: Provenance = msgspec.field(default_factory=Provenance)
+
+    def __post_init__(self) -> None:
+        if self.format != FORMAT:
+            raise ValueError(f"not a {FORMAT} model (format {self.format!r})")
+        n = len(self.channels)
+        if n == 0 or len(set(self.channels)) != n:
+            raise ValueError("channels must be a non-empty list without repeats")
+        if len(self.mean) != n or len(self.covariance) != n or any(len(row) != n for row in self.covariance):
+            raise ValueError(f"mean and covariance must match the {n} channels")
+        values = [*self.mean, *(x for row in self.covariance for x in row)]
+        if not all(math.isfinite(x) for x in values):
+            raise ValueError("mean and covariance must be finite")
+        cov = np.asarray(self.covariance)
+        if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
+            raise ValueError("covariance must be symmetric")
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise ValueError("covariance is not positive definite") from None
+
+    @property
+    def mu(self) -> np.ndarray:
+        return np.asarray(self.mean)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.asarray(self.covariance)
+
+    def check(self, *, channels: Sequence[str] | None = None, frame: str | None = None,
+              twin_mode: str | None = None, reanchor: str | None = None) -> None:
+        """Raise ModelError naming every way this model does not fit what the caller runs."""
+        wrong = []
+        if channels is not None and list(channels) != self.channels:
+            wrong.append(f"state vector {self.channels} (want {list(channels)})")
+        if frame is not None and frame != self.frame:
+            wrong.append(f"frame {self.frame!r} (want {frame!r})")
+        if twin_mode is not None and twin_mode != self.twin_mode:
+            wrong.append(f"twin mode {self.twin_mode!r} (want {twin_mode!r})")
+        if reanchor is not None and reanchor != self.reanchor:
+            wrong.append(f"re-anchoring {self.reanchor!r} (want {reanchor!r})")
+        if wrong:
+            raise ModelError("the normative model was made for another set-up: " + "; ".join(wrong))
+
+    def save(self, path: str | Path) -> None:
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_suffix(target.suffix + ".tmp")
+        tmp.write_bytes(msgspec.json.format(msgspec.json.encode(self), indent=1) + b"\n")
+        tmp.replace(target)
+
+
+def regularise(cov: np.ndarray, *, shrinkage: float, min_std: np.ndarray) -> np.ndarray:
+    """A positive-definite covariance: variances floored, correlations shrunk toward the identity.
+
+    Working on correlations keeps the regularisation scale-free across channels in µs, rad and m/s.
+    """
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std = np.maximum(std, min_std)
+    safe = np.where(std > 0, std, 1.0)
+    corr = cov / np.outer(safe, safe)
+    corr = np.clip(corr, -1.0, 1.0)
+    np.fill_diagonal(corr, 1.0)
+    corr = (1.0 - shrinkage) * corr + shrinkage * np.eye(len(std))
+    out: np.ndarray = corr * np.outer(std, std)
+    out = (out + out.T) / 2.0
+    try:
+        np.linalg.cholesky(out)
+    except np.linalg.LinAlgError:
+        raise ModelError("covariance is not positive definite even after regularisation; raise shrinkage") from None
+    return out
+
+
+# Floors on each channel's standard deviation: below the telemetry's own resolution a residual means
+# nothing (ATTITUDE is float rad, VFR_HUD.climb float, GLOBAL_POSITION_INT in mm and cm/s, PWM in µs).
+MIN_STD: dict[str, float] = {
+    "roll": 1e-4, "pitch": 1e-4, "yaw": 1e-4, "roll_rate": 1e-4, "pitch_rate": 1e-4, "yaw_rate": 1e-4,
+    "heading": 1e-4, "depth": 1e-3, "climb": 1e-3, "vn": 0.01, "ve": 0.01, "vd": 0.01, "groundspeed": 0.01,
+    "battery_voltage": 1e-3,
+}
+
+
+def min_std_of(channels: Sequence[str]) -> np.ndarray:
+    return np.array([MIN_STD.get(c, 1.0) for c in channels])  # servos and pilot: 1 µs
+
+
+def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str, reanchor: str,
+        shrinkage: float = 0.01, provenance: Provenance | None = None) -> NormativeModel:
+    """The normative model from accumulated nominal residuals."""
+    mean, cov = acc.moments()
+    floors = min_std_of(channels)
+    reg = regularise(cov, shrinkage=shrinkage, min_std=floors)
+    prov = provenance or Provenance()
+    prov.samples = acc.n
+    if not prov.created:
+        prov.created = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+    return NormativeModel(
+        channels=list(channels), frame=frame, twin_mode=twin_mode, reanchor=reanchor,
+        mean=mean.tolist(), covariance=reg.tolist(), shrinkage=shrinkage,
+        min_std=dict(zip(channels, floors.tolist(), strict=True)), provenance=prov,
+    )  # fmt: skip
+
+
+def load_model(path: str | Path) -> NormativeModel:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ModelError(f"cannot read the normative model {path}: {exc.strerror}") from None
+    return parse_model(data, str(path))
+
+
+def parse_model(data: bytes, where: str = "model") -> NormativeModel:
+    try:
+        return msgspec.json.decode(data, type=NormativeModel)
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise ModelError(f"{where} is not a usable normative model: {exc}") from None
+
+
+def default_model_path(frame: str) -> Path:
+    return Path(str(files("aura.services.detector") / "data" / f"normative_{frame}.json"))
+
+
+def default_model(frame: str) -> NormativeModel:
+    path = default_model_path(frame)
+    if not path.is_file():
+        raise ModelError(f"no shipped normative model for frame {frame!r} ({path}); run `aura calibrate`")
+    return load_model(path)

@@ -1,0 +1,114 @@
+"""Residuals r = x_real - x_twin over a state vector, and the pairing of real and twin samples on `t`.
+
+Angles are compared with a wrapped difference (a heading of 359° against 1° is 2° apart). A value that
+is absent on either side, not finite, or older than the configured age is missing: NaN in the vector,
+never a made-up number; the detector then works on the channels that are present.
+"""
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aura.common.channels import SERVO_CHANNELS, channel
+from aura.common.schemas import Telemetry
+
+_BASE = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd")
+_SERVOS = {"vectored": 6, "vectored_6dof": 8}
+
+
+def default_channels(frame: str) -> tuple[str, ...]:
+    """The state vector for a frame: attitude, body rates, depth, climb, NED velocity, every servo output.
+
+    Heading and groundspeed are left out because they repeat yaw and the velocity (their covariance
+    would be singular); the signature still reports them in the vehicle's terms.
+    """
+    try:
+        n = _SERVOS[frame]
+    except KeyError:
+        raise ValueError(f"unknown frame {frame!r}; known: {', '.join(_SERVOS)}") from None
+    return (*_BASE, *SERVO_CHANNELS[:n])
+
+
+class ResidualBuilder:
+    """Builds the residual vector of one (real, twin) pair; NaN marks a missing channel."""
+
+    def __init__(self, channels: Sequence[str], max_age_s: float = 1.0) -> None:
+        for name in channels:
+            channel(name)  # unknown names fail here, once
+        self.channels = tuple(channels)
+        self._angle = tuple(channel(name).angle for name in self.channels)
+        self.max_age_s = max_age_s
+
+    def build(self, real: Telemetry, twin: Telemetry) -> np.ndarray:
+        out = np.empty(len(self.channels))
+        rv, tv, max_age = real.values, twin.values, self.max_age_s
+        two_pi = 2.0 * math.pi
+        for i, name in enumerate(self.channels):
+            a = rv.get(name)
+            b = tv.get(name)
+            if a is None or b is None or a.age > max_age or b.age > max_age:
+                out[i] = math.nan
+                continue
+            d = a.value - b.value
+            if self._angle[i]:
+                d = (d + math.pi) % two_pi - math.pi
+            out[i] = d  # inf - inf and NaN stay NaN; an infinite residual is caught below
+        out[~np.isfinite(out)] = math.nan
+        return out
+
+
+@dataclass
+class PairResult:
+    pairs: list[tuple[Telemetry, Telemetry]] = field(default_factory=list)
+    unpaired_real: list[Telemetry] = field(default_factory=list)  # no twin came in time
+    unpaired_twin: list[Telemetry] = field(default_factory=list)  # a twin sample with no real partner
+
+
+class Pairer:
+    """Matches real and twin samples whose `t` agree within a tolerance, whichever arrives first.
+
+    The twin publishes with the real sample's timestamp, but the two keys are separate streams, so
+    either may arrive first. Samples left waiting longer than `timeout_s` of vehicle time are given up.
+    """
+
+    def __init__(self, tolerance_s: float = 0.005, timeout_s: float = 0.5) -> None:
+        self.tolerance_s = tolerance_s
+        self.timeout_s = timeout_s
+        self._real: deque[Telemetry] = deque()
+        self._twin: deque[Telemetry] = deque()
+        self._latest = -math.inf
+
+    def feed(self, sample: Telemetry) -> PairResult:
+        result = PairResult()
+        mine, other = (self._real, self._twin) if sample.source == "real" else (self._twin, self._real)
+        match = None
+        for i, candidate in enumerate(other):
+            if abs(candidate.t - sample.t) <= self.tolerance_s:
+                match = i
+                break
+        if match is None:
+            mine.append(sample)
+        else:
+            partner = other[match]
+            del other[match]
+            result.pairs.append((sample, partner) if sample.source == "real" else (partner, sample))
+        self._latest = max(self._latest, sample.t)
+        horizon = self._latest - self.timeout_s
+        while self._real and self._real[0].t < horizon:
+            result.unpaired_real.append(self._real.popleft())
+        while self._twin and self._twin[0].t < horizon:
+            result.unpaired_twin.append(self._twin.popleft())
+        return result
+
+    def reset(self) -> None:
+        """Forget everything waiting (a vehicle reboot: time went backwards)."""
+        self._real.clear()
+        self._twin.clear()
+        self._latest = -math.inf
+
+    @property
+    def latest_t(self) -> float:
+        return self._latest
