@@ -55,6 +55,8 @@ def run_loop(
                 log.warning("ignored a payload on %s: %s", message.key, exc)
             except Exception:
                 log.exception("failed to handle a message on %s; carrying on", message.key)
+            # Let go of the message now: a query is answered (its final reply sent) only when dropped.
+            message = None
         if tick and time.monotonic() >= next_tick:
             next_tick = time.monotonic() + tick_interval
             try:
