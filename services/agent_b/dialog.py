@@ -1,0 +1,476 @@
+"""Agent B's dialog sessions: pure logic, payloads in and payloads out.
+
+A session opens on a characterisation, grounds itself in the knowledge collection, ranks causes and
+asks the operator for the catalogue check that best separates them. The operator's messages are
+events replayed over the ranking, so the belief at any turn follows from what was persisted. Only the
+operator's typed commands (confirm, reject, false alarm) change a session's course; free text is
+weighed as data, and no step acts on the vehicle.
+"""
+
+import itertools
+import logging
+import re
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import msgspec
+
+from aura.common.logs import Throttled
+from aura.common.schemas import (
+    Characterisation,
+    CharacterisationSummary,
+    CheckAnswer,
+    Confirmation,
+    Control,
+    Diagnosis,
+    DiagnosisAck,
+    DialogTurn,
+    Hypothesis,
+    RootCause,
+    SearchHit,
+)
+from aura.common.taxonomy import UNKNOWN, Taxonomy
+from aura.services.agent_b import ranking
+from aura.services.agent_b.backend import Reasoner, TextKind
+from aura.services.agent_b.rules import Grounding, Ranking
+from aura.services.agent_b.rules import prior as rules_prior
+
+log = logging.getLogger("aura.agent_b")
+
+MAX_HYPOTHESES = 5
+MAX_EVIDENCE = 6
+Searcher = Callable[[str, int], list[SearchHit]]
+
+
+# --- persisted state ----------------------------------------------------------------------------------
+
+
+class AnswerEvent(msgspec.Struct, tag="answer", kw_only=True):
+    check: str
+    value: str
+
+
+class FactorEvent(msgspec.Struct, tag="factors", kw_only=True):
+    kind: str  # "context" or "challenge"
+    factors: dict[str, float]
+    note: str = ""
+
+
+class RejectEvent(msgspec.Struct, tag="reject", kw_only=True):
+    label: str
+
+
+Event = AnswerEvent | FactorEvent | RejectEvent
+Status = Literal["open", "confirmed", "false_alarm"]
+
+
+class Session(msgspec.Struct, kw_only=True):
+    version: int = 1
+    session: str
+    vehicle: str
+    status: Status = "open"
+    t: float = 0.0
+    characterisations: list[Characterisation]
+    groundings: list[Grounding] = []
+    ranking: Ranking
+    events: list[Event] = []
+    transcript: list[DialogTurn] = []
+    operator_keys: list[str] = []  # what the operator already sent, so a resent message counts once
+    backend: str = ""
+    diagnosis: Diagnosis | None = None
+    acked: bool = False
+    case_id: str | None = None
+
+    @property
+    def is_open(self) -> bool:
+        return self.status == "open"
+
+    @property
+    def asked(self) -> list[str]:
+        return [e.check for e in self.events if isinstance(e, AnswerEvent)]
+
+    @property
+    def rejected(self) -> set[str]:
+        return {e.label for e in self.events if isinstance(e, RejectEvent)}
+
+    @property
+    def anomaly_ids(self) -> list[str]:
+        return [c.anomaly.id for c in self.characterisations]
+
+
+class SessionStore(Protocol):
+    def save(self, session: Session) -> None: ...
+
+    def load_all(self) -> list[Session]: ...
+
+
+class MemoryStore:
+    """Sessions kept in memory only (tests and benches)."""
+
+    def __init__(self) -> None:
+        self.saved: dict[str, bytes] = {}
+
+    def save(self, session: Session) -> None:
+        self.saved[session.session] = msgspec.msgpack.encode(session)
+
+    def load_all(self) -> list[Session]:
+        return [msgspec.msgpack.decode(b, type=Session) for b in self.saved.values()]
+
+
+# --- what a step sends out ------------------------------------------------------------------------------
+
+
+@dataclass
+class Outbox:
+    turns: list[DialogTurn] = field(default_factory=list)
+    diagnoses: list[Diagnosis] = field(default_factory=list)
+    controls: list[Control] = field(default_factory=list)
+
+    def __bool__(self) -> bool:
+        return bool(self.turns or self.diagnoses or self.controls)
+
+
+def session_id(vehicle: str, anomaly_id: str) -> str:
+    """A session id that is one Zenoh key chunk: no '/', '*', '$', '?', '#'."""
+    raw = f"{vehicle}-{anomaly_id}"
+    clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("_") or "session"
+    return clean[:200]
+
+
+def slug_label(words: str) -> str:
+    """A new taxonomy label from the operator's words, e.g. 'Cable chafed on frame' -> cable_chafed_on_frame."""
+    slug = re.sub(r"[^a-z0-9]+", "_", words.lower()).strip("_")
+    if not slug:
+        slug = "operator_cause"
+    if not slug[0].isalpha():
+        slug = f"cause_{slug}"
+    return slug[:64].rstrip("_")
+
+
+def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, float]:
+    """The belief now: the ranking with every operator event replayed over it."""
+    belief = dict(session.ranking.belief)
+    for event in session.events:
+        if isinstance(event, AnswerEvent):
+            check = taxonomy.checks.get(event.check)
+            if check is not None and event.value in check.answers:
+                belief = ranking.update(belief, check, event.value, noise)
+        elif isinstance(event, FactorEvent):
+            belief = ranking.normalise({k: p * event.factors.get(k, 1.0) for k, p in belief.items()})
+        elif event.label in belief:
+            belief[event.label] = 0.0
+            if sum(belief.values()) <= 0.0:
+                belief[UNKNOWN] = 1.0  # everything named was rejected: the cause is one we do not know
+            belief = ranking.normalise(belief)
+    return belief
+
+
+def answer_evidence(session: Session, taxonomy: Taxonomy, label: str) -> list[str]:
+    notes = []
+    for event in session.events:
+        if isinstance(event, AnswerEvent) and event.check in taxonomy.checks and label != UNKNOWN:
+            expected = taxonomy.check(event.check).expected_answer(label)
+            verdict = "as this cause expects" if expected == event.value else f"this cause expects {expected}"
+            notes.append(f"operator: {event.check} = {event.value} ({verdict})")
+        elif isinstance(event, FactorEvent) and label in event.factors and event.factors[label] != 1.0:
+            direction = "supports" if event.factors[label] > 1.0 else "weighs against"
+            notes.append(f"operator's {event.kind} {direction} it")
+    return notes
+
+
+class Dialogs:
+    """Every dialog session of this agent, and the steps that move them on."""
+
+    def __init__(self, taxonomy: Taxonomy, reasoner: Reasoner, search: Searcher, store: SessionStore, *,
+                 noise: float = 0.1, knowledge_k: int = 3, max_queries: int = 4) -> None:
+        self.taxonomy = taxonomy
+        self.reasoner = reasoner
+        self.search = search
+        self.store = store
+        self.noise = noise
+        self.knowledge_k = knowledge_k
+        self.max_queries = max_queries
+        self.sessions: dict[str, Session] = {}
+        self._seq: Iterator[int] = itertools.count(1)
+        self._warn = Throttled(log)
+        for session in store.load_all():
+            self.sessions[session.session] = session
+            for label, description in self._learned(session).items():
+                self.taxonomy = self.taxonomy.with_label(label, description)
+
+    # --- queries over the state --------------------------------------------------------------------
+
+    def open_session_for(self, vehicle: str) -> Session | None:
+        for session in self.sessions.values():
+            if session.is_open and session.vehicle == vehicle:
+                return session
+        return None
+
+    def history(self, session: str | None = None) -> list[DialogTurn]:
+        chosen = [self.sessions[session]] if session in self.sessions else [] if session else self.sessions.values()
+        return [turn for s in chosen for turn in s.transcript]
+
+    def unacked(self) -> list[Diagnosis]:
+        return [s.diagnosis for s in self.sessions.values() if s.diagnosis is not None and not s.acked]
+
+    def belief(self, session: Session) -> dict[str, float]:
+        return belief_of(session, self.taxonomy, self.noise)
+
+    # --- steps ---------------------------------------------------------------------------------------
+
+    def on_characterisation(self, c: Characterisation) -> Outbox:
+        current = self.open_session_for(c.vehicle)
+        if current is not None:
+            if c.anomaly.id in current.anomaly_ids:
+                return Outbox()  # the same characterisation again: nothing new
+            return self._join(current, c)
+        sid = session_id(c.vehicle, c.anomaly.id)
+        if sid in self.sessions:
+            return Outbox()  # this anomaly's session was already concluded
+        groundings, backend = self._ground(c, [c])
+        rank, rank_backend = self.reasoner.rank([c], groundings, self.taxonomy)
+        session = Session(session=sid, vehicle=c.vehicle, t=c.t, characterisations=[c], groundings=groundings,
+                          ranking=rank, backend=_worst(backend, rank_backend))
+        self.sessions[sid] = session
+        opening = f"Anomaly {c.anomaly.id}: Agent A ({c.backend}) reports: {c.text}"
+        return self._agent_turn(session, opening)
+
+    def _join(self, session: Session, c: Characterisation) -> Outbox:
+        session.characterisations.append(c)
+        session.t = max(session.t, c.t)
+        groundings, backend = self._ground(c, session.characterisations)
+        session.groundings.extend(groundings)
+        rank, rank_backend = self.reasoner.rank(session.characterisations, session.groundings, self.taxonomy)
+        session.ranking = rank
+        session.backend = _worst(backend, rank_backend)
+        return self._agent_turn(session, f"New evidence joins this session: anomaly {c.anomaly.id}: {c.text}")
+
+    def _ground(self, c: Characterisation, all_cs: Sequence[Characterisation]) -> tuple[list[Grounding], str]:
+        """Formulate the knowledge searches and run them: the agent's one tool."""
+        preliminary = rules_prior(all_cs, [], self.taxonomy)
+        queries, backend = self.reasoner.formulate(c, preliminary, self.taxonomy, self.max_queries)
+        groundings = []
+        for query in queries:
+            try:
+                hits = self.search(query.text, self.knowledge_k)
+            except Exception as exc:  # noqa: BLE001 - a failed search leaves the dialog without that document
+                self._warn.warning("search", "knowledge search failed (%s); ranking without it", exc)
+                hits = []
+            groundings.append(Grounding(query=query, hits=hits))
+        return groundings, backend
+
+    def on_operator(self, turn: DialogTurn, session_key: str | None = None) -> Outbox:
+        sid = session_key or turn.session
+        session = self.sessions.get(sid)
+        if session is None:
+            self._warn.warning("no-session", "operator message for unknown session %r ignored", sid)
+            return Outbox()
+        if turn.who != "operator":
+            return Outbox()
+        key = _operator_key(turn)
+        if key in session.operator_keys:
+            return Outbox()  # the client resent a message we already have
+        if not session.is_open:
+            self._warn.warning("closed", "operator message for concluded session %s ignored", sid)
+            return Outbox()
+        session.operator_keys.append(key)
+        session.t = max(session.t, turn.t)
+        recorded = msgspec.structs.replace(turn, session=sid, turn=len(session.transcript), vehicle=session.vehicle,
+                                           t=session.t)
+        session.transcript.append(recorded)
+        if turn.kind == "answer":
+            return self._answer(session, turn)
+        if turn.kind in ("context", "challenge"):
+            kind: TextKind = "challenge" if turn.kind == "challenge" else "context"
+            return self._free_text(session, turn.text, kind)
+        if turn.kind == "reject":
+            return self._reject(session, turn)
+        if turn.kind == "confirm":
+            return self._confirm(session, turn.confirm)
+        return self._false_alarm(session)
+
+    def _answer(self, session: Session, turn: DialogTurn) -> Outbox:
+        answer = turn.answer
+        assert answer is not None  # DialogTurn guarantees it for an answer
+        check = self.taxonomy.checks.get(answer.check)
+        if check is None:
+            return self._agent_turn(session, f"I do not know the check {answer.check!r}; "
+                                             f"catalogue checks are: {', '.join(self.taxonomy.checks)}.")
+        if answer.value not in check.answers:
+            return self._agent_turn(session, f"{check.id} answers are {', '.join(check.answers)}; "
+                                             f"{answer.value!r} is not one of them.")
+        session.events.append(AnswerEvent(check=check.id, value=answer.value))
+        return self._agent_turn(session, f"Noted: {check.title.lower()} gives {answer.value}.")
+
+    def _free_text(self, session: Session, text: str, kind: TextKind) -> Outbox:
+        reading = self.reasoner.interpret(text, kind, self.belief(session), self.taxonomy)
+        factors = {k: v for k, v in reading.factors.items() if k in self.taxonomy.faults or k == UNKNOWN}
+        session.events.append(FactorEvent(kind=kind, factors=factors, note=reading.note))
+        session.backend = reading.backend
+        lead = "Your challenge is taken into account" if kind == "challenge" else "Thank you for the context"
+        return self._agent_turn(session, f"{lead} ({reading.note}).")
+
+    def _reject(self, session: Session, turn: DialogTurn) -> Outbox:
+        belief = self.belief(session)
+        named = turn.text.strip().lower()
+        if turn.confirm is not None:
+            named = turn.confirm.label
+        elif turn.hypotheses:
+            named = turn.hypotheses[0].label
+        label = named if named in belief else max(belief, key=lambda k: belief[k])
+        session.events.append(RejectEvent(label=label))
+        return self._agent_turn(session, f"Dropped {label}.")
+
+    def _confirm(self, session: Session, confirmation: Confirmation | None) -> Outbox:
+        assert confirmation is not None  # DialogTurn guarantees it for a confirm
+        label = confirmation.label
+        if label not in self.taxonomy.faults and label != UNKNOWN and not confirmation.new:
+            return self._agent_turn(session, f"{label!r} is not a known cause; name an existing one "
+                                             f"({', '.join(self.taxonomy.labels)}) or confirm a new cause in "
+                                             "your own words.")
+        is_new = confirmation.new and label not in self.taxonomy.faults
+        if is_new:
+            self.taxonomy = self.taxonomy.with_label(label, confirmation.description or label)
+        fault = self.taxonomy.faults.get(label)
+        title = fault.title if fault else "unknown cause"
+        description = confirmation.description or (fault.description if fault else None)
+        root = RootCause(label=label, text=f"{title}: {description}" if description else title,
+                         description=description, new=is_new)
+        out = self._conclude(session, f"Confirmed by the operator: {title} ({label}). This case goes to memory.")
+        session.status = "confirmed"
+        session.diagnosis = self._diagnosis(session, root, false_alarm=False)
+        out.diagnoses.append(session.diagnosis)
+        self.store.save(session)
+        return out
+
+    def _false_alarm(self, session: Session) -> Outbox:
+        out = self._conclude(session, "The operator calls a false alarm; the detector is told.")
+        session.status = "false_alarm"
+        for anomaly_id in session.anomaly_ids:
+            out.controls.append(Control(vehicle=session.vehicle, t=session.t, seq=next(self._seq),
+                                        command="false_alarm", anomaly_id=anomaly_id, by="agent_b"))
+        session.diagnosis = self._diagnosis(session, None, false_alarm=True)
+        out.diagnoses.append(session.diagnosis)
+        self.store.save(session)
+        return out
+
+    def on_ack(self, ack: DiagnosisAck, session_key: str | None = None) -> bool:
+        """True if this acknowledgement settles a diagnosis we were resending."""
+        session = self.sessions.get(session_key or ack.session)
+        if session is None or session.diagnosis is None or session.acked:
+            return False
+        if not ack.stored:
+            self._warn.warning("ack-refused", "memory did not store session %s: %s", session.session, ack.error)
+            return False
+        session.acked = True
+        session.case_id = ack.case_id
+        self.store.save(session)
+        return True
+
+    # --- building turns -----------------------------------------------------------------------------
+
+    def hypotheses(self, session: Session) -> list[Hypothesis]:
+        belief = self.belief(session)
+        asked = session.asked
+        ordered = sorted((k for k, p in belief.items() if p > 0.0), key=lambda k: (-belief[k], k))
+        found = []
+        for label in ordered[:MAX_HYPOTHESES]:
+            evidence = [*session.ranking.evidence.get(label, []), *answer_evidence(session, self.taxonomy, label)]
+            found.append(Hypothesis(label=label, probability=round(min(1.0, belief[label]), 6),
+                                    evidence=evidence[-MAX_EVIDENCE:],
+                                    sources=list(dict.fromkeys(session.ranking.sources.get(label, []))),
+                                    test=ranking.confirming_check(label, self.taxonomy, asked)))
+        return found
+
+    def _agent_turn(self, session: Session, preface: str) -> Outbox:
+        belief = self.belief(session)
+        check_id, _gain = ranking.best_check(belief, self.taxonomy, self.noise, session.asked)
+        hyps = self.hypotheses(session)
+        text = self._present(preface, hyps, check_id)
+        turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
+                          turn=len(session.transcript), who="agent",
+                          kind="question" if check_id else "hypotheses", text=text, hypotheses=hyps,
+                          check=check_id, backend=session.backend)
+        session.transcript.append(turn)
+        self.store.save(session)
+        return Outbox(turns=[turn])
+
+    def _conclude(self, session: Session, text: str) -> Outbox:
+        turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
+                          turn=len(session.transcript), who="agent", kind="conclusion", text=text,
+                          hypotheses=self.hypotheses(session), backend=session.backend)
+        session.transcript.append(turn)
+        return Outbox(turns=[turn])
+
+    def _present(self, preface: str, hyps: Sequence[Hypothesis], check_id: str | None) -> str:
+        parts = [preface]
+        if hyps:
+            lead = hyps[0]
+            fault = self.taxonomy.faults.get(lead.label)
+            name = fault.title if fault else "a cause the taxonomy does not know"
+            parts.append(f"Leading hypothesis: {name} ({lead.label}), {lead.probability:.0%}.")
+            if lead.evidence:
+                parts.append("Evidence: " + "; ".join(lead.evidence[:3]) + ".")
+            others = ", ".join(f"{h.label} {h.probability:.0%}" for h in hyps[1:4])
+            if others:
+                parts.append(f"Alternatives: {others}.")
+        if check_id:
+            check = self.taxonomy.check(check_id)
+            parts.append(f"Please check {check.id} ({check.title}): {check.ask} "
+                         f"Answer with one of: {', '.join(check.answers)}.")
+        else:
+            parts.append("No catalogue check separates the remaining causes: tell me what you see, "
+                         "or confirm a cause.")
+        return " ".join(parts)
+
+    # --- the diagnosis --------------------------------------------------------------------------------
+
+    def _diagnosis(self, session: Session, root: RootCause | None, *, false_alarm: bool) -> Diagnosis:
+        first = session.characterisations[0]
+        summary = CharacterisationSummary(text=first.text, suspected=first.suspected, check=first.check,
+                                          backend=first.backend)
+        turns = sum(1 for t in session.transcript if t.who == "operator")
+        return Diagnosis(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
+                         anomaly=first.anomaly, root_cause=root, turns=turns, first_characterisation=summary,
+                         corrected_characterisation=self._lesson(session, root, false_alarm),
+                         transcript=list(session.transcript), false_alarm=false_alarm)
+
+    def _lesson(self, session: Session, root: RootCause | None, false_alarm: bool) -> str:
+        """The characterisation Agent A should have given: the facts, then what they turned out to mean."""
+        anomaly = session.characterisations[0].anomaly
+        top = sorted(anomaly.signature, key=lambda e: -anomaly.contributions.get(e.channel, 0.0))[:3]
+        facts = "; ".join(f"{e.mavlink_msg}.{e.field} was {e.observed:.4g} {e.unit} while {e.expected:.4g} "
+                          f"was expected" for e in top) or session.characterisations[0].text
+        mode = f" in {anomaly.mode}" if anomaly.mode else ""
+        if false_alarm or root is None:
+            return f"Observed{mode}: {facts}. The operator judged this normal running: a false alarm."
+        checks = [f"{e.check} = {e.value}" for e in session.events if isinstance(e, AnswerEvent)]
+        verified = f" Verified with {', '.join(checks)}." if checks else ""
+        return (f"Observed{mode}: {facts}. Root cause confirmed by the operator: {root.text} "
+                f"({root.label}).{verified}")
+
+    @staticmethod
+    def _learned(session: Session) -> Mapping[str, str]:
+        d = session.diagnosis
+        if d is not None and d.root_cause is not None and d.root_cause.new:
+            return {d.root_cause.label: d.root_cause.description or d.root_cause.label}
+        return {}
+
+
+def _operator_key(turn: DialogTurn) -> str:
+    return msgspec.json.encode([turn.turn, turn.kind, turn.text, turn.answer, turn.confirm, turn.seq]).decode()
+
+
+def _worst(*backends: str) -> str:
+    """The label to show when steps used different backends: a fallback is worth saying."""
+    for backend in backends:
+        if "fallback" in backend:
+            return backend
+    return backends[-1] if backends else ""
+
+
+def answer_turn(session: str, check: str, value: str, *, turn: int = 0, t: float = 0.0) -> DialogTurn:
+    """An operator's answer to a check (for tests, benches and the client)."""
+    return DialogTurn(session=session, turn=turn, t=t, who="operator", kind="answer",
+                      answer=CheckAnswer(check=check, value=value), text=f"{check} = {value}")
