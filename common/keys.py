@@ -42,6 +42,14 @@ class Keys:
     def dialog_operator_all(self) -> str:
         return f"{self.root}/dialog/*/operator"
 
+    def dialog_history(self, session: str) -> str:
+        """agent_b's queryable: every turn of a session so far, one aura.dialog/1 reply per turn."""
+        return f"{self.root}/dialog/{session}/history"
+
+    @property
+    def dialog_history_all(self) -> str:
+        return f"{self.root}/dialog/*/history"
+
     @property
     def diagnosis(self) -> str:
         return f"{self.root}/diagnosis"
