@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# Make a private CA and one certificate per AURA service for Zenoh's TLS links (mTLS).
+#
+#   deploy/make-certs.sh OUTDIR [NAME ...]
+#
+# Each NAME becomes the certificate's common name (CN): the router's access control matches these
+# names, so use the service names (telemetry, twin, detector, agent_a, agent_b, memory, operator).
+# NAME defaults to every service plus "router". The router's certificate also carries the host names
+# and addresses that clients dial (ROUTER_HOSTS, comma-separated, default localhost and 127.0.0.1),
+# because a client checks the router's name against it.
+# An existing CA in OUTDIR is reused, so certificates can be added later for a new operator laptop.
+set -euo pipefail
+
+if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then
+    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+fi
+out=$1
+shift
+names=("$@")
+if [[ ${#names[@]} -eq 0 ]]; then
+    names=(router telemetry twin detector agent_a agent_b memory operator)
+fi
+days=${DAYS:-825}
+router_hosts=${ROUTER_HOSTS:-localhost,127.0.0.1}
+
+mkdir -p "$out"
+umask 077
+
+if [[ ! -f "$out/ca.key" ]]; then
+    openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out "$out/ca.key"
+    openssl req -x509 -new -key "$out/ca.key" -sha256 -days "$days" -subj "/CN=aura-ca" \
+        -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" \
+        -out "$out/ca.pem"
+fi
+
+san_list() {
+    # "localhost,127.0.0.1" -> "DNS:localhost,IP:127.0.0.1"
+    local item result=""
+    IFS=',' read -ra items <<<"$1"
+    for item in "${items[@]}"; do
+        if [[ $item =~ ^[0-9.]+$ || $item == *:* ]]; then
+            result+="${result:+,}IP:$item"
+        else
+            result+="${result:+,}DNS:$item"
+        fi
+    done
+    printf '%s' "$result"
+}
+
+for name in "${names[@]}"; do
+    if [[ ! $name =~ ^[A-Za-z0-9_.-]+$ ]]; then
+        echo "make-certs: '$name' is not a usable common name" >&2
+        exit 1
+    fi
+    if [[ $name == router ]]; then
+        san="$(san_list "$router_hosts")"
+    else
+        # Peers in peer mode also accept links, so every certificate names the service as a host too.
+        san="DNS:${name//_/-}"
+    fi
+    openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out "$out/$name.key"
+    ext=$(mktemp)
+    printf 'basicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\nsubjectAltName=%s\n' \
+        "$san" >"$ext"
+    openssl req -new -key "$out/$name.key" -subj "/CN=$name" -out "$out/$name.csr"
+    openssl x509 -req -in "$out/$name.csr" -CA "$out/ca.pem" -CAkey "$out/ca.key" -CAcreateserial \
+        -sha256 -days "$days" -extfile "$ext" -out "$out/$name.pem" 2>/dev/null
+    rm -f "$out/$name.csr" "$ext"
+    echo "$out/$name.pem (CN=$name, $san)"
+done
+chmod 644 "$out"/*.pem
