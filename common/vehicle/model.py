@@ -18,7 +18,7 @@ import mujoco
 
 from aura.common.vehicle.faults import Effects
 from aura.common.vehicle.params import GRAVITY, VehicleParams
-from aura.common.vehicle.thruster import T200
+from aura.common.vehicle.thruster import T200, voltage_scale
 
 HULL_HEIGHT = 0.25  # m, for how much buoyancy is left when the vehicle breaches the surface
 
@@ -147,15 +147,18 @@ class Plant:
         # Thrusters.
         gains = effects.thruster_gain
         scale = p.thrust_scale
-        t200 = self.t200
+        at = self.t200.at
+        vs = voltage_scale(voltage)
         amps = 0.0
         for i, wrench in enumerate(self._thruster_wrench):
-            thrust = t200.thrust(pwm[i], voltage) * scale * gains[i]
+            table_thrust, table_amps = at(pwm[i])
+            thrust = table_thrust * vs * scale * gains[i]
             self.thrust[i] = thrust
-            amps += t200.current(pwm[i], voltage) * gains[i]
-            for j in range(6):
-                fb[j] += thrust * wrench[j]
-        self.current_draw = amps
+            amps += table_amps * gains[i]
+            if thrust:
+                for j in range(6):
+                    fb[j] += thrust * wrench[j]
+        self.current_draw = amps * vs
         # Body wrench to world; then buoyancy at the CoB, the weight's moment if the CoM moved, tether.
         fx = r00 * fb[0] + r01 * fb[1] + r02 * fb[2]
         fy = r10 * fb[0] + r11 * fb[1] + r12 * fb[2]

@@ -34,6 +34,12 @@ class T200:
         i = int(x)
         return i, x - i
 
+    def at(self, pwm: float) -> tuple[float, float]:
+        """Thrust (N) and current (A) at the table's voltage: one lookup for both, for the plant's loop."""
+        i, w = self._locate(pwm)
+        t, c = self.thrust_n, self.current_a
+        return t[i] + w * (t[i + 1] - t[i]), c[i] + w * (c[i + 1] - c[i])
+
     def thrust(self, pwm: float, voltage: float = TABLE_VOLTAGE) -> float:
         i, w = self._locate(pwm)
         t = self.thrust_n
