@@ -1,0 +1,382 @@
+"""The deterministic reasoning both agents share: facts from an anomaly, causes ranked, checks chosen.
+
+Named "rules (deterministic)" wherever its output appears. Its only inputs are the ``aura.anomaly/1``
+payload, the operator-confirmed cases memory retrieved (their labels, ids and similarity, never their
+text), and the operator's answers to catalogue checks. Nothing else, and no free text, moves a score, so
+a lesson or a document that tries to give orders changes nothing here.
+
+1. :func:`cues` reads the signature into a few numbers in [0, 1]: how much of MD² sits on the heading,
+   whether the heading moved without a yaw rate, whether one thruster output stands out, and so on.
+2. Each fault in ``faults.toml`` weighs those cues (its ``cues`` table); the weighted sum is a score and
+   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``.
+3. An answer to a catalogue check updates the belief with Bayes' rule, the catalogue's ``expect`` table
+   being the likelihood. The next check is the one expected to shrink the belief's entropy the most.
+"""
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+
+import msgspec
+
+from aura.common.channels import CHANNELS
+from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, RetrievedCase, SearchHit, SignatureEntry
+from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
+
+HORIZONTAL = ("servo1", "servo2", "servo3", "servo4")
+VERTICAL = ("servo5", "servo6", "servo7", "servo8")
+
+# What counts as a deviation worth stating, per MAVLink unit of a signature entry.
+FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,
+                            "rad/s": 0.05, "mV": 300.0}
+# A deviation of this size in each unit weighs one when the payload carries no shares of MD².
+SCALES: dict[str, float] = {"deg": 10.0, "us": 100.0, "mm": 300.0, "cm/s": 20.0, "m/s": 0.2, "rad": 0.1,
+                            "rad/s": 0.1, "mV": 500.0}
+
+CUE_TEXT: dict[str, str] = {
+    "heading": "the heading deviates from the twin's",
+    "heading_no_rate": "the heading moved with no matching yaw rate",
+    "yaw_rate": "the yaw rate deviates from the twin's",
+    "attitude": "roll or pitch deviates from the twin's",
+    "depth": "the depth deviates from the twin's",
+    "deeper": "the vehicle is deeper than the twin",
+    "shallower": "the reported depth is shallower than the twin's",
+    "vertical_rate": "the vertical speed deviates from the twin's",
+    "horizontal_velocity": "the horizontal velocity deviates from the twin's",
+    "slower": "the vehicle is slower than the twin for the same outputs",
+    "servo_horizontal": "the horizontal thruster outputs part from the twin's",
+    "servo_vertical": "the vertical thruster outputs part from the twin's",
+    "servo_single": "one thruster output stands out from the others",
+    "servo_large": "a thruster output is far from the twin's (a dead thruster's size)",
+    "servo_moderate": "a thruster output is moderately off the twin's (a weak thruster's size)",
+    "servo_vertical_uneven": "the vertical outputs are uneven, one side against the other",
+    "servo_vertical_even": "the vertical outputs are all pushed the same way",
+    "mag_statustext": "the autopilot reported a compass (mag) anomaly",
+}
+CUES: tuple[str, ...] = tuple(CUE_TEXT)
+
+
+class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How the evidence is weighed; an agent's settings may carry their own."""
+
+    unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
+    case_weight: float = 4.0  # a past case's log-weight per unit of similarity
+    min_case_score: float = 0.3  # similarity below which a retrieved case is not relevant
+    noise: float = 0.1  # an operator's chance of misreading a check
+
+
+DEFAULT_WEIGHTS = Weights()
+
+
+class Scored(msgspec.Struct, kw_only=True):
+    """One cause with its belief, the evidence for it, and what supports it."""
+
+    label: str
+    probability: float
+    score: float
+    evidence: list[str] = []
+    sources: list[str] = []  # case ids first, then the taxonomy's sources
+    test: str | None = None
+
+
+# --- facts -------------------------------------------------------------------------------------------
+
+
+def _si(entry: SignatureEntry) -> float:
+    """The entry's deviation in SI units (depth positive down, climb positive up)."""
+    ch = CHANNELS.get(entry.channel)
+    if ch is None or ch.to_mavlink == 0.0:
+        return entry.deviation
+    return entry.deviation / ch.to_mavlink
+
+
+def significant(entry: SignatureEntry, anomaly: Anomaly | None = None, share: float = 0.15) -> bool:
+    """Worth stating: above its unit's floor, or carrying a fair share of MD²."""
+    if not all(math.isfinite(v) for v in (entry.expected, entry.observed, entry.deviation)):
+        return False
+    if anomaly is not None and anomaly.contributions.get(entry.channel, 0.0) >= share:
+        return True
+    return abs(entry.deviation) >= FLOORS.get(entry.unit, 0.0) and entry.deviation != 0.0
+
+
+_NAMES: dict[str, str] = {"heading": "vehicle heading", "groundspeed": "ground speed", "climb": "climb rate",
+                          "depth": "depth", "yaw": "yaw", "roll": "roll", "pitch": "pitch",
+                          "yaw_rate": "yaw rate", "roll_rate": "roll rate", "pitch_rate": "pitch rate",
+                          "vn": "north velocity", "ve": "east velocity", "vd": "down velocity",
+                          "battery_voltage": "battery voltage"}
+
+
+def _quantity(entry: SignatureEntry, value: float) -> str:
+    if entry.channel == "depth" and entry.unit == "mm":
+        return f"{-value / 1000.0:.2f} m"
+    if entry.unit == "rad":
+        return f"{math.degrees(value):.0f} degrees"
+    if entry.unit == "rad/s":
+        return f"{math.degrees(value):.1f} degrees per second"
+    if entry.unit == "deg":
+        return f"{value:.0f} degrees"
+    if entry.unit == "us":
+        return f"{value:.0f} µs"
+    if entry.unit == "cm/s":
+        return f"{value / 100.0:.2f} m/s"
+    if entry.unit == "mV":
+        return f"{value / 1000.0:.2f} V"
+    return f"{value:.2f} {entry.unit}"
+
+
+def fact(entry: SignatureEntry) -> str:
+    """One deviation in plain words, e.g. "Observed vehicle heading is 35 degrees, while expected heading
+    is 2 degrees." The MAVLink source is named for everything but the paper's heading example."""
+    if entry.channel.startswith("servo"):
+        name = f"thruster output {entry.mavlink_msg}.{entry.field}"
+        short = "output"
+    else:
+        name = _NAMES.get(entry.channel, entry.channel.replace("_", " "))
+        short = name.removeprefix("vehicle ")
+        if entry.channel != "heading":
+            name = f"{name} ({entry.mavlink_msg}.{entry.field})"
+    return (f"Observed {name} is {_quantity(entry, entry.observed)}, "
+            f"while expected {short} is {_quantity(entry, entry.expected)}.")
+
+
+def ordered_signature(anomaly: Anomaly) -> list[SignatureEntry]:
+    """The significant entries, the largest share of MD² (then the largest relative deviation) first."""
+    entries = [e for e in anomaly.signature if significant(e, anomaly)]
+
+    def weight(e: SignatureEntry) -> tuple[float, float]:
+        return (anomaly.contributions.get(e.channel, 0.0), abs(e.deviation) / SCALES.get(e.unit, 1.0))
+
+    return sorted(entries, key=weight, reverse=True)
+
+
+def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
+    return [fact(e) for e in ordered_signature(anomaly)[:limit]]
+
+
+# --- cues --------------------------------------------------------------------------------------------
+
+
+def shares(anomaly: Anomaly) -> dict[str, float]:
+    """Each channel's share of MD²: the payload's own, else the scaled squared deviations."""
+    finite = {k: v for k, v in anomaly.contributions.items() if math.isfinite(v) and v > 0.0}
+    total = sum(finite.values())
+    if total > 0.0:
+        return {k: v / total for k, v in finite.items()}
+    raw = {e.channel: (e.deviation / SCALES.get(e.unit, 1.0)) ** 2 for e in anomaly.signature
+           if math.isfinite(e.deviation) and significant(e)}
+    total = sum(raw.values())
+    return {k: v / total for k, v in raw.items()} if total > 0.0 else {}
+
+
+def _clamp(x: float) -> float:
+    return 0.0 if not math.isfinite(x) else min(1.0, max(0.0, x))
+
+
+def cues(anomaly: Anomaly) -> dict[str, float]:
+    """The signature read as the cues the taxonomy's patterns speak of, each in [0, 1]."""
+    share = shares(anomaly)
+    entries = {e.channel: e for e in anomaly.signature if math.isfinite(e.deviation)}
+
+    def s(*names: str) -> float:
+        return _clamp(sum(share.get(n, 0.0) for n in names))
+
+    heading = max(s("heading"), s("yaw"))
+    yaw_rate = s("yaw_rate")
+    servo_dev = {n: abs(entries[n].deviation) for n in (*HORIZONTAL, *VERTICAL)
+                 if n in entries and abs(entries[n].deviation) >= FLOORS["us"]}
+    ranked = sorted(servo_dev.values(), reverse=True)
+    single = (ranked[0] - (ranked[1] if len(ranked) > 1 else 0.0)) / sum(ranked) if ranked else 0.0
+    vertical = [entries[n].deviation for n in VERTICAL if n in servo_dev]
+    v_abs = sum(abs(d) for d in vertical)
+    v_even = abs(sum(vertical)) / v_abs if v_abs > 0.0 else 0.0
+    depth = entries.get("depth")
+    deeper = _clamp(_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
+    shallower = _clamp(-_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
+    v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
+    top = ranked[0] if ranked else 0.0
+    gs = entries.get("groundspeed")
+    slower = 0.0
+    if gs is not None and gs.expected > 0.1 and significant(gs):
+        slower = _clamp((gs.expected - gs.observed) / gs.expected)
+    said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
+    return {
+        "heading": heading,
+        "heading_no_rate": _clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,
+        "yaw_rate": yaw_rate,
+        "attitude": s("roll", "pitch", "roll_rate", "pitch_rate"),
+        "depth": s("depth"),
+        "deeper": deeper,
+        "shallower": shallower,
+        "vertical_rate": s("climb", "vd"),
+        "horizontal_velocity": s("vn", "ve", "groundspeed"),
+        "slower": slower,
+        "servo_horizontal": s(*HORIZONTAL),
+        "servo_vertical": s(*VERTICAL),
+        "servo_single": _clamp(single) if len(ranked) >= 1 and s(*HORIZONTAL, *VERTICAL) > 0.05 else 0.0,
+        "servo_large": _clamp((top - 120.0) / 180.0),
+        "servo_moderate": _clamp(min((top - 30.0) / 50.0, (220.0 - top) / 60.0)) * _clamp(single),
+        "servo_vertical_uneven": _clamp(1.0 - v_even) * v_weight if len(vertical) >= 2 else 0.0,
+        "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
+        "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
+    }
+
+
+# --- cases -------------------------------------------------------------------------------------------
+
+
+def case_from_hit(hit: SearchHit) -> RetrievedCase | None:
+    """A memory hit as a retrieved case, or None when it carries no usable label.
+
+    Memory's hit payload is the stored case: its confirmed label (``label``, or ``root_cause.label``)
+    and its lesson (``lesson`` or ``corrected_characterisation``).
+    """
+    payload = hit.payload
+    label = payload.get("label")
+    root = payload.get("root_cause")
+    if not isinstance(label, str) and isinstance(root, Mapping):
+        label = root.get("label")
+    if payload.get("false_alarm") is True and not isinstance(label, str):
+        label = "false_alarm"
+    lesson = payload.get("lesson", payload.get("corrected_characterisation", ""))
+    case_id = payload.get("case_id", hit.id)
+    try:
+        return msgspec.convert({"case_id": str(case_id or hit.id), "label": label, "lesson": str(lesson or ""),
+                                "score": float(hit.score)}, RetrievedCase)
+    except (msgspec.ValidationError, TypeError, ValueError):
+        return None
+
+
+def relevant(cases: Iterable[RetrievedCase], weights: Weights = DEFAULT_WEIGHTS) -> list[RetrievedCase]:
+    return sorted((c for c in cases if math.isfinite(c.score) and c.score >= weights.min_case_score),
+                  key=lambda c: -c.score)
+
+
+# --- belief ------------------------------------------------------------------------------------------
+
+
+def _softmax(scores: Mapping[str, float]) -> dict[str, float]:
+    top = max(scores.values())
+    raw = {k: math.exp(v - top) for k, v in scores.items()}
+    total = sum(raw.values())
+    return {k: v / total for k, v in raw.items()}
+
+
+def likelihood(check: Check, label: str, answer: str, noise: float) -> float:
+    """P(answer | label is the cause): the catalogue's expected answer, misread with ``noise``."""
+    n = len(check.answers)
+    if label == UNKNOWN or n < 2:
+        return 1.0 / max(n, 1)
+    return 1.0 - noise if answer == check.expected_answer(label) else noise / (n - 1)
+
+
+def entropy(belief: Mapping[str, float]) -> float:
+    return -sum(p * math.log2(p) for p in belief.values() if p > 0.0)
+
+
+def information_gain(belief: Mapping[str, float], check: Check, noise: float = 0.1) -> float:
+    """Expected entropy reduction (bits) of the belief from asking ``check``."""
+    after = 0.0
+    for answer in check.answers:
+        joint = {k: p * likelihood(check, k, answer, noise) for k, p in belief.items()}
+        p_answer = sum(joint.values())
+        if p_answer > 0.0:
+            after += p_answer * entropy({k: v / p_answer for k, v in joint.items()})
+    return max(0.0, entropy(belief) - after)
+
+
+def best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable[str] = (),
+               noise: float = 0.1) -> tuple[str | None, float]:
+    """The check not asked yet that best separates the causes in ``belief``, and its expected gain.
+
+    Ties go to a check that confirms the leading cause, then to the catalogue's order.
+    """
+    done = set(asked)
+    leader = max(belief, key=lambda k: belief[k]) if belief else UNKNOWN
+    confirming = set(taxonomy.faults[leader].confirm) if leader in taxonomy.faults else set()
+    best: tuple[float, int, int] | None = None
+    best_id: str | None = None
+    for order, check in enumerate(taxonomy.checks.values()):
+        if check.id in done:
+            continue
+        key = (round(information_gain(belief, check, noise), 9), int(check.id in confirming), -order)
+        if best is None or key > best:
+            best, best_id = key, check.id
+    if best is None or best[0] < 1e-4:
+        return None, 0.0
+    return best_id, best[0]
+
+
+def confirming_check(label: str, taxonomy: Taxonomy, asked: Iterable[str] = ()) -> str | None:
+    """The catalogue check that would confirm ``label``: its first confirming check not asked yet."""
+    fault = taxonomy.faults.get(label)
+    if fault is None:
+        return None
+    done = set(asked)
+    return next((c for c in (*fault.confirm, *fault.rule_out) if c not in done), None)
+
+
+def rank(
+    anomaly: Anomaly,
+    taxonomy: Taxonomy,
+    cases: Sequence[RetrievedCase] = (),
+    answers: Sequence[CheckAnswer] = (),
+    weights: Weights = DEFAULT_WEIGHTS,
+) -> list[Scored]:
+    """Every taxonomy label (and ``unknown``, and any label a past case taught) ranked, best first."""
+    found = cues(anomaly)
+    scores: dict[str, float] = {}
+    evidence: dict[str, list[str]] = {}
+    for label, fault in taxonomy.faults.items():
+        terms = [(w * found.get(cue, 0.0), cue) for cue, w in fault.cues.items()]
+        scores[label] = sum(t for t, _ in terms)
+        evidence[label] = [f"{CUE_TEXT.get(cue, cue)} ({found.get(cue, 0.0):.2f})"
+                           for t, cue in sorted(terms, reverse=True) if t >= 0.1]
+    scores[UNKNOWN] = weights.unknown_score
+    evidence[UNKNOWN] = []
+    cited: dict[str, list[str]] = {}
+    for case in relevant(cases, weights):
+        if case.label == "false_alarm":
+            continue
+        scores.setdefault(case.label, 0.0)
+        evidence.setdefault(case.label, [])
+        # the best case counts fully, further ones with the same label a little less each
+        n = len(cited.setdefault(case.label, []))
+        scores[case.label] += weights.case_weight * case.score / (1 + n)
+        cited[case.label].append(case.case_id)
+        evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
+    belief = _softmax(scores)
+    for answer in answers:
+        check = taxonomy.checks.get(answer.check)
+        if check is None or answer.value not in check.answers:
+            continue  # not a catalogue answer: it says nothing the likelihood model knows
+        belief = {k: p * likelihood(check, k, answer.value, weights.noise) for k, p in belief.items()}
+        total = sum(belief.values())
+        belief = {k: v / total for k, v in belief.items()}
+        for label in belief:
+            if label != UNKNOWN and check.expected_answer(label) == answer.value and label in taxonomy.faults:
+                evidence[label].append(f"{check.title}: {answer.value}")
+    asked = [a.check for a in answers]
+    out = []
+    for label, p in belief.items():
+        known = taxonomy.faults.get(label)
+        sources = [*cited.get(label, []), *(known.sources if known else ())]
+        out.append(Scored(label=label, probability=p, score=scores[label], evidence=evidence[label],
+                          sources=sources, test=confirming_check(label, taxonomy, asked)))
+    out.sort(key=lambda s: (-s.probability, s.label))
+    return out
+
+
+def belief_of(ranked: Iterable[Scored]) -> dict[str, float]:
+    return {s.label: s.probability for s in ranked}
+
+
+def hypotheses(ranked: Sequence[Scored], limit: int = 5) -> list[Hypothesis]:
+    """The ranking as dialog hypotheses (labels that fit the payload's label pattern only)."""
+    out = []
+    for s in ranked[:limit]:
+        try:
+            out.append(msgspec.convert({"label": s.label, "probability": _clamp(s.probability),
+                                        "evidence": s.evidence[:6], "sources": s.sources[:6], "test": s.test},
+                                       Hypothesis))
+        except msgspec.ValidationError:
+            continue
+    return out

@@ -1,0 +1,142 @@
+"""The shared deterministic reasoning: facts, cues, ranking from the signature and cases, check choice."""
+
+import math
+from collections.abc import Callable
+
+import pytest
+
+from aura.common import reasoning
+from aura.common.schemas import Anomaly, CheckAnswer, RetrievedCase, SearchHit
+from aura.common.taxonomy import UNKNOWN, load_taxonomy
+from aura.services.agent_a.samples import DEG, TYPICAL, build
+
+MakeAnomaly = Callable[..., Anomaly]
+
+TAXONOMY = load_taxonomy()
+
+
+def test_the_papers_heading_example_is_transcribed_word_for_word(make_anomaly: MakeAnomaly) -> None:
+    anomaly = make_anomaly([("heading", 2 * DEG, 35 * DEG, 0.9), ("servo1", 1500, 1505, 0.1)])
+    assert reasoning.facts(anomaly) == ["Observed vehicle heading is 35 degrees, while expected heading is 2 degrees."]
+
+
+def test_facts_name_the_mavlink_source_and_readable_units(make_anomaly: MakeAnomaly) -> None:
+    anomaly = make_anomaly([("depth", 5.0, 5.6, 0.5), ("servo5", 1500, 1580, 0.5)])
+    depth, servo = reasoning.facts(anomaly)
+    assert depth == ("Observed depth (GLOBAL_POSITION_INT.relative_alt) is 5.60 m, "
+                     "while expected depth is 5.00 m.")
+    assert "SERVO_OUTPUT_RAW.servo5_raw is 1580 µs" in servo
+
+
+def test_insignificant_and_non_finite_entries_are_not_stated(make_anomaly: MakeAnomaly) -> None:
+    anomaly = make_anomaly([("heading", 2 * DEG, 3 * DEG, 0.0), ("servo2", 1500, 1500, 0.0),
+                            ("groundspeed", 0.5, 0.9, 1.0)])
+    anomaly.signature[0].observed = math.nan
+    assert [f.split(" is ")[0] for f in reasoning.facts(anomaly)] == ["Observed ground speed (VFR_HUD.groundspeed)"]
+
+
+@pytest.mark.parametrize("label", sorted(TYPICAL))
+@pytest.mark.parametrize("with_shares", [True, False])
+def test_each_typical_pattern_ranks_its_own_fault_first(label: str, with_shares: bool) -> None:
+    ranked = reasoning.rank(build(TYPICAL[label], shares=with_shares), TAXONOMY)
+    assert ranked[0].label == label
+    assert math.isclose(sum(s.probability for s in ranked), 1.0)
+    assert ranked[0].evidence  # it says why
+    assert ranked[0].test in TAXONOMY.faults[label].confirm
+
+
+def test_heading_with_matching_yaw_rate_is_not_the_compass() -> None:
+    turned = build([("heading", 2 * DEG, 35 * DEG, 0.4), ("yaw_rate", 0.0, 0.4, 0.4), ("servo3", 1600, 1850, 0.2)])
+    jumped = build([("heading", 2 * DEG, 35 * DEG, 0.8), ("yaw_rate", 0.0, 0.01, 0.01)])
+    assert reasoning.cues(turned)["heading_no_rate"] < reasoning.cues(jumped)["heading_no_rate"]
+    assert reasoning.rank(turned, TAXONOMY)[0].label != "magnetic_interference"
+    assert reasoning.rank(jumped, TAXONOMY)[0].label == "magnetic_interference"
+
+
+def test_the_autopilots_mag_anomaly_text_is_evidence() -> None:
+    rows = [("heading", 2 * DEG, 12 * DEG, 0.3), ("yaw_rate", 0.0, 0.1, 0.3), ("servo1", 1500, 1560, 0.4)]
+    plain = reasoning.rank(build(rows), TAXONOMY)
+    said = reasoning.rank(build(rows, statustext="EKF3 IMU0 ground mag anomaly, yaw re-aligned"), TAXONOMY)
+    p = {s.label: s.probability for s in plain}["magnetic_interference"]
+    q = {s.label: s.probability for s in said}["magnetic_interference"]
+    assert q > p
+
+
+def test_an_empty_signature_leaves_the_cause_unknown(make_anomaly: MakeAnomaly) -> None:
+    ranked = reasoning.rank(make_anomaly([]), TAXONOMY)
+    assert ranked[0].label == UNKNOWN
+
+
+def test_a_relevant_case_lifts_its_label_and_is_cited() -> None:
+    anomaly = build(TYPICAL["water_current"])
+    case = RetrievedCase(case_id="case-7", label="tether_snag", score=0.9, lesson="")
+    ranked = reasoning.rank(anomaly, TAXONOMY, [case])
+    assert ranked[0].label == "tether_snag"
+    assert ranked[0].sources[0] == "case-7"
+    assert any("case-7" in e for e in ranked[0].evidence)
+
+
+def test_an_irrelevant_case_changes_nothing() -> None:
+    anomaly = build(TYPICAL["water_current"])
+    weak = RetrievedCase(case_id="case-8", label="tether_snag", score=0.1)
+    assert reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [weak])) == reasoning.belief_of(
+        reasoning.rank(anomaly, TAXONOMY))
+
+
+def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
+    case = RetrievedCase(case_id="case-9", label="camera_tilt_servo", score=0.95)
+    ranked = reasoning.rank(build([("pitch", 0.0, 0.05, 1.0)]), TAXONOMY, [case])
+    assert ranked[0].label == "camera_tilt_servo"
+    assert ranked[0].test is None
+
+
+def test_an_answer_moves_the_belief_by_the_catalogue() -> None:
+    anomaly = build(TYPICAL["water_current"])
+    before = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY))
+    answer = CheckAnswer(check="tether_tension", value="caught_pulling")
+    after = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, answers=[answer]))
+    assert after["tether_snag"] > before["tether_snag"]
+    assert after["water_current"] < before["water_current"]
+    off_catalogue = CheckAnswer(check="tether_tension", value="purple")
+    assert reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, answers=[off_catalogue])) == before
+
+
+def test_best_check_separates_the_leaders() -> None:
+    belief = {"water_current": 0.45, "tether_snag": 0.45, UNKNOWN: 0.1}
+    check, gain = reasoning.best_check(belief, TAXONOMY)
+    assert check == "tether_tension"  # the one check whose answers differ for the two
+    assert gain > 0.5
+    second, _ = reasoning.best_check(belief, TAXONOMY, asked=["tether_tension"])
+    assert second not in (None, "tether_tension")
+
+
+def test_best_check_with_nothing_left_to_learn() -> None:
+    assert reasoning.best_check({"payload_shift": 1.0}, TAXONOMY) == (None, 0.0)
+
+
+def test_information_gain_is_zero_for_a_check_that_tells_nothing() -> None:
+    belief = {"water_current": 0.5, "tether_snag": 0.5}
+    assert reasoning.information_gain(belief, TAXONOMY.check("leak_check")) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_hits_from_memory_become_cases() -> None:
+    good = SearchHit(id="c1", score=0.8, payload={"label": "payload_shift", "lesson": "ballast moved"})
+    nested = SearchHit(id="c2", score=0.7, payload={"root_cause": {"label": "tether_snag"},
+                                                    "corrected_characterisation": "snagged"})
+    broken = SearchHit(id="c3", score=0.9, payload={"label": "Not A Label!"})
+    cases = [reasoning.case_from_hit(h) for h in (good, nested, broken)]
+    assert cases[0] == RetrievedCase(case_id="c1", label="payload_shift", score=0.8, lesson="ballast moved")
+    assert cases[1] is not None and cases[1].label == "tether_snag" and cases[1].lesson == "snagged"
+    assert cases[2] is None
+
+
+def test_hypotheses_fit_the_dialog_payload() -> None:
+    ranked = reasoning.rank(build(TYPICAL["payload_shift"]), TAXONOMY)
+    hyps = reasoning.hypotheses(ranked, limit=3)
+    assert [h.label for h in hyps] == [s.label for s in ranked[:3]]
+    assert all(0.0 <= h.probability <= 1.0 for h in hyps)
+
+
+def test_every_taxonomy_cue_is_one_the_reasoning_computes() -> None:
+    for fault in TAXONOMY.faults.values():
+        assert set(fault.cues) <= set(reasoning.CUES), fault.label
