@@ -284,22 +284,36 @@ def test_constructing_an_invalid_payload_fails_too() -> None:
         Telemetry(t=math.inf)
 
 
-def _pickle_imports(path: Path) -> list[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    found = []
+SERIALISERS = {"dill", "cloudpickle", "shelve", "marshal", "jsonpickle"}
+PICKLING = {"dump", "dumps", "load", "loads", "Pickler", "Unpickler"}
+
+
+def _pickling(text: str, name: str) -> list[str]:
+    """Uses of pickle (or its cousins) to serialise; naming ``pickle.UnpicklingError`` to catch it is fine."""
+    found: list[tuple[int, str]] = []
+    try:
+        tree = ast.parse(text, filename=name)
+    except SyntaxError:
+        return []  # a file someone is in the middle of writing; ruff reports it
     for node in ast.walk(tree):
-        names: list[str] = []
         if isinstance(node, ast.Import):
-            names, line = [a.name for a in node.names], node.lineno
+            found += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] in SERIALISERS]
         elif isinstance(node, ast.ImportFrom) and node.module:
-            names, line = [node.module], node.lineno
-        found += [f"{path.relative_to(REPO)}:{line} {n}" for n in names
-                  if n.split(".")[0] in {"pickle", "cPickle", "_pickle", "dill", "cloudpickle", "shelve", "marshal"}]
-    return found
+            top = node.module.split(".")[0]
+            if top in SERIALISERS or (top in {"pickle", "_pickle"} and {a.name for a in node.names} & PICKLING):
+                found.append((node.lineno, node.module))
+        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+              and node.value.id in {"pickle", "_pickle", "cPickle"} and node.attr in PICKLING):
+            found.append((node.lineno, f"pickle.{node.attr}"))
+    return [f"{name}:{line} {what}" for line, what in found]
 
 
 def test_no_pickle_anywhere() -> None:
+    assert _pickling("import pickle\nx = pickle.dumps(1)\n", "x.py") == ["x.py:2 pickle.dumps"]
+    assert _pickling("from pickle import loads\n", "x.py") == ["x.py:1 pickle"]
+    assert _pickling("import dill\n", "x.py") == ["x.py:1 dill"]
+    assert _pickling("import pickle\nE = pickle.UnpicklingError\n", "x.py") == []
     sources = [p for folder in ("common", "services", "sim", "cli") for p in (REPO / folder).rglob("*.py")]
     assert any(p.name == "schemas.py" for p in sources)
-    offenders = [hit for p in sources for hit in _pickle_imports(p)]
+    offenders = [hit for p in sources for hit in _pickling(p.read_text(encoding="utf-8"), str(p.relative_to(REPO)))]
     assert offenders == []
