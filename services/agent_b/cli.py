@@ -1,5 +1,84 @@
-"""`aura agent-b`: not built yet."""
+"""`aura agent-b`: the diagnostic reasoning agent and its dialog sessions (the bare command serves)."""
+
+import os
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
-app = typer.Typer(help="agent-b (not built yet).", no_args_is_help=True)
+from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.services.agent_b.backend import Reasoner, RulesReasoner
+from aura.services.agent_b.config import AgentBSettings
+
+app = typer.Typer(help="The diagnostic reasoning agent (Agent B) and its dialog sessions with the operator.")
+
+LLMOption = Annotated[str | None, typer.Option("--llm", help="rules (deterministic, the default) or ollama.")]
+ModelOption = Annotated[str | None, typer.Option("--model", help="Ollama model for Agent B (gemma3:27b).")]
+HostOption = Annotated[str | None, typer.Option("--ollama-host", help="Ollama's URL (else OLLAMA_HOST, else local).")]
+StateOption = Annotated[Path | None, typer.Option("--state-dir", help="Where each session's file is kept.")]
+
+
+def build_reasoner(settings: AgentBSettings) -> Reasoner:
+    """The reasoner the settings ask for; the LLM one needs the ollama client, imported here."""
+    from aura.common.llm import LLMSettings, StructuredChat, resolve_host
+    from aura.services.agent_b.llm_backend import LLMReasoner
+
+    if settings.llm == "rules":
+        return RulesReasoner()
+    llm = LLMSettings(backend="ollama", host=settings.ollama_host, model=settings.model,
+                      timeout_s=settings.llm_timeout)
+    return LLMReasoner(StructuredChat(llm, host=resolve_host(llm, os.environ)))
+
+
+@app.callback(invoke_without_command=True)
+def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+    ctx: typer.Context,
+    llm: LLMOption = None,
+    model: ModelOption = None,
+    ollama_host: HostOption = None,
+    state_dir: StateOption = None,
+    config: ConfigOption = None,
+    zenoh: ZenohOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    log_level: LogLevelOption = "INFO",
+) -> None:
+    """Serve: open a dialog on each characterisation, talk with the operator, send confirmed diagnoses."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from aura.common.cli import bus_from_flags
+    from aura.common.config import ConfigError, load_section
+    from aura.common.logs import setup_logging
+    from aura.common.service import shutdown_on_signals
+    from aura.services.agent_b.service import serve
+
+    setup_logging(log_level)
+    try:
+        settings = load_section("agent_b", AgentBSettings, file=config, overrides={
+            "llm": llm, "model": model, "ollama_host": ollama_host,
+            "state_dir": str(state_dir) if state_dir else None})
+        bus = bus_from_flags(config, zenoh, connect, listen)
+    except ConfigError as exc:
+        typer.echo(f"aura agent-b: {exc}", err=True)
+        raise typer.Exit(2) from None
+    reasoner = build_reasoner(settings)
+    with shutdown_on_signals() as stop:
+        serve(settings, bus, reasoner, stop)
+
+
+@app.command("sessions")
+def sessions(state_dir: StateOption = None, config: ConfigOption = None) -> None:
+    """List the sessions kept in the state directory (no bus needed)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from aura.common.config import load_section
+    from aura.services.agent_b.store import FileStore
+
+    settings = load_section("agent_b", AgentBSettings, file=config,
+                            overrides={"state_dir": str(state_dir) if state_dir else None})
+    table = Table("session", "vehicle", "status", "turns", "anomalies", "diagnosis")
+    for s in FileStore(settings.state_dir).load_all():
+        diag = "-" if s.diagnosis is None else ("acknowledged" if s.acked else "awaiting memory")
+        table.add_row(s.session, s.vehicle, s.status, str(len(s.transcript)), ", ".join(s.anomaly_ids), diag)
+    Console().print(table)
