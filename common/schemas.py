@@ -144,6 +144,8 @@ class Characterisation(Envelope, kw_only=True):
     backend: Name  # "ollama", or "rules (deterministic)"
     model: str | None = None
     elapsed_ms: NonNegative = 0.0
+    # The vehicle's dialog session that was open when this anomaly came: it joins it as new evidence.
+    session: str | None = None
 
 
 class CharacterisationSummary(msgspec.Struct, kw_only=True):
