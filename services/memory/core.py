@@ -1,0 +1,178 @@
+"""Memory's logic, payloads in and payloads out: diagnoses become archived sessions and cases, queries hits.
+
+No Zenoh here: ``service.py`` moves these payloads on and off the bus. A store that cannot be opened
+(locked by another process, corrupt, a server down) leaves memory running: searches answer with the error,
+diagnoses are not acknowledged as stored (agent_b sends them again), and the store is tried again.
+"""
+
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from aura.common.logs import Throttled
+from aura.common.schemas import Diagnosis, DiagnosisAck, SearchQuery, SearchResult
+from aura.common.taxonomy import load_taxonomy
+from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
+from aura.services.memory.config import MemorySettings
+from aura.services.memory.distill import distil, verdict
+from aura.services.memory.embed import Embedder, make_embedder
+from aura.services.memory.knowledge import index_path, starter_corpus
+from aura.services.memory.signature import signature_of
+from aura.services.memory.store import EmbeddingMismatchError, Kind, QueryError, Store, StoreError
+
+log = logging.getLogger("aura.memory")
+
+
+class Memory:
+    def __init__(self, settings: MemorySettings,
+                 embedder_factory: Callable[[MemorySettings], Embedder | None] = make_embedder) -> None:
+        self.settings = settings
+        self.data_dir = Path(settings.data_dir)
+        self.archive = Archive(self.data_dir / "sessions")
+        self.labels = Labels(self.data_dir / "labels.json")
+        self.embedder = embedder_factory(settings)
+        self.store: Store | None = None
+        self.store_error: str | None = "not opened yet"
+        self._throttle = Throttled(log)
+
+    # --- the store's life ----------------------------------------------------------------------------
+
+    def open(self) -> bool:
+        """Open the store (True), or remember why it cannot be opened (False). A mismatch is raised."""
+        if self.store is not None:
+            return True
+        try:
+            store = Store.open(self.settings, self.embedder)
+        except EmbeddingMismatchError:
+            raise
+        except StoreError as exc:
+            if self.store_error != str(exc):
+                log.error("%s", exc)
+            self.store_error = str(exc)
+            return False
+        self.store, self.store_error = store, None
+        log.info("memory store open in %s: %d cases, %d knowledge chunks, lexical %s, embedding %s",
+                 store.where, store.count("cases"), store.count("knowledge"), store.lexical,
+                 self.embedder.name if self.embedder else "none")
+        self._auto_index(store)
+        return True
+
+    def _auto_index(self, store: Store) -> None:
+        if not self.settings.auto_index or store.count("knowledge") > 0:
+            return
+        corpus = Path(self.settings.corpus) if self.settings.corpus else starter_corpus()
+        try:
+            files, chunks = index_path(store, corpus, self.settings.chunk_chars)
+        except (OSError, StoreError) as exc:
+            log.error("could not index the knowledge corpus %s: %s", corpus, exc)
+            return
+        log.info("indexed the knowledge corpus %s into an empty collection: %d files, %d chunks",
+                 corpus, files, chunks)
+
+    def close(self) -> None:
+        if self.store is not None:
+            self.store.close()
+            self.store = None
+            self.store_error = "closed"
+
+    def _fail(self, exc: StoreError) -> None:
+        """A store error mid-run: keep the store if it still answers, else reopen on the next tick."""
+        self._throttle.warning("store", "memory store failed: %s", exc)
+
+    # --- diagnoses -------------------------------------------------------------------------------------
+
+    def on_diagnosis(self, diagnosis: Diagnosis) -> DiagnosisAck:
+        """Archive the session and distil it; the acknowledgement says whether it is durably stored."""
+        status, note = verdict(diagnosis)
+        case = distil(diagnosis)
+        cid = case.id if case else None
+
+        def ack(stored: bool, error: str | None = None) -> DiagnosisAck:
+            return DiagnosisAck(vehicle=diagnosis.vehicle, t=diagnosis.t, session=diagnosis.session,
+                                case_id=cid, stored=stored, error=error)
+
+        previous_plot: str | None = None
+        try:
+            previous = self.archive.read(diagnosis.session)
+            previous_plot = previous.plot_png if previous else None
+        except ArchiveError as exc:
+            log.warning("replacing an unreadable session record: %s", exc)
+        record = SessionRecord(session=diagnosis.session, vehicle=diagnosis.vehicle, t=diagnosis.t, status=status,
+                               note=note, case_id=cid, plot_png=previous_plot, diagnosis=diagnosis)
+        try:
+            self.archive.write(record)
+        except ArchiveError as exc:
+            log.error("%s", exc)
+            return ack(False, str(exc))
+        if case is None:
+            log.info("session %s archived, not distilled: %s", diagnosis.session, note)
+            return ack(True)
+        if self.store is None and not self.open():
+            return ack(False, f"memory store unavailable: {self.store_error}")
+        assert self.store is not None
+        cause = diagnosis.root_cause
+        assert cause is not None
+        try:
+            if cause.label not in load_taxonomy().faults:
+                description = cause.description or cause.text
+                if self.labels.add(cause.label, description, diagnosis.session, diagnosis.t):
+                    log.info("learned a new cause %r: %s", cause.label, description)
+                case.payload["new_label"] = True
+                case.payload["label_description"] = description
+            self.store.upsert_cases([case])
+        except StoreError as exc:
+            self._fail(exc)
+            return ack(False, str(exc))
+        except ArchiveError as exc:
+            log.error("%s", exc)
+            return ack(False, str(exc))
+        log.info("session %s distilled into case %s (%s)", diagnosis.session, case.id, cause.label)
+        return ack(True)
+
+    def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
+        """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
+        try:
+            raw = msgspec.msgpack.decode(data)
+        except msgspec.DecodeError:
+            return None
+        session = raw.get("session") if isinstance(raw, dict) else None
+        if not isinstance(session, str) or not session:
+            return None
+        vehicle = raw.get("vehicle")
+        return DiagnosisAck(vehicle=vehicle if isinstance(vehicle, str) and vehicle else "rov1",
+                            session=session[:200], stored=False, error=error)
+
+    # --- searches --------------------------------------------------------------------------------------
+
+    def search(self, kind: Kind, query: SearchQuery) -> SearchResult:
+        started = time.perf_counter()
+
+        def result(hits: list[Any], error: str | None = None) -> SearchResult:
+            return SearchResult(vehicle=query.vehicle, t=query.t, hits=hits, error=error,
+                                elapsed_ms=(time.perf_counter() - started) * 1000.0)
+
+        if self.store is None and not self.open():
+            return result([], f"memory store unavailable: {self.store_error}")
+        assert self.store is not None
+        signature = None
+        words = [query.text or ""]
+        if query.anomaly is not None:
+            sig = signature_of(query.anomaly)
+            if sig.skipped:
+                self._throttle.warning("nonfinite", "query anomaly %s: %d non-finite values left out",
+                                       query.anomaly.id, sig.skipped)
+            signature = sig.vector if kind == "cases" else None
+            words.append(sig.text)
+        text = " ".join(w for w in words if w)
+        try:
+            hits = self.store.search(kind, text=text, signature=signature, k=query.k, filters=query.filters)
+        except QueryError as exc:
+            return result([], str(exc))
+        except StoreError as exc:
+            self._fail(exc)
+            return result([], str(exc))
+        return result(hits)
