@@ -3,26 +3,31 @@
 #
 #   deploy/make-certs.sh OUTDIR [NAME ...]
 #
-# Each NAME becomes the certificate's common name (CN): the router's access control matches these
-# names, so use the service names (telemetry, twin, detector, agent_a, agent_b, memory, operator).
-# NAME defaults to every service plus "router". The router's certificate also carries the host names
-# and addresses that clients dial (ROUTER_HOSTS, comma-separated, default localhost and 127.0.0.1),
-# because a client checks the router's name against it.
+# Each NAME becomes a certificate's common name (CN), which the router's access control matches
+# (deploy/zenoh/router.json5). NAME defaults to the identities of deploy/zenoh: router, vehicle
+# (telemetry, twin, detector), topside (memory, agent_a), agent_b and operator. The router's
+# certificate also carries the names and addresses that clients dial, because a client checks the
+# router against them: ROUTER_HOSTS, comma-separated, default localhost,127.0.0.1,192.168.2.2.
 # An existing CA in OUTDIR is reused, so certificates can be added later for a new operator laptop.
 set -euo pipefail
 
-if [[ $# -lt 1 || "$1" == "-h" || "$1" == "--help" ]]; then
-    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
+usage() { awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; }
+if [[ "${1:-}" == "-h" || "${1:-}" == "--help" ]]; then
+    usage
+    exit 0
+fi
+if [[ $# -lt 1 ]]; then
+    usage >&2
     exit 2
 fi
 out=$1
 shift
 names=("$@")
 if [[ ${#names[@]} -eq 0 ]]; then
-    names=(router telemetry twin detector agent_a agent_b memory operator)
+    names=(router vehicle topside agent_b operator)
 fi
 days=${DAYS:-825}
-router_hosts=${ROUTER_HOSTS:-localhost,127.0.0.1}
+router_hosts=${ROUTER_HOSTS:-localhost,127.0.0.1,192.168.2.2}
 
 mkdir -p "$out"
 umask 077
