@@ -91,7 +91,7 @@ class Keys:
         if not key.startswith(f"{self.root}/"):
             return None  # another root: another vehicle's key
         rest = key[len(self.root) + 1:].split("/")
-        if len(rest) == 3 and rest[0] == "dialog" and rest[2] in ("agent", "operator"):
+        if len(rest) == 3 and rest[0] == "dialog":
             return rest[1]
         if len(rest) == 3 and rest[:2] == ["diagnosis", "ack"]:
             return rest[2]

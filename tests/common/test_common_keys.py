@@ -19,6 +19,8 @@ def test_every_key_of_the_design(root: str) -> None:
     assert k.dialog_operator("s-1") == f"{root}/dialog/s-1/operator"
     assert k.dialog_all == f"{root}/dialog/**"
     assert k.dialog_operator_all == f"{root}/dialog/*/operator"
+    assert k.dialog_history("s-1") == f"{root}/dialog/s-1/history"
+    assert k.dialog_history_all == f"{root}/dialog/*/history"
     assert k.diagnosis == f"{root}/diagnosis"
     assert k.diagnosis_ack("s-1") == f"{root}/diagnosis/ack/s-1"
     assert k.diagnosis_ack_all == f"{root}/diagnosis/ack/*"
@@ -44,7 +46,8 @@ def test_health_services_are_the_folder_names() -> None:
 def concrete(k: Keys) -> list[str]:
     return [
         k.telemetry_real, k.telemetry_twin, k.anomaly, k.characterisation, k.dialog_agent("s1"),
-        k.dialog_operator("s1"), k.diagnosis, k.diagnosis_ack("s1"), k.detector_control, k.memory_search,
+        k.dialog_operator("s1"), k.dialog_history("s1"), k.diagnosis, k.diagnosis_ack("s1"), k.detector_control,
+        k.memory_search,
         k.knowledge_search, *(k.health(s) for s in SERVICES),
     ]
 
@@ -52,7 +55,8 @@ def concrete(k: Keys) -> list[str]:
 @pytest.mark.parametrize("root", ROOTS)
 def test_keys_are_valid_zenoh_key_expressions(root: str) -> None:
     k = Keys(root)
-    for key in [*concrete(k), k.dialog_all, k.dialog_operator_all, k.diagnosis_ack_all, k.health_all, k.everything]:
+    for key in [*concrete(k), k.dialog_all, k.dialog_operator_all, k.dialog_history_all, k.diagnosis_ack_all,
+                k.health_all, k.everything]:
         assert str(zenoh.KeyExpr(key)) == key
 
 
@@ -65,8 +69,9 @@ def test_wildcards_match_what_they_should(root: str) -> None:
     k = Keys(root)
     keys = concrete(k)
     expected = {
-        k.dialog_all: {k.dialog_agent("s1"), k.dialog_operator("s1")},
+        k.dialog_all: {k.dialog_agent("s1"), k.dialog_operator("s1"), k.dialog_history("s1")},
         k.dialog_operator_all: {k.dialog_operator("s1")},
+        k.dialog_history_all: {k.dialog_history("s1")},
         k.diagnosis_ack_all: {k.diagnosis_ack("s1")},
         k.health_all: {k.health(s) for s in SERVICES},
         k.everything: set(keys),
@@ -89,9 +94,10 @@ def test_session_of(root: str) -> None:
     k = Keys(root)
     assert k.session_of(k.dialog_agent("s-42")) == "s-42"
     assert k.session_of(k.dialog_operator("s-42")) == "s-42"
+    assert k.session_of(k.dialog_history("s-42")) == "s-42"
     assert k.session_of(k.diagnosis_ack("s-42")) == "s-42"
     for key in (k.anomaly, k.diagnosis, k.health("agent_b"), k.telemetry_real, f"{root}/dialog/s-42",
-                f"{root}/dialog/s-42/agent/extra", f"{root}/dialog/s-42/somebody"):
+                f"{root}/dialog/s-42/agent/extra", f"{root}/diagnosis/ack"):
         assert k.session_of(key) is None, key
 
 
