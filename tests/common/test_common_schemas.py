@@ -108,7 +108,7 @@ def samples() -> list[Envelope]:
             symptoms=["servo3 above twin"], suspected=SuspectedCause(label="thruster_degradation", confidence=0.7),
             check="motor_test", retrieved=[RetrievedCase(case_id="c1", label="thruster_failure", score=0.8,
                                                          lesson="look at the motor test")],
-            backend="ollama", model="qwen2.5:3b", elapsed_ms=812.0,
+            backend="ollama", model="qwen2.5:3b", elapsed_ms=812.0, session="s-1",
         ),
         dialog_turn(),
         DialogTurn(t=42.0, session="s-1", turn=2, who="operator", kind="answer",
