@@ -7,8 +7,9 @@ Zw'), exact for a level vehicle, which the controller keeps, and implicit in MuJ
 heave added mass above the vehicle's own mass stays stable. Buoyancy acts at the centre of buoyancy.
 
 The hydrodynamic wrench is computed with plain floats once per control period (50 Hz by default)
-and held for the physics substeps (250 Hz). The damping is integrated exponentially over that period
-(the exact decay of a linear damper), so the held wrench never overshoots even for stiff damping.
+and held for the physics substeps (250 Hz). The held damping is the full -(D_lin + D_quad |nu|) nu, so
+terminal speeds are exact; it is capped at the force that would stop the motion within one period, so
+a stiff damping (D h > M) cannot overshoot.
 """
 
 import math
@@ -136,14 +137,16 @@ class Plant:
             qvel[4],
             qvel[5],
         )
-        # Damping, integrated exactly over the held period: F = -M nu (1 - exp(-c h / M)) / h.
+        # Damping -(D_lin + D_quad |nu|) nu, held over the period. Exact at steady state (thrust balances
+        # damping, so terminal speeds are the analytic ones); capped at the force that would stop the
+        # motion within one period, so that a stiff damping (c h > M) cannot overshoot and oscillate.
         h = self.control_dt
         k = effects.drag_factor
         fb = [0.0] * 6
         for i in range(6):
             c = k * (p.linear_damping[i] + p.quadratic_damping[i] * abs(nu[i]))
-            mi = self._eff_mass[i]
-            fb[i] = -nu[i] * mi * (1.0 - math.exp(-c * h / mi)) / h
+            cap = self._eff_mass[i] / h
+            fb[i] = -nu[i] * (c if c < cap else cap)
         # Thrusters.
         gains = effects.thruster_gain
         scale = p.thrust_scale

@@ -99,7 +99,7 @@ FORWARD = (1500, 1500, 1500, 1500, 1800, 1500)
 def test_a_dead_thruster_turns_a_manual_vehicle_and_unbalances_a_stabilised_one() -> None:
     healthy = run_with("", "MANUAL", FORWARD, 8.0)[-1]
     dead = run_with("thruster_failure:thruster=1", "MANUAL", FORWARD, 8.0)[-1]
-    assert abs(healthy.true.yaw) < 1e-3 < math.radians(30.0) < abs(dead.true.yaw)
+    assert abs(healthy.true.yaw) < 1e-3 < math.radians(15.0) < abs(dead.true.yaw)
     assert dead.servo[:4] == healthy.servo[:4]  # MANUAL: the outputs stay what was commanded
     held = run_with("thruster_failure:thruster=1", "STABILIZE", FORWARD, 8.0)
     assert abs(held[-1].true.yaw) < math.radians(15.0)
