@@ -29,6 +29,13 @@ fi
 days=${DAYS:-825}
 router_hosts=${ROUTER_HOSTS:-localhost,127.0.0.1,192.168.2.2}
 
+for name in "${names[@]}"; do
+    if [[ ! $name =~ ^[A-Za-z0-9_.-]+$ ]]; then
+        echo "make-certs: '$name' is not a usable common name" >&2
+        exit 1
+    fi
+done
+
 mkdir -p "$out"
 umask 077
 
@@ -54,14 +61,10 @@ san_list() {
 }
 
 for name in "${names[@]}"; do
-    if [[ ! $name =~ ^[A-Za-z0-9_.-]+$ ]]; then
-        echo "make-certs: '$name' is not a usable common name" >&2
-        exit 1
-    fi
     if [[ $name == router ]]; then
         san="$(san_list "$router_hosts")"
     else
-        # Peers in peer mode also accept links, so every certificate names the service as a host too.
+        # The same certificate may serve a listener (a session in peer mode), so it names a host too.
         san="DNS:${name//_/-}"
     fi
     openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out "$out/$name.key"
