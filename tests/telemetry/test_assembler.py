@@ -1,0 +1,206 @@
+"""Assembler: MAVLink messages in (real bytes from the simulated vehicle), aura.telemetry/1 samples out."""
+
+import itertools
+import logging
+import math
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from aura.common.schemas import Telemetry, decode, encode
+from aura.common.vehicle import Simulation
+from aura.services.telemetry.assembler import Assembler
+from aura.services.telemetry.config import TelemetrySettings
+from aura.sim.vehicle_link import VehicleLink
+
+
+class Feed:
+    """A simulated vehicle on a wire: its bytes parsed as the telemetry service parses them."""
+
+    def __init__(self, params: str = "bluerov2", pilot: str | None = "hover", **settings: Any) -> None:
+        self.link = VehicleLink(Simulation(params, pilot=pilot, seed=5))
+        self.asm = Assembler(TelemetrySettings(**settings), vehicle="rov7")
+        self.parser = mavlink.MAVLink(None)
+        self.wall = 1000.0
+        self.samples: list[Telemetry] = []
+
+    def run(self, seconds: float) -> list[Telemetry]:
+        out = []
+        for _ in range(round(seconds / self.link.sim.dt)):
+            self.wall += self.link.sim.dt
+            for msg in self.link.step():
+                self.asm.feed(self.parser.parse_char(self.link.encode(msg)), self.wall)
+                for t in self.asm.ticks():
+                    sample = self.asm.sample(t)
+                    assert sample is not None
+                    out.append(sample)
+        self.samples += out
+        return out
+
+    def inject(self, msg: Any, system: int = 255, component: int = 190) -> None:
+        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.asm.feed(self.parser.parse_char(msg.pack(mav)), self.wall)
+
+
+def test_samples_on_vehicle_time_at_the_steady_rate() -> None:
+    feed = Feed()
+    samples = feed.run(5.0)
+    times = [s.t for s in samples]
+    assert len(samples) >= 45
+    gaps = {round(b - a, 6) for a, b in itertools.pairwise(times)}
+    assert gaps == {0.1}
+    assert all(math.isclose(t * 10, round(t * 10), abs_tol=1e-9) for t in times)
+    assert [s.seq for s in samples] == list(range(1, len(samples) + 1))
+
+
+def test_sample_carries_what_the_vehicle_sent() -> None:
+    feed = Feed(params="heavy_vonbenzon2022", pilot="descend")
+    sample = feed.run(3.0)[-1]
+    last = feed.link.last
+    assert last is not None
+    assert sample.vehicle == "rov7" and sample.source == "real"
+    assert (sample.mode, sample.mode_number, sample.armed) == ("ALT_HOLD", 2, True)
+    assert sample.frame == "vectored_6dof"  # from ArduPilot's "Frame: ..." at boot
+    assert sample.link == "ok"
+    roll = sample.values["roll"]
+    assert (roll.msg, roll.field, roll.unit) == ("ATTITUDE", "roll", "rad")
+    # ATTITUDE at 8 Hz: the newest is at most one period old and matches the vehicle's measurement then.
+    assert 0.0 <= roll.age <= 0.125 + 1e-9
+    assert set(sample.values) >= {"roll", "pitch", "yaw", "heading", "depth", "climb", "vn", "battery_voltage",
+                                  *(f"servo{n}" for n in range(1, 9)), "pilot_throttle", "pilot_forward"}
+    depth = sample.values["depth"]
+    assert depth.unit == "m" and depth.msg == "GLOBAL_POSITION_INT" and 3.0 < depth.value < 8.0
+    assert sample.values["heading"].value == pytest.approx(math.radians(round(math.degrees(last.measured.heading))
+                                                                        % 360), abs=0.05)
+    assert sample.values["servo1"].value == pytest.approx(round(last.servo[0]), abs=80)
+    assert sample.statustext and sample.statustext[0].text.startswith("ArduSub")
+    assert decode(encode(sample), Telemetry) == sample
+
+
+def test_values_never_seen_are_absent() -> None:
+    feed = Feed(params="bluerov2")
+    feed.link.intervals[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = None  # the vehicle never sends it
+    assert all(s.values == {} for s in feed.run(0.2)[:1])  # the first tick comes with the first message
+    later = feed.run(2.0)[-1]
+    assert "battery_voltage" not in later.values
+    assert {"servo1", "servo6"} <= set(later.values)
+    assert "servo7" not in later.values and "servo8" not in later.values  # 6 thrusters: no pulse on 7, 8
+
+
+def test_pilot_commands_from_manual_control_when_fresh_else_rc_channels() -> None:
+    feed = Feed(pilot=None)
+    feed.run(1.0)
+    before = feed.run(1.0)[-1].values["pilot_forward"]
+    assert before.msg == "RC_CHANNELS" and before.value == 1500.0
+    feed.inject(mavlink.MAVLink_manual_control_message(1, 1000, -1000, 500, 0, 0))
+    feed.link.handle(mavlink.MAVLink(None).parse_char(
+        mavlink.MAVLink_manual_control_message(1, 1000, -1000, 500, 0, 0).pack(mavlink.MAVLink(None, 255, 190))))
+    sample = feed.run(0.5)[-1]
+    forward, lateral = sample.values["pilot_forward"], sample.values["pilot_lateral"]
+    assert (forward.msg, forward.field, forward.value) == ("MANUAL_CONTROL", "x", 1700.0)
+    assert (lateral.field, lateral.value) == ("y", 1300.0)
+    sample = feed.run(1.0)[-1]  # the GCS stopped sending: back to RC_CHANNELS, which kept the sticks
+    assert sample.values["pilot_forward"].msg == "RC_CHANNELS"
+    assert sample.values["pilot_forward"].value == 1700.0
+
+
+def test_manual_control_from_another_system_is_not_the_pilot() -> None:
+    feed = Feed()
+    feed.run(1.0)
+    feed.inject(mavlink.MAVLink_manual_control_message(1, 1000, 0, 500, 0, 0), system=42)
+    assert feed.run(0.2)[-1].values["pilot_forward"].msg == "RC_CHANNELS"
+
+
+def test_bad_data_and_unknown_messages_are_counted_and_logged_once(caplog: pytest.LogCaptureFixture) -> None:
+    feed = Feed()
+    feed.run(1.0)
+    packet = bytearray(mavlink.MAVLink_attitude_message(1, 0, 0, 0, 0, 0, 0).pack(mavlink.MAVLink(None, 1, 1)))
+    packet[-1] ^= 0xFF  # a bad CRC
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    with caplog.at_level(logging.WARNING, logger="aura.telemetry"):
+        for _ in range(50):
+            bad = parser.parse_char(bytes(packet))
+            assert bad.get_type() == "BAD_DATA"
+            feed.asm.feed(bad, feed.wall)
+        unknown = bytearray(b"\xfd\x02\x00\x00\x00\x01\x01\x39\x30\x00\x01\x02")  # msg id 12345
+        unknown += b"\x00\x00"
+        for _ in range(3):
+            msg = parser.parse_char(bytes(unknown))
+            if msg is not None:
+                feed.asm.feed(msg, feed.wall)
+    assert feed.asm.counts["bad_data"] >= 50
+    assert len([r for r in caplog.records if "corrupt" in r.message]) == 1
+    assert feed.run(0.5)  # still publishing
+
+
+def test_a_vehicle_that_is_not_a_submarine(caplog: pytest.LogCaptureFixture) -> None:
+    asm = Assembler()
+    copter = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                               0, 0, 4, 3)
+    parser = mavlink.MAVLink(None)
+    with caplog.at_level(logging.WARNING, logger="aura.telemetry"):
+        for i in range(5):
+            asm.feed(parser.parse_char(copter.pack(mavlink.MAVLink(None, 1, 1))), float(i))
+            att = mavlink.MAVLink_attitude_message(1000 * i, 0.1, 0, 0, 0, 0, 0)
+            asm.feed(parser.parse_char(att.pack(mavlink.MAVLink(None, 1, 1))), float(i))
+    assert asm.system is None and asm.sample(1.0) is None and asm.ticks() == []
+    assert len([r for r in caplog.records if "not a submarine" in r.message]) == 1
+
+
+def test_silence_is_reported_once_and_the_link_resumes(caplog: pytest.LogCaptureFixture) -> None:
+    feed = Feed(silent_after=2.0)
+    feed.run(1.0)
+    wall = feed.wall
+    assert not feed.asm.update_link(wall + 1.0)
+    with caplog.at_level(logging.INFO, logger="aura.telemetry"):
+        assert feed.asm.update_link(wall + 2.5)
+        assert not feed.asm.update_link(wall + 3.0)
+        t = feed.asm.silent_time()
+        assert t is not None
+        silent = feed.asm.sample(t)
+        assert silent is not None and silent.link == "silent"
+        feed.wall += 10.0
+        resumed = feed.run(0.5)
+    assert resumed[-1].link == "ok"
+    assert resumed[0].t > silent.t
+    assert any("fell silent" in r.message for r in caplog.records)
+    assert any("back after" in r.message for r in caplog.records)
+
+
+def test_non_finite_values_are_left_out() -> None:
+    feed = Feed()
+    feed.run(1.0)
+    clock = feed.asm.clock
+    assert clock is not None
+    att = mavlink.MAVLink_attitude_message(round(clock * 1000) + 20, math.nan, 0.1, 0, 0, 0, 0)
+    feed.inject(att, system=1, component=1)
+    sample = feed.asm.sample(clock + 0.02)
+    assert sample is not None
+    assert math.isfinite(sample.values["roll"].value)
+    assert sample.values["pitch"].value == pytest.approx(0.1)
+    assert feed.asm.counts["bad_value"] == 1
+
+
+def test_a_reboot_starts_afresh() -> None:
+    feed = Feed()
+    feed.run(8.0)
+    asm = feed.asm
+    att = mavlink.MAVLink_attitude_message(300, 0.0, 0.0, 0.0, 0, 0, 0)
+    feed.inject(att, system=1, component=1)
+    assert asm.counts["reboots"] == 1
+    assert asm.clock == pytest.approx(0.3)
+    sample = asm.sample(0.3)
+    assert sample is not None and set(sample.values) <= {"roll", "pitch", "yaw", "roll_rate", "pitch_rate",
+                                                         "yaw_rate"}
+
+
+def test_a_long_gap_does_not_replay_every_tick() -> None:
+    feed = Feed()
+    feed.run(1.0)
+    clock = feed.asm.clock
+    assert clock is not None
+    feed.asm.ticks()
+    feed.inject(mavlink.MAVLink_attitude_message(round((clock + 60.0) * 1000), 0, 0, 0, 0, 0, 0), 1, 1)
+    assert len(feed.asm.ticks()) == 1
