@@ -149,7 +149,10 @@ def ordered_signature(anomaly: Anomaly) -> list[SignatureEntry]:
 
 
 def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
-    return [fact(e) for e in ordered_signature(anomaly)[:limit]]
+    entries = ordered_signature(anomaly)
+    if any(e.channel == "heading" for e in entries):
+        entries = [e for e in entries if e.channel != "yaw"]  # the same angle twice says nothing new
+    return [fact(e) for e in entries[:limit]]
 
 
 # --- cues --------------------------------------------------------------------------------------------

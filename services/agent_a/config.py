@@ -1,0 +1,24 @@
+"""Settings of Agent A: the ``[agent_a]`` section (and its ``[agent_a.llm]`` table) of AURA's configuration."""
+
+from typing import Annotated
+
+import msgspec
+
+from aura.common.llm import LLMSettings
+
+
+def _llm() -> LLMSettings:
+    return LLMSettings(model="gemma3:4b", timeout_s=20.0)  # the paper's 4-12B class
+
+
+class AgentASettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    llm: LLMSettings = msgspec.field(default_factory=_llm)
+    k: Annotated[int, msgspec.Meta(ge=1, le=20)] = 3  # past cases asked of memory
+    search_timeout_s: Annotated[float, msgspec.Meta(gt=0.0)] = 0.5  # memory down: characterise without cases
+    min_case_score: Annotated[float, msgspec.Meta(ge=0.0)] = 0.3  # a case below this similarity is not relevant
+    # With no relevant case the paper's Agent A only transcribes; true lets the rules name a cause from the
+    # taxonomy's residual patterns alone, when its belief reaches pattern_min_probability.
+    name_cause_from_patterns: bool = False
+    pattern_min_probability: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.5
+    max_facts: Annotated[int, msgspec.Meta(ge=1, le=20)] = 5
+    seen_anomalies: Annotated[int, msgspec.Meta(ge=1)] = 1000  # ids remembered to ignore repeats

@@ -1,0 +1,73 @@
+"""Agent A on the bus: ``<root>/anomaly`` in, ``<root>/memory/search`` asked, ``<root>/characterisation`` out."""
+
+import logging
+import threading
+from collections import OrderedDict
+
+from aura.common.bus import Bus, Inbox, Message, open_bus
+from aura.common.config import BusConfig
+from aura.common.logs import Throttled
+from aura.common.schemas import Anomaly, DialogTurn, PayloadError, SearchQuery, decode
+from aura.common.service import run_loop
+from aura.common.taxonomy import load_taxonomy
+from aura.services.agent_a.characterise import Chat, cases_from_replies, characterise
+from aura.services.agent_a.config import AgentASettings
+from aura.services.agent_a.sessions import OpenSessions
+
+SERVICE = "agent_a"
+log = logging.getLogger("aura.agent_a")
+
+
+class AgentA:
+    """The service's state: the sessions it saw open and the anomalies it already characterised."""
+
+    def __init__(self, bus: Bus, settings: AgentASettings, chat: Chat | None) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.chat = chat
+        self.taxonomy = load_taxonomy()
+        self.sessions = OpenSessions()
+        self.seen: OrderedDict[str, None] = OrderedDict()
+        self.problems = Throttled(log)
+
+    def handle(self, message: Message) -> None:
+        try:
+            if message.tag == "dialog":
+                self.sessions.on_turn(decode(message.payload, DialogTurn))
+            elif message.tag == "anomaly":
+                self.on_anomaly(decode(message.payload, Anomaly))
+        except PayloadError as exc:
+            self.problems.warning(f"payload:{message.tag}", "ignored a payload on %s: %s", message.key, exc)
+
+    def on_anomaly(self, anomaly: Anomaly) -> None:
+        key = f"{anomaly.vehicle}/{anomaly.id}"
+        if key in self.seen:
+            return  # the same anomaly again (a republish): one characterisation each
+        self.seen[key] = None
+        while len(self.seen) > self.settings.seen_anomalies:
+            self.seen.popitem(last=False)
+        query = SearchQuery(vehicle=anomaly.vehicle, t=anomaly.t, seq=self.bus.next_seq(), anomaly=anomaly,
+                            k=self.settings.k)
+        replies = self.bus.ask(self.bus.keys.memory_search, query, timeout=self.settings.search_timeout_s)
+        cases, problem = cases_from_replies(replies, self.settings.search_timeout_s)
+        if problem:
+            self.problems.warning("memory", "characterising anomaly %s without past cases: %s", anomaly.id, problem)
+        result = characterise(anomaly, cases, self.chat, settings=self.settings, taxonomy=self.taxonomy,
+                              memory_problem=problem, session=self.sessions.for_vehicle(anomaly.vehicle),
+                              seq=self.bus.next_seq())
+        self.bus.put(self.bus.keys.characterisation, result)
+        log.info("anomaly %s characterised by %s in %.0f ms%s%s", anomaly.id, result.backend, result.elapsed_ms,
+                 f", suspected {result.suspected.label}" if result.suspected else "",
+                 f", joins session {result.session}" if result.session else "")
+
+
+def serve(settings: AgentASettings, bus_config: BusConfig, chat: Chat | None, stop: threading.Event) -> None:
+    """Run until ``stop`` is set (SIGINT or SIGTERM in the CLI)."""
+    with open_bus(bus_config, SERVICE) as bus:
+        agent = AgentA(bus, settings, chat)
+        inbox = Inbox()
+        bus.subscribe(bus.keys.anomaly, inbox, tag="anomaly")
+        bus.subscribe(bus.keys.dialog_agent("*"), inbox, tag="dialog")
+        log.info("agent_a up: %s on %s, %s", bus.keys.anomaly, bus.keys.characterisation,
+                 chat.label if chat else "rules (deterministic)")
+        run_loop(inbox, agent.handle, stop, log)
