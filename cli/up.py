@@ -20,6 +20,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Protocol
 
 import typer
@@ -36,6 +37,15 @@ SERVICE_COMMANDS: dict[str, tuple[str, ...]] = {
     "memory": ("memory",),
     "agent-a": ("agent-a",),
     "agent-b": ("agent-b",),
+}
+# The identity (certificate, and so deploy/zenoh/<identity>.json5) each service has on a secured link.
+IDENTITIES: dict[str, str] = {
+    "telemetry": "vehicle",
+    "twin": "vehicle",
+    "detector": "vehicle",
+    "memory": "topside",
+    "agent-a": "topside",
+    "agent-b": "agent_b",  # only agent_b may publish diagnoses, so it has a certificate of its own
 }
 ROUTER = "router"
 # The hub that `aura up` starts when it is not told where another one is.
@@ -252,6 +262,13 @@ def dialable(endpoint: str) -> str:
     return f"{proto}/{host}{sep}{port}" if sep else endpoint
 
 
+def zenoh_file(zenoh: object, name: str) -> object:
+    """``--zenoh`` for one service: the file itself, or ``<identity>.json5`` when it names a folder."""
+    if zenoh is None or not Path(str(zenoh)).is_dir():
+        return zenoh
+    return Path(str(zenoh)) / f"{IDENTITIES.get(name, name)}.json5"
+
+
 def build_commands(
     names: Sequence[str],
     *,
@@ -268,6 +285,7 @@ def build_commands(
     The services meet at a hub, a Zenoh router started as the first child, unless the user says where
     to meet instead (``--zenoh`` or ``--connect`` without ``--listen``): then every flag goes through.
     The hub listens on ``--listen`` (default :data:`DEFAULT_HUB`) and the services connect to it.
+    A ``zenoh`` folder (such as /etc/aura) gives each service its own ``<identity>.json5`` in it.
     """
     unknown = [n for n in names if n not in service_commands]
     if unknown:
@@ -283,7 +301,8 @@ def build_commands(
         commands[ROUTER] = [python, "-m", "aura.up", ROUTER, *bus_flags(config, None, connect), *hub_flags, *level]
         connect_to = [*(dialable(e) for e in hub), *connect]
     for name in names:
-        commands[name] = [*base, *service_commands[name], *bus_flags(config, zenoh, connect_to), *level]
+        session = zenoh_file(zenoh, name)
+        commands[name] = [*base, *service_commands[name], *bus_flags(config, session, connect_to), *level]
     return commands
 
 
@@ -309,7 +328,8 @@ def up(
 
     edge: telemetry, twin, detector; host: memory, agent-a, agent-b; all six by default.
     Without --zenoh or --connect the services meet at a Zenoh router that `aura up` starts on --listen
-    (default tcp/127.0.0.1:7447); otherwise the flags go to every service unchanged.
+    (default tcp/127.0.0.1:7447); otherwise the flags go to every service. A --zenoh folder (/etc/aura)
+    gives each service its identity's file there: vehicle.json5, topside.json5 or agent_b.json5.
     """
     from aura.common.logs import setup_logging
 

@@ -1,12 +1,14 @@
 """The supervision policy and the children's command lines, without processes."""
 
 import signal
+from pathlib import Path
 
 import pytest
 
 from aura.up import (
     DEFAULT_HUB,
     GROUPS,
+    IDENTITIES,
     ROUTER,
     SERVICE_COMMANDS,
     Only,
@@ -117,3 +119,15 @@ def test_stand_in_commands_and_unknown_names() -> None:
 )
 def test_dialable(endpoint: str, expected: str) -> None:
     assert dialable(endpoint) == expected
+
+
+def test_a_zenoh_folder_gives_each_service_its_identity(tmp_path: Path) -> None:
+    commands = build_commands(["twin", "agent-a", "agent-b"], python="py", zenoh=tmp_path)
+    assert [c[c.index("--zenoh") + 1] for c in commands.values()] == [
+        str(tmp_path / "vehicle.json5"), str(tmp_path / "topside.json5"), str(tmp_path / "agent_b.json5")]
+
+
+def test_every_service_has_an_identity_with_a_shipped_config() -> None:
+    deploy = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+    assert set(IDENTITIES) == set(SERVICE_COMMANDS)
+    assert all((deploy / f"{identity}.json5").is_file() for identity in IDENTITIES.values())
