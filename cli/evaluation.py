@@ -42,12 +42,12 @@ class ScriptedOperator:
 
     def respond(self, agent_turn: DialogTurn, t: float = 0.0) -> DialogTurn | None:
         """The operator's next message, or None when the dialog is over (confirmed or given up)."""
-        if self.gave_up or agent_turn.who != "agent":
+        if self.gave_up or agent_turn.who != "agent" or agent_turn.kind == "conclusion":
             return None
         self.turns += 1
         leading = agent_turn.hypotheses[0] if agent_turn.hypotheses else None
         if leading is not None and leading.label == self.truth and (
-            leading.probability >= CONFIRM_AT or agent_turn.kind == "conclusion" or not agent_turn.check
+            leading.probability >= CONFIRM_AT or not agent_turn.check
         ):
             return self._turn(t, "confirm", f"Confirmed: {self.truth}.", confirm=Confirmation(label=self.truth))
         if not self.known_cause and (len(self.answered) >= NAME_NEW_CAUSE_AFTER or not agent_turn.check):

@@ -56,3 +56,9 @@ def test_operator_names_a_cause_the_taxonomy_does_not_know() -> None:
 )
 def test_css_rubric(suspected: SuspectedCause | None, check: str | None, expected: int) -> None:
     assert css(suspected, check, "thruster_failure", TAXONOMY) == expected
+
+
+def test_operator_stays_silent_after_the_agents_conclusion() -> None:
+    operator = ScriptedOperator("thruster_failure", TAXONOMY, "s1")
+    assert operator.respond(agent("conclusion", "thruster_failure", 1.0, None)) is None
+    assert operator.turns == 0
