@@ -138,10 +138,11 @@ class Store:
             ("sparse" if settings.url else "bm25") if settings.lexical == "auto" else settings.lexical)
         store = cls(settings, embedder, client, where, lexical)
         try:
-            for kind in ("cases", "knowledge"):
+            kinds: tuple[Kind, ...] = ("cases", "knowledge")
+            for kind in kinds:
                 store._ensure(kind, check=check)
             if lexical == "bm25":
-                for kind in ("cases", "knowledge"):
+                for kind in kinds:
                     store._load_bm25(kind)
         except StoreError:
             store.close()

@@ -1,0 +1,82 @@
+"""`aura memory` on the bus: diagnoses in and acknowledged, searches answered on two queryables.
+
+The thin adapter around :class:`~aura.services.memory.core.Memory`, which is the only thing that opens the
+store. Every query gets an answer, an error one if need be, so that an asking agent never waits out its
+timeout; a diagnosis is acknowledged on ``<root>/diagnosis/ack/<session>`` once it is durably stored.
+"""
+
+import logging
+import threading
+
+from aura.common.bus import Bus, Inbox, Message, open_bus, reply
+from aura.common.config import BusConfig
+from aura.common.logs import Throttled
+from aura.common.schemas import Diagnosis, DiagnosisAck, PayloadError, SearchQuery, SearchResult, decode
+from aura.common.service import run_loop
+from aura.services.memory.core import Memory
+from aura.services.memory.store import Kind
+
+log = logging.getLogger("aura.memory")
+SERVICE = "memory"
+
+
+class MemoryService:
+    def __init__(self, bus: Bus, memory: Memory) -> None:
+        self.bus = bus
+        self.memory = memory
+        self._warn = Throttled(log)
+
+    def handle(self, message: Message) -> None:
+        if message.tag == "diagnosis":
+            self.on_diagnosis(message)
+        elif message.tag in ("cases", "knowledge") and message.query is not None:
+            kind: Kind = "cases" if message.tag == "cases" else "knowledge"
+            self.on_query(kind, message)
+
+    def _ack(self, ack: DiagnosisAck) -> None:
+        ack.seq = self.bus.next_seq()
+        self.bus.put(self.bus.keys.diagnosis_ack(ack.session), ack)
+
+    def on_diagnosis(self, message: Message) -> None:
+        try:
+            diagnosis = decode(message.payload, Diagnosis)
+        except PayloadError as exc:
+            self._warn.warning("bad-diagnosis", "ignored a diagnosis on %s: %s", message.key, exc)
+            nack = self.memory.ack_for_unreadable(message.payload, str(exc))
+            if nack is not None:
+                self._ack(nack)
+            return
+        self._ack(self.memory.on_diagnosis(diagnosis))
+
+    def on_query(self, kind: Kind, message: Message) -> None:
+        assert message.query is not None
+        try:
+            query = decode(message.payload, SearchQuery)
+        except PayloadError as exc:
+            self._warn.warning(f"bad-query-{kind}", "malformed query on %s: %s", message.key, exc)
+            result = SearchResult(vehicle=self.bus.vehicle, error=f"malformed query: {exc}")
+        else:
+            result = self.memory.search(kind, query)
+        result.seq = self.bus.next_seq()
+        reply(message.query, result)
+
+    def tick(self, _now: float) -> None:
+        if self.memory.store is None:
+            self.memory.open()  # a locked or unreadable store may have come free
+
+
+def serve(memory: Memory, bus_config: BusConfig, stop: threading.Event, ready: threading.Event | None = None) -> None:
+    with open_bus(bus_config, SERVICE) as bus:
+        inbox = Inbox()  # declared first: what arrives while the store opens waits in the inbox
+        bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
+        bus.serve(bus.keys.memory_search, inbox, tag="cases")
+        bus.serve(bus.keys.knowledge_search, inbox, tag="knowledge")
+        memory.open()
+        service = MemoryService(bus, memory)
+        log.info("memory serving %s and %s", bus.keys.memory_search, bus.keys.knowledge_search)
+        if ready is not None:
+            ready.set()
+        try:
+            run_loop(inbox, service.handle, stop, log, tick=service.tick, tick_interval=memory.settings.retry_s)
+        finally:
+            memory.close()
