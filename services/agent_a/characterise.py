@@ -168,8 +168,12 @@ def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,
         unknown_ids = [c for c in answer.cited_cases if c not in case_ids]
         if unknown_ids:
             return f"cited_cases {unknown_ids} are not relevant retrieved cases"
-        if not relevant and answer.suspected_label not in (None, UNKNOWN) and not settings.name_cause_from_patterns:
+        if answer.suspected_label in (None, UNKNOWN) or settings.name_cause_from_patterns:
+            return None
+        if not relevant:
             return "no relevant case was retrieved, so suspected_label must be null"
+        if answer.suspected_label not in {c.label for c in relevant}:
+            return "suspected_label must be the label of a relevant retrieved case"
         return None
 
     return check
