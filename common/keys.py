@@ -44,15 +44,11 @@ class Keys:
 
     def dialog_history(self, session: str) -> str:
         """agent_b's queryable: every turn of a session so far, one aura.dialog/1 reply per turn."""
-        return f"{self.root}/dialog/{session}/history/**"
-
-    def dialog_history_turn(self, session: str, turn: int) -> str:
-        """The key of one turn's reply: one key per turn, so that Zenoh does not consolidate them."""
-        return f"{self.root}/dialog/{session}/history/{turn}"
+        return f"{self.root}/dialog/{session}/history"
 
     @property
     def dialog_history_all(self) -> str:
-        return f"{self.root}/dialog/*/history/**"
+        return f"{self.root}/dialog/*/history"
 
     @property
     def diagnosis(self) -> str:
