@@ -278,6 +278,7 @@ def build_commands(
     listen: Sequence[str] = (),
     log_level: str = "INFO",
     python: str = sys.executable,
+    program: Sequence[str] | None = None,
     service_commands: Mapping[str, Sequence[str]] = SERVICE_COMMANDS,
 ) -> dict[str, list[str]]:
     """The argv of every child.
@@ -290,7 +291,7 @@ def build_commands(
     unknown = [n for n in names if n not in service_commands]
     if unknown:
         raise ValueError(f"unknown service(s) {', '.join(unknown)}; known: {', '.join(service_commands)}")
-    base = [python, "-m", "aura"]
+    base = list(program) if program is not None else [python, "-m", "aura"]
     level = ["--log-level", log_level]
     commands: dict[str, list[str]] = {}
     connect_to = list(connect)
