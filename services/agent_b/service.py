@@ -126,8 +126,8 @@ class AgentB:
 
     def answer_history(self, message: Message) -> None:
         assert message.query is not None
-        parts = message.key.split("/")
-        wanted = parts[-2] if len(parts) >= 2 else "*"
+        # One reply per turn on the session's history key: clients ask without consolidation.
+        wanted = self.keys.session_of(message.key) or "*"
         turns = self.dialogs.history(None if "*" in wanted else wanted)
         for turn in turns:
             message.query.reply(self.keys.dialog_history(turn.session), encode(turn))

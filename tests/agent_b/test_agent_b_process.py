@@ -1,0 +1,197 @@
+"""`aura agent-b` as a real process with a Zenoh peer on loopback: a characterisation in, a dialog, a diagnosis
+resent until memory acknowledges it, and a restart mid-session that loses nothing."""
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from aura.common.bus import Bus, Inbox, Message, open_bus, reply
+from aura.common.config import BusConfig
+from aura.common.schemas import (
+    Characterisation,
+    CheckAnswer,
+    Confirmation,
+    Diagnosis,
+    DiagnosisAck,
+    DialogTurn,
+    SearchHit,
+    SearchQuery,
+    SearchResult,
+    decode,
+)
+from aura.common.taxonomy import load_taxonomy
+from aura.services.agent_b.examples import characterisation_for
+from aura.services.agent_b.store import FileStore
+
+pytestmark = pytest.mark.integration
+
+DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(condition: Callable[[], bool], what: str, every: Callable[[], None] | None = None) -> None:
+    end = time.monotonic() + DEADLINE
+    while not condition():
+        if time.monotonic() > end:
+            pytest.fail(f"gave up waiting for {what}")
+        if every is not None:
+            every()
+        time.sleep(0.05)
+
+
+class Harness:
+    def __init__(self, tmp: Path) -> None:
+        self.port = free_port()
+        self.root = f"test{uuid.uuid4().hex[:8]}/aura"
+        self.state = tmp / "state"
+        self.log = tmp / "agent_b.log"
+
+    @contextlib.contextmanager
+    def agent_b(self) -> Iterator[subprocess.Popen[bytes]]:
+        env = {**os.environ, "AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2"}
+        env.pop("AURA_CONFIG", None)
+        with self.log.open("ab") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "aura", "agent-b", "--listen", f"tcp/127.0.0.1:{self.port}",
+                 "--state-dir", str(self.state), "--log-level", "DEBUG"],
+                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(timeout=5)
+
+    def peer(self) -> BusConfig:
+        return BusConfig(connect=[f"tcp/127.0.0.1:{self.port}"], root=self.root)
+
+
+def wait_alive(bus: Bus, proc: subprocess.Popen[bytes], log: Path) -> None:
+    def up() -> bool:
+        if proc.poll() is not None:
+            pytest.fail(f"agent-b exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
+        return "agent_b" in bus.alive(timeout=0.5)
+
+    wait_for(up, "agent_b's liveliness token")
+
+
+def received(inbox: Inbox, into: list[Message]) -> list[Message]:
+    while (m := inbox.get(timeout=0)) is not None:
+        into.append(m)
+    return into
+
+
+def agent_turns(messages: list[Message]) -> list[DialogTurn]:
+    return [decode(m.payload, DialogTurn) for m in messages if m.tag == "dialog" and m.key.endswith("/agent")]
+
+
+def operator(session: str, turn: int, kind: str, **kw: object) -> DialogTurn:
+    return DialogTurn(session=session, turn=turn, who="operator", kind=kind, seq=turn, **kw)  # type: ignore[arg-type]
+
+
+def test_characterisation_to_acknowledged_diagnosis(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    c = characterisation_for("tether_snag", load_taxonomy(), seed=7)
+    with h.agent_b() as proc, open_bus(h.peer(), "memory") as bus:
+        inbox = Inbox()
+        bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
+        bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
+        bus.serve(bus.keys.knowledge_search, inbox, tag="search")
+        wait_alive(bus, proc, h.log)
+        seen: list[Message] = []
+
+        def serve_search() -> None:
+            for m in received(inbox, seen):
+                if m.tag == "search" and m.query is not None:
+                    q = decode(m.payload, SearchQuery)
+                    hit = SearchHit(id="doc-fathom", score=0.9, payload={"source": "docs.bluerobotics.com/fathom-r2/",
+                                                                         "text": f"About: {q.text[:40]}"})
+                    reply(m.query, SearchResult(hits=[hit]))
+
+        def publish() -> None:
+            serve_search()
+            bus.put(bus.keys.characterisation, c)  # again until it is heard: a duplicate is ignored
+
+        wait_for(lambda: bool(agent_turns(seen)), "the agent's first turn", every=publish)
+        first = agent_turns(seen)[0]
+        assert first.kind == "question" and first.check
+        snag = next(x for x in first.hypotheses if x.label == "tether_snag")
+        assert "docs.bluerobotics.com/fathom-r2/" in snag.sources  # grounded by the knowledge search
+
+        answer = load_taxonomy().check(first.check).expected_answer("tether_snag")
+        bus.put(bus.keys.dialog_operator(first.session),
+                operator(first.session, 1, "answer", answer=CheckAnswer(check=first.check, value=answer)))
+        wait_for(lambda: len(agent_turns(seen)) >= 2, "the agent's answer", every=serve_search)
+        bus.put(bus.keys.dialog_operator(first.session),
+                operator(first.session, 3, "confirm", confirm=Confirmation(label="tether_snag")))
+
+        def diagnoses() -> list[Diagnosis]:
+            return [decode(m.payload, Diagnosis) for m in received(inbox, seen) if m.tag == "diagnosis"]
+
+        wait_for(lambda: len(diagnoses()) >= 2, "the diagnosis, sent again while memory is silent")
+        d = diagnoses()[0]
+        assert d.root_cause is not None and d.root_cause.label == "tether_snag" and d.turns == 2
+        assert any(t.kind == "conclusion" for t in agent_turns(seen))
+        bus.put(bus.keys.diagnosis_ack(d.session), DiagnosisAck(session=d.session, stored=True, case_id="c-1"))
+
+        def acked() -> bool:
+            sessions = FileStore(h.state).load_all()
+            return bool(sessions) and sessions[0].acked and sessions[0].case_id == "c-1"
+
+        wait_for(acked, "the acknowledgement on disk")
+
+
+def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    c = characterisation_for("magnetic_interference", load_taxonomy(), seed=2, primed=True)
+    with open_bus(h.peer(), "operator") as bus:
+        inbox = Inbox()
+        bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
+        bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
+        seen: list[Message] = []
+        with h.agent_b() as proc:
+            wait_alive(bus, proc, h.log)
+            wait_for(lambda: bool(agent_turns(received(inbox, seen))), "the first turn",
+                     every=lambda: bus.put(bus.keys.characterisation, c))
+            first = agent_turns(seen)[0]
+            bus.put(bus.keys.dialog_operator(first.session),
+                    operator(first.session, 1, "context", text="We are working beside a steel pile."))
+            wait_for(lambda: len(agent_turns(received(inbox, seen))) >= 2, "the reply to the context")
+        # agent-b is stopped mid-session; a new process picks the session up from its state directory.
+        with h.agent_b() as proc:
+            wait_alive(bus, proc, h.log)
+            history: list[DialogTurn] = []
+
+            def ask_history() -> None:
+                replies = bus.session.get(bus.keys.dialog_history(first.session), timeout=2.0,
+                                          consolidation=zenoh.ConsolidationMode.NONE)
+                history[:] = [decode(r.ok.payload.to_bytes(), DialogTurn) for r in replies if r.ok is not None]
+
+            wait_for(lambda: len(history) >= 3, "the session's history after the restart", every=ask_history)
+            assert [t.kind for t in history[:3]] == ["question", "context", "question"]
+            assert history[1].text == "We are working beside a steel pile."
+            bus.put(bus.keys.dialog_operator(first.session),
+                    operator(first.session, 3, "confirm", confirm=Confirmation(label="magnetic_interference")))
+            wait_for(lambda: any(m.tag == "diagnosis" for m in received(inbox, seen)), "the diagnosis")
+            d = next(decode(m.payload, Diagnosis) for m in seen if m.tag == "diagnosis")
+            assert d.turns == 2  # the context before the restart and the confirm after it
+            assert [t.kind for t in d.transcript][:3] == ["question", "context", "question"]
