@@ -18,7 +18,6 @@ import zenoh
 from aura.common.bus import Bus, Inbox, Message, open_bus, reply
 from aura.common.config import BusConfig
 from aura.common.schemas import (
-    Characterisation,
     CheckAnswer,
     Confirmation,
     Diagnosis,
