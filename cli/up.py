@@ -155,7 +155,7 @@ class Child(Protocol):
     def wait(self, timeout: float | None = None) -> int: ...
 
 
-def spawn(argv: Sequence[str]) -> Child:
+def spawn_in_own_group(argv: Sequence[str]) -> Child:
     # process_group=0: a group of its own, so the terminal's Ctrl-C goes to the supervisor only.
     return subprocess.Popen(list(argv), process_group=0)
 
@@ -174,8 +174,10 @@ class Supervisor:
     stop_timeout: float = 10.0  # SIGINT, then this long before SIGTERM
     kill_timeout: float = 3.0  # SIGTERM, then this long before SIGKILL
     poll_interval: float = 0.1
-    spawn: Callable[[Sequence[str]], Child] = spawn
+    spawn: Callable[[Sequence[str]], Child] = spawn_in_own_group
     clock: Callable[[], float] = time.monotonic
+    # Stopped after all the others, e.g. the hub, so that the services can still talk while they stop.
+    last: tuple[str, ...] = ()
     children: dict[str, Child] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -218,9 +220,15 @@ class Supervisor:
             self.stop_all()
 
     def stop_all(self) -> None:
-        """SIGINT to every child, then SIGTERM and SIGKILL to those still there after each deadline."""
-        running = dict(self.children)
+        """Stop every child: the others first, then those named in ``last``."""
+        first = {n: c for n, c in self.children.items() if n not in self.last}
+        then = {n: c for n, c in self.children.items() if n in self.last}
         self.children.clear()
+        for wave in (first, then):
+            self._stop(wave)
+
+    def _stop(self, running: dict[str, Child]) -> None:
+        """SIGINT to each child, then SIGTERM and SIGKILL to those still there after each deadline."""
         for signum, timeout in ((signal.SIGINT, self.stop_timeout), (signal.SIGTERM, self.kill_timeout),
                                 (signal.SIGKILL, self.kill_timeout)):
             if not running:
@@ -242,7 +250,10 @@ class Supervisor:
 # --- the commands -------------------------------------------------------------------------------------
 
 
-def bus_flags(config: object, zenoh: object, connect: Sequence[str]) -> list[str]:
+PathLike = Path | str | None
+
+
+def bus_flags(config: PathLike, zenoh: PathLike, connect: Sequence[str]) -> list[str]:
     flags: list[str] = []
     if config:
         flags += ["--config", str(config)]
@@ -262,7 +273,7 @@ def dialable(endpoint: str) -> str:
     return f"{proto}/{host}{sep}{port}" if sep else endpoint
 
 
-def zenoh_file(zenoh: object, name: str) -> object:
+def zenoh_file(zenoh: PathLike, name: str) -> PathLike:
     """``--zenoh`` for one service: the file itself, or ``<identity>.json5`` when it names a folder."""
     if zenoh is None or not Path(str(zenoh)).is_dir():
         return zenoh
@@ -272,8 +283,8 @@ def zenoh_file(zenoh: object, name: str) -> object:
 def build_commands(
     names: Sequence[str],
     *,
-    config: object = None,
-    zenoh: object = None,
+    config: PathLike = None,
+    zenoh: PathLike = None,
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     log_level: str = "INFO",
@@ -347,7 +358,7 @@ def supervise(commands: Mapping[str, Sequence[str]], *, stop_timeout: float = 10
 
     log.info("supervising %s", ", ".join(commands))
     with shutdown_on_signals() as stop:
-        Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout).run(stop)
+        Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout, last=(ROUTER,)).run(stop)
     log.info("all stopped")
 
 

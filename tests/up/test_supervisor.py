@@ -101,3 +101,24 @@ def test_a_missing_executable_is_retried_not_fatal(tmp_path: Path, caplog: pytes
         until(lambda: supervisor.plan.states["ghost"].restarts >= 2, supervisor)
     assert "ghost could not start" in caplog.text
     assert supervisor.children == {}
+
+
+def test_the_hub_stops_after_the_services(tmp_path: Path) -> None:
+    order = tmp_path / "order"
+
+    def child(name: str) -> list[str]:
+        return script(
+            "import pathlib, signal, time\n"
+            f"def on_int(*_): open({str(order)!r}, 'a').write('{name} '); raise SystemExit(0)\n"
+            "signal.signal(signal.SIGINT, on_int)\n"
+            f"pathlib.Path({str(tmp_path / name)!r}).touch()\n"
+            "while True: time.sleep(1)\n"
+        )
+
+    commands = {"hub": child("hub"), "a": child("a"), "b": child("b")}
+    supervisor = Supervisor(commands, policy=FAST, stop_timeout=5.0, last=("hub",))
+    until(lambda: all((tmp_path / n).exists() for n in commands), supervisor)
+    supervisor.stop_all()
+    stopped = order.read_text().split()
+    assert sorted(stopped[:2]) == ["a", "b"]
+    assert stopped[2] == "hub"
