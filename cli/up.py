@@ -155,9 +155,21 @@ class Child(Protocol):
     def wait(self, timeout: float | None = None) -> int: ...
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    # Runs in the child before exec: Linux sends it SIGTERM if the supervisor dies, even by SIGKILL,
+    # so that no service is left running unsupervised.
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def spawn_in_own_group(argv: Sequence[str]) -> Child:
     # process_group=0: a group of its own, so the terminal's Ctrl-C goes to the supervisor only.
-    return subprocess.Popen(list(argv), process_group=0)
+    return subprocess.Popen(list(argv), process_group=0,
+                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)  # noqa: PLW1509
 
 
 def _signal_group(child: Child, signum: signal.Signals) -> None:
@@ -353,12 +365,17 @@ def up(
 
 
 def supervise(commands: Mapping[str, Sequence[str]], *, stop_timeout: float = 10.0, kill_timeout: float = 3.0) -> None:
-    """Supervise ``commands`` (name → argv) until SIGINT or SIGTERM, then stop them all."""
+    """Supervise ``commands`` (name → argv) until SIGINT, SIGTERM or SIGHUP, then stop them all."""
     from aura.common.service import shutdown_on_signals
 
     log.info("supervising %s", ", ".join(commands))
     with shutdown_on_signals() as stop:
-        Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout, last=(ROUTER,)).run(stop)
+        # A closed terminal hangs up the supervisor; the children, in groups of their own, would not hear it.
+        previous = signal.signal(signal.SIGHUP, lambda _signum, _frame: stop.set())
+        try:
+            Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout, last=(ROUTER,)).run(stop)
+        finally:
+            signal.signal(signal.SIGHUP, previous)
     log.info("all stopped")
 
 

@@ -38,22 +38,28 @@ def pids(folder: Path, name: str) -> list[int]:
 
 
 def gone(pid: int) -> bool:
+    """No such process, or only its zombie left for whoever reaps it."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
         return True
-    return False
+    return stat.rsplit(")", 1)[1].split()[0] == "Z"
 
 
-@pytest.mark.integration
-def test_kill_a_child_and_see_it_restarted_then_sigint_stops_all(tmp_path: Path) -> None:
-    commands = {name: [sys.executable, "-c", CHILD, name, str(tmp_path)] for name in ("twin", "detector")}
+def start_up(tmp_path: Path, names: tuple[str, ...]) -> tuple[subprocess.Popen[bytes], Path]:
+    commands = {name: [sys.executable, "-c", CHILD, name, str(tmp_path)] for name in names}
     log_path = tmp_path / "up.log"
     with log_path.open("w") as log_file:
         up = subprocess.Popen([sys.executable, str(HERE / "stand_in_up.py"), json.dumps(commands), "5"],
                               stderr=log_file, process_group=0)
+    return up, log_path
+
+
+@pytest.mark.integration
+def test_kill_a_child_and_see_it_restarted_then_sigint_stops_all(tmp_path: Path) -> None:
+    up, log_path = start_up(tmp_path, ("twin", "detector"))
     try:
-        wait_for(lambda: all(pids(tmp_path, n) for n in commands), "both children started")
+        wait_for(lambda: bool(pids(tmp_path, "twin") and pids(tmp_path, "detector")), "both children started")
         (first,) = pids(tmp_path, "twin")
         os.kill(first, signal.SIGKILL)
         wait_for(lambda: len(pids(tmp_path, "twin")) == 2, "twin restarted")
@@ -74,3 +80,33 @@ def test_kill_a_child_and_see_it_restarted_then_sigint_stops_all(tmp_path: Path)
     assert "all stopped" in log
     assert gone(second)
     assert gone(detector)
+
+
+@pytest.mark.integration
+def test_a_hangup_stops_all_cleanly(tmp_path: Path) -> None:
+    up, log_path = start_up(tmp_path, ("memory",))
+    try:
+        wait_for(lambda: bool(pids(tmp_path, "memory")), "the child started")
+        up.send_signal(signal.SIGHUP)
+        assert up.wait(timeout=DEADLINE) == 0
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+            up.wait()
+    assert "memory stopped (code 0)" in log_path.read_text()
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the parent-death signal is Linux's")
+@pytest.mark.integration
+def test_children_do_not_outlive_a_killed_supervisor(tmp_path: Path) -> None:
+    up, _ = start_up(tmp_path, ("agent-a", "agent-b"))
+    try:
+        wait_for(lambda: bool(pids(tmp_path, "agent-a") and pids(tmp_path, "agent-b")), "both children started")
+        children = pids(tmp_path, "agent-a") + pids(tmp_path, "agent-b")
+        os.kill(up.pid, signal.SIGKILL)
+        up.wait(timeout=DEADLINE)
+        wait_for(lambda: all(gone(pid) for pid in children), "the children gone")
+    finally:
+        for pid in pids(tmp_path, "agent-a") + pids(tmp_path, "agent-b"):
+            if not gone(pid):
+                os.kill(pid, signal.SIGKILL)
