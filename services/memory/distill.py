@@ -56,6 +56,8 @@ def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
         mode=anomaly.mode, frame=anomaly.frame, gated=list(anomaly.gated),
     )
     out: dict[str, Any] = to_builtins(core)
+    for heavy in ("window_real", "window_twin", "trace"):
+        out.pop(heavy, None)
     return out
 
 

@@ -84,9 +84,29 @@ def open_client(settings: MemorySettings) -> tuple[QdrantClient, str]:
     where = str(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
+        if _held_elsewhere(path / ".lock"):
+            raise StoreError(_describe_open_error(where, RuntimeError("already accessed by another instance")))
         return QdrantClient(path=where), where
     except STORE_ERRORS as exc:
         raise StoreError(_describe_open_error(where, exc)) from None
+
+
+def _held_elsewhere(lock: Path) -> bool:
+    """Whether another process (or client) holds the local store's lock, asked without taking it for long.
+
+    Asked first because qdrant-client leaves its lock file open when it finds the folder taken.
+    """
+    import fcntl
+
+    if not lock.exists():
+        return False
+    with lock.open("rb") as handle:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+    return False
 
 
 def _filter(filters: Mapping[str, str]) -> qm.Filter | None:

@@ -81,7 +81,9 @@ def _expand(key: str, draw: Draw, rng: random.Random) -> dict[str, float]:
 
 def anomaly(draw: Draw, rng: random.Random, *, anomaly_id: str = "a1", t: float = 100.0) -> Anomaly:
     spec = _spec()
-    fault = next(f for f in spec.fault if f.label == draw.label)
+    fault = next((f for f in spec.fault if f.label == draw.label), None)
+    if fault is None:
+        raise ValueError(f"the synthetic generator has no pattern for {draw.label!r}; it knows {', '.join(labels())}")
     profile = spec.profile[draw.profile]
     shares: dict[str, float] = {}
     for key, weight in fault.shares.items():

@@ -1,0 +1,169 @@
+"""Memory's logic against the real qdrant-client in local mode: storing, acknowledging, retrieving."""
+
+import json
+import random
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from aura.common.schemas import SearchQuery, encode
+from aura.services.memory import synthetic
+from aura.services.memory.archive import SessionRecord
+from aura.services.memory.config import MemorySettings
+from aura.services.memory.core import Memory
+from aura.services.memory.distill import case_id
+
+
+def test_a_confirmed_diagnosis_is_stored_archived_and_acknowledged(memory: Memory, make_diagnosis) -> None:
+    d = make_diagnosis("tether_snag", "s-1")
+    ack = memory.on_diagnosis(d)
+    assert ack.stored and ack.error is None
+    assert ack.session == "s-1"
+    assert ack.case_id == case_id(d.vehicle, "s-1")
+    assert memory.store is not None
+    assert memory.store.count("cases") == 1
+    record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
+    assert record.status == "distilled"
+    assert record.plot_png is None
+    assert record.diagnosis.transcript[-1].kind == "confirm"
+    assert record.diagnosis.anomaly.id == d.anomaly.id
+
+
+def test_the_same_diagnosis_twice_is_one_case(memory: Memory, make_diagnosis) -> None:
+    d = make_diagnosis("payload_shift", "s-2")
+    first, second = memory.on_diagnosis(d), memory.on_diagnosis(d)
+    assert first.stored and second.stored
+    assert first.case_id == second.case_id
+    assert memory.store is not None and memory.store.count("cases") == 1
+
+
+def test_false_alarms_and_rejections_are_archived_never_distilled(memory: Memory, make_diagnosis) -> None:
+    fa = memory.on_diagnosis(make_diagnosis(session="fa", false_alarm=True))
+    rej = memory.on_diagnosis(make_diagnosis(session="rej", last_word="reject"))
+    assert fa.stored and fa.case_id is None
+    assert rej.stored and rej.case_id is None
+    assert memory.store is not None and memory.store.count("cases") == 0
+    statuses = {json.loads(p.read_text())["status"] for p in memory.archive.sessions()}
+    assert statuses == {"false_alarm", "rejected"}
+
+
+def test_retrieval_from_the_anomaly_alone_finds_the_right_cause(memory: Memory, make_diagnosis) -> None:
+    rng = random.Random(5)
+    for label in synthetic.labels():
+        for i in range(3):
+            assert memory.on_diagnosis(make_diagnosis(label, f"{label}-{i}", seed=rng.randrange(10**6))).stored
+    hits_right = 0
+    for label in synthetic.labels():
+        query = synthetic.anomaly(synthetic.held_out_draw(label, rng), rng)
+        result = memory.search("cases", SearchQuery(anomaly=query, k=3))
+        assert result.error is None
+        assert len(result.hits) == 3
+        assert all("signature" in h.payload["evidence"] for h in result.hits)
+        hits_right += label in [h.payload["label"] for h in result.hits]
+    assert hits_right >= len(synthetic.labels()) - 1
+
+
+def test_a_new_cause_becomes_a_label_and_is_retrieved(settings: MemorySettings, make_diagnosis) -> None:
+    memory = Memory(settings)
+    assert memory.open()
+    d = make_diagnosis("battery_sag", "s-new", new=True, description="the battery sagged under load",
+                       pattern="thruster_degradation", lesson="Voltage sag made every thruster weak.")
+    assert memory.on_diagnosis(d).stored
+    memory.close()
+    labels = json.loads((Path(settings.data_dir) / "labels.json").read_text())
+    assert labels["battery_sag"]["description"] == "the battery sagged under load"
+    again = Memory(settings)  # a restart keeps the learned label
+    assert "battery_sag" in again.labels
+    assert again.open()
+    result = again.search("cases", SearchQuery(anomaly=d.anomaly, k=1))
+    assert result.hits[0].payload["label"] == "battery_sag"
+    assert result.hits[0].payload["new_label"] is True
+    text = again.search("cases", SearchQuery(text="battery sagged voltage", k=1))
+    assert text.hits[0].payload["label"] == "battery_sag"
+    again.close()
+
+
+def test_filters_apply_and_an_unknown_filter_is_a_clear_error(memory: Memory, make_diagnosis) -> None:
+    memory.on_diagnosis(make_diagnosis("tether_snag", "a"))
+    memory.on_diagnosis(make_diagnosis("water_current", "b"))
+    only = memory.search("cases", SearchQuery(text="operator confirmed", k=5, filters={"label": "water_current"}))
+    assert [h.payload["label"] for h in only.hits] == ["water_current"]
+    bad = memory.search("cases", SearchQuery(text="x", filters={"lesson": "y"}))
+    assert bad.hits == [] and bad.error is not None and "cannot filter on lesson" in bad.error
+
+
+def test_a_locked_store_answers_with_errors_then_recovers(settings: MemorySettings, make_diagnosis) -> None:
+    holder = Memory(settings)
+    assert holder.open()
+    blocked = Memory(settings)
+    assert not blocked.open()
+    assert blocked.store_error is not None and "held by another process" in blocked.store_error
+    result = blocked.search("cases", SearchQuery(text="thruster"))
+    assert result.error is not None and "unavailable" in result.error
+    ack = blocked.on_diagnosis(make_diagnosis(session="while-locked"))
+    assert not ack.stored and ack.error is not None
+    assert blocked.archive.path("while-locked").exists()  # the record is kept for the resend
+    holder.close()
+    assert blocked.open()
+    assert blocked.on_diagnosis(make_diagnosis(session="while-locked")).stored
+    blocked.close()
+
+
+def test_a_corrupt_store_is_a_clear_error_and_left_untouched(settings: MemorySettings, make_diagnosis) -> None:
+    memory = Memory(settings)
+    assert memory.open()
+    memory.on_diagnosis(make_diagnosis(session="kept"))
+    memory.close()
+    meta = Path(settings.data_dir) / "qdrant" / "meta.json"
+    meta.write_text("{ not json")
+    broken = Memory(settings)
+    assert not broken.open()
+    assert broken.store_error is not None and "left untouched" in broken.store_error
+    assert meta.read_text() == "{ not json"
+    assert broken.search("knowledge", SearchQuery(text="compass")).error is not None
+
+
+def test_a_full_disk_leaves_the_old_record_whole(memory: Memory, make_diagnosis,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    d = make_diagnosis(session="disk", lesson="first")
+    assert memory.on_diagnosis(d).stored
+    before = memory.archive.path("disk").read_bytes()
+
+    def full(*_args: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("aura.services.memory.archive.os.fsync", full)
+    ack = memory.on_diagnosis(make_diagnosis(session="disk", lesson="second"))
+    assert not ack.stored
+    assert ack.error is not None and "No space left" in ack.error
+    assert memory.archive.path("disk").read_bytes() == before
+    assert not [p for p in memory.archive.folder.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_a_missing_collection_is_created_again(memory: Memory, make_diagnosis) -> None:
+    assert memory.store is not None
+    memory.store.client.delete_collection(memory.settings.cases_collection)
+    assert memory.search("cases", SearchQuery(text="thruster")).error is None
+    assert memory.on_diagnosis(make_diagnosis(session="after")).stored
+    assert memory.store.count("cases") == 1
+
+
+def test_a_diagnosis_without_its_anomaly_gets_a_negative_ack(memory: Memory) -> None:
+    raw = msgspec.msgpack.encode({"schema": "aura.diagnosis/1", "vehicle": "rov2", "t": 1.0, "seq": 1,
+                                  "session": "s-broken", "root_cause": {"label": "x", "text": "y"}})
+    ack = memory.ack_for_unreadable(raw, "invalid aura.diagnosis/1 payload: missing anomaly")
+    assert ack is not None and not ack.stored and ack.session == "s-broken" and ack.vehicle == "rov2"
+    assert memory.ack_for_unreadable(b"\xc1garbage", "bad") is None
+    assert memory.ack_for_unreadable(encode(SearchQuery(text="x")), "wrong schema") is None
+
+
+def test_knowledge_is_indexed_when_empty_and_searchable(settings: MemorySettings) -> None:
+    memory = Memory(msgspec.structs.replace(settings, auto_index=True))
+    assert memory.open()
+    assert memory.store is not None and memory.store.count("knowledge") > 0
+    result = memory.search("knowledge", SearchQuery(text="ESC beeps missing tone thruster cable", k=2))
+    assert result.error is None
+    assert result.hits[0].payload["source"].endswith("thruster_failure.md")
+    assert any("BR t/13377" in s for s in result.hits[0].payload["sources"])
+    memory.close()

@@ -1,0 +1,46 @@
+"""Distillation: only confirmed causes become cases, one per session."""
+
+from aura.services.memory.distill import case_from_payload, case_id, distil, verdict
+
+
+def test_a_confirmed_diagnosis_becomes_a_case_with_its_lesson(make_diagnosis) -> None:
+    d = make_diagnosis("tether_snag", "s-7", lesson="The tether was caught on the ladder.")
+    case = distil(d)
+    assert case is not None
+    assert case.id == case_id(d.vehicle, "s-7")
+    assert case.payload["label"] == "tether_snag"
+    assert case.payload["lesson"] == "The tether was caught on the ladder."
+    assert case.payload["first_characterisation"]["text"] == "outputs uneven"
+    assert "window_real" not in case.payload["anomaly"]
+    assert "ladder" in case.document
+    assert case.signature is not None
+
+
+def test_false_alarms_rejections_and_unknown_causes_are_not_distilled(make_diagnosis) -> None:
+    assert verdict(make_diagnosis(false_alarm=True))[0] == "false_alarm"
+    assert distil(make_diagnosis(false_alarm=True)) is None
+    assert verdict(make_diagnosis(last_word="reject"))[0] == "rejected"
+    assert distil(make_diagnosis(last_word="reject")) is None
+    assert verdict(make_diagnosis("unknown"))[0] == "unknown_cause"
+
+
+def test_the_same_session_gives_the_same_case_id(make_diagnosis) -> None:
+    a, b = distil(make_diagnosis(session="x", seed=1)), distil(make_diagnosis(session="x", seed=2))
+    assert a is not None and b is not None
+    assert a.id == b.id
+    other = distil(make_diagnosis(session="y"))
+    assert other is not None and other.id != a.id
+
+
+def test_without_a_corrected_characterisation_the_lesson_is_the_cause(make_diagnosis) -> None:
+    case = distil(make_diagnosis("payload_shift", lesson=""))
+    assert case is not None
+    assert case.lesson == "operator confirmed payload_shift"
+
+
+def test_a_case_rebuilds_from_its_payload(make_diagnosis) -> None:
+    case = distil(make_diagnosis("water_current"))
+    assert case is not None
+    again = case_from_payload(case.payload)
+    assert again.signature == case.signature
+    assert again.document == case.document
