@@ -300,6 +300,10 @@ class Assembler:
         """A submarine was heard and its clock is running."""
         return self.system is not None and self.clock is not None
 
+    def values_seen(self, t: float) -> list[str]:
+        """The channels with a value no older than `max_age` at `t`."""
+        return [name for name, v in self._values.items() if t - v.seen <= self.settings.max_age]
+
     def sample(self, t: float) -> Telemetry | None:
         """The sample at vehicle time `t`, or None before a submarine and its clock were heard."""
         if not self.ready:

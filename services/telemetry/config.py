@@ -29,3 +29,21 @@ class TelemetrySettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True
     pilot_gain: Positive = 0.5  # JS_GAIN until the vehicle reports its PilotGain
     statustext_window: Positive = 30.0  # s of STATUSTEXTs carried in each sample
     statustext_max: Annotated[int, msgspec.Meta(ge=0)] = 10
+
+
+def parse_replay_speed(text: str) -> float | None:
+    """`--replay-speed N|max` → N, or None for as fast as the log can be read."""
+    if text.strip().lower() == "max":
+        return None
+    try:
+        speed = float(text)
+    except ValueError:
+        raise ValueError(f"replay speed must be a positive number or 'max', not {text!r}") from None
+    if not 0.0 < speed < float("inf"):
+        raise ValueError(f"replay speed must be a positive number or 'max', not {text!r}")
+    return speed
+
+
+def is_log(connection: str) -> bool:
+    """A recorded telemetry log to replay, rather than a live link."""
+    return connection.lower().endswith((".tlog", ".mavlink", ".raw"))

@@ -1,0 +1,208 @@
+"""`aura telemetry`: the vehicle's MAVLink link (or a .tlog) onto `<root>/telemetry/real`.
+
+A reader thread takes messages off the pymavlink connection (or replays a log at `--replay-speed`) and
+hands them through a queue to the main loop, which feeds the Assembler, publishes each sample the
+moment the vehicle's clock reaches its tick, keeps the link (heartbeat, stream requests) and says when
+the vehicle falls silent, on wall time. Everything else is in the pure Assembler.
+"""
+
+import contextlib
+import logging
+import math
+import os
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from aura.common.bus import open_bus
+from aura.common.config import BusConfig
+from aura.common.logs import Throttled
+from aura.common.schemas import Telemetry
+from aura.services.telemetry.assembler import Assembler
+from aura.services.telemetry.config import TelemetrySettings, is_log, parse_replay_speed
+from aura.services.telemetry.joining import heartbeat, stream_requests
+
+log = logging.getLogger("aura.telemetry")
+
+_END = object()  # the log is over
+REQUEST_RETRY = 10.0  # s: ask again for streams that have not come
+
+
+class LinkError(RuntimeError):
+    """The MAVLink connection cannot be opened; the message says why."""
+
+
+def open_link(settings: TelemetrySettings) -> Any:
+    """The pymavlink connection for `--mavlink`, speaking MAVLink 2 (pymavlink reads this variable)."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    conn_str = settings.mavlink
+    try:
+        if is_log(conn_str):
+            if not Path(conn_str).is_file():
+                raise LinkError(f"no such telemetry log: {conn_str}")
+            mavutil.set_dialect("ardupilotmega")
+            return mavutil.mavlogfile(conn_str, robust_parsing=True)
+        return mavutil.mavlink_connection(conn_str, dialect="ardupilotmega", baud=settings.baud,
+                                          source_system=settings.system_id, source_component=settings.component_id,
+                                          robust_parsing=True, autoreconnect=True)  # fmt: skip
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"cannot open MAVLink connection {conn_str!r}: {exc}") from None
+
+
+class Reader(threading.Thread):
+    """MAVLink off the connection into a queue: (message, wall time) pairs, then `_END` after a log."""
+
+    def __init__(self, conn: Any, out: "queue.Queue[Any]", stop: threading.Event, replay: bool,
+                 speed: float | None) -> None:  # fmt: skip
+        super().__init__(name="mavlink-reader", daemon=True)
+        self.conn, self.out, self.stop, self.replay, self.speed = conn, out, stop, replay, speed
+        self.count = 0
+        self._warn = Throttled(log)
+
+    def run(self) -> None:
+        start: tuple[float, float] | None = None  # (first recorded time, monotonic then)
+        while not self.stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=not self.replay, timeout=0.25)
+            except Exception as exc:  # noqa: BLE001 - a serial unplugged or a socket error: say so, keep trying
+                self._warn.warning("read", "reading the MAVLink link failed (%s); retrying", exc)
+                self.stop.wait(0.5)
+                continue
+            if msg is None:
+                if self.replay:
+                    self._finish()
+                    return
+                continue
+            self.count += 1
+            if self.replay:
+                wall = float(msg._timestamp)
+                if self.speed is not None:
+                    if start is None:
+                        start = (wall, time.monotonic())
+                    ahead = start[1] + (wall - start[0]) / self.speed - time.monotonic()
+                    if ahead > 0:
+                        self.stop.wait(ahead)
+            else:
+                wall = time.monotonic()
+            self._put((msg, wall))
+
+    def _put(self, item: Any) -> None:
+        while not self.stop.is_set():
+            with contextlib.suppress(queue.Full):
+                self.out.put(item, timeout=0.25)
+                return
+
+    def _finish(self) -> None:
+        left = self.conn.mav.buf_len()
+        if self.count == 0:
+            log.warning("the log %s holds no MAVLink message", self.conn.filename)
+        elif left:
+            log.warning("the log %s is truncated: it ends %d bytes into a message, which was dropped",
+                        self.conn.filename, left)
+        self._put(_END)
+
+
+def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Event) -> Assembler:
+    """Run until `stop` is set (or a replayed log ends); the Assembler, for its counts."""
+    replay = is_log(settings.mavlink)
+    speed = parse_replay_speed(settings.replay_speed) if replay else 1.0
+    conn = open_link(settings)
+    asm = Assembler(settings, vehicle=bus_config.vehicle)
+    inbox: queue.Queue[Any] = queue.Queue(maxsize=10_000)
+    reader = Reader(conn, inbox, stop, replay, speed)
+    with open_bus(bus_config, "telemetry") as bus:
+        key = bus.keys.telemetry_real
+
+        def publish(sample: Telemetry | None) -> None:
+            if sample is not None:
+                bus.put(key, sample)
+
+        log.info("%s %s; waiting for a submarine's HEARTBEAT; samples on %s at %g Hz",
+                 "replaying" if replay else "listening on", settings.mavlink, key, settings.rate)
+        reader.start()
+        try:
+            _loop(settings, asm, conn=conn, inbox=inbox, stop=stop, replay=replay, publish=publish)
+        finally:
+            stop.set()
+            reader.join(timeout=2.0)
+            with contextlib.suppress(OSError):
+                conn.close()
+    log.info("stopped: %d messages (%d corrupt, %d unknown), %d samples", asm.counts["messages"],
+             asm.counts["bad_data"], asm.counts["unknown"], asm.counts["samples"])
+    return asm
+
+
+def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, inbox: "queue.Queue[Any]",
+          stop: threading.Event, replay: bool, publish: Any) -> None:  # fmt: skip
+    next_heartbeat = 0.0
+    next_silent = math.inf
+    next_wait_note = time.monotonic() + 10.0
+    asked: tuple[int, int, int] | None = None  # (system, reboots, resumes) the streams were asked for
+    resumes = 0
+    asked_at = -math.inf
+    replay_wall = 0.0
+    while not stop.is_set():
+        try:
+            item = inbox.get(timeout=0.1)
+        except queue.Empty:
+            item = None
+        if item is _END:
+            log.info("the log is over")
+            return
+        if item is not None:
+            msg, wall = item
+            if replay:
+                replay_wall = wall
+                asm.update_link(wall)  # a gap in a log is a silence of the vehicle
+            was_silent = asm.link == "silent"
+            asm.feed(msg, wall)
+            if was_silent and asm.link == "ok":
+                resumes += 1
+                next_silent = math.inf
+            for t in asm.ticks():
+                publish(asm.sample(t))
+            if not inbox.empty():
+                continue  # catch up first; the link's chores can wait a few milliseconds
+        now = replay_wall if replay else time.monotonic()
+        if asm.update_link(now):
+            next_silent = now
+        if asm.link == "silent" and now >= next_silent:
+            next_silent = now + 1.0
+            silent_t = asm.silent_time()
+            if silent_t is not None:
+                publish(asm.sample(silent_t))
+        if replay:
+            continue
+        if now >= next_heartbeat:
+            next_heartbeat = now + 1.0
+            _send(conn, heartbeat())
+        if asm.system is None:
+            if now >= next_wait_note:
+                next_wait_note = now + 10.0
+                log.info("still waiting for a submarine's HEARTBEAT on %s", settings.mavlink)
+            continue
+        state = (asm.system, asm.counts["reboots"], resumes)
+        if settings.stream_request != "none" and (state != asked or (now - asked_at > REQUEST_RETRY
+                                                                      and _missing(asm))):
+            asked, asked_at = state, now
+            for request in stream_requests(settings, asm.system, asm.component or 1):
+                _send(conn, request)
+
+
+def _missing(asm: Assembler) -> bool:
+    """Some value the streams should bring has not come (or has gone stale)."""
+    sample_t = asm.clock
+    if sample_t is None:
+        return True
+    return not {"roll", "servo1", "depth"} <= set(asm.values_seen(sample_t))
+
+
+def _send(conn: Any, msg: Any) -> None:
+    try:
+        conn.mav.send(msg)
+    except OSError as exc:
+        log.debug("could not send %s: %s", msg.get_type(), exc)
