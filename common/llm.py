@@ -129,7 +129,7 @@ class StructuredChat:
         self.model = settings.model
         self.label = llm_label(settings.model)
         # The socket timeout only bounds an abandoned worker; the caller's deadline is the worker wait.
-        self._client = ollama.Client(host=self.host, timeout=settings.timeout_s)
+        self._client = ollama.Client(host=self.host, timeout=settings.timeout_s + 1.0)
         self._ollama = ollama
         self.attempts = 0  # attempts the last ask made, for logs and benches
 
@@ -204,11 +204,19 @@ class StructuredChat:
         except (ConnectionError, OSError) as exc:
             raise LLMUnavailable(f"unreachable at {self.host}: {type(exc).__name__}") from None
         except Exception as exc:  # the client raises httpx errors on a broken stream
+            if _is_timeout(exc):  # the socket gave up a moment before the deadline did
+                raise LLMUnavailable(f"timeout after {self.settings.timeout_s:g} s") from None
             if _is_transport_error(exc):
                 raise LLMUnavailable(f"unreachable at {self.host}: {type(exc).__name__}") from None
             if isinstance(exc, ValueError):  # a line of the stream that is not JSON
                 raise LLMUnavailable(f"malformed reply from {self.host}: {exc}"[:160]) from None
             raise
+
+
+def _is_timeout(exc: BaseException) -> bool:
+    import httpx
+
+    return isinstance(exc, httpx.TimeoutException)
 
 
 def _is_transport_error(exc: BaseException) -> bool:

@@ -161,11 +161,11 @@ def fallback_on_bus(timeout_s: float, runs: int, seed: int) -> dict[str, float]:
 
 
 def run(quick: bool, seed: int) -> dict[str, object]:
-    out: dict[str, Any] = {"quick": quick, "seed": seed}
+    out: dict[str, Any] = {}
     n = 200 if quick else 2000
     out.update(rules_latency(n, seed))
     out.update(llm_latency(20 if quick else 200, seed))
     out.update(fallback_on_bus(timeout_s=0.5 if quick else 2.0, runs=2 if quick else 5, seed=seed))
     out["agent_a_samples"] = n
-    out["targets"] = {"agent_a_ms_p95": 50.0, "fallback_s": 1.0}
+    out["agent_a_targets"] = {"agent_a_ms_p95": 50.0, "fallback_s": 1.0}
     return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in msgspec.to_builtins(out).items()}

@@ -179,12 +179,17 @@ def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,
     return check
 
 
-def _from_llm(answer: AgentAAnswer) -> tuple[str, list[str], SuspectedCause | None, str | None]:
+def _from_llm(answer: AgentAAnswer, anomaly: Anomaly, settings: AgentASettings,
+              taxonomy: Taxonomy) -> tuple[str, list[str], SuspectedCause | None, str | None]:
     suspected = None
+    check = answer.check
     if answer.suspected_label not in (None, UNKNOWN):
         suspected = msgspec.convert({"label": answer.suspected_label, "confidence": answer.confidence},
                                     SuspectedCause)
-    return answer.text.strip(), [s.strip() for s in answer.symptoms if s.strip()], suspected, answer.check
+        # a named cause always comes with the check that would confirm it
+        check = check or reasoning.confirming_check(suspected.label, taxonomy)
+    symptoms = [s.strip() for s in answer.symptoms if s.strip()] or reasoning.facts(anomaly, settings.max_facts)
+    return answer.text.strip(), symptoms, suspected, check
 
 
 # --- the agent ---------------------------------------------------------------------------------------
@@ -216,7 +221,7 @@ def characterise(
         try:
             answer = chat.ask(prompt("system.md"), llm_input(anomaly, cases, settings, taxonomy), AgentAAnswer,
                               validator(cases, settings, taxonomy))
-            result = _from_llm(answer)
+            result = _from_llm(answer, anomaly, settings, taxonomy)
             backend, model = chat.label, chat.model
         except LLMUnavailable as exc:
             log.warning("%s unavailable for anomaly %s (%s); the deterministic rules answer", chat.label,

@@ -4,6 +4,8 @@ import logging
 import threading
 from collections import OrderedDict
 
+import zenoh
+
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
 from aura.common.logs import Throttled
@@ -48,8 +50,11 @@ class AgentA:
             self.seen.popitem(last=False)
         query = SearchQuery(vehicle=anomaly.vehicle, t=anomaly.t, seq=self.bus.next_seq(), anomaly=anomaly,
                             k=self.settings.k)
-        replies = self.bus.ask(self.bus.keys.memory_search, query, timeout=self.settings.search_timeout_s)
-        cases, problem = cases_from_replies(replies, self.settings.search_timeout_s)
+        try:
+            replies = self.bus.ask(self.bus.keys.memory_search, query, timeout=self.settings.search_timeout_s)
+            cases, problem = cases_from_replies(replies, self.settings.search_timeout_s)
+        except zenoh.ZError as exc:  # the query itself failed: characterise all the same
+            cases, problem = [], f"memory query failed: {exc}"
         if problem:
             self.problems.warning("memory", "characterising anomaly %s without past cases: %s", anomaly.id, problem)
         result = characterise(anomaly, cases, self.chat, settings=self.settings, taxonomy=self.taxonomy,

@@ -14,4 +14,4 @@ def test_quick_bench_reports_its_figures() -> None:
         value = figures[name]
         assert isinstance(value, float) and math.isfinite(value), name
     assert figures["fallback_total_s"] >= figures["fallback_timeout_s"]  # type: ignore[operator]
-    assert figures["quick"] is True
+    assert figures["agent_a_samples"] == 200

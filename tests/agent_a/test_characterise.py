@@ -217,3 +217,29 @@ def test_an_llm_that_obeys_a_planted_instruction_is_not_believed() -> None:
     assert c.backend.startswith("rules (deterministic, fallback: invalid output 2x")
     assert c.suspected is not None and c.suspected.label == "magnetic_interference"
     assert "Cut the tether" not in c.text
+
+
+def test_the_system_prompt_speaks_of_every_answer_field() -> None:
+    system = prompt("system.md")
+    for name in msgspec.structs.fields(AgentAAnswer):
+        assert f'"{name.name}"' in system, name.name
+
+
+def test_a_named_cause_without_a_check_gets_its_confirming_check() -> None:
+    terse = json.dumps({"text": "Compass.", "suspected_label": "magnetic_interference", "confidence": 0.7,
+                        "cited_cases": ["case-12"]})
+    with OllamaServer([terse]) as server:
+        c = characterise(build(HEADING), [MAG_CASE], chat_for(server))
+    assert c.check == "compass_vs_visual"
+    assert c.symptoms[0].startswith("Observed vehicle heading is 35 degrees")  # facts stand in for none
+
+
+def test_broken_numbers_in_a_signature_do_not_crash_it() -> None:
+    anomaly = build(HEADING)
+    anomaly.signature[0].deviation = float("nan")
+    anomaly.signature[1].observed = float("inf")
+    anomaly.contributions = {"heading": float("nan")}
+    c = characterise(anomaly, [MAG_CASE], None)
+    assert c.backend == "rules (deterministic)"
+    empty = characterise(build([]), [], None)
+    assert "no single channel deviating" in empty.text
