@@ -19,11 +19,17 @@ SUB_APPS: tuple[tuple[str, str, str], ...] = (
     ("agent-a", "aura.services.agent_a.cli", "app"),
     ("agent-b", "aura.services.agent_b.cli", "app"),
     ("memory", "aura.services.memory.cli", "app"),
+    ("knowledge", "aura.services.memory.cli", "knowledge_app"),
     ("operator", "aura.services.operator.cli", "app"),
 )
 
 # (command name, module, function): single commands that compose several parts.
 COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("demo", "aura.demo", "demo"),
+    ("up", "aura.up", "up"),
+    ("router", "aura.up", "router"),
+    ("calibrate", "aura.calibrate", "calibrate"),
+    ("replay", "aura.replay", "replay"),
     ("bench", "aura.bench", "bench"),
 )
 

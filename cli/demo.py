@@ -1,0 +1,324 @@
+"""`aura demo`: the whole loop on one machine, twice.
+
+Every service runs as its own process and Zenoh peer on loopback, meeting at a hub, as `aura up` runs
+them; a simulated BlueROV2 speaks MAVLink over UDP to the telemetry service. The demo itself is the
+pilot's terminal: a scripted operator who knows the injected fault (or a person, with
+``--interactive``). The first dive meets a fault with an empty memory; the second dive meets a similar
+fault (another magnitude, the other side) and shows what was learned.
+"""
+
+import socket
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from aura.common.bus import Bus, Inbox, open_bus
+from aura.common.config import BusConfig
+from aura.common.schemas import (
+    Anomaly,
+    Characterisation,
+    Diagnosis,
+    DiagnosisAck,
+    DialogTurn,
+    PayloadError,
+    decode,
+)
+from aura.common.taxonomy import Taxonomy, load_taxonomy
+from aura.evaluation import ScriptedOperator
+
+EDGE = ("telemetry", "twin", "detector")
+HOST = ("memory", "agent-a", "agent-b")
+HEALTH_NAMES = {"agent-a": "agent_a", "agent-b": "agent_b"}
+
+
+@dataclass(frozen=True)
+class Dive:
+    """One simulated dive: a pilot profile and the fault the simulator injects (the operator's truth)."""
+
+    title: str
+    fault: str
+    profile: str = "transit"
+    fault_at: float = 25.0
+    seed: int = 1
+
+    @property
+    def truth(self) -> str:
+        return self.fault.split(":", 1)[0]
+
+
+DIVES = (
+    Dive("first dive: a thruster loses most of its thrust", "thruster_degradation:thruster=1,efficiency=0.2", seed=11),
+    Dive("second dive: a similar fault, on the other side and milder",
+         "thruster_degradation:thruster=2,efficiency=0.4", seed=12),
+)
+
+
+@dataclass
+class DiveResult:
+    dive: Dive
+    anomaly: Anomaly | None = None
+    characterisation: Characterisation | None = None
+    transcript: list[DialogTurn] = field(default_factory=list)
+    diagnosis: Diagnosis | None = None
+    ack: DiagnosisAck | None = None
+    seconds: float = 0.0
+
+    @property
+    def turns(self) -> int:
+        return sum(1 for turn in self.transcript if turn.who == "operator")
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
+
+
+def write_config(workdir: Path, llm: str) -> Path:
+    """One TOML file for every service of the demo: their state lives in the demo's folder."""
+    path = workdir / "aura.toml"
+    path.write_text(
+        "\n".join([
+            "[memory]", f'data_dir = "{workdir / "memory"}"', "",
+            "[agent_b]", f'state_dir = "{workdir / "agent_b"}"', f'llm = "{llm}"', "",
+            "[agent_a.llm]", f'backend = "{llm}"', "",
+            "[detector]", f'state_file = "{workdir / "detector-state.msgpack"}"', "",
+        ])
+        + "\n"
+    )
+    return path
+
+
+@contextmanager
+def supervised(commands: dict[str, list[str]]) -> Iterator[None]:
+    """The commands under `aura up`'s supervisor, in a thread, stopped on leaving."""
+    from aura.up import Supervisor
+
+    stop = threading.Event()
+    supervisor = Supervisor(commands, stop_timeout=5.0, kill_timeout=2.0)
+    thread = threading.Thread(target=supervisor.run, args=(stop,), name="supervisor", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=15.0)
+
+
+def wait_alive(bus: Bus, names: Sequence[str], timeout: float) -> None:
+    wanted = {HEALTH_NAMES.get(name, name) for name in names}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        missing = wanted - bus.alive(timeout=0.5)
+        if not missing:
+            return
+        time.sleep(0.2)
+    raise RuntimeError(f"services did not come up within {timeout:.0f} s: {', '.join(sorted(missing))}")
+
+
+Answer = Callable[[DialogTurn], DialogTurn | None]
+
+
+class Console:
+    """What the pilot sees: the payloads as they arrive, in a few lines each."""
+
+    def __init__(self) -> None:
+        from rich.console import Console as RichConsole
+
+        self.rich = RichConsole(highlight=False)
+
+    def rule(self, text: str) -> None:
+        self.rich.rule(text)
+
+    def anomaly(self, anomaly: Anomaly) -> None:
+        top = sorted(anomaly.contributions.items(), key=lambda item: item[1], reverse=True)[:3]
+        shares = ", ".join(f"{name} {share:.0%}" for name, share in top)
+        self.rich.print(f"[bold red]anomaly[/] {anomaly.id} at t={anomaly.detected_t:.1f} s "
+                        f"(onset {anomaly.onset_t:.1f} s): MD² {anomaly.md2:.0f} > {anomaly.threshold:.0f}; {shares}")
+        for entry in anomaly.signature[:4]:
+            self.rich.print(f"   {entry.mavlink_msg}.{entry.field}: expected {entry.expected:.1f}, "
+                            f"observed {entry.observed:.1f} {entry.unit}")
+
+    def characterisation(self, characterisation: Characterisation) -> None:
+        suspected = characterisation.suspected
+        cause = f"{suspected.label} ({suspected.confidence:.0%})" if suspected else "none named"
+        self.rich.print(f"[bold cyan]Agent A[/] [{characterisation.backend}] {characterisation.text}")
+        self.rich.print(f"   suspected cause: {cause}; check: {characterisation.check or '-'}; "
+                        f"past cases: {', '.join(c.case_id for c in characterisation.retrieved) or 'none'}")
+
+    def turn(self, turn: DialogTurn) -> None:
+        if turn.who == "agent":
+            self.rich.print(f"[bold green]Agent B[/] (turn {turn.turn}, {turn.kind}) {turn.text}")
+            for hypothesis in turn.hypotheses[:3]:
+                self.rich.print(f"   {hypothesis.probability:.0%} {hypothesis.label}")
+        else:
+            self.rich.print(f"[bold yellow]operator[/] ({turn.kind}) {turn.text}")
+
+    def learned(self, diagnosis: Diagnosis | None, ack: DiagnosisAck) -> None:
+        label = diagnosis.root_cause.label if diagnosis and diagnosis.root_cause else "?"
+        self.rich.print(f"[bold magenta]memory[/] stored case {ack.case_id} ({label}); lesson: "
+                        f"{diagnosis.corrected_characterisation if diagnosis else ''}")
+
+
+def interactive_answer(console: Console, session: str) -> Answer:
+    """Ask the person at the terminal; the operator client's own parser reads the reply."""
+    from aura.services.operator.commands import parse_command
+
+    def answer(agent_turn: DialogTurn) -> DialogTurn | None:
+        while True:
+            line = console.rich.input("[bold yellow]you>[/] ")
+            try:
+                return parse_command(line, session=session, turn=agent_turn.turn + 1, check=agent_turn.check)
+            except ValueError as exc:
+                console.rich.print(f"[red]{exc}[/]")
+
+    return answer
+
+
+def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_port: int, hub: str,
+             config: Path, speed: float, interactive: bool, timeout: float) -> DiveResult:
+    """Start the vehicle side and the simulator for one dive; follow the payloads to a stored lesson."""
+    from aura.up import build_commands
+
+    started = time.monotonic()
+    result = DiveResult(dive)
+    commands = build_commands(EDGE, config=config, connect=[hub], service_commands={
+        "telemetry": ("telemetry", "--mavlink", f"udpin:127.0.0.1:{mavlink_port}"),
+        "twin": ("twin",), "detector": ("detector",),
+    })
+    sim = [sys.executable, "-m", "aura", "sim", "--mavlink", f"udpout:127.0.0.1:{mavlink_port}",
+           "--profile", dive.profile, "--fault", dive.fault, "--fault-at", str(dive.fault_at),
+           "--seed", str(dive.seed), "--speed", str(speed), "--duration", str(dive.fault_at + 120)]
+    follower = Follower(result, console, bus, interactive)
+    with supervised(commands):
+        wait_alive(bus, EDGE, timeout=60.0)
+        with supervised({"sim": sim}):
+            deadline = time.monotonic() + timeout
+            while result.ack is None and time.monotonic() < deadline:
+                message = inbox.get(timeout=0.5)
+                if message is None:
+                    continue
+                try:
+                    follower.handle(message.tag, message.payload)
+                except PayloadError as exc:
+                    console.rich.print(f"[red]ignored a bad payload on {message.key}: {exc}[/]")
+    result.seconds = time.monotonic() - started
+    return result
+
+
+@dataclass
+class Follower:
+    """Reads one dive's payloads as they arrive and answers the agent as the pilot."""
+
+    result: DiveResult
+    console: Console
+    bus: Bus
+    interactive: bool
+    taxonomy: Taxonomy = field(default_factory=load_taxonomy)
+    answerers: dict[str, Answer] = field(default_factory=dict)
+
+    def handle(self, tag: str, payload: bytes) -> None:
+        result, console = self.result, self.console
+        if tag == "anomaly" and result.anomaly is None:
+            result.anomaly = decode(payload, Anomaly)
+            console.anomaly(result.anomaly)
+        elif tag == "characterisation" and result.characterisation is None:
+            result.characterisation = decode(payload, Characterisation)
+            console.characterisation(result.characterisation)
+        elif tag == "dialog":
+            self.dialog(decode(payload, DialogTurn))
+        elif tag == "diagnosis":
+            result.diagnosis = decode(payload, Diagnosis)
+        elif tag == "ack":
+            ack = decode(payload, DiagnosisAck)
+            if ack.stored and result.ack is None:
+                result.ack = ack
+                console.learned(result.diagnosis, ack)
+
+    def dialog(self, turn: DialogTurn) -> None:
+        if turn.who != "agent":
+            return
+        self.result.transcript.append(turn)
+        self.console.turn(turn)
+        if turn.session not in self.answerers:
+            self.answerers[turn.session] = (
+                interactive_answer(self.console, turn.session) if self.interactive
+                else ScriptedOperator(self.result.dive.truth, self.taxonomy, turn.session, vehicle=turn.vehicle).respond
+            )
+        reply = self.answerers[turn.session](turn)
+        if reply is not None:
+            self.result.transcript.append(reply)
+            self.console.turn(reply)
+            self.bus.put(self.bus.keys.dialog_operator(turn.session), reply)
+
+
+def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool = False, speed: float = 4.0,
+             llm: str = "rules", timeout: float = 90.0, console: Console | None = None) -> list[DiveResult]:
+    """Both dives, end to end, with every service as a real process; returns what each dive showed."""
+    from aura.up import build_commands
+
+    console = console or Console()
+    config = write_config(workdir, llm)
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    results: list[DiveResult] = []
+    with supervised(build_commands(HOST, config=config, listen=[hub])):
+        bus_config = BusConfig(connect=[hub])
+        with open_bus(bus_config, "operator") as bus:
+            inbox = Inbox()
+            keys = bus.keys
+            bus.subscribe(keys.anomaly, inbox, "anomaly")
+            bus.subscribe(keys.characterisation, inbox, "characterisation")
+            bus.subscribe(keys.dialog_all, inbox, "dialog")
+            bus.subscribe(keys.diagnosis, inbox, "diagnosis")
+            bus.subscribe(keys.diagnosis_ack_all, inbox, "ack")
+            console.rule("starting memory, Agent A and Agent B")
+            wait_alive(bus, HOST, timeout=90.0)
+            for dive in dives:
+                console.rule(dive.title)
+                results.append(run_dive(bus, inbox, dive, console, mavlink_port=free_port(socket.SOCK_DGRAM),
+                                        hub=hub, config=config, speed=speed, interactive=interactive,
+                                        timeout=timeout))
+    summary(console, results)
+    return results
+
+
+def summary(console: Console, results: Sequence[DiveResult]) -> None:
+    console.rule("what AURA learned")
+    for result in results:
+        label = result.diagnosis.root_cause.label if result.diagnosis and result.diagnosis.root_cause else "-"
+        suspected = result.characterisation.suspected if result.characterisation else None
+        console.rich.print(
+            f"{result.dive.title}: diagnosis {label} in {result.turns} operator turn(s); Agent A suspected "
+            f"{suspected.label if suspected else 'nothing'}; {result.seconds:.0f} s"
+        )
+
+
+def demo(
+    interactive: Annotated[bool, typer.Option("--interactive", help="Answer the agent yourself.")] = False,
+    speed: Annotated[float, typer.Option("--speed", help="Simulated time per wall-clock second.")] = 4.0,
+    llm: Annotated[str, typer.Option("--llm", help="rules (no model needed) or ollama.")] = "rules",
+    data_dir: Annotated[
+        Path | None, typer.Option("--data-dir", help="Keep the demo's memory and state here (default: a temp dir).")
+    ] = None,
+) -> None:
+    """A simulated vehicle with a fault, every service, a scripted operator, and what was learned."""
+    from aura.common.logs import setup_logging
+
+    setup_logging("WARNING")
+    if data_dir is not None:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        results = run_demo(data_dir, interactive=interactive, speed=speed, llm=llm)
+    else:
+        with tempfile.TemporaryDirectory(prefix="aura-demo-") as tmp:
+            results = run_demo(Path(tmp), interactive=interactive, speed=speed, llm=llm)
+    if not all(result.ack for result in results):
+        raise typer.Exit(1)
