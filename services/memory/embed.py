@@ -101,7 +101,9 @@ class LocalEmbedder:
         return f"local:{self._name}"
 
     def dimension(self) -> int:
-        return int(self._model.get_sentence_embedding_dimension())
+        # sentence-transformers renamed the method; the old name warns.
+        method = getattr(self._model, "get_embedding_dimension", None) or self._model.get_sentence_embedding_dimension
+        return int(method())
 
     def documents(self, texts: Sequence[str]) -> list[list[float]]:
         vectors = self._model.encode(list(texts), normalize_embeddings=True, show_progress_bar=False)
