@@ -32,9 +32,8 @@ def test_ollama_embeddings_carry_task_prefixes_and_a_dimension() -> None:
 
 
 def test_ollama_down_is_an_embedding_error() -> None:
-    with OllamaServer(mode="http500") as server:
-        with pytest.raises(EmbeddingError, match="Ollama"):
-            OllamaEmbedder(server.host, "nomic-embed-text", 2.0).query("x")
+    with OllamaServer(mode="http500") as server, pytest.raises(EmbeddingError, match="Ollama"):
+        OllamaEmbedder(server.host, "nomic-embed-text", 2.0).query("x")
     with pytest.raises(EmbeddingError, match="Ollama"):
         OllamaEmbedder(server.host, "nomic-embed-text", 0.5).query("x")  # nothing listens any more
 
