@@ -4,7 +4,8 @@ The belief is a probability per taxonomy label, plus ``unknown`` for a cause the
 An answer to a catalogue check updates it with Bayes' rule, using the catalogue's ``expect`` table as
 the likelihood: a cause gives its expected answer with probability ``1 - noise`` (operators misread
 things), every other answer sharing ``noise``; ``unknown`` is indifferent to every check. The check asked
-next is the one whose answer is expected to shrink the belief's entropy the most.
+next is the one whose answer is expected to shrink the belief's entropy the most. The likelihood and
+the information gain are :mod:`aura.common.reasoning`'s, shared with Agent A.
 """
 
 import math
@@ -15,7 +16,12 @@ from importlib.resources import files
 
 import msgspec
 
-from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
+from aura.common import reasoning
+from aura.common.reasoning import confirming_check, entropy, information_gain, likelihood
+from aura.common.taxonomy import Check, Taxonomy
+
+__all__ = ["best_check", "confirming_check", "cue_factor", "cue_matches", "entropy", "information_gain",
+           "likelihood", "normalise", "update"]
 
 FLOOR = 1e-6  # no cause is ever certain to be absent, except one the operator rejected
 
@@ -29,38 +35,12 @@ def normalise(weights: Mapping[str, float]) -> dict[str, float]:
     return {k: v / total for k, v in clean.items()}
 
 
-def entropy(belief: Mapping[str, float]) -> float:
-    return -sum(p * math.log2(p) for p in belief.values() if p > 0.0)
-
-
-def likelihood(check: Check, label: str, answer: str, noise: float) -> float:
-    """P(answer | label is the cause) for one catalogue check."""
-    n = len(check.answers)
-    if label == UNKNOWN:
-        return 1.0 / n  # a cause nobody catalogued: no check speaks for or against it
-    # A cause the check does not mention gives the normal answer, as checks.toml says.
-    return 1.0 - noise if answer == check.expected_answer(label) else noise / (n - 1)
-
-
 def update(belief: Mapping[str, float], check: Check, answer: str, noise: float) -> dict[str, float]:
     """The belief after the operator answered ``check`` with ``answer``."""
     if answer not in check.answers:
         raise ValueError(f"check {check.id} has answers {', '.join(check.answers)}; not {answer!r}")
     posterior = {label: p * likelihood(check, label, answer, noise) for label, p in belief.items()}
     return normalise({k: max(v, FLOOR) if belief[k] > 0.0 else 0.0 for k, v in posterior.items()})
-
-
-def information_gain(belief: Mapping[str, float], check: Check, noise: float) -> float:
-    """Expected reduction of the belief's entropy (bits) from asking ``check``."""
-    before = entropy(belief)
-    expected_after = 0.0
-    for answer in check.answers:
-        p_answer = sum(p * likelihood(check, label, answer, noise) for label, p in belief.items())
-        if p_answer <= 0.0:
-            continue
-        posterior = normalise({label: p * likelihood(check, label, answer, noise) for label, p in belief.items()})
-        expected_after += p_answer * entropy(posterior)
-    return max(0.0, before - expected_after)
 
 
 def best_check(
@@ -71,32 +51,7 @@ def best_check(
     Ties go to a check that confirms the leading cause, then to the catalogue's order, so the choice is
     deterministic. None when no check would tell the remaining causes apart.
     """
-    done = set(asked)
-    leader = max(belief, key=lambda k: belief[k]) if belief else UNKNOWN
-    leader_checks = taxonomy.faults[leader].confirm if leader in taxonomy.faults else ()
-    best: tuple[float, int, int, str] | None = None
-    for order, check in enumerate(taxonomy.checks.values()):
-        if check.id in done:
-            continue
-        gain = information_gain(belief, check, noise)
-        key = (round(gain, 9), int(check.id in leader_checks), -order, check.id)
-        if best is None or key > best:
-            best = key
-    if best is None or best[0] < 1e-4:
-        return None, 0.0
-    return best[3], best[0]
-
-
-def confirming_check(label: str, taxonomy: Taxonomy, asked: Iterable[str] = ()) -> str | None:
-    """The check that would confirm ``label``: its first confirming check not asked yet."""
-    fault = taxonomy.faults.get(label)
-    if fault is None:
-        return None
-    done = set(asked)
-    for check_id in (*fault.confirm, *fault.rule_out):
-        if check_id not in done:
-            return check_id
-    return fault.confirm[0] if fault.confirm else None
+    return reasoning.best_check(belief, taxonomy, asked, noise)
 
 
 # --- the operator's free text (rules backend) ---------------------------------------------------------

@@ -6,21 +6,18 @@ never by what their text says, so a document cannot talk the ranking into anythi
 """
 
 import math
-import re
 from collections.abc import Sequence
 
 import msgspec
 
-from aura.common.schemas import Anomaly, Characterisation, SearchHit
+from aura.common import reasoning
+from aura.common.schemas import Characterisation, SearchHit
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.agent_b.ranking import cue_factor, cue_matches, normalise
 
 BACKEND = "rules (deterministic)"
 
-UNKNOWN_WEIGHT = 0.4  # the taxonomy rarely misses a cause entirely, but it can
-SUSPECT_WEIGHT = 2.5  # Agent A's suspicion, scaled by its confidence
-CASE_WEIGHT = 2.0  # an operator-confirmed past case, scaled by its similarity
-SIGNATURE_WEIGHT = 2.0  # the share of MD² on a cause's typical channels
+SUSPECT_WEIGHT = 1.0  # Agent A's suspicion, scaled by its confidence (on rules, it already counts the same cues)
 DOCUMENT_WEIGHT = 0.3  # a document that speaks of the cause grounds it a little
 SNIPPET_CHARS = 160
 
@@ -43,38 +40,6 @@ class Ranking(msgspec.Struct, kw_only=True):
     belief: dict[str, float]
     evidence: dict[str, list[str]] = {}
     sources: dict[str, list[str]] = {}
-
-
-def servo_group(channel: str, frame: str | None) -> str | None:
-    """'servo_horizontal' or 'servo_vertical' for a thruster output channel, as faults.toml names them."""
-    match = re.fullmatch(r"servo(\d)", channel)
-    if match is None:
-        return None
-    n = int(match.group(1))
-    vertical = range(5, 9) if frame == "vectored_6dof" else range(5, 7)
-    return "servo_vertical" if n in vertical else "servo_horizontal"
-
-
-def channel_shares(anomaly: Anomaly) -> dict[str, float]:
-    """Each channel's share of MD², with thruster outputs also counted under their group's name."""
-    shares: dict[str, float] = {}
-    raw = anomaly.contributions or {e.channel: 1.0 / len(anomaly.signature) for e in anomaly.signature}
-    for channel, share in raw.items():
-        if not math.isfinite(share) or share <= 0.0:
-            continue
-        shares[channel] = shares.get(channel, 0.0) + share
-        group = servo_group(channel, anomaly.frame)
-        if group:
-            shares[group] = shares.get(group, 0.0) + share
-    return shares
-
-
-def describe_entry(anomaly: Anomaly, channel: str) -> str | None:
-    for entry in anomaly.signature:
-        if entry.channel == channel:
-            return (f"{entry.mavlink_msg}.{entry.field} observed {entry.observed:.4g} {entry.unit}, "
-                    f"expected {entry.expected:.4g} (deviation {entry.deviation:+.4g})")
-    return None
 
 
 def hit_source(hit: SearchHit) -> str:
@@ -114,32 +79,30 @@ def candidates(taxonomy: Taxonomy) -> list[str]:
 
 def characterisation_scores(c: Characterisation, taxonomy: Taxonomy) -> tuple[dict[str, float], dict[str, list[str]],
                                                                                 dict[str, list[str]]]:
-    """Log-weights per cause from one characterisation, with the evidence and sources behind each."""
-    scores = {label: 0.0 for label in candidates(taxonomy)}
-    scores[UNKNOWN] = math.log(UNKNOWN_WEIGHT)
-    evidence: dict[str, list[str]] = {label: [] for label in scores}
-    sources: dict[str, list[str]] = {label: [] for label in scores}
-    shares = channel_shares(c.anomaly)
-    for label, fault in taxonomy.faults.items():
-        share = sum(shares.get(ch, 0.0) for ch in set(fault.channels))
-        share = min(share, 1.0)
-        if share > 0.0:
-            scores[label] += SIGNATURE_WEIGHT * share
-            top = max((ch for ch in fault.channels if ch in shares and not ch.startswith("servo_")),
-                      key=lambda ch: shares[ch], default=None)
-            detail = describe_entry(c.anomaly, top) if top else None
-            evidence[label].append(f"{share:.0%} of the anomaly's MD² is on channels this cause shows in"
-                                   + (f"; {detail}" if detail else ""))
+    """Log-weights per cause from one characterisation, with the evidence and sources behind each.
+
+    The signature and the past cases are weighed by :mod:`aura.common.reasoning`, the deterministic
+    reasoning Agent A uses too; Agent A's own suspicion (perhaps an LLM's) adds a little on top.
+    """
+    ranked = reasoning.rank(c.anomaly, taxonomy, c.retrieved)
+    scores = {s.label: s.score for s in ranked if s.label in taxonomy.faults or s.label == UNKNOWN}
+    evidence = {s.label: list(s.evidence) for s in ranked if s.label in scores}
+    sources = {s.label: list(s.sources) for s in ranked if s.label in scores}
+    for label in candidates(taxonomy):
+        scores.setdefault(label, 0.0)
+        evidence.setdefault(label, [])
+        sources.setdefault(label, [])
+    lead = ", ".join(reasoning.facts(c.anomaly, limit=2))
+    for label in taxonomy.faults:
+        if evidence[label] and lead:
+            evidence[label].append(lead)
     if c.suspected is not None and c.suspected.label in scores:
         scores[c.suspected.label] += SUSPECT_WEIGHT * c.suspected.confidence
-        evidence[c.suspected.label].append(
-            f"Agent A suspects it ({c.suspected.confidence:.0%} confidence, {c.backend})")
+        evidence[c.suspected.label].insert(
+            0, f"Agent A suspects it ({c.suspected.confidence:.0%} confidence, {c.backend})")
     for case in c.retrieved:
-        if case.label in scores and math.isfinite(case.score):
-            scores[case.label] += CASE_WEIGHT * max(0.0, min(case.score, 1.0))
-            lesson = f": {case.lesson}" if case.lesson else ""
-            evidence[case.label].append(f"past confirmed case {case.case_id} (similarity {case.score:.2f}){lesson}")
-            sources[case.label].append(f"case {case.case_id}")
+        if case.label in scores and case.lesson:
+            evidence[case.label].append(f"lesson of case {case.case_id}: \"{case.lesson}\"")
     return scores, evidence, sources
 
 
@@ -155,8 +118,6 @@ def prior(characterisations: Sequence[Characterisation], groundings: Sequence[Gr
             total[label] = total.get(label, 0.0) + s
             evidence.setdefault(label, []).extend(ev.get(label, []))
             sources.setdefault(label, []).extend(src.get(label, []))
-    if characterisations:
-        total[UNKNOWN] = math.log(UNKNOWN_WEIGHT)  # counted once, not once per characterisation
     seen: set[str] = set()
     for grounding in groundings:
         for hit in grounding.hits:
