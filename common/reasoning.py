@@ -13,6 +13,7 @@ a lesson or a document that tries to give orders changes nothing here.
    being the likelihood. The next check is the one expected to shrink the belief's entropy the most.
 """
 
+import contextlib
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
@@ -60,7 +61,7 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
     unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
     case_weight: float = 4.0  # a past case's log-weight per unit of similarity
-    min_case_score: float = 0.3  # similarity below which a retrieved case is not relevant
+    min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
     noise: float = 0.1  # an operator's chance of misreading a check
 
 
@@ -225,12 +226,37 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
 
 # --- cases -------------------------------------------------------------------------------------------
 
+GROUPS: dict[str, tuple[str, ...]] = {
+    "heading": ("heading", "yaw"), "yaw_rate": ("yaw_rate",), "tilt": ("roll", "pitch"),
+    "tilt_rate": ("roll_rate", "pitch_rate"), "depth": ("depth",), "vertical": ("climb", "vd"),
+    "horizontal": ("vn", "ve", "groundspeed"), "servo_horizontal": HORIZONTAL, "servo_vertical": VERTICAL,
+}
 
-def case_from_hit(hit: SearchHit) -> RetrievedCase | None:
+
+def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
+    nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
+    return _clamp(sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
+
+
+def similarity(a: Anomaly, b: Anomaly) -> float:
+    """How alike two anomalies are, in [0, 1]: where MD² sits (by channel group) and which cues show.
+
+    Memory ranks cases by fusing ranks, which says which case is nearest but not how near; this says
+    how near, so that a case can be judged relevant or not on the same scale whatever memory does.
+    """
+    sa, sb = shares(a), shares(b)
+    ga = [math.sqrt(sum(sa.get(c, 0.0) for c in chs)) for chs in GROUPS.values()]
+    gb = [math.sqrt(sum(sb.get(c, 0.0) for c in chs)) for chs in GROUPS.values()]
+    ca, cb = cues(a), cues(b)
+    return 0.5 * _cosine(ga, gb) + 0.5 * _cosine([ca[k] for k in CUES], [cb[k] for k in CUES])
+
+
+def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCase | None:
     """A memory hit as a retrieved case, or None when it carries no usable label.
 
-    Memory's hit payload is the stored case: its confirmed label (``label``, or ``root_cause.label``)
-    and its lesson (``lesson`` or ``corrected_characterisation``).
+    Memory's hit payload is the stored case: its confirmed label (``label``, or ``root_cause.label``),
+    its lesson (``lesson`` or ``corrected_characterisation``) and its anomaly. Given the anomaly at hand
+    and a case that carries its own, the score is their :func:`similarity`; otherwise memory's score.
     """
     payload = hit.payload
     label = payload.get("label")
@@ -241,9 +267,14 @@ def case_from_hit(hit: SearchHit) -> RetrievedCase | None:
         label = "false_alarm"
     lesson = payload.get("lesson", payload.get("corrected_characterisation", ""))
     case_id = payload.get("case_id", hit.id)
+    score = float(hit.score)
+    stored = payload.get("anomaly")
+    if anomaly is not None and isinstance(stored, Mapping):
+        with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
+            score = similarity(anomaly, msgspec.convert(stored, Anomaly))
     try:
         return msgspec.convert({"case_id": str(case_id or hit.id), "label": label, "lesson": str(lesson or ""),
-                                "score": float(hit.score)}, RetrievedCase)
+                                "score": score}, RetrievedCase)
     except (msgspec.ValidationError, TypeError, ValueError):
         return None
 

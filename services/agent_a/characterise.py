@@ -239,8 +239,12 @@ def characterise(
     )
 
 
-def cases_from_replies(replies: Sequence[bytes], timeout_s: float) -> tuple[list[RetrievedCase], str | None]:
-    """Memory's ``aura.search/1`` replies as retrieved cases, and what went wrong if there are none."""
+def cases_from_replies(replies: Sequence[bytes], timeout_s: float,
+                       anomaly: Anomaly | None = None) -> tuple[list[RetrievedCase], str | None]:
+    """Memory's ``aura.search/1`` replies as retrieved cases, and what went wrong if there are none.
+
+    With ``anomaly``, each case's score is its similarity to it (see reasoning.case_from_hit).
+    """
     from aura.common.schemas import PayloadError, SearchResult, decode
 
     if not replies:
@@ -256,7 +260,7 @@ def cases_from_replies(replies: Sequence[bytes], timeout_s: float) -> tuple[list
         if result.error:
             problems.append(f"memory reported: {result.error}")
         for hit in result.hits:
-            case = reasoning.case_from_hit(hit)
+            case = reasoning.case_from_hit(hit, anomaly)
             if case is None:
                 log.info("ignored memory hit %s: it carries no usable label", hit.id)
             else:

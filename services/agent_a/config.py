@@ -15,7 +15,8 @@ class AgentASettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     llm: LLMSettings = msgspec.field(default_factory=_llm)
     k: Annotated[int, msgspec.Meta(ge=1, le=20)] = 3  # past cases asked of memory
     search_timeout_s: Annotated[float, msgspec.Meta(gt=0.0)] = 0.5  # memory down: characterise without cases
-    min_case_score: Annotated[float, msgspec.Meta(ge=0.0)] = 0.3  # a case below this similarity is not relevant
+    # A case whose anomaly is less similar than this to the one at hand (reasoning.similarity) is not relevant.
+    min_case_score: Annotated[float, msgspec.Meta(ge=0.0)] = 0.6
     # With no relevant case the paper's Agent A only transcribes; true lets the rules name a cause from the
     # taxonomy's residual patterns alone, when its belief reaches pattern_min_probability.
     name_cause_from_patterns: bool = False

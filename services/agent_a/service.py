@@ -52,7 +52,7 @@ class AgentA:
                             k=self.settings.k)
         try:
             replies = self.bus.ask(self.bus.keys.memory_search, query, timeout=self.settings.search_timeout_s)
-            cases, problem = cases_from_replies(replies, self.settings.search_timeout_s)
+            cases, problem = cases_from_replies(replies, self.settings.search_timeout_s, anomaly)
         except zenoh.ZError as exc:  # the query itself failed: characterise all the same
             cases, problem = [], f"memory query failed: {exc}"
         if problem:

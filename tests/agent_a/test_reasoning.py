@@ -140,3 +140,24 @@ def test_hypotheses_fit_the_dialog_payload() -> None:
 def test_every_taxonomy_cue_is_one_the_reasoning_computes() -> None:
     for fault in TAXONOMY.faults.values():
         assert set(fault.cues) <= set(reasoning.CUES), fault.label
+
+
+def test_similarity_is_high_for_the_same_pattern_and_low_for_another() -> None:
+    mag, again = build(TYPICAL["magnetic_interference"]), build(TYPICAL["magnetic_interference"], shares=False)
+    buoyancy = build(TYPICAL["buoyancy_loss"])
+    assert reasoning.similarity(mag, mag) == pytest.approx(1.0)
+    assert reasoning.similarity(mag, again) > 0.8
+    assert reasoning.similarity(mag, buoyancy) < reasoning.Weights().min_case_score
+    assert reasoning.similarity(mag, build([])) == 0.0
+
+
+def test_a_hit_carrying_its_anomaly_is_scored_by_similarity_not_by_memorys_rank() -> None:
+    from aura.common.schemas import to_builtins
+
+    stored = to_builtins(build(TYPICAL["magnetic_interference"], anomaly_id="old"))
+    hit = SearchHit(id="c1", score=1 / 61, payload={"label": "magnetic_interference", "anomaly": stored})
+    near = reasoning.case_from_hit(hit, build(TYPICAL["magnetic_interference"]))
+    far = reasoning.case_from_hit(hit, build(TYPICAL["buoyancy_loss"]))
+    assert near is not None and far is not None
+    assert near.score > 0.9 > reasoning.Weights().min_case_score > far.score
+    assert reasoning.case_from_hit(hit) == RetrievedCase(case_id="c1", label="magnetic_interference", score=1 / 61)
