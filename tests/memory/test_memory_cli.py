@@ -104,7 +104,8 @@ def test_a_locked_store_makes_management_commands_say_so(filled: MemorySettings)
 def test_knowledge_index_and_search(settings: MemorySettings, tmp_path: Path) -> None:
     docs = tmp_path / "docs"
     docs.mkdir()
-    (docs / "winch.md").write_text("# Winch\n\n## Brake\n\nThe winch brake slips when wet.\n\n## Sources\n\n- Winch manual\n")
+    note = "# Winch\n\n## Brake\n\nThe winch brake slips when wet.\n\n## Sources\n\n- Winch manual\n"
+    (docs / "winch.md").write_text(note)
     result = runner.invoke(knowledge_app, ["index", str(docs), "--data-dir", settings.data_dir])
     assert result.exit_code == 0, result.stderr
     assert "indexed 1 files as 1 chunks" in result.stdout
