@@ -258,11 +258,12 @@ class VehicleLink:
         self.last = sample
         out = self._outbox
         self._outbox = []
-        out.extend(self._due(sample))
         if not self._booted:
+            # ArduPilot announces itself and its frame as it boots.
             self._booted = True
-            out.append(mavlink.MAVLink_statustext_message(SEVERITY["info"], self.autopilot.identity.firmware.encode()))
-            out.append(mavlink.MAVLink_statustext_message(SEVERITY["info"], f"Frame: {self.frame.upper()}".encode()))
+            out[:0] = [mavlink.MAVLink_statustext_message(SEVERITY["info"], text.encode()) for text in
+                       (self.autopilot.identity.firmware, f"Frame: {self.frame.upper()}")]
+        out.extend(self._due(sample))
         for msg in out:
             msg.pack(self._mav)
             self._mav.seq = (self._mav.seq + 1) % 256

@@ -110,6 +110,7 @@ class Assembler:
         self._warn = Throttled(log)
         self._not_subs: set[int] = set()
         self._early_frames: dict[int, str] = {}
+        self._early_texts: dict[int, deque[Any]] = {}
         self._pending_texts: deque[Any] = deque(maxlen=20)
 
     # --- input ---------------------------------------------------------------------------------------
@@ -173,6 +174,8 @@ class Assembler:
         frame = _frame_of(msg) if kind == "PARAM_VALUE" else _frame_in(str(msg.text))
         if frame:
             self._early_frames[src] = frame
+        if kind == "STATUSTEXT" and msg.get_srcComponent() == 1:
+            self._early_texts.setdefault(src, deque(maxlen=20)).append(msg)
 
     def _heartbeat(self, msg: Any, src: int, wall_time: float) -> None:
         if msg.type == MAV_TYPE_GCS or msg.autopilot == MAV_AUTOPILOT_INVALID:
@@ -186,6 +189,7 @@ class Assembler:
         if self.system is None:
             self.system = src
             self.frame = self._early_frames.get(src, self.frame)
+            self._pending_texts.extend(self._early_texts.pop(src, ()))
             log.info("following the submarine on system %d (autopilot component %d)", src, msg.get_srcComponent())
         if src != self.system:
             self.counts["ignored"] += 1
