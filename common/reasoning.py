@@ -226,29 +226,23 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
 
 # --- cases -------------------------------------------------------------------------------------------
 
-GROUPS: dict[str, tuple[str, ...]] = {
-    "heading": ("heading", "yaw"), "yaw_rate": ("yaw_rate",), "tilt": ("roll", "pitch"),
-    "tilt_rate": ("roll_rate", "pitch_rate"), "depth": ("depth",), "vertical": ("climb", "vd"),
-    "horizontal": ("vn", "ve", "groundspeed"), "servo_horizontal": HORIZONTAL, "servo_vertical": VERTICAL,
-}
-
-
 def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
     nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
     return _clamp(sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
 
 
 def similarity(a: Anomaly, b: Anomaly) -> float:
-    """How alike two anomalies are, in [0, 1]: where MD² sits (by channel group) and which cues show.
+    """How alike two anomalies are, in [0, 1]: where MD² sits, channel by channel, and which cues show.
 
     Memory ranks cases by fusing ranks, which says which case is nearest but not how near; this says
     how near, so that a case can be judged relevant or not on the same scale whatever memory does.
+    (Half and half: on anomalies from the simulator this told faults apart best of the blends tried.)
     """
     sa, sb = shares(a), shares(b)
-    ga = [math.sqrt(sum(sa.get(c, 0.0) for c in chs)) for chs in GROUPS.values()]
-    gb = [math.sqrt(sum(sb.get(c, 0.0) for c in chs)) for chs in GROUPS.values()]
+    names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
-    return 0.5 * _cosine(ga, gb) + 0.5 * _cosine([ca[k] for k in CUES], [cb[k] for k in CUES])
+    return (0.5 * _cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names])
+            + 0.5 * _cosine([ca[k] for k in CUES], [cb[k] for k in CUES]))
 
 
 def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCase | None:
