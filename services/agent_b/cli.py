@@ -27,7 +27,7 @@ def build_reasoner(settings: AgentBSettings) -> Reasoner:
         return RulesReasoner()
     llm = LLMSettings(backend="ollama", host=settings.ollama_host, model=settings.model,
                       timeout_s=settings.llm_timeout)
-    return LLMReasoner(StructuredChat(llm, host=resolve_host(llm, os.environ)))
+    return LLMReasoner(StructuredChat(llm, host=resolve_host(llm, os.environ)), cooldown=settings.llm_cooldown)
 
 
 @app.callback(invoke_without_command=True)

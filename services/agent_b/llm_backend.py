@@ -10,7 +10,8 @@ values, under a system prompt that says it is data.
 
 import json
 import logging
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from functools import cache
 from importlib.resources import files
 from typing import Annotated, Any, Protocol, TypeVar
@@ -18,6 +19,7 @@ from typing import Annotated, Any, Protocol, TypeVar
 import msgspec
 
 from aura.common.llm import LLMUnavailable, backend_label
+from aura.common.logs import Throttled
 from aura.common.schemas import Characterisation
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.agent_b import rules
@@ -110,14 +112,34 @@ def data(obj: Any) -> str:
 class LLMReasoner:
     """Agent B's reasoner on an LLM, falling back to the rules backend step by step."""
 
-    def __init__(self, chat: Chat) -> None:
+    def __init__(self, chat: Chat, cooldown: float = 30.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.chat = chat
+        self.cooldown = cooldown
+        self.clock = clock
         self.fallbacks = 0
+        self._down_until = 0.0
+        self._down_reason = ""
+        self._warn = Throttled(log)
+
+    def _ask(self, system: str, user: str, answer_type: type[A], validate: Any = None) -> A:
+        """The chat's answer; while a server that timed out or was unreachable cools down, none at once.
+
+        One turn may take several LLM steps; without this, a dead server would cost each step its deadline.
+        """
+        if self.clock() < self._down_until:
+            raise LLMUnavailable(self._down_reason)
+        try:
+            return self.chat.ask(system, user, answer_type, validate)
+        except LLMUnavailable as exc:
+            if not exc.reason.startswith("invalid output"):  # the server is up when it answers badly
+                self._down_until = self.clock() + self.cooldown
+                self._down_reason = exc.reason
+            raise
 
     def _fallback(self, step: str, exc: LLMUnavailable) -> str:
         self.fallbacks += 1
-        log.warning("%s: %s unavailable for %s (%s); the rules backend answers", step, self.chat.label, step,
-                    exc.reason)
+        self._warn.warning(f"fallback:{step}", "%s unavailable for %s (%s); the rules backend answers",
+                           self.chat.label, step, exc.reason)
         return backend_label(exc.reason)
 
     def formulate(self, c: Characterisation, ranking: Ranking, taxonomy: Taxonomy,
@@ -126,7 +148,7 @@ class LLMReasoner:
                      "max_queries": limit})
         system = prompt("queries").replace("{max_queries}", str(limit))
         try:
-            answer = self.chat.ask(system, user, QueriesAnswer)
+            answer = self._ask(system, user, QueriesAnswer)
         except LLMUnavailable as exc:
             return rules.queries(c, ranking, taxonomy, limit), self._fallback("queries", exc)
         unique = list(dict.fromkeys(" ".join(q.split()) for q in answer.queries))[:limit]
@@ -148,7 +170,7 @@ class LLMReasoner:
             return _labels_problem([h.label for h in answer.hypotheses], taxonomy)
 
         try:
-            answer = self.chat.ask(prompt("rank"), user, RankAnswer, validate)
+            answer = self._ask(prompt("rank"), user, RankAnswer, validate)
         except LLMUnavailable as exc:
             return base, self._fallback("ranking", exc)
         llm = normalise({h.label: h.probability for h in answer.hypotheses})
@@ -169,7 +191,7 @@ class LLMReasoner:
             return _labels_problem([f.label for f in answer.factors], taxonomy)
 
         try:
-            answer = self.chat.ask(prompt("interpret"), user, InterpretAnswer, validate)
+            answer = self._ask(prompt("interpret"), user, InterpretAnswer, validate)
         except LLMUnavailable as exc:
             return rules_reading(text, kind, belief, taxonomy, backend=self._fallback("reading", exc))
         factors = {f.label: f.factor for f in answer.factors}

@@ -107,6 +107,7 @@ def test_a_slow_model_falls_back_after_its_deadline() -> None:
     with OllamaServer(model, mode="slow", delay_s=5.0) as s:
         d = dialogs(s.host, timeout=0.3)
         turn = d.on_characterisation(characterisation_for("water_current", TAX, seed=2)).turns[0]
+        assert len(s.calls) == 1  # the ranking step did not wait a second deadline on a server that timed out
     assert turn.backend is not None and "fallback: timeout" in turn.backend
     assert turn.hypotheses
 
