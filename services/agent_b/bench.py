@@ -61,20 +61,19 @@ def _dialog(dialogs: Dialogs, label: str, seed: int, primed: bool, timings: list
     turn = out.turns[-1]
     sid = turn.session
     for n in range(1, MAX_TURNS):
-        lead = turn.hypotheses[0]
-        if lead.probability >= CONFIRM_AT or turn.check is None:
+        if turn.hypotheses[0].probability >= CONFIRM_AT or turn.check is None:
             break
         value = taxonomy.check(turn.check).expected_answer(label)
         start = time.perf_counter()
         out = dialogs.on_operator(answer_turn(sid, turn.check, value, turn=2 * n - 1, t=c.t))
         timings.append((time.perf_counter() - start) * 1000.0)
         turn = out.turns[-1]
-    lead = turn.hypotheses[0].label
+    leader = turn.hypotheses[0].label
     start = time.perf_counter()
     out = dialogs.on_operator(DialogTurn(session=sid, turn=99, who="operator", kind="confirm",
-                                         confirm=Confirmation(label=lead), t=c.t))
+                                         confirm=Confirmation(label=leader), t=c.t))
     timings.append((time.perf_counter() - start) * 1000.0)
-    return out.diagnoses[0].turns, lead == label
+    return out.diagnoses[0].turns, leader == label
 
 
 def fallback_seconds(timeout: float) -> float:
