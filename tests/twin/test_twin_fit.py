@@ -1,0 +1,113 @@
+"""`aura twin fit`: known parameters come back from simulated logs; a real ArduSub log runs through."""
+
+import struct
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from aura.common.vehicle import LinkModel, Simulation, load_params
+from aura.services.twin.cli import app
+from aura.services.twin.fit import KNOBS, FitError, apply_knobs, fit
+from aura.services.twin.tlog import read_tlog
+
+SMALL_TLOG = Path("/work/shared/data/ardusub/small.tlog")
+BASE = load_params("bluerov2")
+N = (1500.0,) * 6
+
+
+def rc(**axes: float) -> tuple[float, ...]:
+    names = ("pitch", "roll", "throttle", "yaw", "forward", "lateral")
+    return tuple(axes.get(a, 1500.0) for a in names)
+
+
+# A pilot that excites surge, yaw, heave and sway in turn, in the modes the twin flies.
+SCRIPT = ((4, "ALT_HOLD", N), (6, "ALT_HOLD", rc(forward=1800)), (3, "ALT_HOLD", N), (4, "STABILIZE", rc(yaw=1800)),
+          (3, "ALT_HOLD", N), (4, "ALT_HOLD", rc(throttle=1300)), (3, "ALT_HOLD", N),
+          (5, "STABILIZE", rc(forward=1300, yaw=1650)), (3, "ALT_HOLD", rc(lateral=1750)))  # fmt: skip
+PERIOD = sum(s[0] for s in SCRIPT)
+
+
+def pilot(t: float) -> tuple[str, tuple[float, ...]]:
+    x = t % PERIOD
+    for duration, mode, sticks in SCRIPT:
+        if x < duration:
+            return mode, sticks
+        x -= duration
+    return SCRIPT[-1][1], SCRIPT[-1][2]
+
+
+def write_tlog(path: Path, sim: Simulation, seconds: float) -> None:
+    """A .tlog as a ground station records it: 8-byte big-endian µs timestamp, then the MAVLink bytes."""
+    from aura.sim.vehicle_link import VehicleLink
+
+    link = VehicleLink(sim)
+    with path.open("wb") as f:
+        for _ in range(round(seconds / sim.dt)):
+            for msg in link.step():
+                f.write(struct.pack(">Q", int(1.7e15 + sim.t * 1e6)) + link.encode(msg))
+
+
+def test_known_parameters_come_back_from_a_simulated_log() -> None:
+    names = ["damping_surge", "damping_yaw", "buoyancy", "cog_y"]
+    truth = {"damping_surge": 0.4, "damping_yaw": -0.3, "buoyancy": 0.8, "cog_y": 0.002}
+    true = apply_knobs(BASE, names, [truth[n] / KNOBS[n].span for n in names])
+    sim = Simulation(true, pilot=pilot, seed=1)  # type: ignore[arg-type]
+    link = LinkModel(frame="vectored")
+    samples = [x for s in sim.run(40.0) if (x := link(s)) is not None]
+    report = fit([samples], BASE, knobs=names)
+    got = report.knobs
+    assert got["damping_surge"] == pytest.approx(truth["damping_surge"], abs=0.15)
+    assert got["cog_y"] == pytest.approx(truth["cog_y"], abs=0.001)
+    assert 0.1 < got["buoyancy"] < 1.6
+    assert got["damping_yaw"] < 0.0
+    assert report.cost_after < report.cost_before
+    assert report.params.net_buoyancy > BASE.net_buoyancy
+
+
+def test_fit_of_a_sim_tlog_writes_a_file_the_twin_and_sim_load(tmp_path: Path) -> None:
+    true = apply_knobs(BASE, ["buoyancy"], [0.1])  # 1 N more buoyant than the starting set
+    tlog = tmp_path / "dive.tlog"
+    write_tlog(tlog, Simulation(true, pilot="hover", seed=2), 20.0)
+    out = tmp_path / "fitted.toml"
+    result = CliRunner().invoke(app, ["fit", str(tlog), "--out", str(out), "--params", "bluerov2",
+                                       "--knobs", "buoyancy,thrust"])
+    assert result.exit_code == 0, result.output
+    assert "held-out" in result.output
+    fitted = load_params(out)
+    assert fitted.frame == "vectored"
+    assert fitted.net_buoyancy > BASE.net_buoyancy + 0.3
+    Simulation(fitted, pilot="hover").step()
+
+
+@pytest.mark.skipif(not SMALL_TLOG.is_file(), reason="the shared real ArduSub log is not here")
+def test_a_real_ardusub_log_fits_on_one_part_and_reports_on_the_rest() -> None:
+    log = read_tlog(str(SMALL_TLOG))
+    assert len(log.samples) > 1000 and log.counts["bad_data"] > 0  # it has its bad CRCs
+    assert {s.mode for s in log.samples} == {"MANUAL"}
+    # Uneven rates: SERVO_OUTPUT_RAW arrives about ten times less often than ATTITUDE.
+    assert log.counts["ATTITUDE"] > 5 * log.counts["SERVO_OUTPUT_RAW"]
+    armed = [s.t for s in log.samples if s.armed]
+    assert armed
+    # The stretch around the armed part of the dive (the whole log takes `aura twin fit` longer).
+    part = [s for s in log.samples if armed[0] - 30.0 <= s.t <= armed[-1] + 30.0]
+    report = fit([part], BASE, knobs=["buoyancy"], max_evaluations=4)
+    assert report.fit_samples > report.holdout_samples > 0
+    assert set(report.before) >= {"roll", "depth", "yaw_rate"}
+    assert all(v == v for v in report.after.values())  # no NaN
+    assert report.cost_after <= report.cost_before * 1.5
+
+
+def test_fit_refuses_what_it_cannot_use(tmp_path: Path) -> None:
+    with pytest.raises(FitError, match="unknown knobs"):
+        fit([[]], BASE, knobs=["colour"])
+    with pytest.raises(FitError, match="no usable samples"):
+        fit([[]], BASE)
+    truncated = tmp_path / "cut.tlog"
+    write_tlog(truncated, Simulation(BASE, pilot="hover"), 3.0)
+    data = truncated.read_bytes()
+    truncated.write_bytes(data[: len(data) // 2 + 7])
+    log = read_tlog(str(truncated))
+    assert log.samples and log.samples[-1].t < 3.0
+    result = CliRunner().invoke(app, ["fit", str(tmp_path / "missing.tlog")])
+    assert result.exit_code == 2
