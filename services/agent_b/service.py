@@ -109,6 +109,13 @@ class AgentB:
                  len(self.dialogs.sessions), open_count, len(self.dialogs.unacked()))
 
     def handle(self, message: Message) -> None:
+        try:
+            self._handle(message)
+        except PayloadError as exc:
+            # One line per kind of bad input, not one per payload: a broken publisher can be chatty.
+            self._warn.warning(f"payload:{message.tag}", "ignored a payload on %s: %s", message.key, exc)
+
+    def _handle(self, message: Message) -> None:
         if message.tag == "characterisation":
             c = decode(message.payload, Characterisation)
             self.publish(self.dialogs.on_characterisation(c))
