@@ -4,11 +4,15 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption, bus_from_flags
+
+if TYPE_CHECKING:
+    from aura.common.llm import StructuredChat
+    from aura.services.agent_a.config import AgentASettings
 
 app = typer.Typer(help="Agent A: anomalies become problem characterisations, helped by past confirmed cases.")
 
@@ -23,7 +27,7 @@ TimeoutOption = Annotated[
 
 
 def _settings(config: Path | None, llm: str | None, model: str | None, host: str | None,
-              timeout: float | None) -> Any:
+              timeout: float | None) -> "AgentASettings":
     import msgspec
 
     from aura.common.config import ConfigError, load_section
@@ -40,7 +44,7 @@ def _settings(config: Path | None, llm: str | None, model: str | None, host: str
     return msgspec.structs.replace(settings, llm=merged)
 
 
-def _chat(settings: Any) -> Any:
+def _chat(settings: "AgentASettings") -> "StructuredChat | None":
     from aura.common.llm import StructuredChat, resolve_host
 
     if settings.llm.backend != "ollama":
