@@ -1,17 +1,14 @@
 """`aura sim` and `aura telemetry` as real processes on loopback, watched by an outside Zenoh subscriber."""
 
-import contextlib
 import json
 import os
 import queue
 import signal
 import socket
-import subprocess
-import sys
-import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -29,13 +26,6 @@ SIM = SimSettings(frame="vectored_6dof", profile="transit", faults=["thruster_fa
                   seed=11, duration=DURATION, speed="6")  # fmt: skip
 
 
-def free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 def reference(settings: SimSettings) -> dict[int, Sample]:
     """The same vehicle flown in this process: each control period's Sample by its time in ms."""
     link = build(settings).link
@@ -47,36 +37,6 @@ def reference(settings: SimSettings) -> dict[int, Sample]:
     return out
 
 
-@contextlib.contextmanager
-def process(args: list[str], cwd: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """`aura ARGS` in its own process group, its output in cwd/<command>.log, stopped on a deadline."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("AURA_")}
-    with (cwd / f"{args[0]}.log").open("wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "aura", *args], cwd=cwd, env=env, stdout=out,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
-
-
-def wait_alive(session: zenoh.Session, key: str, deadline: float) -> None:
-    seen = threading.Event()
-
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            seen.set()
-
-    with session.liveliness().declare_subscriber(key, on_token, history=True):
-        assert seen.wait(max(0.0, deadline - time.monotonic())), f"{key} never came up"
-
-
 def sim_flags(s: SimSettings, port: int) -> list[str]:
     flags = ["sim", "--mavlink", f"udpout:127.0.0.1:{port}", "--frame", str(s.frame), "--profile", s.profile,
              "--fault-at", str(s.fault_at), "--seed", str(s.seed), "--duration", str(s.duration), "--speed", s.speed]
@@ -85,7 +45,10 @@ def sim_flags(s: SimSettings, port: int) -> list[str]:
     return flags
 
 
-def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(tmp_path: Path) -> None:
+def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(
+    tmp_path: Path, free_port: Callable[[int], int], aura: Any,
+    wait_alive: Callable[[zenoh.Session, str, float], None],
+) -> None:
     faulted = reference(SIM)
     nominal = reference(SimSettings(**{**{f: getattr(SIM, f) for f in SIM.__struct_fields__}, "faults": []}))
     # The fault changes the flight: the same vehicle, noise and pilot, another heading after the onset.
@@ -97,7 +60,7 @@ def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(tmp_path: Path
     endpoint = f"tcp/127.0.0.1:{zport}"
     got: queue.Queue[Telemetry] = queue.Queue()
     deadline = time.monotonic() + 60.0
-    with process(["telemetry", "--mavlink", f"udpin:127.0.0.1:{udp}", "--listen", endpoint], tmp_path) as tel:
+    with aura(["telemetry", "--mavlink", f"udpin:127.0.0.1:{udp}", "--listen", endpoint], ) as tel:
         conf = zenoh.Config()
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -105,7 +68,7 @@ def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(tmp_path: Path
             wait_alive(session, "aura/health/telemetry", deadline)
             sub = session.declare_subscriber(
                 "aura/telemetry/real", lambda s: got.put(decode(s.payload.to_bytes(), Telemetry)))
-            with process(sim_flags(SIM, udp), tmp_path) as sim:
+            with aura(sim_flags(SIM, udp)) as sim:
                 samples: list[Telemetry] = []
                 while not samples or samples[-1].t < DURATION - 0.5:
                     samples.append(got.get(timeout=max(0.1, deadline - time.monotonic())))
