@@ -93,7 +93,7 @@ def test_aura_twin_answers_every_real_sample_over_zenoh(tmp_path: Path) -> None:
             return any(r.ok is not None for r in session.liveliness().get(f"{root}/health/twin", timeout=1.0))
 
         wait_for(twin_up, "the twin's liveliness token")
-        sub = session.declare_subscriber(f"{root}/telemetry/twin", lambda s: got.put(s.payload.to_bytes()))
+        session.declare_subscriber(f"{root}/telemetry/twin", lambda s: got.put(s.payload.to_bytes()))
         pub = session.declare_publisher(f"{root}/telemetry/real")
         # The token comes before the twin's subscriber: repeat the first sample until it is answered
         # (a repeated t is predicted again, not dropped).
@@ -115,8 +115,6 @@ def test_aura_twin_answers_every_real_sample_over_zenoh(tmp_path: Path) -> None:
         assert [a.t for a in answers] == [s.t for s in real[1:]]
         assert all(a.source == "twin" and a.vehicle == "rov1" and "servo1" in a.values for a in answers)
         assert sum(a.reanchored for a in answers) >= 1  # the schedule, every 5 s
-        sub.undeclare()
-        pub.undeclare()
         os.killpg(proc.pid, signal.SIGTERM)
         assert proc.wait(timeout=DEADLINE) == 0
     assert "ignored a payload" in (tmp_path / "twin.log").read_text()
