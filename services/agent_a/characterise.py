@@ -161,6 +161,8 @@ def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,
     labels = {*taxonomy.faults, UNKNOWN, *(c.label for c in relevant)}
 
     def check(answer: AgentAAnswer) -> str | None:
+        if not answer.text.strip():
+            return "text is empty"
         if answer.suspected_label is not None and answer.suspected_label not in labels:
             return f"suspected_label {answer.suspected_label!r} is not one of {', '.join(sorted(labels))}"
         if answer.check is not None and answer.check not in taxonomy.checks:

@@ -175,6 +175,7 @@ def test_the_validator_holds_the_llm_to_the_facts() -> None:
     no_cases = validator([], AgentASettings(), TAXONOMY)
     assert "must be null" in (no_cases(AgentAAnswer(text="t", suspected_label="tether_snag")) or "")
     assert no_cases(AgentAAnswer(text="t")) is None
+    assert no_cases(AgentAAnswer(text="   ")) == "text is empty"
 
 
 def test_llm_input_is_json_in_the_prompt_file() -> None:
