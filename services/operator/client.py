@@ -12,6 +12,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import zenoh
 from rich.console import Console
@@ -31,6 +32,13 @@ def _matching(publisher: zenoh.Publisher) -> bool:
     return bool(getattr(status, "matching", status))
 
 
+@dataclass
+class Pending:
+    turn: DialogTurn
+    since: float
+    next_send: float
+
+
 class OperatorClient:
     def __init__(self, bus: Bus, taxonomy: Taxonomy, console: Console) -> None:
         self.bus = bus
@@ -39,6 +47,7 @@ class OperatorClient:
         self.console = console
         self.sessions = Sessions()
         self.current: str | None = None
+        self.pending: list[Pending] = []  # sent, not answered yet
         self.inbox = Inbox()
         self._seq: Iterator[int] = itertools.count(int(time.time() * 1000) % 1_000_000_000)
         self._warn = Throttled(log)
@@ -160,8 +169,34 @@ class OperatorClient:
         elif self.current is None:
             self.console.print("[red]no session selected: 'sessions', then 'use N'[/red]")
         else:
-            self.say(self.current, command)
+            now = time.monotonic()
+            self.pending.append(Pending(self.say(self.current, command), since=now, next_send=now + 2.0))
         return True
+
+    def keep_sending(self, now: float, every: float = 2.0, give_up: float = 60.0) -> None:
+        """Send again what the agent has not answered yet; after ``give_up`` s say so and stop."""
+        still = []
+        for item in self.pending:
+            if self.answered(item.turn) or not self.sessions.is_open(item.turn.session):
+                continue
+            if now - item.since > give_up:
+                self.console.print(f"[red]agent_b did not answer your {item.turn.kind} in {give_up:g} s: "
+                                   "is it up? ('sessions' to check, then reply again)[/red]")
+                continue
+            if now >= item.next_send:
+                self.resend(item.turn)
+                item.next_send = now + every
+            still.append(item)
+        self.pending = still
+
+    def drain(self, wait: float) -> None:
+        """Before quitting: wait up to ``wait`` s for the agent to answer what was sent."""
+        deadline = time.monotonic() + wait
+        while self.pending and time.monotonic() < deadline:
+            for turn in self.poll(timeout=0.1):
+                if turn.session == self.current:
+                    self.console.print(render_turn(turn, self.taxonomy))
+            self.keep_sending(time.monotonic())
 
     def _local(self, command: Local) -> bool:
         if command.what == "quit":
@@ -210,12 +245,12 @@ class OperatorClient:
                     self.console.print(render_turn(turn, self.taxonomy))
                 elif turn.who == "agent" and turn.turn == 0:
                     self.console.print(f"[bold]new session {turn.session}[/bold]: 'use {turn.session}'")
+            self.keep_sending(time.monotonic())
             try:
                 line = lines.get_nowait()
             except queue.Empty:
                 continue
-            if line is None:
-                return
-            command = parse(line, self.taxonomy, self.asked(), self.learned_labels())
-            if not self.execute(command):
+            command = None if line is None else parse(line, self.taxonomy, self.asked(), self.learned_labels())
+            if command is None or not self.execute(command):
+                self.drain(wait=10.0)
                 return

@@ -68,9 +68,17 @@ def test_a_late_client_sees_the_whole_session_and_confirms(tmp_path: Path) -> No
             listed = operator("sessions")
             assert first.session in listed.stdout and "open" in listed.stdout
 
-            sent = operator("send", first.session, "confirm payload_shift")
+            sent = operator("send", first.session, "context the vehicle leans to port at rest")
             assert sent.returncode == 0, sent.stderr
-            assert "conclusion" in sent.stdout
+            assert "Thank you for the context" in sent.stdout
+
+            # The interactive client, its input piped: it picks the open session, sends, waits for the answer.
+            interactive = subprocess.run(
+                [sys.executable, "-m", "aura", "operator", "--connect", endpoint],
+                input="sessions\nconfirm payload_shift\n",
+                capture_output=True, text=True, env=env, timeout=DEADLINE, check=False)
+            assert interactive.returncode == 0, interactive.stderr
+            assert first.session in interactive.stdout and "conclusion" in interactive.stdout
 
             diagnosis = None
             while diagnosis is None:
@@ -79,7 +87,7 @@ def test_a_late_client_sees_the_whole_session_and_confirms(tmp_path: Path) -> No
                 if message is not None and message.tag == "diagnosis":
                     diagnosis = decode(message.payload, Diagnosis)
             assert diagnosis.root_cause is not None and diagnosis.root_cause.label == "payload_shift"
-            assert diagnosis.turns == 1
+            assert diagnosis.turns == 2
 
             bad = operator("send", first.session, "confirm gremlins")
             assert bad.returncode == 2 and "unknown label" in bad.stderr
