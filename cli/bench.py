@@ -7,6 +7,7 @@ runs it and prints what it measured.
 import importlib
 import json
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -41,6 +42,15 @@ def measure(name: str, quick: bool, seed: int) -> dict[str, Any]:
     return result
 
 
+def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None) -> dict[str, Any]:
+    from aura.bench_paper import LLMChoice, run
+
+    if llm not in ("rules", "ollama"):
+        raise typer.BadParameter(f"--llm must be rules or ollama, not {llm!r}")
+    choice = LLMChoice(backend="ollama" if llm == "ollama" else "rules", host=ollama_host)
+    return {"bench": "paper", "quick": quick, "seed": seed, **run(quick, seed, scenarios, choice)}
+
+
 def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     """Nested figures as (dotted name, value) rows for the table."""
     rows: list[tuple[str, str]] = []
@@ -57,14 +67,23 @@ def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     return rows
 
 
-def bench(
+def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     name: Annotated[str, typer.Argument(help=f"One of: {', '.join(BENCHES)}.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
     quick: Annotated[bool, typer.Option("--quick", help="A reduced run (for smoke tests).")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the benchmark's scenarios.")] = 1000,
+    scenarios: Annotated[
+        Path | None, typer.Option("--scenarios", help="paper: a TOML file of priming and validation faults.")
+    ] = None,
+    llm: Annotated[str, typer.Option("--llm", help="paper: the agents' backend, rules or ollama.")] = "rules",
+    ollama_host: Annotated[
+        str | None, typer.Option("--ollama-host", envvar="OLLAMA_HOST", help="paper: the Ollama server.")
+    ] = None,
 ) -> None:
     """Run a benchmark and print what it measured."""
-    result = measure(name, quick, seed)
+    if name != "paper" and (scenarios or llm != "rules"):
+        raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
+    result = measure_paper(quick, seed, scenarios, llm, ollama_host) if name == "paper" else measure(name, quick, seed)
     if as_json:
         typer.echo(json.dumps(result, default=str))
         return

@@ -252,7 +252,7 @@ class Follower:
         if turn.session not in self.answerers:
             self.answerers[turn.session] = (
                 interactive_answer(self.console, turn.session) if self.interactive
-                else ScriptedOperator(self.result.dive.truth, self.taxonomy, turn.session, vehicle=turn.vehicle).respond
+                else ScriptedOperator(self.result.dive.truth, self.taxonomy, vehicle=turn.vehicle).respond
             )
         reply = self.answerers[turn.session](turn)
         if reply is not None:

@@ -26,11 +26,11 @@ class ScriptedOperator:
 
     truth: str
     taxonomy: Taxonomy
-    session: str
     vehicle: str = "rov1"
     description: str = ""  # the operator's own words for a cause the taxonomy does not know
     turns: int = 0
     answered: list[str] = field(default_factory=list)
+    _session: str = ""
 
     @property
     def known_cause(self) -> bool:
@@ -45,6 +45,7 @@ class ScriptedOperator:
         if self.gave_up or agent_turn.who != "agent" or agent_turn.kind == "conclusion":
             return None
         self.turns += 1
+        self._session = agent_turn.session
         leading = agent_turn.hypotheses[0] if agent_turn.hypotheses else None
         if leading is not None and leading.label == self.truth and (
             leading.probability >= CONFIRM_AT or not agent_turn.check
@@ -63,7 +64,7 @@ class ScriptedOperator:
 
     def _turn(self, t: float, kind: DialogKind, text: str, answer: CheckAnswer | None = None,
               confirm: Confirmation | None = None) -> DialogTurn:
-        return DialogTurn(vehicle=self.vehicle, t=t, seq=self.turns, session=self.session, turn=self.turns,
+        return DialogTurn(vehicle=self.vehicle, t=t, seq=self.turns, session=self._session, turn=self.turns,
                           who="operator", kind=kind, text=text, answer=answer, confirm=confirm)
 
 

@@ -15,9 +15,10 @@ def agent(kind: str, label: str, probability: float, check: str | None) -> Dialo
 
 
 def test_operator_answers_the_check_truthfully_before_confirming() -> None:
-    operator = ScriptedOperator("thruster_failure", TAXONOMY, "s1")
+    operator = ScriptedOperator("thruster_failure", TAXONOMY)
     reply = operator.respond(agent("question", "thruster_failure", 0.5, "motor_test"))
     assert reply is not None and reply.kind == "answer" and reply.answer is not None
+    assert reply.session == "s1"
     assert reply.answer.value == TAXONOMY.check("motor_test").expected_answer("thruster_failure") == "one_dead"
     assert "thruster_failure" not in reply.text  # no label named before the confirmation
     reply = operator.respond(agent("question", "thruster_failure", 0.95, "esc_beeps"))
@@ -26,7 +27,7 @@ def test_operator_answers_the_check_truthfully_before_confirming() -> None:
 
 
 def test_operator_never_confirms_a_wrong_hypothesis_and_gives_up() -> None:
-    operator = ScriptedOperator("tether_snag", TAXONOMY, "s1")
+    operator = ScriptedOperator("tether_snag", TAXONOMY)
     kinds = []
     while (reply := operator.respond(agent("hypotheses", "thruster_failure", 0.99, "motor_test"))) is not None:
         kinds.append(reply.kind)
@@ -35,7 +36,7 @@ def test_operator_never_confirms_a_wrong_hypothesis_and_gives_up() -> None:
 
 
 def test_operator_names_a_cause_the_taxonomy_does_not_know() -> None:
-    operator = ScriptedOperator("camera_tilt_servo_loose", TAXONOMY, "s1", description="the camera tilt servo is loose")
+    operator = ScriptedOperator("camera_tilt_servo_loose", TAXONOMY, description="the camera tilt servo is loose")
     replies = [operator.respond(agent("question", "payload_shift", 0.4, "still_water_trim")) for _ in range(4)]
     last = replies[-1]
     assert last is not None and last.kind == "confirm" and last.confirm is not None
@@ -59,6 +60,6 @@ def test_css_rubric(suspected: SuspectedCause | None, check: str | None, expecte
 
 
 def test_operator_stays_silent_after_the_agents_conclusion() -> None:
-    operator = ScriptedOperator("thruster_failure", TAXONOMY, "s1")
+    operator = ScriptedOperator("thruster_failure", TAXONOMY)
     assert operator.respond(agent("conclusion", "thruster_failure", 1.0, None)) is None
     assert operator.turns == 0

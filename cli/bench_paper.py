@@ -1,0 +1,489 @@
+"""`aura bench paper`: the paper's evaluation protocol (Section V) and its Table I, measured.
+
+Phase 1 primes an empty memory with operator-confirmed sessions; phase 2 runs new anomalies of the
+same classes with other physical parameters, once with an empty memory (first encounter) and once
+with the primed one (post-distillation). Each scenario runs the real parts in-process: the simulated
+vehicle through the telemetry assembler and the twin, the detector with its shipped normative model,
+memory on a real local Qdrant store, Agent A, Agent B's dialog, and the scripted operator, who alone
+knows the injected fault.
+
+Every payload the parts exchange and every LLM prompt is recorded; the bench fails if the injected
+fault's specification or its parameters appear in any of them, or its label in what reaches the agents
+from the vehicle (telemetry and anomaly), so the agents demonstrably work from telemetry and the
+operator's answers only.
+"""
+
+import math
+import statistics
+import tempfile
+import time
+import tomllib
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib.resources import files
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+
+from aura.common.schemas import (
+    Anomaly,
+    Characterisation,
+    Diagnosis,
+    DiagnosisAck,
+    DialogTurn,
+    Envelope,
+    SearchHit,
+    SearchQuery,
+    encode,
+)
+from aura.common.taxonomy import PAPER_CLASSES, Taxonomy, load_taxonomy
+from aura.evaluation import MAX_TURNS, ScriptedOperator, css
+
+# The paper's Table I: (CSS, turns) first encounter and post-distillation, per class and overall.
+PAPER_TABLE: dict[str, tuple[float, float, float, float]] = {
+    "thruster_disturbance": (2.6, 6.4, 4.6, 2.0),
+    "vertical_motion": (2.9, 5.8, 4.9, 1.6),
+    "rotational_motion": (2.5, 6.5, 4.8, 1.8),
+    "overall": (2.7, 6.2, 4.8, 1.8),
+}
+CLASS_TITLES = {"thruster_disturbance": "Thruster Disturbance", "vertical_motion": "Vertical Motion Anomaly",
+                "rotational_motion": "Rotational Motion Anomaly", "overall": "Overall Average"}
+
+FAULT_AT = 30.0  # s of vehicle time before the fault: the vehicle is armed, submerged and settled
+DETECT_WITHIN = 30.0  # s after onset; an anomaly not raised by then counts as missed
+
+
+class ScenarioSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, rename={"paper_class": "class"}):
+    fault: str
+    profile: str = "transit"
+    seed: int = 0
+    truth: str | None = None  # the cause the operator finds; by default the fault's own label
+    description: str | None = None  # the operator's words for a cause the taxonomy does not know
+    paper_class: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.fault.split(":", 1)[0]
+
+    def true_cause(self) -> str:
+        return self.truth or self.label
+
+    def class_in(self, taxonomy: Taxonomy) -> str:
+        return self.paper_class or taxonomy.fault(self.label).paper_class
+
+    def secrets(self) -> tuple[list[str], list[str]]:
+        """What no payload may carry: the spec and its parameters; and the labels the vehicle side must not."""
+        _, _, rest = self.fault.partition(":")
+        params = [p.strip() for p in rest.split(",") if p.strip()]
+        anywhere = [self.fault, *params, *([self.description] if self.description else [])]
+        vehicle_side = [self.label, self.true_cause()]
+        return anywhere, vehicle_side
+
+
+class Scenarios(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    priming: list[ScenarioSpec]
+    validation: list[ScenarioSpec]
+
+
+def load_scenarios(path: Path | None = None) -> Scenarios:
+    data = path.read_bytes() if path else (files("aura") / "data" / "paper-default.toml").read_bytes()
+    where = str(path) if path else "paper-default.toml"
+    try:
+        scenarios = msgspec.convert(tomllib.loads(data.decode()), Scenarios)
+    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
+        raise ValueError(f"scenario file {where} is malformed: {exc}") from None
+    from aura.common.vehicle import parse_fault
+
+    taxonomy = load_taxonomy()
+    for spec in (*scenarios.priming, *scenarios.validation):
+        parse_fault(spec.fault)  # a clear error for a fault `aura sim` would not take
+        if spec.class_in(taxonomy) not in PAPER_CLASSES:
+            raise ValueError(f"scenario {spec.fault}: class must be one of {', '.join(PAPER_CLASSES)}")
+    return scenarios
+
+
+# --- recording what the parts exchange -------------------------------------------------------------
+
+
+@dataclass
+class Recorder:
+    """Every payload on the (in-process) bus and every prompt, kept as text for the leak check."""
+
+    payloads: list[tuple[str, str]] = field(default_factory=list)  # (key, text)
+    prompts: list[str] = field(default_factory=list)
+
+    def put(self, key: str, payload: Envelope) -> None:
+        self.payloads.append((key, msgspec.json.encode(payload).decode()))
+
+    def leaks(self, spec: ScenarioSpec) -> list[str]:
+        anywhere, vehicle_side = spec.secrets()
+        found = []
+        for key, text in self.payloads:
+            found += [f"{key} carries {secret!r}" for secret in anywhere if secret and secret in text]
+            if key.endswith(("telemetry/real", "telemetry/twin", "anomaly")):
+                found += [f"{key} carries the label {label!r}" for label in vehicle_side if label in text]
+        for prompt in self.prompts:
+            found += [f"a prompt carries {secret!r}" for secret in anywhere if secret and secret in prompt]
+        return found
+
+
+@dataclass
+class RecordingChat:
+    """An LLM chat whose every prompt goes to the recorder before it goes to the model."""
+
+    chat: Any
+    recorder: Recorder
+    label: str = ""
+    model: str = ""
+
+    def __post_init__(self) -> None:
+        self.label, self.model = self.chat.label, self.chat.model
+
+    def ask(self, system: str, user: str, answer_type: Any, validate: Any = None) -> Any:
+        self.recorder.prompts += [system, user]
+        return self.chat.ask(system, user, answer_type, validate)
+
+
+@dataclass(frozen=True)
+class LLMChoice:
+    """Which backend the agents use: `rules`, or `ollama` at a host with a model per agent."""
+
+    backend: Literal["rules", "ollama"] = "rules"
+    host: str | None = None
+    agent_a_model: str = "gemma3:4b"
+    agent_b_model: str = "gemma3:27b"
+    timeout_s: float = 60.0
+
+    def chat(self, model: str) -> Any:
+        if self.backend == "rules":
+            return None
+        from aura.common.llm import LLMSettings, StructuredChat
+
+        return StructuredChat(LLMSettings(backend="ollama", model=model, timeout_s=self.timeout_s), host=self.host)
+
+
+# --- one scenario ----------------------------------------------------------------------------------
+
+
+@dataclass
+class Outcome:
+    spec: ScenarioSpec
+    phase: Literal["priming", "first", "post"]
+    detected: bool = False
+    css_agent_a: int = 1
+    css_agent_b: int = 1
+    turns: int = MAX_TURNS
+    confirmed: str | None = None
+    backends: list[str] = field(default_factory=list)
+    leaks: list[str] = field(default_factory=list)
+    case_id: str | None = None
+    seconds: float = 0.0
+
+    @property
+    def diagnosed(self) -> bool:
+        return self.confirmed == self.spec.true_cause()
+
+
+def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored") -> Anomaly | None:
+    """Fly the scenario until the detector raises its first anomaly (or give up)."""
+    from aura.pipeline import Scenario, pairs
+    from aura.services.detector.detector import Detector
+    from aura.services.detector.model import default_model
+
+    scenario = Scenario(pilot=spec.profile, faults=(spec.fault,), fault_at=FAULT_AT, seed=spec.seed,
+                        duration=FAULT_AT + DETECT_WITHIN)
+    detector = Detector(default_model(frame))
+    for real, twin in pairs(scenario):
+        recorder.put("aura/telemetry/real", real)
+        recorder.put("aura/telemetry/twin", twin)
+        result = detector.step(real, twin)
+        if result.anomaly is not None and result.anomaly.onset_t >= FAULT_AT - 1.0:
+            recorder.put("aura/anomaly", result.anomaly)
+            return result.anomaly
+    return None
+
+
+@dataclass
+class Parts:
+    """The real parts of the topside, in-process: memory on a local store, Agent A, Agent B's dialogs."""
+
+    memory: Any
+    taxonomy: Taxonomy
+    recorder: Recorder
+    agent_a_chat: Any = None
+    agent_b_chat: Any = None
+
+    def cases(self, anomaly: Anomaly) -> list[Any]:
+        from aura.services.agent_a.characterise import cases_from_replies
+
+        query = SearchQuery(vehicle=anomaly.vehicle, t=anomaly.t, anomaly=anomaly, k=3)
+        self.recorder.put("aura/memory/search", query)
+        result = self.memory.search("cases", query)
+        self.recorder.put("aura/memory/search", result)
+        found, _problem = cases_from_replies([encode(result)], 1.0)
+        return found
+
+    def knowledge(self, text: str, k: int) -> list[SearchHit]:
+        query = SearchQuery(text=text, k=k)
+        self.recorder.put("aura/knowledge/search", query)
+        result = self.memory.search("knowledge", query)
+        self.recorder.put("aura/knowledge/search", result)
+        hits: list[SearchHit] = result.hits
+        return hits
+
+    def characterise(self, anomaly: Anomaly) -> Characterisation:
+        from aura.services.agent_a.characterise import characterise
+        from aura.services.agent_a.config import AgentASettings
+
+        chat = RecordingChat(self.agent_a_chat, self.recorder) if self.agent_a_chat else None
+        characterisation = characterise(anomaly, self.cases(anomaly), chat, settings=AgentASettings(),
+                                        taxonomy=self.taxonomy)
+        self.recorder.put("aura/characterisation", characterisation)
+        return characterisation
+
+    def dialog(self, characterisation: Characterisation, operator: ScriptedOperator) -> tuple[
+            DialogTurn | None, Diagnosis | None, list[str]]:
+        """Agent B and the operator until a diagnosis (or the turn limit): first agent turn, diagnosis."""
+        from aura.services.agent_b.backend import Reasoner, RulesReasoner
+        from aura.services.agent_b.dialog import Dialogs, MemoryStore
+        from aura.services.agent_b.llm_backend import LLMReasoner
+
+        reasoner: Reasoner = (LLMReasoner(RecordingChat(self.agent_b_chat, self.recorder))
+                              if self.agent_b_chat else RulesReasoner())
+        dialogs = Dialogs(self.taxonomy, reasoner, self.knowledge, MemoryStore())
+        outbox = dialogs.on_characterisation(characterisation)
+        first = outbox.turns[0] if outbox.turns else None
+        backends = [t.backend or "" for t in outbox.turns]
+        while outbox.turns and not outbox.diagnoses:
+            turn = outbox.turns[-1]
+            self.recorder.put(f"aura/dialog/{turn.session}/agent", turn)
+            reply = operator.respond(turn)
+            if reply is None:
+                break
+            self.recorder.put(f"aura/dialog/{turn.session}/operator", reply)
+            outbox = dialogs.on_operator(reply)
+            backends += [t.backend or "" for t in outbox.turns]
+        for turn in outbox.turns:
+            self.recorder.put(f"aura/dialog/{turn.session}/agent", turn)
+        diagnosis = outbox.diagnoses[0] if outbox.diagnoses else None
+        if diagnosis is not None:
+            self.recorder.put("aura/diagnosis", diagnosis)
+        return first, diagnosis, backends
+
+    def distil(self, diagnosis: Diagnosis) -> DiagnosisAck:
+        ack: DiagnosisAck = self.memory.on_diagnosis(diagnosis)
+        self.recorder.put(f"aura/diagnosis/ack/{diagnosis.session}", ack)
+        return ack
+
+
+def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], parts: Parts) -> Outcome:
+    started = time.perf_counter()
+    outcome = Outcome(spec, phase)
+    anomaly = detect(spec, parts.recorder)
+    if anomaly is not None:
+        outcome.detected = True
+        characterisation = parts.characterise(anomaly)
+        truth = spec.true_cause()
+        outcome.css_agent_a = css(characterisation.suspected, characterisation.check, truth, parts.taxonomy)
+        outcome.backends.append(characterisation.backend)
+        operator = ScriptedOperator(truth, parts.taxonomy, description=spec.description or "")
+        first, diagnosis, backends = parts.dialog(characterisation, operator)
+        outcome.backends += backends
+        if first is not None and first.hypotheses:
+            from aura.common.schemas import SuspectedCause
+
+            lead = first.hypotheses[0]
+            outcome.css_agent_b = css(SuspectedCause(label=lead.label, confidence=lead.probability),
+                                      first.check or lead.test, truth, parts.taxonomy)
+        if diagnosis is not None and diagnosis.root_cause is not None:
+            outcome.confirmed = diagnosis.root_cause.label
+            outcome.turns = operator.turns
+            if phase == "priming":
+                outcome.case_id = parts.distil(diagnosis).case_id
+    outcome.leaks = parts.recorder.leaks(spec)
+    outcome.seconds = time.perf_counter() - started
+    return outcome
+
+
+@dataclass
+class Store:
+    """A fresh memory in a folder of its own (the embedded local Qdrant store)."""
+
+    root: Path
+    name: str
+
+    def open(self) -> Any:
+        from aura.services.memory.config import MemorySettings
+        from aura.services.memory.core import Memory
+
+        memory = Memory(msgspec.convert({"data_dir": str(self.root / self.name)}, MemorySettings))
+        if not memory.open():
+            raise RuntimeError(f"memory store in {self.root / self.name} did not open: {memory.store_error}")
+        return memory
+
+
+def run_protocol(scenarios: Scenarios, workdir: Path, llm: LLMChoice = LLMChoice(),
+                 progress: Callable[[], None] | None = None) -> list[Outcome]:
+    taxonomy = load_taxonomy()
+    outcomes: list[Outcome] = []
+    agent_a_chat, agent_b_chat = llm.chat(llm.agent_a_model), llm.chat(llm.agent_b_model)
+
+    def step(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], memory: Any) -> Outcome:
+        outcome = run_scenario(spec, phase, Parts(memory, taxonomy, Recorder(), agent_a_chat, agent_b_chat))
+        if progress is not None:
+            progress()
+        return outcome
+
+    primed = Store(workdir, "primed").open()
+    try:
+        outcomes += [step(spec, "priming", primed) for spec in scenarios.priming]
+        for spec in scenarios.validation:
+            empty = Store(workdir, f"empty-{len(outcomes)}").open()
+            try:
+                outcomes.append(step(spec, "first", empty))
+            finally:
+                empty.close()
+            outcomes.append(step(spec, "post", primed))
+    finally:
+        primed.close()
+    return outcomes
+
+
+# --- the table -------------------------------------------------------------------------------------
+
+
+def mean_sd(values: Sequence[float]) -> tuple[float, float]:
+    if not values:
+        return math.nan, math.nan
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
+    groups: dict[str, dict[str, list[Outcome]]] = defaultdict(lambda: defaultdict(list))
+    for outcome in outcomes:
+        if outcome.phase == "priming":
+            continue
+        cls = outcome.spec.class_in(taxonomy)
+        groups[cls][outcome.phase].append(outcome)
+        groups["overall"][outcome.phase].append(outcome)
+    rows: dict[str, Any] = {}
+    for cls in (*PAPER_CLASSES, "overall"):
+        if cls not in groups:
+            continue
+        row: dict[str, Any] = {}
+        for phase in ("first", "post"):
+            chosen = groups[cls][phase]
+            css_a, css_a_sd = mean_sd([o.css_agent_a for o in chosen])
+            css_b, _ = mean_sd([o.css_agent_b for o in chosen])
+            turns, turns_sd = mean_sd([o.turns for o in chosen])
+            row |= {f"css_{phase}": round(css_a, 2), f"css_{phase}_sd": round(css_a_sd, 2),
+                    f"css_agent_b_{phase}": round(css_b, 2),
+                    f"turns_{phase}": round(turns, 2), f"turns_{phase}_sd": round(turns_sd, 2),
+                    f"diagnosed_{phase}": sum(o.diagnosed for o in chosen), f"n_{phase}": len(chosen)}
+        rows[cls] = row
+    return rows
+
+
+def backend_shares(outcomes: Sequence[Outcome]) -> dict[str, float]:
+    """The share of the agents' answers each backend produced: `rules` (fallbacks included) or `ollama`."""
+    counts: dict[str, int] = defaultdict(int)
+    for outcome in outcomes:
+        for backend in outcome.backends:
+            counts[backend.split(" (", 1)[0]] += 1
+    total = sum(counts.values()) or 1
+    return {name: round(count / total, 3) for name, count in sorted(counts.items())}
+
+
+def print_table(rows: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    out = Table(title="Table I: performance improvement via human-in-the-loop distillation (this run | paper)")
+    for column in ("use case", "CSS first", "turns first", "CSS post", "turns post", "Agent B CSS first/post"):
+        out.add_column(column)
+    for cls, row in rows.items():
+        paper = PAPER_TABLE[cls]
+        out.add_row(
+            CLASS_TITLES[cls],
+            f"{row['css_first']:.1f} (±{row['css_first_sd']:.1f}) | {paper[0]}",
+            f"{row['turns_first']:.1f} (±{row['turns_first_sd']:.1f}) | {paper[1]}",
+            f"{row['css_post']:.1f} (±{row['css_post_sd']:.1f}) | {paper[2]}",
+            f"{row['turns_post']:.1f} (±{row['turns_post_sd']:.1f}) | {paper[3]}",
+            f"{row['css_agent_b_first']:.1f} / {row['css_agent_b_post']:.1f}",
+        )
+    Console(stderr=True).print(out)
+
+
+def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progress: bool = True) -> dict[str, Any]:
+    taxonomy = load_taxonomy()
+    total = len(scenarios.priming) + 2 * len(scenarios.validation)
+    with tempfile.TemporaryDirectory(prefix="aura-bench-paper-") as tmp, _Progress(total, show_progress) as advance:
+        started = time.perf_counter()
+        outcomes = run_protocol(scenarios, Path(tmp), llm, advance)
+        seconds = time.perf_counter() - started
+    rows = table(outcomes, taxonomy)
+    leaks = sorted({leak for o in outcomes for leak in o.leaks})
+    shares = backend_shares(outcomes)
+    overall = rows.get("overall", {})
+    result: dict[str, Any] = {
+        "css_first": overall.get("css_first"), "css_post": overall.get("css_post"),
+        "turns_first": overall.get("turns_first"), "turns_post": overall.get("turns_post"),
+        "classes": rows,
+        "priming": [{"fault": o.spec.fault, "confirmed": o.confirmed, "turns": o.turns, "case": o.case_id}
+                    for o in outcomes if o.phase == "priming"],
+        "missed_detections": [f"{o.phase}: {o.spec.fault}" for o in outcomes if not o.detected],
+        "undiagnosed": [f"{o.phase}: {o.spec.fault}" for o in outcomes if o.detected and not o.diagnosed],
+        "llm": llm.backend,
+        "backend_share": shares,
+        # A table is the LLM's only if every answer came from it.
+        "llm_table": llm.backend == "ollama" and set(shares) == {"ollama"},
+        "truth_leaks": leaks,
+        "seconds": round(seconds, 1),
+    }
+    if show_progress and rows:
+        print_table(rows)
+    if leaks:
+        raise RuntimeError(f"the injected fault leaked to the agents: {leaks[:5]}")
+    return result
+
+
+class _Progress:
+    """A rich progress bar on stderr (or nothing), advanced once per scenario run."""
+
+    def __init__(self, total: int, show: bool) -> None:
+        self.total, self.show = total, show
+
+    def __enter__(self) -> Any:
+        if not self.show:
+            return lambda: None
+        from rich.console import Console
+        from rich.progress import Progress
+
+        self._bar = Progress(console=Console(stderr=True), transient=True)
+        self._bar.start()
+        task = self._bar.add_task("paper protocol", total=self.total)
+        return lambda: self._bar.advance(task)
+
+    def __exit__(self, *_: object) -> None:
+        if self.show:
+            self._bar.stop()
+
+
+def quick_scenarios(scenarios: Scenarios) -> Scenarios:
+    """One validation scenario per class, for a smoke run."""
+    taxonomy = load_taxonomy()
+    seen: dict[str, ScenarioSpec] = {}
+    for spec in scenarios.validation:
+        seen.setdefault(spec.class_in(taxonomy), spec)
+    return Scenarios(priming=scenarios.priming, validation=list(seen.values()))
+
+
+def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoice = LLMChoice()) -> dict[str, Any]:
+    """The bench entry point: the default scenarios (or a file), the full protocol (or one per class)."""
+    del seed  # the scenarios carry their own seeds, so that anyone reproduces the same runs
+    scenarios = load_scenarios(scenarios_file)
+    return evaluate(quick_scenarios(scenarios) if quick else scenarios, llm=llm)
+
+
