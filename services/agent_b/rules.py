@@ -66,9 +66,12 @@ def hit_labels(hit: SearchHit, taxonomy: Taxonomy) -> set[str]:
         value = hit.payload.get(key)
         items = [value] if isinstance(value, str) else value if isinstance(value, list) else []
         labels.update(v for v in items if isinstance(v, str) and v in taxonomy.faults)
-    source = hit_source(hit).lower()
+    cited = {hit_source(hit).lower()}
+    extra = hit.payload.get("sources")
+    if isinstance(extra, list):
+        cited.update(x.lower() for x in extra if isinstance(x, str))
     for label, fault in taxonomy.faults.items():
-        if any(s.lower() in source or source in s.lower() for s in fault.sources if len(s) > 3):
+        if cited & {s.lower() for s in fault.sources}:  # the document is one the cause itself cites
             labels.add(label)
     return labels
 
