@@ -376,9 +376,11 @@ class Dialogs:
         ordered = sorted((k for k, p in belief.items() if p > 0.0), key=lambda k: (-belief[k], k))
         found = []
         for label in ordered[:MAX_HYPOTHESES]:
-            evidence = [*session.ranking.evidence.get(label, []), *answer_evidence(session, self.taxonomy, label)]
+            # What the data said first, then what the operator's answers added, the latest of those last.
+            said = session.ranking.evidence.get(label, [])[: MAX_EVIDENCE - 2]
+            answers = answer_evidence(session, self.taxonomy, label)[-(MAX_EVIDENCE - len(said)):]
             found.append(Hypothesis(label=label, probability=round(min(1.0, belief[label]), 6),
-                                    evidence=evidence[-MAX_EVIDENCE:],
+                                    evidence=[*said, *answers],
                                     sources=list(dict.fromkeys(session.ranking.sources.get(label, []))),
                                     test=ranking.confirming_check(label, self.taxonomy, asked)))
         return found

@@ -95,7 +95,7 @@ def characterisation_scores(c: Characterisation, taxonomy: Taxonomy) -> tuple[di
         scores.setdefault(label, 0.0)
         evidence.setdefault(label, [])
         sources.setdefault(label, [])
-    lead = ", ".join(reasoning.facts(c.anomaly, limit=2))
+    lead = " ".join(reasoning.facts(c.anomaly, limit=2))
     for label in taxonomy.faults:
         if evidence[label] and lead:
             evidence[label].append(lead)
