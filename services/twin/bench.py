@@ -1,0 +1,171 @@
+"""`aura bench twin`: the twin's speed, its per-sample latency, and how well it predicts a vehicle it is not.
+
+The "real" vehicle is the shared vehicle model with randomised parameters (hydrodynamics anywhere
+between the two published Heavy sets, mass, buoyancy and thrust off: the sim-to-real gap) and
+ArduSub-like sensor noise, flying the scripted mission; `LinkModel` turns it into the telemetry `aura
+telemetry` publishes (10 Hz samples, every message at the 10 Hz AURA asks for, HEARTBEAT 1 Hz). The
+twin flies the nominal parameter set on those samples, in pilot mode, with its default re-anchoring.
+
+Figures:
+- `real_time_factor`: simulated seconds per second of CPU the twin spends (one core: process time of
+  the predict calls only; `real_time_factor_wall` is the same on the wall clock, which a shared machine
+  slows). Physics at `physics_hz`, controller and hydrodynamic wrench at `control_hz`.
+- `latency_p99_ms`: per sample in the service's handler (decode, predict, hand to the publisher), on
+  the wall clock; `latency_cpu_p99_ms` counts only the CPU the handler's thread used, which is what
+  the figure is on an unloaded core (on a shared machine the wall figure includes other processes'
+  time slices).
+- `nominal_residual_rms`: twin minus real, per channel, for each quarter of a 30-minute mission
+  (re-anchoring samples left out), with `reanchors_per_min`.
+- `dead_thruster`: the reference fault (thruster 1 dead from `onset_s`), the residual RMS per channel
+  after onset beside the same run's nominal RMS before it, and their ratio.
+"""
+
+import gc
+import math
+import time
+from collections.abc import Iterator
+
+import numpy as np
+from rich.progress import Progress
+
+from aura.common.bus import Message
+from aura.common.channels import CHANNELS, wrap_angle
+from aura.common.schemas import Telemetry, encode
+from aura.common.vehicle import LinkModel, Simulation, VehicleParams, load_params
+from aura.services.twin.config import TwinSettings
+from aura.services.twin.core import Twin
+from aura.services.twin.service import Handler
+
+REQUESTED_RATES = {"HEARTBEAT": 1.0, "ATTITUDE": 10.0, "VFR_HUD": 10.0, "GLOBAL_POSITION_INT": 10.0,
+                   "SERVO_OUTPUT_RAW": 10.0, "RC_CHANNELS": 10.0, "SYS_STATUS": 10.0}
+REPORTED = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd",
+            "servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
+
+
+def _stream(params: VehicleParams, seconds: float, seed: int, faults: tuple[str, ...] = (),
+            fault_at: float = 0.0) -> Iterator[Telemetry]:
+    sim = Simulation(params, pilot="mission", seed=seed, faults=faults, fault_at=fault_at)
+    link = LinkModel(frame=params.frame, rates=REQUESTED_RATES, publish_hz=10.0)
+    for sample in sim.run(seconds):
+        tel = link(sample)
+        if tel is not None:
+            yield tel
+
+
+def _diff(name: str, twin: float, real: float) -> float:
+    d = twin - real
+    return wrap_angle(d) if CHANNELS[name].angle else d
+
+
+def _rms(xs: list[float]) -> float:
+    return math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else math.nan
+
+
+def run(quick: bool, seed: int) -> dict[str, object]:
+    base = load_params("bluerov2")
+    real = base.randomised(np.random.default_rng(seed))
+    settings = TwinSettings()
+    mission_s = 120.0 if quick else 1800.0
+    fault_s, onset = (60.0, 30.0) if quick else (300.0, 120.0)
+
+    with Progress(transient=True) as progress:
+        # Nominal: one long mission, the twin timed on CPU and on the wall, residuals by quarter.
+        twin = Twin(base, settings)
+        quarters: list[dict[str, list[float]]] = [{} for _ in range(4)]
+        task = progress.add_task("twin on a nominal mission", total=round(mission_s * 10))
+        cpu = wall = 0.0
+        first = last = 0.0
+        payloads: list[bytes] = []  # the first samples again, as bytes, for the latency below
+        count = 0
+        for i, s in enumerate(_stream(real, mission_s, seed)):
+            count += 1
+            first, last = (s.t if i == 0 else first), s.t
+            if len(payloads) < (3000 if quick else 20000):
+                payloads.append(encode(s))
+            c0, w0 = time.process_time(), time.perf_counter()
+            pred = twin.predict(s)
+            cpu += time.process_time() - c0
+            wall += time.perf_counter() - w0
+            if i % 500 == 0:
+                progress.update(task, completed=i)
+            if pred is None or pred.reanchored:
+                continue
+            q = quarters[min(3, int(4 * s.t / mission_s))]
+            for name in REPORTED:
+                observed, predicted = s.get(name), pred.get(name)
+                if observed is not None and predicted is not None:
+                    q.setdefault(name, []).append(_diff(name, predicted, observed))
+        simulated = last - first
+        reanchors = twin.reanchors
+        stats = dict(twin.stats)
+
+        # Latency in the service's handler: bytes in, a twin sample handed to the publisher.
+        out: list[Telemetry] = []
+        handler = Handler(Twin(base, settings), out.append)
+        # What the bench itself keeps alive is not the service's: keep the collector off it.
+        gc.collect()
+        gc.freeze()
+        task = progress.add_task("service handler latency", total=len(payloads))
+        cpu_latencies = []
+        for i, data in enumerate(payloads):
+            c0 = time.thread_time()
+            handler(Message("real", "aura/telemetry/real", data))
+            cpu_latencies.append(time.thread_time() - c0)
+            if i % 500 == 0:
+                progress.update(task, completed=i)
+        latencies = np.array(handler.latencies) * 1000.0
+        gc.unfreeze()
+        out.clear()
+
+        # The reference fault: thruster 1 dead from `onset`.
+        fault_twin = Twin(base, settings)
+        before: dict[str, list[float]] = {}
+        after: dict[str, list[float]] = {}
+        task = progress.add_task("dead thruster", total=None)
+        for s in _stream(real, fault_s, seed + 1, ("thruster_failure:thruster=1",), onset):
+            pred = fault_twin.predict(s)
+            if pred is None or pred.reanchored:
+                continue
+            bucket = after if s.t >= onset + 2.0 else (before if s.t < onset else None)
+            if bucket is None:
+                continue
+            for name in REPORTED:
+                observed, predicted = s.get(name), pred.get(name)
+                if observed is not None and predicted is not None:
+                    bucket.setdefault(name, []).append(_diff(name, predicted, observed))
+        progress.update(task, completed=1, total=1)
+
+    nominal = {name: [round(_rms(q.get(name, [])), 5) for q in quarters] for name in REPORTED}
+    fault_rms = {name: round(_rms(after.get(name, [])), 5) for name in REPORTED}
+    fault_nominal = {name: round(_rms(before.get(name, [])), 5) for name in REPORTED}
+    return {
+        "quick": quick,
+        "seed": seed,
+        "vehicle": base.name,
+        "real_vehicle": "bluerov2 randomised (hydrodynamics between the Heavy sets, mass, buoyancy, thrust)",
+        "input": settings.input,
+        "reanchor_policy": twin.policy,
+        "physics_hz": round(1.0 / settings.physics_dt),
+        "control_hz": round(1.0 / (settings.physics_dt * settings.substeps)),
+        "mission_s": mission_s,
+        "samples": count,
+        "real_time_factor": round(simulated / cpu, 1),
+        "real_time_factor_wall": round(simulated / wall, 1),
+        "latency_p50_ms": round(float(np.percentile(latencies, 50)), 3),
+        "latency_p99_ms": round(float(np.percentile(latencies, 99)), 3),
+        "latency_cpu_p99_ms": round(float(np.percentile(np.array(cpu_latencies) * 1000.0, 99)), 3),
+        "nominal_residual_rms": nominal,
+        "nominal_growth_q4_over_q1": {
+            n: round(v[3] / v[0], 2) if v[0] > 0 else None for n, v in nominal.items()
+        },
+        "reanchors_per_min": round(60.0 * reanchors / simulated, 2),
+        "reanchors": {k.removeprefix("reanchor:"): v for k, v in stats.items() if k.startswith("reanchor:")},
+        "dead_thruster": {
+            "fault": "thruster_failure:thruster=1",
+            "onset_s": onset,
+            "residual_rms": fault_rms,
+            "nominal_rms_before_onset": fault_nominal,
+            "ratio": {n: round(fault_rms[n] / fault_nominal[n], 2) if fault_nominal[n] > 0 else None
+                      for n in REPORTED},
+        },
+    }
