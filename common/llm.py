@@ -142,6 +142,25 @@ class StructuredChat:
     def __exit__(self, *_: object) -> None:
         self.close()
 
+    def probe(self, timeout_s: float = 2.0) -> str | None:
+        """None when the server answers and has the model; else what is wrong, for one clear log line."""
+
+        def run(_cancel: threading.Event) -> str:
+            names = [m.model or "" for m in self._client.list().models]
+            wanted = {self.model, f"{self.model}:latest"}
+            return "" if wanted & set(names) else f"model {self.model} is not pulled on {self.host}"
+
+        try:
+            return _Attempt(run).wait(timeout_s) or None
+        except TimeoutError:
+            return f"{self.host} did not answer within {timeout_s:g} s"
+        except self._ollama.ResponseError as exc:
+            return f"{self.host} answered {exc.status_code}: {exc.error}"[:200]
+        except Exception as exc:
+            if isinstance(exc, ConnectionError | OSError) or _is_transport_error(exc):
+                return f"{self.host} is unreachable ({type(exc).__name__})"
+            raise
+
     def ask(self, system: str, user: str, answer_type: type[T], validate: Validator | None = None) -> T:
         """The model's answer as ``answer_type``, or LLMUnavailable saying why there is none.
 

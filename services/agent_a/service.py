@@ -68,6 +68,11 @@ class AgentA:
 
 def serve(settings: AgentASettings, bus_config: BusConfig, chat: Chat | None, stop: threading.Event) -> None:
     """Run until ``stop`` is set (SIGINT or SIGTERM in the CLI)."""
+    probe = getattr(chat, "probe", None)
+    problem = probe() if callable(probe) else None
+    if problem:
+        log.warning("%s: %s; each anomaly will fall back to the deterministic rules until it is fixed",
+                    getattr(chat, "label", "the LLM"), problem)
     with open_bus(bus_config, SERVICE) as bus:
         agent = AgentA(bus, settings, chat)
         inbox = Inbox()

@@ -207,3 +207,12 @@ def test_embedder_and_its_failures() -> None:
         server.mode = "refused"
         with pytest.raises(LLMUnavailable, match="unreachable"):
             embedder.embed(["x"])
+
+
+def test_probe_says_what_is_wrong_before_any_anomaly() -> None:
+    with OllamaServer() as server:
+        assert chat(server).probe() is None
+    with OllamaServer(models=["llama3:8b"]) as server:
+        assert "not pulled" in (chat(server).probe() or "")
+    with OllamaServer(mode="refused") as server:
+        assert "unreachable" in (chat(server).probe() or "")
