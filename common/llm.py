@@ -40,6 +40,8 @@ class LLMSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     temperature: Annotated[float, msgspec.Meta(ge=0.0, le=2.0)] = 0.0
     keep_alive: str | None = "10m"
     num_predict: Annotated[int, msgspec.Meta(ge=16)] | None = 1024
+    # Ollama's default context (2048 tokens on many servers) would cut an agent's prompt short, silently.
+    num_ctx: Annotated[int, msgspec.Meta(ge=512)] | None = 8192
 
 
 class LLMUnavailable(Exception):  # noqa: N818  (the name says what the caller falls back from)
@@ -199,6 +201,8 @@ class StructuredChat:
         options: dict[str, Any] = {"temperature": self.settings.temperature}
         if self.settings.num_predict is not None:
             options["num_predict"] = self.settings.num_predict
+        if self.settings.num_ctx is not None:
+            options["num_ctx"] = self.settings.num_ctx
 
         def run(cancel: threading.Event) -> str:
             parts: list[str] = []

@@ -150,7 +150,7 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
         "labels": [{"label": f.label, "title": f.title} for f in taxonomy.faults.values()],
         "checks": [{"id": c.id, "title": c.title, "confirms": sorted(c.expect)} for c in taxonomy.checks.values()],
     }
-    return prompt("user.md").replace("{data}", json.dumps(data, ensure_ascii=False, indent=1))
+    return prompt("user.md").replace("{data}", json.dumps(data, ensure_ascii=False, separators=(",", ":")))
 
 
 def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,

@@ -44,6 +44,7 @@ def test_a_valid_answer_is_decoded_and_the_request_carries_the_schema() -> None:
     assert call.format["required"] == ["label", "confidence"]
     assert call.stream is True
     assert call.options["temperature"] == 0.0
+    assert call.options["num_ctx"] == 8192  # a server's short default context would cut the prompt
 
 
 def test_schema_is_self_contained() -> None:
