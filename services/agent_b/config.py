@@ -13,7 +13,8 @@ class AgentBSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     ollama_host: str | None = None  # None: the LLM settings' own default (OLLAMA_HOST or localhost)
     llm_timeout: Positive = 60.0  # one deadline per LLM answer, retries included
     llm_cooldown: Positive = 30.0  # after a timeout or an unreachable server, rules only for this long (s)
-    state_dir: str = "state/agent_b"  # one JSON file per dialog session
+    state_dir: str = "state/agent_b"  # one file per dialog session
+    plots: bool = True  # attach a residual picture (PNG in <state_dir>/plots) to a session's first turn
     knowledge_k: Annotated[int, msgspec.Meta(ge=1, le=20)] = 3  # hits per search query
     max_queries: Annotated[int, msgspec.Meta(ge=1, le=8)] = 4
     search_timeout: Positive = 2.0  # seconds to wait for the knowledge queryable

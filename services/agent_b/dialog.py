@@ -183,8 +183,10 @@ class Dialogs:
     """Every dialog session of this agent, and the steps that move them on."""
 
     def __init__(self, taxonomy: Taxonomy, reasoner: Reasoner, search: Searcher, store: SessionStore, *,
-                 noise: float = 0.1, knowledge_k: int = 3, max_queries: int = 4) -> None:
+                 noise: float = 0.1, knowledge_k: int = 3, max_queries: int = 4,
+                 attach: Callable[[Characterisation, str], list[str]] | None = None) -> None:
         self.taxonomy = taxonomy
+        self.attach = attach  # files worth looking at for a new anomaly, e.g. its residual picture
         self.reasoner = reasoner
         self.search = search
         self.store = store
@@ -234,7 +236,7 @@ class Dialogs:
                           ranking=rank, backend=_worst(backend, rank_backend))
         self.sessions[sid] = session
         opening = f"Anomaly {c.anomaly.id}: Agent A ({c.backend}) reports: {c.text}"
-        return self._agent_turn(session, opening)
+        return self._agent_turn(session, opening, self._attachments(c, sid))
 
     def _join(self, session: Session, c: Characterisation) -> Outbox:
         session.characterisations.append(c)
@@ -244,7 +246,17 @@ class Dialogs:
         rank, rank_backend = self.reasoner.rank(session.characterisations, session.groundings, self.taxonomy)
         session.ranking = rank
         session.backend = _worst(backend, rank_backend)
-        return self._agent_turn(session, f"New evidence joins this session: anomaly {c.anomaly.id}: {c.text}")
+        return self._agent_turn(session, f"New evidence joins this session: anomaly {c.anomaly.id}: {c.text}",
+                                self._attachments(c, session.session))
+
+    def _attachments(self, c: Characterisation, sid: str) -> list[str]:
+        if self.attach is None:
+            return []
+        try:
+            return self.attach(c, sid)
+        except Exception as exc:  # noqa: BLE001 - a picture is a nicety; the dialog goes on without it
+            self._warn.warning("attach", "no picture for anomaly %s: %s", c.anomaly.id, exc)
+            return []
 
     def _ground(self, c: Characterisation, all_cs: Sequence[Characterisation]) -> tuple[list[Grounding], str]:
         """Formulate the knowledge searches and run them: the agent's one tool."""
@@ -385,7 +397,7 @@ class Dialogs:
                                     test=ranking.confirming_check(label, self.taxonomy, asked)))
         return found
 
-    def _agent_turn(self, session: Session, preface: str) -> Outbox:
+    def _agent_turn(self, session: Session, preface: str, attachments: Sequence[str] = ()) -> Outbox:
         belief = self.belief(session)
         check_id, _gain = ranking.best_check(belief, self.taxonomy, self.noise, session.asked)
         hyps = self.hypotheses(session)
@@ -393,7 +405,7 @@ class Dialogs:
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
                           turn=len(session.transcript), who="agent",
                           kind="question" if check_id else "hypotheses", text=text, hypotheses=hyps,
-                          check=check_id, backend=session.backend)
+                          check=check_id, backend=session.backend, attachments=list(attachments))
         session.transcript.append(turn)
         self.store.save(session)
         return Outbox(turns=[turn])

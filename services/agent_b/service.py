@@ -9,6 +9,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
@@ -28,7 +29,7 @@ from aura.common.service import run_loop
 from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_b.backend import Reasoner
 from aura.services.agent_b.config import AgentBSettings
-from aura.services.agent_b.dialog import Dialogs, Outbox
+from aura.services.agent_b.dialog import Dialogs, Outbox, session_id
 from aura.services.agent_b.store import FileStore
 
 log = logging.getLogger("aura.agent_b")
@@ -96,9 +97,17 @@ class AgentB:
     def __init__(self, bus: Bus, settings: AgentBSettings, reasoner: Reasoner) -> None:
         self.bus = bus
         self.keys = bus.keys
+        plots = Path(settings.state_dir) / "plots"
+
+        def picture(c: Characterisation, session: str) -> list[str]:
+            from aura.common.plots import render_anomaly  # matplotlib: only when a session opens
+
+            return [str(render_anomaly(c.anomaly, plots / f"{session_id(session, c.anomaly.id)}.png"))]
+
         self.dialogs = Dialogs(load_taxonomy(), reasoner, KnowledgeSearch(bus, settings.search_timeout),
                                FileStore(settings.state_dir), noise=settings.answer_noise,
-                               knowledge_k=settings.knowledge_k, max_queries=settings.max_queries)
+                               knowledge_k=settings.knowledge_k, max_queries=settings.max_queries,
+                               attach=picture if settings.plots else None)
         self.resender = Resender(settings.resend_initial, settings.resend_max)
         now = time.monotonic()
         for diagnosis in self.dialogs.unacked():

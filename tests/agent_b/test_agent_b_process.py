@@ -61,8 +61,9 @@ class Harness:
         self.log = tmp / "agent_b.log"
 
     @contextlib.contextmanager
-    def agent_b(self) -> Iterator[subprocess.Popen[bytes]]:
-        env = {**os.environ, "AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2"}
+    def agent_b(self, plots: bool = False) -> Iterator[subprocess.Popen[bytes]]:
+        env = {**os.environ, "AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2",
+               "AURA_AGENT_B__PLOTS": "true" if plots else "false"}
         env.pop("AURA_CONFIG", None)
         with self.log.open("ab") as log:
             proc = subprocess.Popen(
@@ -110,7 +111,7 @@ def operator(session: str, turn: int, kind: str, **kw: object) -> DialogTurn:
 def test_characterisation_to_acknowledged_diagnosis(tmp_path: Path) -> None:
     h = Harness(tmp_path)
     c = characterisation_for("tether_snag", load_taxonomy(), seed=7)
-    with h.agent_b() as proc, open_bus(h.peer(), "memory") as bus:
+    with h.agent_b(plots=True) as proc, open_bus(h.peer(), "memory") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
         bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
@@ -133,6 +134,8 @@ def test_characterisation_to_acknowledged_diagnosis(tmp_path: Path) -> None:
         wait_for(lambda: bool(agent_turns(seen)), "the agent's first turn", every=publish)
         first = agent_turns(seen)[0]
         assert first.kind == "question" and first.check
+        [picture] = first.attachments  # the residual picture, written beside the sessions
+        assert Path(picture).is_file() and Path(picture).read_bytes().startswith(b"\x89PNG")
         snag = next(x for x in first.hypotheses if x.label == "tether_snag")
         assert "docs.bluerobotics.com/fathom-r2/" in snag.sources  # grounded by the knowledge search
 

@@ -52,7 +52,7 @@ class FakeQuery:
 
 def agent(tmp_path: Path) -> tuple[AgentB, FakeBus]:
     bus = FakeBus()
-    settings = AgentBSettings(state_dir=str(tmp_path), resend_initial=1.0, resend_max=4.0)
+    settings = AgentBSettings(state_dir=str(tmp_path), resend_initial=1.0, resend_max=4.0, plots=False)
     return AgentB(bus, settings, RulesReasoner()), bus  # type: ignore[arg-type]
 
 

@@ -33,7 +33,7 @@ def test_a_late_client_sees_the_whole_session_and_confirms(tmp_path: Path) -> No
     port = free_port()
     root = f"test{uuid.uuid4().hex[:8]}/aura"
     endpoint = f"tcp/127.0.0.1:{port}"
-    env = {**os.environ, "AURA_BUS__ROOT": root, "COLUMNS": "200"}
+    env = {**os.environ, "AURA_BUS__ROOT": root, "COLUMNS": "200", "AURA_AGENT_B__PLOTS": "false"}
     env.pop("AURA_CONFIG", None)
     log = (tmp_path / "agent_b.log").open("wb")
     agent = subprocess.Popen([sys.executable, "-m", "aura", "agent-b", "--listen", endpoint,
