@@ -66,6 +66,8 @@ def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
         check = taxonomy.check(turn.check)
         parts.append(Text.assemble(("Check asked: ", "bold yellow"), f"{check.id} ({check.title}) — answer with ",
                                    (" | ".join(check.answers), "yellow")))
+    for path in turn.attachments:
+        parts.append(Text.assemble(("Picture: ", "bold"), path))
     style = "green" if turn.kind == "conclusion" else "blue"
     title = f"{turn.session} · turn {turn.turn} · {turn.kind}"
     return Panel(Group(*parts), title=title, subtitle=turn.backend or "", border_style=style)

@@ -2,6 +2,7 @@
 resent until memory acknowledges it, and a restart mid-session that loses nothing."""
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -17,6 +18,7 @@ import zenoh
 
 from aura.common.bus import Bus, Inbox, Message, open_bus, reply
 from aura.common.config import BusConfig
+from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.schemas import (
     CheckAnswer,
     Confirmation,
@@ -61,14 +63,14 @@ class Harness:
         self.log = tmp / "agent_b.log"
 
     @contextlib.contextmanager
-    def agent_b(self, plots: bool = False) -> Iterator[subprocess.Popen[bytes]]:
+    def agent_b(self, plots: bool = False, *extra: str) -> Iterator[subprocess.Popen[bytes]]:
         env = {**os.environ, "AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2",
                "AURA_AGENT_B__PLOTS": "true" if plots else "false"}
         env.pop("AURA_CONFIG", None)
         with self.log.open("ab") as log:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "aura", "agent-b", "--listen", f"tcp/127.0.0.1:{self.port}",
-                 "--state-dir", str(self.state), "--log-level", "DEBUG"],
+                 "--state-dir", str(self.state), "--log-level", "DEBUG", *extra],
                 stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         try:
             yield proc
@@ -197,3 +199,34 @@ def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
             d = next(decode(m.payload, Diagnosis) for m in seen if m.tag == "diagnosis")
             assert d.turns == 2  # the context before the restart and the confirm after it
             assert [t.kind for t in d.transcript][:3] == ["question", "context", "question"]
+
+
+def test_the_ollama_backend_and_its_fallback_in_the_process(tmp_path: Path) -> None:
+    def answer(call: ChatCall) -> str:
+        props = call.format.get("properties", {}) if isinstance(call.format, dict) else {}
+        if "queries" in props:
+            return json.dumps({"queries": ["BlueROV2 compass interference near steel"]})
+        if "hypotheses" in props:
+            return json.dumps({"hypotheses": [{"label": "magnetic_interference", "probability": 0.9,
+                                               "evidence": ["heading jumped with no yaw rate"]}]})
+        return json.dumps({"factors": [], "note": "nothing new"})
+
+    h = Harness(tmp_path)
+    c = characterisation_for("magnetic_interference", load_taxonomy(), seed=9)
+    with OllamaServer(answer) as server, open_bus(h.peer(), "operator") as bus:
+        inbox = Inbox()
+        bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
+        seen: list[Message] = []
+        with h.agent_b(False, "--llm", "ollama", "--ollama-host", server.host) as proc:
+            wait_alive(bus, proc, h.log)
+            wait_for(lambda: bool(agent_turns(received(inbox, seen))), "the first turn",
+                     every=lambda: bus.put(bus.keys.characterisation, c))
+            first = agent_turns(seen)[0]
+            assert first.backend == "ollama (gemma3:27b)"
+            assert server.calls and all(call.model == "gemma3:27b" for call in server.calls)
+            server.mode = "refused"  # Ollama goes away mid-session
+            bus.put(bus.keys.dialog_operator(first.session),
+                    operator(first.session, 1, "context", text="Visibility is poor."))
+            wait_for(lambda: len(agent_turns(received(inbox, seen))) >= 2, "the reply on the rules backend")
+            second = agent_turns(seen)[1]
+            assert second.backend is not None and second.backend.startswith("rules (deterministic, fallback:")
