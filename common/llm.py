@@ -153,7 +153,10 @@ class StructuredChat:
             return "" if wanted & set(names) else f"model {self.model} is not pulled on {self.host}"
 
         try:
-            return _Attempt(run).wait(timeout_s) or None
+            problem = _Attempt(run).wait(timeout_s) or None
+            if problem is None:
+                threading.Thread(target=self._load, name="aura-llm-load", daemon=True).start()
+            return problem
         except TimeoutError:
             return f"{self.host} did not answer within {timeout_s:g} s"
         except self._ollama.ResponseError as exc:
@@ -162,6 +165,16 @@ class StructuredChat:
             if isinstance(exc, ConnectionError | OSError) or _is_transport_error(exc):
                 return f"{self.host} is unreachable ({type(exc).__name__})"
             raise
+
+    def _load(self) -> None:
+        """Have the server load the model now (a chat with no messages does), not on the first anomaly."""
+        import httpx
+
+        try:
+            self._client.chat(model=self.model, messages=[], keep_alive=self.settings.keep_alive)
+            log.info("%s is loaded", self.label)
+        except (self._ollama.ResponseError, ConnectionError, OSError, httpx.HTTPError, ValueError) as exc:
+            log.info("%s could not be preloaded: %s", self.label, exc)
 
     def ask(self, system: str, user: str, answer_type: type[T], validate: Validator | None = None) -> T:
         """The model's answer as ``answer_type``, or LLMUnavailable saying why there is none.

@@ -1,6 +1,7 @@
 """The LLM layer through the real ollama client against the project's fake Ollama server."""
 
 import json
+import threading
 
 import msgspec
 import ollama
@@ -213,6 +214,12 @@ def test_embedder_and_its_failures() -> None:
 def test_probe_says_what_is_wrong_before_any_anomaly() -> None:
     with OllamaServer() as server:
         assert chat(server).probe() is None
+        # the model is then loaded in the background by a chat with no messages, as Ollama does it
+        for _ in range(200):
+            if server.calls:
+                break
+            threading.Event().wait(0.02)
+        assert server.calls and server.calls[0].messages == []
     with OllamaServer(models=["llama3:8b"]) as server:
         assert "not pulled" in (chat(server).probe() or "")
     with OllamaServer(mode="refused") as server:
