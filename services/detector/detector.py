@@ -25,6 +25,7 @@ import numpy as np
 from aura.common.schemas import Anomaly, Control, Gate, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
+from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.model import ModelError, NormativeModel, min_std_of, regularise
 from aura.services.detector.persistence import Persistence
 from aura.services.detector.residuals import ResidualBuilder
@@ -60,6 +61,7 @@ class StepResult:
     gated: GateReason | None = None
     anomaly: Anomaly | None = None
     ended: str | None = None  # the id of an event that re-armed on this sample
+    skipped: bool = False  # a re-anchoring twin sample: not evaluated
 
 
 class EventRecord(msgspec.Struct, kw_only=True):
@@ -127,9 +129,7 @@ class Detector:
         self._pending_updates = 0
         self._pending: deque[tuple[float, np.ndarray]] = deque()
         self._gating = _Gating()
-        self._last_mode: str | None = None
-        self._last_armed: bool | None = None
-        self._settle_until = -math.inf
+        self.gatekeeper = Gatekeeper(s)
         self._trace: deque[tuple[float, float]] = deque()
         self._window: deque[tuple[Telemetry, Telemetry]] = deque()
         self.events: dict[str, EventRecord] = {}
@@ -189,27 +189,6 @@ class Detector:
 
     # --- gating ----------------------------------------------------------------------------------
 
-    def _gate_reason(self, real: Telemetry) -> GateReason | None:
-        s = self.settings
-        t = real.t
-        if real.mode != self._last_mode or (real.armed is True and self._last_armed is not True):
-            if self._last_mode is not None or real.armed is True:
-                self._settle_until = t + s.settling_s
-            self._last_mode = real.mode
-        self._last_armed = real.armed
-        if real.link == "silent":
-            return "link_silent"
-        if real.armed is False:
-            return "disarmed"
-        if real.mode == "MOTOR_DETECT":
-            return "motor_detect"
-        depth = real.values.get("depth")
-        if depth is not None and depth.value < s.surface_depth:
-            return "surface"
-        if t < self._settle_until:
-            return "settling"
-        return None
-
     def _set_gate(self, reason: GateReason | None, t: float) -> None:
         g = self._gating
         if reason == g.reason:
@@ -244,12 +223,15 @@ class Detector:
         if t < self._last_t - 5.0:
             self._restart_clock(t)
         self._last_t = t
-        reason = self._gate_reason(real)
+        reason = self.gatekeeper.reason(real)
         self._set_gate(reason, t)
         self._remember(t, real, twin)
+        r = self.builder.build(real, twin)  # also keeps the twin's history for age alignment
         if reason is not None:
             return StepResult(t, None, gated=reason)
-        r = self.builder.build(real, twin)
+        if twin.reanchored:
+            # The twin adopted the real state on this sample: its state residual is zero by construction.
+            return StepResult(t, None, skipped=True)
         m2, dof = self.md2(r)
         if dof == 0:
             return StepResult(t, r)
@@ -281,7 +263,7 @@ class Detector:
         self._pending.clear()
         self._trace.clear()
         self._window.clear()
-        self._last_mode = None
+        self.gatekeeper.restart()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t

@@ -39,6 +39,19 @@ class Accumulator:
         self.outer += r.T @ r
         return len(r)
 
+    @classmethod
+    def from_model(cls, model: "NormativeModel") -> "Accumulator":
+        """The sums a model stands for (its sample count, mean and covariance), to refine it with more data."""
+        n = model.provenance.samples
+        if n < 2:
+            raise ModelError("the model does not record how many samples made it: cannot refine it")
+        acc = cls(len(model.channels))
+        mean, cov = model.mu, model.sigma
+        acc.n = n
+        acc.sum = mean * n
+        acc.outer = cov * (n - 1) + n * np.outer(mean, mean)
+        return acc
+
     def merge(self, other: "Accumulator") -> None:
         self.n += other.n
         self.sum += other.sum

@@ -19,8 +19,9 @@ _BASE = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth",
 _SERVOS = {"vectored": 6, "vectored_6dof": 8}
 
 
-def default_channels(frame: str) -> tuple[str, ...]:
-    """The state vector for a frame: attitude, body rates, depth, climb, NED velocity, every servo output.
+def default_channels(frame: str, twin_mode: str = "pilot") -> tuple[str, ...]:
+    """The state vector for a frame: attitude, body rates, depth, climb, NED velocity, every servo output
+    (in the twin's `servo` mode the servo outputs drive the twin instead of being predicted: left out).
 
     Heading and groundspeed are left out because they repeat yaw and the velocity (their covariance
     would be singular); the signature still reports them in the vehicle's terms.
@@ -29,27 +30,61 @@ def default_channels(frame: str) -> tuple[str, ...]:
         n = _SERVOS[frame]
     except KeyError:
         raise ValueError(f"unknown frame {frame!r}; known: {', '.join(_SERVOS)}") from None
-    return (*_BASE, *SERVO_CHANNELS[:n])
+    return _BASE if twin_mode == "servo" else (*_BASE, *SERVO_CHANNELS[:n])
 
 
 class ResidualBuilder:
-    """Builds the residual vector of one (real, twin) pair; NaN marks a missing channel."""
+    """Builds the residual vector of one (real, twin) pair; NaN marks a missing channel.
 
-    def __init__(self, channels: Sequence[str], max_age_s: float = 1.0) -> None:
+    A real value arrives with its age (SERVO_OUTPUT_RAW comes at 2 Hz, ATTITUDE at 20 Hz), while the
+    twin predicts every channel for the sample's `t`. A real value measured `age` seconds ago is
+    compared with the twin's value at that time, from the twin samples already seen, so that a
+    manoeuvre does not show as a residual just because a message is slow.
+    """
+
+    def __init__(self, channels: Sequence[str], max_age_s: float = 1.0, align_tolerance_s: float = 0.06) -> None:
         for name in channels:
             channel(name)  # unknown names fail here, once
         self.channels = tuple(channels)
         self._angle = tuple(channel(name).angle for name in self.channels)
         self.max_age_s = max_age_s
+        self.align_tolerance_s = align_tolerance_s
+        self._history: deque[Telemetry] = deque()
+
+    def _twin_at(self, t: float) -> Telemetry | None:
+        best, gap = None, self.align_tolerance_s
+        for past in reversed(self._history):
+            d = abs(past.t - t)
+            if d <= gap:
+                best, gap = past, d
+            elif past.t < t:
+                break
+        return best
 
     def build(self, real: Telemetry, twin: Telemetry) -> np.ndarray:
+        hist = self._history
+        if hist and twin.t < hist[-1].t:
+            hist.clear()  # the clock went back
+        hist.append(twin)
+        while hist[0].t < twin.t - self.max_age_s - self.align_tolerance_s:
+            hist.popleft()
         out = np.empty(len(self.channels))
-        rv, tv, max_age = real.values, twin.values, self.max_age_s
+        rv, max_age, tol = real.values, self.max_age_s, self.align_tolerance_s
+        aligned: dict[float, Telemetry] = {}
         two_pi = 2.0 * math.pi
         for i, name in enumerate(self.channels):
             a = rv.get(name)
-            b = tv.get(name)
-            if a is None or b is None or a.age > max_age or b.age > max_age:
+            if a is None or a.age > max_age:
+                out[i] = math.nan
+                continue
+            source = twin
+            if a.age > tol / 2.0:
+                found = aligned.get(a.age)
+                if found is None:
+                    found = aligned[a.age] = self._twin_at(real.t - a.age) or twin
+                source = found
+            b = source.values.get(name)
+            if b is None or b.age > max_age:
                 out[i] = math.nan
                 continue
             d = a.value - b.value

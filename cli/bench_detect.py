@@ -1,0 +1,320 @@
+"""`aura bench detect`: the detector against the whole fault taxonomy, and its false alarms.
+
+Every fault of common/data/faults.toml x every pilot profile x magnitudes from a quarter of the
+taxonomy's smallest to twice it x repeats, each on a vehicle randomised away from the twin's model,
+with the fault starting at a random time after the detector has settled; then long nominal runs of
+every profile for the false-alarm rate. Seeds start at BENCH_SEED_BASE, disjoint from calibration.
+The chi-squared detector runs online, pair by pair, exactly as the service runs it; the baselines
+(fixed per-channel threshold, CUSUM) see the same residuals and gates, with thresholds tuned on
+separate nominal runs to the chi-squared detector's per-sample alarm fraction there.
+
+A fault counts as detected when the first event at or after its onset comes within `HORIZON_S`.
+"""
+
+import math
+import statistics
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from aura.calibrate import BENCH_SEED_BASE
+from aura.pipeline import Scenario
+
+HORIZON_S = 30.0
+SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
+DETECTORS = ("chi2", "fixed_threshold", "cusum")
+# Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
+MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str
+    spec: str
+    scale: float
+    pilot: str
+    seed: int
+    onset: float
+    manoeuvre: bool
+    duration: float
+
+    def scenario(self) -> Scenario:
+        return Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
+                        seed=self.seed, duration=self.duration)
+
+
+@dataclass
+class Outcome:
+    case: Case
+    samples: int = 0
+    seconds_pre_onset: float = 0.0  # evaluated (ungated) nominal time before onset
+    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DETECTORS, 0))
+    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys(DETECTORS))
+    detector_s: float = 0.0  # wall time spent in the online detector
+
+
+def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
+    """A `--fault` spec for `label` at `scale` x the taxonomy's smallest magnitude."""
+    from aura.common.taxonomy import load_taxonomy
+
+    fault = load_taxonomy().fault(label)
+    base = fault.min_magnitude.value if fault.min_magnitude else 1.0
+    thruster = int(rng.integers(1, n_thrusters + 1))
+    sign = 1.0 if rng.random() < 0.5 else -1.0
+    az = float(rng.uniform(0.0, 360.0))
+    if label == "thruster_failure":
+        return f"thruster_failure:thruster={thruster}"
+    if label == "thruster_degradation":
+        return f"thruster_degradation:thruster={thruster},efficiency={max(0.0, 1.0 - (1.0 - base) * scale):g}"
+    if label == "tether_snag":
+        return f"tether_snag:force={base * scale:g},azimuth={az:.0f},elevation={rng.uniform(-30, 30):.0f}"
+    if label == "payload_shift":
+        axis = "roll" if rng.random() < 0.5 else "pitch"
+        return f"payload_shift:{axis}={sign * base * scale:g}"
+    if label == "magnetic_interference":
+        return f"magnetic_interference:bias={sign * base * scale:g}"
+    if label == "entanglement_drag":
+        return f"entanglement_drag:factor={1.0 + (base - 1.0) * scale:g}"
+    if label == "water_current":
+        return f"water_current:speed={base * scale:g},direction={az:.0f}"
+    param = fault.min_magnitude.param if fault.min_magnitude else "value"
+    return f"{label}:{param}={base * scale:g}"
+
+
+def _onset(pilot: str, rng: Any, manoeuvre: bool) -> float:
+    """A random onset after settling; with `manoeuvre`, one well inside a yaw or transit manoeuvre."""
+    from aura.common.vehicle import profile
+
+    fly = profile(pilot)
+    axes = MANOEUVRES.get(pilot, ())
+    for _ in range(1000):
+        t = float(rng.uniform(30.0, 90.0))
+        if not manoeuvre or all(any(fly(x)[1][a - 1] != 1500.0 for a in axes) for x in (t - 0.5, t, t + 1.0)):
+            return t
+    raise ValueError(f"profile {pilot} has no manoeuvre between 30 and 90 s")
+
+
+def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
+    """(fault cases, nominal false-alarm runs, nominal tuning runs), all on seeds from BENCH_SEED_BASE."""
+    import numpy as np
+
+    from aura.common.taxonomy import load_taxonomy
+    from aura.common.vehicle import PROFILES
+
+    labels = load_taxonomy().labels
+    repeats = 1 if quick else 3
+    profiles = ("yaw", "mission") if quick else PROFILES
+    scales = (1.0,) if quick else SCALES
+    base = BENCH_SEED_BASE + seed * 100_000
+    rng = np.random.default_rng(base)
+    faults: list[Case] = []
+    i = 0
+    for label in labels:
+        for pilot in profiles:
+            for scale in scales if label != "thruster_failure" else (1.0,):
+                for _ in range(repeats if label != "thruster_failure" else repeats * len(scales)):
+                    i += 1
+                    manoeuvre = label == "thruster_failure" and pilot in MANOEUVRES
+                    onset = _onset(pilot, rng, manoeuvre)
+                    faults.append(Case(label, fault_spec(label, scale, rng, 6), scale, pilot, base + i, onset,
+                                       manoeuvre, onset + HORIZON_S))
+    nominal_s = 600.0 if quick else 1800.0
+    n_nominal = 2 if quick else 60  # 60 x 30 min = 30 h, every profile alike
+    nominal = [Case("nominal", "", 0.0, PROFILES[j % len(PROFILES)], base + 50_000 + j, math.inf, False, nominal_s)
+               for j in range(n_nominal)]
+    n_tune = 2 if quick else 10
+    tune = [Case("tuning", "", 0.0, PROFILES[j % len(PROFILES)], base + 80_000 + j, math.inf, False, 600.0)
+            for j in range(n_tune)]
+    return faults, nominal, tune
+
+
+def _tuning_job(job: tuple[Case, Any]) -> tuple[Any, int, int]:
+    """Residuals of one tuning run, and how many samples the chi-squared detector saw exceed."""
+    import numpy as np
+
+    from aura.pipeline import pairs
+    from aura.services.detector.detector import Detector
+
+    case, model = job
+    det = Detector(model)
+    rows, exceed = [], 0
+    for real, twin in pairs(case.scenario()):
+        step = det.step(real, twin)
+        if step.md2 is not None and step.residual is not None:
+            rows.append(step.residual)
+            exceed += step.exceed
+    return np.array(rows).reshape(-1, len(model.channels)), len(rows), exceed
+
+
+def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
+    from aura.pipeline import pairs
+    from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold
+    from aura.services.detector.detector import Detector
+
+    case, model, thresholds = job
+    det = Detector(model)
+    s = det.settings
+    k, n, rearm = s.persistence_k, s.persistence_n, s.rearm_s
+    baselines: dict[str, Baseline] = {
+        "fixed_threshold": FixedThreshold(model.mu, model.sigma, threshold=thresholds["fixed_threshold"], k=k, n=n,
+                                          rearm_s=rearm),
+        "cusum": Cusum(model.mu, model.sigma, threshold=thresholds["cusum"], k=k, n=n, rearm_s=rearm),
+    }
+    out = Outcome(case)
+    onset = case.onset
+    last_t: float | None = None
+    spent = 0.0
+    for real, twin in pairs(case.scenario()):
+        t0 = time.perf_counter()
+        step = det.step(real, twin)
+        spent += time.perf_counter() - t0
+        out.samples += 1
+        t = step.t
+        if step.md2 is not None and t < onset and last_t is not None:
+            out.seconds_pre_onset += t - last_t
+        last_t = t
+        _score(out, "chi2", t, onset, step.anomaly is not None)
+        for name, b in baselines.items():
+            if step.skipped:
+                continue
+            trig = b.update(t, step.residual if step.gated is None else None)
+            _score(out, name, t, onset, trig is not None)
+    out.detector_s = spent
+    return out
+
+
+def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> None:
+    if not raised:
+        return
+    if t < onset:
+        out.false_alarms[name] += 1
+    elif out.delay[name] is None and t - onset <= HORIZON_S:
+        out.delay[name] = t - onset
+
+
+def _pool_map(fn: Callable[[Any], Any], jobs: list[Any], workers: int, label: str) -> Iterator[Any]:
+    from rich.progress import Progress
+
+    with Progress(transient=True) as progress:
+        task = progress.add_task(label, total=len(jobs))
+        if workers <= 1:
+            for j in jobs:
+                yield fn(j)
+                progress.advance(task)
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(fn, jobs, chunksize=1):
+                yield r
+                progress.advance(task)
+
+
+def _poisson_upper(count: int, conf: float = 0.95) -> float:
+    """The one-sided upper confidence bound of a Poisson mean after `count` events."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(conf, 2 * (count + 1)) / 2.0)
+
+
+def throughput(model: Any, seconds: float = 120.0) -> float:
+    """Pairs per second through the online detector alone (pairing, residuals, MD², persistence), one core."""
+    from aura.pipeline import Scenario, pairs
+    from aura.services.detector.detector import Detector
+    from aura.services.detector.residuals import Pairer
+
+    stream = list(pairs(Scenario(pilot="mission", seed=BENCH_SEED_BASE - 1, duration=seconds)))
+    det = Detector(model)
+    pairer = Pairer()
+    start = time.perf_counter()
+    for real, twin in stream:
+        pairer.feed(twin)
+        for r, w in pairer.feed(real).pairs:
+            det.step(r, w)
+    return len(stream) / (time.perf_counter() - start)
+
+
+def run(quick: bool, seed: int) -> dict[str, Any]:
+    import numpy as np
+
+    from aura.services.detector.baselines import statistics as baseline_stats
+    from aura.services.detector.baselines import tune
+    from aura.services.detector.config import DetectorSettings
+    from aura.services.detector.model import default_model
+
+    settings = DetectorSettings()
+    model = default_model(settings.frame)
+    workers = 2
+    faults, nominal, tuning = cases(quick, seed)
+
+    # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
+    tuned = list(_pool_map(_tuning_job, [(c, model) for c in tuning], workers, "tuning baselines"))
+    runs = [r for r, _, _ in tuned]
+    n_tune = sum(n for _, n, _ in tuned)
+    exceed = sum(e for _, _, e in tuned)
+    fraction = exceed / n_tune if exceed else settings.false_alarm_probability
+    thresholds = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
+                  for name in DETECTORS[1:]}
+
+    outcomes = list(_pool_map(_run_job, [(c, model, thresholds) for c in [*faults, *nominal]], workers,
+                              "fault and nominal runs"))
+    fault_out = [o for o in outcomes if o.case.label not in ("nominal",)]
+    hours = sum(o.seconds_pre_onset for o in outcomes) / 3600.0
+    samples = sum(o.samples for o in outcomes)
+    result: dict[str, Any] = {
+        "model": {"frame": model.frame, "twin_mode": model.twin_mode, "reanchor": model.reanchor,
+                  "seed": model.provenance.seed, "runs": model.provenance.runs},
+        "settings": {"false_alarm_probability": settings.false_alarm_probability,
+                     "persistence": f"{settings.persistence_k} of {settings.persistence_n}",
+                     "rearm_s": settings.rearm_s, "settling_s": settings.settling_s},
+        "runs": {"fault": len(fault_out), "nominal": len(nominal), "tuning": len(tuning),
+                 "profiles": sorted({c.pilot for c in faults}), "seed_base": BENCH_SEED_BASE + seed * 100_000},
+        "nominal_hours": round(hours, 2),
+        "baseline_tuning": {"alarm_fraction": fraction, "tuning_samples": n_tune, **thresholds},
+    }
+    for name in DETECTORS:
+        result[name] = _figures(name, fault_out, outcomes, hours)
+    det_time = sum(o.detector_s for o in outcomes)
+    result["chi2"]["samples_per_s"] = round(throughput(model, 60.0 if quick else 300.0))
+    result["chi2"]["samples_per_s_in_runs"] = round(samples / det_time) if det_time > 0 else None
+    # Top-level figures are the chi-squared detector's, as the issue names them.
+    for key in ("detection_rate", "median_delay_s", "false_alarms_per_hour", "samples_per_s"):
+        result[key] = result["chi2"][key]
+    result["dead_thruster_manoeuvre_median_delay_s"] = result["chi2"]["dead_thruster_manoeuvre_median_delay_s"]
+    del np
+    return result
+
+
+def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours: float) -> dict[str, Any]:
+    at_min = [o for o in fault_out if o.case.scale == 1.0]
+    detected = [o for o in at_min if o.delay[name] is not None]
+    by_label: dict[str, list[Outcome]] = {}
+    for o in at_min:
+        by_label.setdefault(o.case.label, []).append(o)
+    delays = {label: _median([o.delay[name] for o in os]) for label, os in by_label.items()}
+    rates = {label: round(sum(o.delay[name] is not None for o in os) / len(os), 3) for label, os in by_label.items()}
+    curve: dict[str, dict[str, float]] = {}
+    for label in by_label:
+        curve[label] = {}
+        for scale in sorted({o.case.scale for o in fault_out if o.case.label == label}):
+            os = [o for o in fault_out if o.case.label == label and o.case.scale == scale]
+            curve[label][f"{scale:g}x"] = round(sum(o.delay[name] is not None for o in os) / len(os), 3)
+    manoeuvre = [o.delay[name] for o in fault_out if o.case.label == "thruster_failure" and o.case.manoeuvre]
+    snag = [o.delay[name] for o in at_min if o.case.label == "tether_snag"]
+    count = sum(o.false_alarms[name] for o in outcomes)
+    return {
+        "detection_rate": round(len(detected) / len(at_min), 3) if at_min else None,
+        "detection_rate_by_label": rates,
+        "median_delay_s": delays,
+        "dead_thruster_manoeuvre_median_delay_s": _median(manoeuvre),
+        "tether_snag_median_delay_s": _median(snag),
+        "detection_rate_vs_magnitude": curve,
+        "false_alarms": count,
+        "false_alarms_per_hour": round(count / hours, 4) if hours > 0 else None,
+        "false_alarms_per_hour_95_upper": round(_poisson_upper(count) / hours, 4) if hours > 0 else None,
+    }
+
+
+def _median(values: list[float | None]) -> float | None:
+    got = [v for v in values if v is not None]
+    return round(statistics.median(got), 3) if got else None

@@ -1,0 +1,218 @@
+"""`aura calibrate`: the detector's normative residual model, from simulated runs or from real logs.
+
+Simulated: many runs of the twin against vehicles that differ from its model as a real one does
+(randomised hydrodynamics, mass, buoyancy and thrust; sensor noise), flown by every pilot profile,
+with no faults. Run i uses seed `seed + i`, so `--seed` makes the model repeatable; calibration seeds
+stay below BENCH_SEED_BASE, where the benchmark's seeds start.
+
+From logs: `--from-log FILE.tlog...` replays nominal logs the operator vouches for through the
+telemetry Assembler and the twin; with `--refine MODEL` the logs refine an existing model instead of
+replacing it. Either way the file records the state vector, frame, twin mode and re-anchoring policy.
+"""
+
+import sys
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from aura.pipeline import Scenario
+
+BENCH_SEED_BASE = 1_000_000
+# The residuals are gated exactly as the detector gates them; only these settings matter here.
+_GATING: dict[str, Any] = {}
+
+
+@dataclass(frozen=True)
+class RunSums:
+    n: int
+    sum: Any
+    outer: Any
+    seconds: float
+
+
+def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any = None) -> Any:
+    """The residual rows of one run that the detector would evaluate (not gated, not re-anchoring)."""
+
+    from aura.pipeline import pairs
+
+    return residual_rows(pairs(scenario), channels, settings)
+
+
+def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None) -> Any:
+    import numpy as np
+
+    from aura.services.detector.config import DetectorSettings
+    from aura.services.detector.gating import Gatekeeper
+    from aura.services.detector.residuals import ResidualBuilder
+
+    s = settings or DetectorSettings()
+    gate = Gatekeeper(s)
+    builder = ResidualBuilder(channels, s.max_age_s)
+    rows = []
+    for real, twin in stream:
+        reason = gate.reason(real)
+        r = builder.build(real, twin)
+        if reason is None and not twin.reanchored:
+            rows.append(r)
+    return np.array(rows).reshape(-1, len(channels))
+
+
+def _run_sums(job: tuple[Scenario, tuple[str, ...]]) -> RunSums:
+    from aura.services.detector.model import Accumulator
+
+    scenario, channels = job
+    acc = Accumulator(len(channels))
+    acc.add(nominal_residuals(scenario, channels))
+    return RunSums(acc.n, acc.sum, acc.outer, scenario.duration)
+
+
+def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
+                          link: str = "mavlink") -> list[Scenario]:
+    from aura.common.vehicle import PROFILES
+
+    if seed < 0 or seed + runs > BENCH_SEED_BASE:
+        raise ValueError(f"calibration seeds must stay within 0..{BENCH_SEED_BASE - 1} (the benchmark's start there)")
+    return [
+        Scenario(params=params, pilot=PROFILES[i % len(PROFILES)], seed=seed + i, duration=duration,
+                 twin=dict(twin or {}), link=link)  # type: ignore[arg-type]
+        for i in range(runs)
+    ]
+
+
+def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating") -> Any:
+    """The residual sums over all scenarios, in a process pool of `jobs`, with a progress bar."""
+    from rich.progress import Progress
+
+    from aura.services.detector.model import Accumulator
+
+    acc = Accumulator(len(channels))
+    work = [(s, channels) for s in scenarios]
+    with Progress(transient=True) as progress:
+        task = progress.add_task(label, total=len(work))
+        if jobs <= 1:
+            results: Iterator[RunSums] = map(_run_sums, work)
+            for r in results:
+                _merge(acc, r)
+                progress.advance(task)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                for r in pool.map(_run_sums, work):
+                    _merge(acc, r)
+                    progress.advance(task)
+    return acc
+
+
+def _merge(acc: Any, r: RunSums) -> None:
+    acc.n += r.n
+    acc.sum += r.sum
+    acc.outer += r.outer
+
+
+def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
+                duration: float = 300.0, jobs: int = 2, shrinkage: float = 0.01,
+                twin: dict[str, Any] | None = None, link: str = "mavlink") -> Any:
+    """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes)."""
+    from aura.common.vehicle import PROFILES
+    from aura.pipeline import twin_setup
+    from aura.services.detector.model import Provenance, fit
+    from aura.services.detector.residuals import default_channels
+
+    params = params or _params_for(frame or "vectored")
+    scenarios = calibration_scenarios(runs, seed, params=params, duration=duration, twin=twin, link=link)
+    model_frame, twin_mode, policy = twin_setup(scenarios[0])
+    if frame is not None and frame != model_frame:
+        raise ValueError(f"parameter set {params} is frame {model_frame}, not {frame}")
+    channels = default_channels(model_frame, twin_mode)
+    acc = sums_of(scenarios, channels, jobs)
+    prov = Provenance(
+        source="simulation", command=_command(), seed=seed, runs=runs, seconds_per_run=duration,
+        profiles=list(PROFILES), vehicles=f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)",
+        rate_hz=scenarios[0].publish_hz, aura_version=_version(),
+    )  # fmt: skip
+    return fit(acc, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
+               provenance=prov)
+
+
+def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, shrinkage: float = 0.01,
+                    twin: dict[str, Any] | None = None) -> Any:
+    from aura.pipeline import Scenario, replay, twin_setup
+    from aura.services.detector.model import Accumulator, Provenance, fit
+    from aura.services.detector.residuals import default_channels
+
+    frame, twin_mode, policy = twin_setup(Scenario(params=params, twin=dict(twin or {})))
+    channels = default_channels(frame, twin_mode)
+    if refine is not None:
+        refine.check(channels=channels, frame=frame, twin_mode=twin_mode, reanchor=policy)
+        acc = Accumulator.from_model(refine)
+    else:
+        acc = Accumulator(len(channels))
+    for path in logs:
+        rows = residual_rows(replay(str(path), params=params, twin=twin), channels)
+        used = acc.add(rows)
+        if used == 0:
+            typer.echo(f"{path}: no nominal, ungated residual samples (disarmed or at the surface throughout?)")
+    prov = Provenance(
+        source="simulation+logs" if refine is not None else "logs", command=_command(),
+        logs=[str(p) for p in logs], aura_version=_version(),
+    )  # fmt: skip
+    if refine is not None:
+        prov.seed, prov.runs = refine.provenance.seed, refine.provenance.runs
+        prov.seconds_per_run, prov.profiles = refine.provenance.seconds_per_run, refine.provenance.profiles
+    return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov)
+
+
+def _params_for(frame: str) -> str:
+    return {"vectored": "bluerov2", "vectored_6dof": "heavy_vonbenzon2022"}.get(frame, "bluerov2")
+
+
+def _command() -> str:
+    return " ".join(["aura", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("aura") else "aura calibrate"
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("aura-rov")
+    except PackageNotFoundError:
+        return ""
+
+
+def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated nominal runs.")] = 60,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Model file to write [normative_FRAME.json].")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Run i uses seed SEED+i.")] = 1,
+    frame: Annotated[str, typer.Option("--frame", help="vectored (BlueROV2) or vectored_6dof (Heavy).")] = "vectored",
+    params: Annotated[str | None, typer.Option("--params", help="The twin's parameter set or TOML file.")] = None,
+    duration: Annotated[float, typer.Option("--duration", min=10.0, help="Seconds per simulated run.")] = 300.0,
+    from_log: Annotated[list[Path] | None, typer.Option("--from-log", help="Nominal .tlog files (repeatable).")] = None,
+    refine: Annotated[Path | None, typer.Option("--refine", help="With --from-log: refine this model.")] = None,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
+    shrinkage: Annotated[float, typer.Option("--shrinkage", min=0.0, max=1.0,
+                                             help="Shrinkage of the correlations toward the identity.")] = 0.01,
+) -> None:
+    """Calibrate the detector's normative residual model (mean and regularised covariance)."""
+    from aura.services.detector.model import ModelError, load_model
+
+    try:
+        if from_log:
+            for path in from_log:
+                if not path.is_file():
+                    raise typer.BadParameter(f"{path} does not exist", param_hint="--from-log")
+            base = load_model(refine) if refine else None
+            model = model_from_logs(from_log, params=params or _params_for(frame), refine=base, shrinkage=shrinkage)
+        else:
+            model = build_model(runs=runs, seed=seed, frame=frame, params=params, duration=duration, jobs=jobs,
+                                shrinkage=shrinkage)
+    except (ModelError, ValueError) as exc:
+        typer.echo(f"calibration failed: {exc}", err=True)
+        raise typer.Exit(1) from None
+    target = out or Path(f"normative_{model.frame}.json")
+    model.save(target)
+    p = model.provenance
+    typer.echo(f"wrote {target}: {len(model.channels)} channels, {p.samples} samples, frame {model.frame}, "
+               f"twin {model.twin_mode}, re-anchoring {model.reanchor}, seed {p.seed}")

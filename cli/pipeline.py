@@ -1,0 +1,185 @@
+"""An in-process pipeline: simulated vehicle → telemetry → twin, yielding (real, twin) Telemetry pairs.
+
+No socket and no bus: calibration, `aura bench detect`, the demo and the paper's bench all drive the
+same parts the services run. The real side is either real MAVLink (the simulator's messages through
+the telemetry service's Assembler, `link="mavlink"`) or the vehicle model's link model
+(`link="model"`: the same messages at ArduSub's rates, without encoding them), both at the
+telemetry's publish rate.
+
+    for real, twin in pairs(Scenario(pilot="yaw", faults=("thruster_failure:thruster=1",), fault_at=30)):
+        ...
+
+The scenario knows the truth (`Scenario.onset`); a detector fed from here never sees it.
+"""
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+from aura.common.schemas import Telemetry
+
+Link = Literal["mavlink", "model"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulated run. `randomise` makes the vehicle differ from the twin's model as reality does."""
+
+    params: str = "bluerov2"
+    pilot: str = "mission"
+    faults: tuple[str, ...] = ()
+    fault_at: float = 0.0
+    seed: int = 0
+    duration: float = 60.0
+    randomise: bool = True
+    noise_scale: tuple[float, float] = (0.7, 1.3)  # each run's sensor noise, drawn in this range
+    link: Link = "mavlink"
+    publish_hz: float = 10.0
+    vehicle: str = "rov1"
+    twin: dict[str, Any] = field(default_factory=dict)  # TwinSettings overrides
+    telemetry: dict[str, Any] = field(default_factory=dict)  # TelemetrySettings overrides (mavlink link)
+
+    @property
+    def onset(self) -> float | None:
+        """When the injected fault starts (vehicle time, s), or None for a nominal run."""
+        return self.fault_at if self.faults else None
+
+    def with_(self, **changes: Any) -> "Scenario":
+        return replace(self, **changes)
+
+
+def twin_settings(scenario: Scenario) -> Any:
+    import msgspec
+
+    from aura.services.twin.config import TwinSettings
+
+    return msgspec.convert({"params": scenario.params, **scenario.twin}, TwinSettings)
+
+
+def twin_setup(scenario: Scenario) -> tuple[str, str, str]:
+    """(frame, twin mode, re-anchoring policy) of the twin a scenario runs: what a model is made for."""
+    from aura.common.vehicle import load_params
+    from aura.services.twin.core import Twin
+
+    settings = twin_settings(scenario)
+    params = load_params(settings.params)
+    twin = Twin(params, settings)
+    return params.frame, settings.input, twin.policy
+
+
+def _simulation(scenario: Scenario) -> Any:
+    import numpy as np
+
+    from aura.common.vehicle import Noise, Simulation, load_params
+
+    rng = np.random.default_rng([scenario.seed, 0xA0])
+    base = load_params(scenario.params)
+    params = base.randomised(rng) if scenario.randomise else base
+    lo, hi = scenario.noise_scale
+    k = float(rng.uniform(lo, hi)) if scenario.randomise else 1.0
+    default = Noise()
+    noise = Noise(*(getattr(default, f) * k for f in default.__dataclass_fields__))
+    return Simulation(
+        params, pilot=scenario.pilot, faults=scenario.faults, fault_at=scenario.fault_at, seed=scenario.seed,
+        noise=noise, initial_depth=float(rng.uniform(3.0, 30.0)), initial_yaw=float(rng.uniform(-math.pi, math.pi)),
+    )  # fmt: skip
+
+
+def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
+    from aura.common.vehicle.link import LinkModel
+
+    link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, publish_hz=scenario.publish_hz)
+    for _ in range(round(scenario.duration / sim.dt)):
+        out = link(sim.step())
+        if out is not None:
+            yield out
+
+
+def _real_mavlink(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
+    """The simulator's MAVLink bytes, parsed as a ground station would, through the telemetry Assembler.
+
+    AURA joins the link as the telemetry service does (its stream-rate requests first), and the
+    Assembler publishes on its own ticks of vehicle time. The simulation clock stands in for wall time.
+    """
+    import msgspec
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from aura.services.telemetry.assembler import Assembler
+    from aura.services.telemetry.config import TelemetrySettings
+    from aura.services.telemetry.joining import stream_requests
+    from aura.sim.vehicle_link import VehicleLink
+
+    settings = msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
+    vlink = VehicleLink(sim)
+    for request in stream_requests(settings, vlink.system_id, vlink.component_id):
+        vlink.handle(request)
+    assembler = Assembler(settings, vehicle=scenario.vehicle)
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    for _ in range(round(scenario.duration / sim.dt)):
+        wall = sim.t
+        for msg in vlink.step():
+            for parsed in parser.parse_buffer(vlink.encode(msg)) or ():
+                assembler.feed(parsed, wall)
+        for tick in assembler.ticks():
+            out = assembler.sample(tick)
+            if out is not None:
+                yield out
+
+
+def real_samples(scenario: Scenario) -> Iterator[Telemetry]:
+    sim = _simulation(scenario)
+    if scenario.link == "mavlink":
+        return _real_mavlink(scenario, sim)
+    return _real_model(scenario, sim)
+
+
+def pairs(scenario: Scenario) -> Iterator[tuple[Telemetry, Telemetry]]:
+    """The scenario's (real, twin) pairs on the same `t`, at the telemetry's publish rate."""
+    from aura.common.vehicle import load_params
+    from aura.services.twin.core import Twin
+
+    settings = twin_settings(scenario)
+    twin = Twin(load_params(settings.params), settings)
+    for real in real_samples(scenario):
+        predicted = twin.predict(real)
+        if predicted is not None:
+            yield real, predicted
+
+
+def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None = None,
+           publish_hz: float = 10.0) -> Iterator[tuple[Telemetry, Telemetry]]:
+    """A recorded `.tlog` through the telemetry Assembler and the twin, as (real, twin) pairs."""
+    import msgspec
+    from pymavlink import mavutil
+
+    from aura.common.vehicle import load_params
+    from aura.services.telemetry.assembler import Assembler
+    from aura.services.telemetry.config import TelemetrySettings
+    from aura.services.twin.config import TwinSettings
+    from aura.services.twin.core import Twin
+
+    settings = msgspec.convert({"params": params, **(twin or {})}, TwinSettings)
+    model = Twin(load_params(settings.params), settings)
+    assembler = Assembler(msgspec.convert({"publish_hz": publish_hz}, TelemetrySettings))
+    log = mavutil.mavlink_connection(path, dialect="ardupilotmega")
+    period = 1.0 / publish_hz
+    next_t: float | None = None
+    while True:
+        msg = log.recv_match(blocking=False)
+        if msg is None:
+            break
+        if msg.get_type() == "BAD_DATA":
+            continue
+        stamp = float(getattr(msg, "_timestamp", 0.0))
+        assembler.feed(msg, stamp)
+        if next_t is None:
+            next_t = stamp
+        if stamp >= next_t:
+            next_t += period
+            real = assembler.sample(stamp)
+            if real is not None:
+                predicted = model.predict(real)
+                if predicted is not None:
+                    yield real, predicted
