@@ -40,6 +40,7 @@ log = logging.getLogger("aura.agent_b")
 
 MAX_HYPOTHESES = 5
 MAX_EVIDENCE = 6
+CONFIDENT = 0.9  # the paper's confirmation level: past it, the agent invites the operator to confirm
 Searcher = Callable[[str, int], list[SearchHit]]
 
 
@@ -222,7 +223,8 @@ class Dialogs:
     # --- steps ---------------------------------------------------------------------------------------
 
     def on_characterisation(self, c: Characterisation) -> Outbox:
-        current = self.open_session_for(c.vehicle)
+        named = self.sessions.get(c.session) if c.session else None  # the session Agent A saw open
+        current = named if named is not None and named.is_open else self.open_session_for(c.vehicle)
         if current is not None:
             if c.anomaly.id in current.anomaly_ids:
                 return Outbox()  # the same characterisation again: nothing new
@@ -429,6 +431,8 @@ class Dialogs:
             others = ", ".join(f"{h.label} {h.probability:.0%}" for h in hyps[1:4])
             if others:
                 parts.append(f"Alternatives: {others}.")
+            if lead.probability >= CONFIDENT and lead.label != UNKNOWN:
+                parts.append(f"If this matches what you see, confirm {lead.label}.")
         if check_id:
             check = self.taxonomy.check(check_id)
             parts.append(f"Please check {check.id} ({check.title}): {check.ask} "
