@@ -236,6 +236,9 @@ class _Handler(BaseHTTPRequestHandler):
                         options=dict(body.get("options") or {}))
         with self.state.lock:
             self.state.calls.append(call)
+        if not self._model_known(call.model):
+            return  # before the script: an unknown model uses up no scripted answer
+        with self.state.lock:
             scripted: str | Reply | None = self.state.queue.popleft() if self.state.queue else None
             answer = self.state.answer
             mode = self.state.mode
@@ -243,8 +246,6 @@ class _Handler(BaseHTTPRequestHandler):
             scripted = answer(call)
         reply = scripted if isinstance(scripted, Reply) else Reply(content=scripted)
         mode = reply.mode or mode
-        if not self._model_known(call.model):
-            return
         if mode == "drop":
             self.close_connection = True
             self.connection.shutdown(socket.SHUT_RDWR)
