@@ -1,8 +1,8 @@
 """`aura telemetry`: the vehicle's MAVLink link (or a .tlog) onto `<root>/telemetry/real`.
 
-A reader thread takes messages off the pymavlink connection (or replays a log at `--replay-speed`) and
-hands them through a queue to the main loop, which feeds the Assembler, publishes each sample the
-moment the vehicle's clock reaches its tick, keeps the link (heartbeat, stream requests) and says when
+The main loop reads the pymavlink connection (a log is replayed at `--replay-speed` by a reader thread
+through a queue), feeds the Assembler, publishes each sample the moment the vehicle's clock reaches
+its tick, keeps the link (heartbeat, stream requests) and says when
 the vehicle falls silent, on wall time. Everything else is in the pure Assembler.
 """
 
@@ -13,6 +13,7 @@ import os
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -113,7 +114,24 @@ def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Ev
     conn = open_link(settings)
     asm = Assembler(settings, vehicle=bus_config.vehicle)
     inbox: queue.Queue[Any] = queue.Queue(maxsize=10_000)
-    reader = Reader(conn, inbox, stop, replay, speed)
+    reader = Reader(conn, inbox, stop, replay, speed) if replay else None
+    warn = Throttled(log)
+
+    def next_item() -> Any:
+        """The next (message, wall time), None when nothing came within 0.1 s, or `_END` after a log."""
+        if reader is not None:  # a log: paced in the reader thread
+            try:
+                return inbox.get(timeout=0.1)
+            except queue.Empty:
+                return None
+        try:  # a live link: read here, one wake-up per packet between the socket and the bus
+            msg = conn.recv_match(blocking=True, timeout=0.1)
+        except Exception as exc:  # noqa: BLE001 - a serial unplugged or a socket error: say so, keep trying
+            warn.warning("read", "reading the MAVLink link failed (%s); retrying", exc)
+            stop.wait(0.5)
+            return None
+        return None if msg is None else (msg, time.monotonic())
+
     with open_bus(bus_config, "telemetry") as bus:
         key = bus.keys.telemetry_real
 
@@ -123,12 +141,14 @@ def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Ev
 
         log.info("%s %s; waiting for a submarine's HEARTBEAT; samples on %s at %g Hz",
                  "replaying" if replay else "listening on", settings.mavlink, key, settings.rate)
-        reader.start()
+        if reader is not None:
+            reader.start()
         try:
-            _loop(settings, asm, conn=conn, inbox=inbox, stop=stop, replay=replay, publish=publish)
+            _loop(settings, asm, conn=conn, next_item=next_item, stop=stop, replay=replay, publish=publish)
         finally:
             stop.set()
-            reader.join(timeout=2.0)
+            if reader is not None:
+                reader.join(timeout=2.0)
             with contextlib.suppress(OSError):
                 conn.close()
     log.info("stopped: %d messages (%d corrupt, %d unknown), %d samples", asm.counts["messages"],
@@ -136,7 +156,7 @@ def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Ev
     return asm
 
 
-def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, inbox: "queue.Queue[Any]",
+def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, next_item: Callable[[], Any],
           stop: threading.Event, replay: bool, publish: Any) -> None:  # fmt: skip
     next_heartbeat = 0.0
     next_silent = math.inf
@@ -145,11 +165,9 @@ def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, inbox: "que
     resumes = 0
     asked_at = -math.inf
     replay_wall = 0.0
+    next_chores = 0.0
     while not stop.is_set():
-        try:
-            item = inbox.get(timeout=0.1)
-        except queue.Empty:
-            item = None
+        item = next_item()
         if item is _END:
             log.info("the log is over")
             return
@@ -165,9 +183,10 @@ def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, inbox: "que
                 next_silent = math.inf
             for t in asm.ticks():
                 publish(asm.sample(t))
-            if not inbox.empty():
-                continue  # catch up first; the link's chores can wait a few milliseconds
         now = replay_wall if replay else time.monotonic()
+        if item is not None and now < next_chores:
+            continue  # the link's chores can wait a few milliseconds
+        next_chores = now + 0.05
         if asm.update_link(now):
             next_silent = now
         if asm.link == "silent" and now >= next_silent:
