@@ -3,22 +3,25 @@
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from aura.common.vehicle import LinkModel, Simulation, load_params
+from aura.common.vehicle.pilot import Rc
 from aura.services.twin.cli import app
 from aura.services.twin.fit import KNOBS, FitError, apply_knobs, fit
 from aura.services.twin.tlog import read_tlog
 
 SMALL_TLOG = Path("/work/shared/data/ardusub/small.tlog")
 BASE = load_params("bluerov2")
-N = (1500.0,) * 6
+N: Rc = (1500.0, 1500.0, 1500.0, 1500.0, 1500.0, 1500.0)
 
 
-def rc(**axes: float) -> tuple[float, ...]:
-    names = ("pitch", "roll", "throttle", "yaw", "forward", "lateral")
-    return tuple(axes.get(a, 1500.0) for a in names)
+def rc(**axes: float) -> Rc:
+    a = {"pitch": 1500.0, "roll": 1500.0, "throttle": 1500.0, "yaw": 1500.0, "forward": 1500.0, "lateral": 1500.0,
+         **axes}
+    return (a["pitch"], a["roll"], a["throttle"], a["yaw"], a["forward"], a["lateral"])
 
 
 # A pilot that excites surge, yaw, heave and sway in turn, in the modes the twin flies.
@@ -28,7 +31,7 @@ SCRIPT = ((4, "ALT_HOLD", N), (6, "ALT_HOLD", rc(forward=1800)), (3, "ALT_HOLD",
 PERIOD = sum(s[0] for s in SCRIPT)
 
 
-def pilot(t: float) -> tuple[str, tuple[float, ...]]:
+def pilot(t: float) -> tuple[str, Rc]:
     x = t % PERIOD
     for duration, mode, sticks in SCRIPT:
         if x < duration:
@@ -52,7 +55,7 @@ def test_known_parameters_come_back_from_a_simulated_log() -> None:
     names = ["damping_surge", "damping_yaw", "buoyancy", "cog_y"]
     truth = {"damping_surge": 0.4, "damping_yaw": -0.3, "buoyancy": 0.8, "cog_y": 0.002}
     true = apply_knobs(BASE, names, [truth[n] / KNOBS[n].span for n in names])
-    sim = Simulation(true, pilot=pilot, seed=1)  # type: ignore[arg-type]
+    sim = Simulation(true, pilot=pilot, seed=1)
     link = LinkModel(frame="vectored")
     samples = [x for s in sim.run(40.0) if (x := link(s)) is not None]
     report = fit([samples], BASE, knobs=names)
@@ -111,3 +114,27 @@ def test_fit_refuses_what_it_cannot_use(tmp_path: Path) -> None:
     assert log.samples and log.samples[-1].t < 3.0
     result = CliRunner().invoke(app, ["fit", str(tmp_path / "missing.tlog")])
     assert result.exit_code == 2
+
+
+def terminal(p: object, axis: int, force: float) -> float:
+    lin, quad = p.linear_damping[axis], p.quadratic_damping[axis]  # type: ignore[attr-defined]
+    f = force * p.thrust_scale  # type: ignore[attr-defined]
+    return float((-lin + (lin * lin + 4 * quad * f) ** 0.5) / (2 * quad))
+
+
+def test_a_randomised_vehicle_is_recovered_where_the_log_tells() -> None:
+    true = BASE.randomised(np.random.default_rng(3))
+    rates = {"HEARTBEAT": 1.0, **dict.fromkeys(
+        ("ATTITUDE", "VFR_HUD", "GLOBAL_POSITION_INT", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "SYS_STATUS"), 10.0)}
+    link = LinkModel(frame="vectored", rates=rates)
+    samples = [x for s in Simulation(true, pilot=pilot, seed=1).run(70.0) if (x := link(s)) is not None]
+    report = fit([samples], BASE, knobs=["damping_surge", "damping_sway", "damping_heave", "damping_yaw",
+                                         "buoyancy", "thrust"])
+    fitted = report.params
+    # Net buoyancy and the surge and sway speeds a 20 N push gives: the fit lands on the true vehicle's.
+    assert abs(fitted.net_buoyancy - true.net_buoyancy) < 0.3 * abs(BASE.net_buoyancy - true.net_buoyancy)
+    for axis in (0, 1):
+        error_before = abs(terminal(BASE, axis, 20.0) - terminal(true, axis, 20.0))
+        error_after = abs(terminal(fitted, axis, 20.0) - terminal(true, axis, 20.0))
+        assert error_after < 0.3 * error_before, axis
+    assert report.cost_after < report.cost_before
