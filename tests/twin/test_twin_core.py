@@ -218,3 +218,14 @@ def test_settings_are_validated_when_loaded() -> None:
                 {"reanchor_period": 0.5}):
         with pytest.raises(ConfigError):
             load_section("twin", TwinSettings, overrides=bad, environ={})
+
+
+def test_a_heavy_twin_predicts_its_eight_outputs() -> None:
+    heavy = load_params("heavy_vonbenzon2022")
+    sim = Simulation(heavy.randomised(np.random.default_rng(2)), pilot="transit", seed=5)
+    link = LinkModel(frame="vectored_6dof")
+    twin = Twin(heavy, TwinSettings(params="heavy_vonbenzon2022", frame="vectored_6dof"))
+    preds = [p for s in sim.run(20.0) if (r := link(s)) is not None and (p := twin.predict(r)) is not None]
+    assert len(preds) == 200
+    assert set(SERVO_CHANNELS) <= set(preds[-1].values)
+    assert preds[-1].values["servo1"].value < 1450.0  # forward flight: the front pair runs in reverse
