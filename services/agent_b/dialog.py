@@ -284,6 +284,8 @@ class Dialogs:
             return Outbox()
         key = _operator_key(turn)
         if key in session.operator_keys:
+            if session.is_open and session.operator_keys[-1] == key and session.transcript[-1].who == "operator":
+                return self._reply(session, session.transcript[-1])  # recorded, then the agent stopped
             return Outbox()  # the client resent a message we already have
         if not session.is_open:
             self._warn.warning("closed", "operator message for concluded session %s ignored", sid)
@@ -293,6 +295,21 @@ class Dialogs:
         recorded = msgspec.structs.replace(turn, session=sid, turn=len(session.transcript), vehicle=session.vehicle,
                                            t=session.t)
         session.transcript.append(recorded)
+        self.store.save(session)  # on disk before the (perhaps slow) reply: a crash now loses nothing said
+        return self._reply(session, recorded)
+
+    def resume(self) -> Outbox:
+        """After a restart: reply to what the operator said just before the agent stopped."""
+        out = Outbox()
+        for session in self.sessions.values():
+            if session.is_open and session.transcript and session.transcript[-1].who == "operator":
+                step = self._reply(session, session.transcript[-1])
+                out.turns += step.turns
+                out.diagnoses += step.diagnoses
+                out.controls += step.controls
+        return out
+
+    def _reply(self, session: Session, turn: DialogTurn) -> Outbox:
         if turn.kind == "answer":
             return self._answer(session, turn)
         if turn.kind in ("context", "challenge"):

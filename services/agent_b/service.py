@@ -179,6 +179,7 @@ def serve(settings: AgentBSettings, bus_config: BusConfig, reasoner: Reasoner, s
         bus.subscribe(bus.keys.diagnosis_ack_all, inbox, tag="ack")
         bus.serve(bus.keys.dialog_history_all, inbox, tag="history")
         agent = AgentB(bus, settings, reasoner)
+        agent.publish(agent.dialogs.resume())
         log.info("agent_b serving on %s (backend %s)", bus.keys.root, type(reasoner).__name__)
         if ready is not None:
             ready.set()

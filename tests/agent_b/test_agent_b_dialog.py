@@ -283,3 +283,23 @@ def test_a_corrupt_session_file_is_skipped(tmp_path: Path) -> None:
 def test_session_ids_are_single_key_chunks() -> None:
     assert session_id("rov/1", "a*b?c#d$e") == "rov_1-a_b_c_d_e"
     assert slug_label("42 volts!") == "cause_42_volts"
+
+
+def test_an_operator_turn_is_on_disk_before_the_agent_replies(tmp_path: Path) -> None:
+    class Crashing(RulesReasoner):
+        def interpret(self, *args: object, **kwargs: object) -> object:  # type: ignore[override]
+            raise RuntimeError("the process dies while the agent thinks")
+
+    dialogs = Dialogs(load_taxonomy(), Crashing(), Library(), FileStore(tmp_path))
+    sid = dialogs.on_characterisation(characterisation_for("tether_snag", TAX)).turns[0].session
+    with pytest.raises(RuntimeError):
+        dialogs.on_operator(op(sid, "context", "The tether is snagged on the ladder."))
+    [saved] = FileStore(tmp_path).load_all()
+    assert saved.transcript[-1].who == "operator"
+    assert saved.transcript[-1].text == "The tether is snagged on the ladder."
+    restarted = make(FileStore(tmp_path))
+    [reply] = restarted.resume().turns  # the new process answers what was said before the crash
+    assert reply.who == "agent" and reply.session == sid and reply.turn == len(saved.transcript)
+    assert not restarted.resume()  # once
+    again = make(FileStore(tmp_path))
+    assert not again.on_operator(op(sid, "context", "The tether is snagged on the ladder."))  # answered already
