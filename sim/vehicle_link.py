@@ -57,6 +57,11 @@ class Failsafe(msgspec.Struct, forbid_unknown_fields=True):
     pilot_action: Literal["warn", "disarm"] = "disarm"
 
 
+class FaultText(msgspec.Struct, forbid_unknown_fields=True):
+    severity: Literal["emergency", "alert", "critical", "error", "warning", "notice", "info", "debug"]
+    text: str
+
+
 class Autopilot(msgspec.Struct, forbid_unknown_fields=True):
     """How the simulated autopilot behaves on its link (the file `sim/data/ardusub.toml`)."""
 
@@ -66,6 +71,7 @@ class Autopilot(msgspec.Struct, forbid_unknown_fields=True):
     stream: list[Stream]
     params: dict[str, float]
     frame_config: dict[str, int]
+    fault_texts: dict[str, FaultText] = {}
 
 
 def load_autopilot() -> Autopilot:
@@ -120,6 +126,7 @@ class VehicleLink:
         self.ignored = 0  # messages not for this vehicle or not from its ground station
         self.last: Sample | None = None
         self._booted = False
+        self._faults_seen: tuple[str, ...] = ()
 
     # --- the ground station's side -------------------------------------------------------------------
 
@@ -264,6 +271,12 @@ class VehicleLink:
             out[:0] = [mavlink.MAVLink_statustext_message(SEVERITY["info"], text.encode()) for text in
                        (self.autopilot.identity.firmware, f"Frame: {self.frame.upper()}")]
         out.extend(self._due(sample))
+        if sample.faults != self._faults_seen:
+            for fault in sample.faults:
+                said = self.autopilot.fault_texts.get(fault.partition(":")[0])
+                if fault not in self._faults_seen and said is not None:
+                    out.append(mavlink.MAVLink_statustext_message(SEVERITY[said.severity], said.text.encode()))
+            self._faults_seen = sample.faults
         for msg in out:
             msg.pack(self._mav)
             self._mav.seq = (self._mav.seq + 1) % 256

@@ -185,3 +185,19 @@ def test_messages_carry_the_simulated_measurements() -> None:
                 assert [parsed.servo1_raw, parsed.servo8_raw] == [round(sample.servo[0]), round(sample.servo[7])]
                 checked += 1
     assert checked > 50
+
+
+def test_ardusub_notices_a_magnetic_disturbance() -> None:
+    link = VehicleLink(Simulation("bluerov2", pilot="hover", faults=["magnetic_interference:bias=30"], fault_at=1.0,
+                                  seed=1))
+    before = [m.text for m in of(run(link, 0.9), "STATUSTEXT")]
+    after = [m for m in of(run(link, 1.0), "STATUSTEXT")]
+    assert not any("mag anomaly" in text for text in before)
+    assert [m.severity for m in after if "mag anomaly" in m.text] == [mavlink.MAV_SEVERITY_WARNING]
+
+
+def test_a_thruster_fault_says_nothing() -> None:
+    link = VehicleLink(Simulation("bluerov2", pilot="hover", faults=["thruster_failure:thruster=2"], fault_at=0.5,
+                                  seed=1))
+    texts = [m.text for m in of(run(link, 2.0), "STATUSTEXT")]
+    assert texts == [link.autopilot.identity.firmware, "Frame: VECTORED"]
