@@ -72,11 +72,15 @@ def sessions(state_dir: StateOption = None, config: ConfigOption = None) -> None
     from rich.console import Console
     from rich.table import Table
 
-    from aura.common.config import load_section
+    from aura.common.config import ConfigError, load_section
     from aura.services.agent_b.store import FileStore
 
-    settings = load_section("agent_b", AgentBSettings, file=config,
-                            overrides={"state_dir": str(state_dir) if state_dir else None})
+    try:
+        settings = load_section("agent_b", AgentBSettings, file=config,
+                                overrides={"state_dir": str(state_dir) if state_dir else None})
+    except ConfigError as exc:
+        typer.echo(f"aura agent-b: {exc}", err=True)
+        raise typer.Exit(2) from None
     table = Table("session", "vehicle", "status", "turns", "anomalies", "diagnosis")
     for s in FileStore(settings.state_dir).load_all():
         diag = "-" if s.diagnosis is None else ("acknowledged" if s.acked else "awaiting memory")
