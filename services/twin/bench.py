@@ -16,6 +16,7 @@ Figures:
   time slices).
 - `nominal_residual_rms`: twin minus real, per channel, for each quarter of a 30-minute mission
   (re-anchoring samples left out), with `reanchors_per_min`.
+- `servo_input_residual_rms`: the same in `servo` input mode (open loop on the real outputs).
 - `dead_thruster`: the reference fault (thruster 1 dead from `onset_s`), the residual RMS per channel
   after onset beside the same run's nominal RMS before it, and their ratio.
 """
@@ -25,6 +26,7 @@ import math
 import time
 from collections.abc import Iterator
 
+import msgspec
 import numpy as np
 from rich.progress import Progress
 
@@ -67,6 +69,7 @@ def run(quick: bool, seed: int) -> dict[str, object]:
     settings = TwinSettings()
     mission_s = 120.0 if quick else 1800.0
     fault_s, onset = (60.0, 30.0) if quick else (300.0, 120.0)
+    servo_s = 60.0 if quick else 600.0
 
     with Progress(transient=True) as progress:
         # Nominal: one long mission, the twin timed on CPU and on the wall, residuals by quarter.
@@ -135,6 +138,20 @@ def run(quick: bool, seed: int) -> dict[str, object]:
                     bucket.setdefault(name, []).append(_diff(name, predicted, observed))
         progress.update(task, completed=1, total=1)
 
+        # The open-loop input mode on the same vehicle: the real servo outputs drive the twin.
+        servo_twin = Twin(base, msgspec.structs.replace(settings, input="servo"))
+        servo_res: dict[str, list[float]] = {}
+        task = progress.add_task("servo input", total=None)
+        for s in _stream(real, servo_s, seed + 2):
+            pred = servo_twin.predict(s)
+            if pred is None or pred.reanchored:
+                continue
+            for name in REPORTED:
+                observed, predicted = s.get(name), pred.get(name)
+                if observed is not None and predicted is not None:
+                    servo_res.setdefault(name, []).append(_diff(name, predicted, observed))
+        progress.update(task, completed=1, total=1)
+
     nominal = {name: [round(_rms(q.get(name, [])), 5) for q in quarters] for name in REPORTED}
     fault_rms = {name: round(_rms(after.get(name, [])), 5) for name in REPORTED}
     fault_nominal = {name: round(_rms(before.get(name, [])), 5) for name in REPORTED}
@@ -160,6 +177,8 @@ def run(quick: bool, seed: int) -> dict[str, object]:
         },
         "reanchors_per_min": round(60.0 * reanchors / simulated, 2),
         "reanchors": {k.removeprefix("reanchor:"): v for k, v in stats.items() if k.startswith("reanchor:")},
+        "servo_input_residual_rms": {name: round(_rms(v), 5) for name, v in sorted(servo_res.items())},
+        "servo_input_s": servo_s,
         "dead_thruster": {
             "fault": "thruster_failure:thruster=1",
             "onset_s": onset,
