@@ -24,6 +24,8 @@ class _Group(msgspec.Struct, frozen=True):
     words: str
     single: str = ""
     spread: str = ""
+    common: str = ""
+    differential: str = ""
 
 
 class _Attenuation(msgspec.Struct, frozen=True):
@@ -40,7 +42,7 @@ class SignatureSpec(msgspec.Struct, frozen=True):
 
     @property
     def dimension(self) -> int:
-        return len(self.group) + sum(1 for g in self.group if g.single) + 1
+        return len(self.group) + 2 * sum(1 for g in self.group if g.single) + 1
 
 
 @cache
@@ -135,28 +137,42 @@ def signature_of(anomaly: Anomaly) -> Signature:
 
     vector = [math.sqrt(groups[g.name]) for g in spec.group]
     concentrated: dict[str, float] = {}
+    together: dict[str, float] = {}
+    deviations = _deviations(anomaly)
     for g in spec.group:
         if not g.single:
             continue
-        members = [shares.get(c, 0.0) for c in g.channels]
+        present = [c for c in g.channels if c in shares or c in deviations]
+        members = [shares.get(c, 0.0) for c in present]
         group_share = sum(members)
         n = len(members)
-        if group_share <= 0 or n < 2:
-            concentrated[g.name] = 0.0
-        else:
-            # 0 when every output deviates alike, 1 when one output carries the whole group.
-            excess = (max(members) / group_share - 1.0 / n) / (1.0 - 1.0 / n)
-            concentrated[g.name] = excess
-        vector.append(concentrated[g.name] * math.sqrt(group_share))
+        weight = math.sqrt(group_share)
+        # 0 when every output deviates alike, 1 when one output carries the whole group.
+        concentrated[g.name] = ((max(members) / group_share - 1.0 / n) / (1.0 - 1.0 / n)
+                                if group_share > 0 and n >= 2 else 0.0)
+        # 1 when the outputs moved the same way (a push), 0 when they cancel (a torque).
+        devs = [deviations[c] for c in present if c in deviations]
+        spread = sum(abs(d) for d in devs)
+        together[g.name] = abs(sum(devs)) / spread if spread > 0 and len(devs) >= 2 else 0.0
+        vector.extend((concentrated[g.name] * weight, together[g.name] * weight))
     attenuation = _attenuation(anomaly, shares)
     vector.append(attenuation)
     norm = math.sqrt(sum(v * v for v in vector))
     unit = [v / norm for v in vector] if norm > 0 else None
-    return Signature(unit, groups, _words(spec, anomaly, groups, concentrated, attenuation), skipped)
+    return Signature(unit, groups, _words(spec, anomaly, groups, concentrated=concentrated, together=together,
+                                                         attenuation=attenuation), skipped)
 
 
-def _words(spec: SignatureSpec, anomaly: Anomaly, groups: dict[str, float], concentrated: dict[str, float],
-           attenuation: float) -> str:
+def _deviations(anomaly: Anomaly) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for entry in anomaly.signature:
+        if _finite(entry.deviation):
+            out[channel_of(entry.channel, entry.mavlink_msg, entry.field)] = entry.deviation
+    return out
+
+
+def _words(spec: SignatureSpec, anomaly: Anomaly, groups: dict[str, float], *, concentrated: dict[str, float],
+           together: dict[str, float], attenuation: float) -> str:
     parts: list[str] = []
     for g in sorted(spec.group, key=lambda g: -groups[g.name]):
         if groups[g.name] < spec.text_share or not g.words:
@@ -164,6 +180,10 @@ def _words(spec: SignatureSpec, anomaly: Anomaly, groups: dict[str, float], conc
         parts.append(g.words)
         if g.single:
             parts.append(g.single if concentrated.get(g.name, 0.0) >= 0.5 else g.spread)
+        if g.common and together.get(g.name, 0.0) >= 0.7:
+            parts.append(g.common)
+        elif g.differential and together.get(g.name, 1.0) <= 0.3:
+            parts.append(g.differential)
     if attenuation >= 0.3:
         parts.append(spec.attenuation.words)
     if anomaly.mode:

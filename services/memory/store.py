@@ -365,8 +365,11 @@ class Store:
         return [str(p.id) for p in response.points]
 
     def search(self, kind: Kind, *, text: str, signature: list[float] | None, k: int,
-               filters: Mapping[str, str] | None = None) -> list[SearchHit]:
-        """The ``k`` best hits by reciprocal rank fusion of every kind of evidence the query allows."""
+               filters: Mapping[str, str] | None = None, only: tuple[str, ...] | None = None) -> list[SearchHit]:
+        """The ``k`` best hits by reciprocal rank fusion of every kind of evidence the query allows.
+
+        ``only`` keeps some kinds of evidence (``signature``, ``dense``, ``lexical``), for measuring each.
+        """
         filters = filters or {}
         check_filters(filters)
         n = max(self.settings.candidates, k)
@@ -376,7 +379,7 @@ class Store:
         if text:
             rankings["dense"] = self._dense(kind, text, n, filters)
             rankings["lexical"] = self._lexical(kind, text, n, filters)
-        rankings = {name: r for name, r in rankings.items() if r}
+        rankings = {name: r for name, r in rankings.items() if r and (only is None or name in only)}
         fused = rrf(rankings.values(), k=self.settings.rrf_k)[:k]
         payloads = self.get(kind, [doc_id for doc_id, _ in fused])
         hits = []
