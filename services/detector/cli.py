@@ -1,5 +1,86 @@
-"""`aura detector`: not built yet."""
+"""`aura detector`: the statistical anomaly detector on the bus (the bare command serves).
+
+`aura detector model [FILE]` shows what a normative model was made for and how.
+"""
+
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
-app = typer.Typer(help="detector (not built yet).", no_args_is_help=True)
+from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+
+app = typer.Typer(
+    help="Residual statistics: twin vs vehicle onto <root>/anomaly (the bare command serves).",
+    invoke_without_command=True,
+)
+
+
+@app.callback(invoke_without_command=True)
+def detector(
+    ctx: typer.Context,
+    *,
+    model: Annotated[Path | None, typer.Option(
+        "--model", help="Normative model file from `aura calibrate` [default: the shipped one for the frame].")] = None,
+    frame: Annotated[str | None, typer.Option("--frame", help="vectored or vectored_6dof [default: vectored].")] = None,
+    state_file: Annotated[Path | None, typer.Option(
+        "--state-file", help="Where the adapted mean and covariance survive a restart.")] = None,
+    false_alarm_probability: Annotated[float | None, typer.Option(
+        "--false-alarm-probability", help="Per-sample false-alarm probability of the chi-squared threshold.")] = None,
+    config: ConfigOption = None,
+    zenoh: ZenohOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    log_level: LogLevelOption = "INFO",
+) -> None:
+    if ctx.invoked_subcommand is not None:
+        return
+    from aura.common.cli import bus_from_flags
+    from aura.common.config import ConfigError, load_section
+    from aura.common.logs import setup_logging
+    from aura.common.service import shutdown_on_signals
+    from aura.services.detector.config import DetectorSettings
+    from aura.services.detector.detector import Detector
+    from aura.services.detector.model import ModelError, default_model, load_model
+    from aura.services.detector.service import serve
+
+    setup_logging(log_level.upper())
+    overrides = {"model": str(model) if model else None, "frame": frame,
+                 "state_file": str(state_file) if state_file else None,
+                 "false_alarm_probability": false_alarm_probability}
+    try:
+        settings = load_section("detector", DetectorSettings, file=config, overrides=overrides)
+        bus = bus_from_flags(config, zenoh, connect, listen)
+        normative = load_model(settings.model) if settings.model else default_model(settings.frame)
+        det = Detector(normative, settings, vehicle=bus.vehicle)
+        if settings.state_file:
+            det.load_state(settings.state_file)
+        with shutdown_on_signals() as stop:
+            serve(bus, det, stop)
+    except (ConfigError, ModelError, ValueError) as exc:
+        typer.echo(f"aura detector: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+@app.command("model")
+def show_model(
+    file: Annotated[Path | None, typer.Argument(help="A model file [default: the shipped one for --frame].")] = None,
+    frame: Annotated[str, typer.Option("--frame", help="vectored or vectored_6dof.")] = "vectored",
+) -> None:
+    """What a normative model was made for (state vector, frame, twin mode, re-anchoring) and how."""
+    import math
+
+    from aura.services.detector.model import ModelError, default_model, load_model
+
+    try:
+        m = load_model(file) if file else default_model(frame)
+    except ModelError as exc:
+        typer.echo(f"aura detector model: {exc}", err=True)
+        raise typer.Exit(2) from None
+    p = m.provenance
+    typer.echo(f"frame {m.frame}; twin {m.twin_mode}; re-anchoring {m.reanchor}; shrinkage {m.shrinkage:g}")
+    typer.echo(f"made from {p.source}: {p.runs} runs x {p.seconds_per_run:g} s, seed {p.seed}, {p.samples} samples, "
+               f"{p.rate_hz:g} Hz, {p.created}" + (f"; logs {', '.join(p.logs)}" if p.logs else ""))
+    for name, mu, row in zip(m.channels, m.mean, m.covariance, strict=True):
+        std = math.sqrt(row[m.channels.index(name)])
+        typer.echo(f"  {name:<12} mean {mu:+.4g}  std {std:.4g}")
