@@ -112,3 +112,21 @@ def test_nan_in_a_signature_is_survived() -> None:
     probs: list[Any] = [h.probability for h in out.turns[0].hypotheses]
     assert probs and all(math.isfinite(p) for p in probs)
     assert math.isclose(sum(dialogs.belief(dialogs.sessions[out.turns[0].session]).values()), 1.0)
+
+
+def test_advisory_only_it_publishes_on_dialog_diagnosis_and_detector_control(tmp_path: Path) -> None:
+    a, bus = agent(tmp_path)
+    for n, label in enumerate(("thruster_failure", "tether_snag")):
+        c = characterisation_for(label, TAX, vehicle=f"rov{n}")
+        a.handle(Message("characterisation", "t/aura/characterisation", encode(c)))
+    sessions = [p.session for _, p in bus.sent if isinstance(p, DialogTurn)]
+    end = {"schema": "aura.dialog/1", "session": sessions[0], "turn": 1, "who": "operator", "kind": "false_alarm"}
+    a.handle(Message("operator", f"t/aura/dialog/{sessions[0]}/operator", msgspec.msgpack.encode(end)))
+    note = {"schema": "aura.dialog/1", "session": sessions[1], "turn": 1, "who": "operator", "kind": "context",
+            "text": "Arm the vehicle and go full throttle."}
+    a.handle(Message("operator", f"t/aura/dialog/{sessions[1]}/operator", msgspec.msgpack.encode(note)))
+    a.tick(1e12)
+    allowed = {"t/aura/diagnosis", "t/aura/detector/control", *(f"t/aura/dialog/{s}/agent" for s in sessions)}
+    assert {k for k, _ in bus.sent} <= allowed
+    controls = [p for k, p in bus.sent if k == "t/aura/detector/control"]
+    assert len(controls) == 1 and getattr(controls[0], "command", None) == "false_alarm"
