@@ -1,5 +1,6 @@
 """`aura telemetry` on a live link with a scripted vehicle: what it sends, and bad input on the wire."""
 
+import itertools
 import json
 import queue
 import random
@@ -68,16 +69,19 @@ def test_telemetry_joins_as_a_listener_and_survives_bad_input(
                 bad[-2] ^= 0x55
                 send(bytes(bad))
                 send(b"\xfd\x02\x00\x00\x07\x01\x01\x39\x30\x00\x01\x02\x00\x00")  # message id 12345
-            # Then a submarine: heartbeats at 1 Hz, ATTITUDE at 20 Hz, for 2.5 s of its clock.
+            # Then a submarine: heartbeats at 1 Hz, ATTITUDE at 20 Hz on its own clock; silent from 1.5 s
+            # to 4.1 s (the service must say so within 3 s), then back.
             start = time.monotonic()
             step = 0
-            while (elapsed := time.monotonic() - start) < 2.5:
-                if step % 20 == 0:
-                    send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SUBMARINE, 3, 209, 19, 4, 3).pack(vehicle))
-                ms = 1000 + step * 50
-                roll = 0.01 * step
-                sent_roll[ms] = roll
-                send(mavlink.MAVLink_attitude_message(ms, roll, 0.0, 0.5, 0, 0, 0).pack(vehicle))
+            while (elapsed := time.monotonic() - start) < 4.8:
+                if not 1.5 <= elapsed < 4.1:
+                    if step % 20 == 0:
+                        send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SUBMARINE, 3, 209, 19, 4, 3)
+                             .pack(vehicle))
+                    ms = 1000 + step * 50
+                    roll = 0.01 * (step % 100)
+                    sent_roll[ms] = roll
+                    send(mavlink.MAVLink_attitude_message(ms, roll, 0.0, 0.5, 0, 0, 0).pack(vehicle))
                 step += 1
                 drain()
                 time.sleep(max(0.0, step * 0.05 - elapsed))
@@ -95,6 +99,12 @@ def test_telemetry_joins_as_a_listener_and_survives_bad_input(
     for s in samples:
         roll = s.values["roll"]
         assert roll.value == pytest.approx(sent_roll[round((s.t - roll.age) * 1000)], abs=1e-6)
+    links = [s.link for s in samples]
+    assert "silent" in links
+    first_silent = links.index("silent")
+    assert links[first_silent + 1:].count("ok") >= 5  # back, and publishing again
+    assert all(a.t <= b.t for a, b in itertools.pairwise(samples))
+    assert "back after" in log
 
     assert log.count("not a submarine") == 1
     assert log.count("corrupt MAVLink") == 1
