@@ -25,6 +25,8 @@ from aura.services.agent_b.store import FileStore
 
 CONFIRM_AT = 0.9  # the paper ends a dialog at over 90 % operator confidence
 MAX_TURNS = 10
+TURN_TARGET_MS = 200.0  # issue 6: an Agent B turn on the rules backend
+FALLBACK_TARGET_S = 1.0  # issue 6: from an Ollama timeout to the deterministic answer
 
 
 def library(taxonomy: Taxonomy) -> Callable[[str, int], list[SearchHit]]:
@@ -124,4 +126,5 @@ def run(quick: bool, seed: int) -> dict[str, object]:
         "agent_b_diagnosis_accuracy": round(correct / len(plan), 3),
         "agent_b_llm_timeout_s": timeout,
         "agent_b_fallback_s": round(fallback_seconds(timeout), 3),
+        "agent_b_targets": {"agent_b_turn_ms_p95": TURN_TARGET_MS, "agent_b_fallback_s": FALLBACK_TARGET_S},
     }
