@@ -159,4 +159,5 @@ def queries(c: Characterisation, ranking: Ranking, taxonomy: Taxonomy, limit: in
 def context_factors(text: str, taxonomy: Taxonomy) -> dict[str, float]:
     """Likelihood factors from an operator's free text: observation phrases only (data/cues.toml)."""
     factor = cue_factor()
-    return {label: factor ** len(phrases) for label, phrases in cue_matches(text).items() if label in taxonomy.faults}
+    return {label: factor ** (len(said) - len(denied)) for label, (said, denied) in cue_matches(text).items()
+            if label in taxonomy.faults and len(said) != len(denied)}

@@ -189,6 +189,15 @@ def test_context_with_an_observation_raises_its_cause() -> None:
     assert dialogs.belief(dialogs.sessions[sid])["tether_snag"] > before
 
 
+def test_context_reads_whole_words_and_negations() -> None:
+    from aura.services.agent_b.rules import context_factors
+
+    assert context_factors("There is a strong current here.", TAX) == {"water_current": 3.0}
+    assert context_factors("We are currently at 5 m.", TAX) == {}  # not the word "current"
+    assert context_factors("No leak alarm, and nothing is caught on the frame.", TAX) == {
+        "buoyancy_loss": 1 / 3.0, "tether_snag": 1 / 3.0}
+
+
 def test_a_challenge_lowers_the_leader() -> None:
     dialogs = make()
     sid = dialogs.on_characterisation(characterisation_for("magnetic_interference", TAX, primed=True)).turns[0].session
