@@ -88,7 +88,8 @@ def cue_matches(text: str) -> dict[str, tuple[list[str], list[str]]]:
     words = _words(text)
     found: dict[str, tuple[list[str], list[str]]] = {}
     for label, phrases in _cues().cues.items():
-        said, denied = [], []
+        said: list[str] = []
+        denied: list[str] = []
         for phrase in phrases:
             target = _words(phrase)
             n = len(target)
