@@ -207,16 +207,19 @@ def characterise(
     memory_problem: str | None = None,
     session: str | None = None,
     seq: int = 0,
+    skip_llm: str | None = None,
 ) -> Characterisation:
     """The characterisation of ``anomaly``: by the LLM when ``chat`` is given and answers, else by rules.
 
     ``memory_problem`` says why there are no cases (memory down or late); ``session`` is the vehicle's
-    open dialog that this anomaly joins.
+    open dialog that this anomaly joins; ``skip_llm`` is why the rules answer although there is a chat.
     """
     start = time.perf_counter()
     settings = settings or AgentASettings()
     taxonomy = taxonomy or load_taxonomy()
     backend = backend_label()
+    if chat is not None and skip_llm:
+        chat, backend = None, backend_label(skip_llm)
     model: str | None = None
     result = None
     if chat is not None:

@@ -22,4 +22,6 @@ class AgentASettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     name_cause_from_patterns: bool = False
     pattern_min_probability: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.5
     max_facts: Annotated[int, msgspec.Meta(ge=1, le=20)] = 5
+    # More anomalies than this waiting: the rules answer at once rather than let the LLM's latency pile up.
+    max_backlog_for_llm: Annotated[int, msgspec.Meta(ge=0)] = 3
     seen_anomalies: Annotated[int, msgspec.Meta(ge=1)] = 1000  # ids remembered to ignore repeats

@@ -23,8 +23,9 @@ log = logging.getLogger("aura.agent_a")
 class AgentA:
     """The service's state: the sessions it saw open and the anomalies it already characterised."""
 
-    def __init__(self, bus: Bus, settings: AgentASettings, chat: Chat | None) -> None:
+    def __init__(self, bus: Bus, settings: AgentASettings, chat: Chat | None, inbox: Inbox | None = None) -> None:
         self.bus = bus
+        self.inbox = inbox
         self.settings = settings
         self.chat = chat
         self.taxonomy = load_taxonomy()
@@ -57,9 +58,11 @@ class AgentA:
             cases, problem = [], f"memory query failed: {exc}"
         if problem:
             self.problems.warning("memory", "characterising anomaly %s without past cases: %s", anomaly.id, problem)
+        waiting = len(self.inbox) if self.inbox is not None else 0  # an upper bound: dialog turns count too
+        skip = f"{waiting} messages waiting" if self.chat and waiting > self.settings.max_backlog_for_llm else None
         result = characterise(anomaly, cases, self.chat, settings=self.settings, taxonomy=self.taxonomy,
                               memory_problem=problem, session=self.sessions.for_vehicle(anomaly.vehicle),
-                              seq=self.bus.next_seq())
+                              seq=self.bus.next_seq(), skip_llm=skip)
         self.bus.put(self.bus.keys.characterisation, result)
         log.info("anomaly %s characterised by %s in %.0f ms%s%s", anomaly.id, result.backend, result.elapsed_ms,
                  f", suspected {result.suspected.label}" if result.suspected else "",
@@ -74,10 +77,11 @@ def serve(settings: AgentASettings, bus_config: BusConfig, chat: Chat | None, st
         log.warning("%s: %s; each anomaly will fall back to the deterministic rules until it is fixed",
                     getattr(chat, "label", "the LLM"), problem)
     with open_bus(bus_config, SERVICE) as bus:
-        agent = AgentA(bus, settings, chat)
         inbox = Inbox()
-        bus.subscribe(bus.keys.anomaly, inbox, tag="anomaly")
+        agent = AgentA(bus, settings, chat, inbox)
+        # sessions first: an anomaly heard at all is heard after the dialog turns published before it
         bus.subscribe(bus.keys.dialog_agent("*"), inbox, tag="dialog")
+        bus.subscribe(bus.keys.anomaly, inbox, tag="anomaly")
         log.info("agent_a up: %s on %s, %s", bus.keys.anomaly, bus.keys.characterisation,
                  chat.label if chat else "rules (deterministic)")
         run_loop(inbox, agent.handle, stop, log)

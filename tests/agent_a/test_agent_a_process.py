@@ -104,26 +104,37 @@ def test_anomaly_to_characterisation_with_memory_and_an_open_session(tmp_path: P
                 hit = SearchHit(id="case-12", score=0.85, payload={"label": "magnetic_interference", "lesson": "x"})
                 reply(m.query, SearchResult(hits=[hit]))
 
-        # a session is open for rov1; garbage on the anomaly key must not stop the service
-        bus.put(bus.keys.dialog_agent("rov1-s1"), DialogTurn(vehicle="rov1", session="rov1-s1", turn=0,
-                                                              who="agent", kind="question"))
-        bus.session.put(bus.keys.anomaly, b"\x00not msgpack")
         anomaly = build(HEADING, anomaly_id="a-77")
 
         def publish() -> None:
             answer_memory()
-            if not out:
-                bus.put(bus.keys.anomaly, anomaly)  # repeated until heard: the agent ignores repeats
+            if not out:  # repeated until heard: the agent ignores repeats; garbage must not stop it
+                bus.session.put(bus.keys.anomaly, b"\x00not msgpack")
+                bus.put(bus.keys.anomaly, anomaly)
 
         wait_for(lambda: bool(characterisations(inbox, out)), "a characterisation", every=publish)
+        first = out[0]
+        assert first.anomaly.id == "a-77" and queries and queries[0].anomaly is not None
+        assert first.suspected is not None and first.suspected.label == "magnetic_interference"
+        assert "case-12" in first.text and first.backend == "rules (deterministic)"
+        assert first.session is None  # no dialog open yet
+
+        # Agent B opens a session for rov1: later anomalies of rov1 are marked to join it
+        turn = DialogTurn(vehicle="rov1", session="rov1-s1", turn=0, who="agent", kind="question")
+        n = iter(range(1000))
+
+        def next_anomaly() -> None:
+            answer_memory()
+            bus.put(bus.keys.dialog_agent("rov1-s1"), turn)
+            bus.put(bus.keys.anomaly, build(HEADING, anomaly_id=f"b-{next(n)}"))
+
+        wait_for(lambda: any(c.session == "rov1-s1" for c in characterisations(inbox, out)),
+                 "a characterisation that joins the open session", every=next_anomaly)
         time.sleep(0.3)  # let any duplicate arrive before counting
         characterisations(inbox, out)
-    assert len(out) == 1, "one characterisation per anomaly, however often it is heard"
-    c = out[0]
-    assert c.anomaly.id == "a-77" and queries and queries[0].anomaly is not None
-    assert c.suspected is not None and c.suspected.label == "magnetic_interference"
-    assert "case-12" in c.text and c.backend == "rules (deterministic)"
-    assert c.session == "rov1-s1"
+    ids = [c.anomaly.id for c in out]
+    assert len(ids) == len(set(ids)), "one characterisation per anomaly, however often it is heard"
+    assert ids.count("a-77") == 1
     assert "ignored a payload" in log.read_text()
 
 

@@ -244,3 +244,10 @@ def test_broken_numbers_in_a_signature_do_not_crash_it() -> None:
     assert c.backend == "rules (deterministic)"
     empty = characterise(build([]), [], None)
     assert "no single channel deviating" in empty.text
+
+
+def test_the_rules_can_be_told_to_answer_although_there_is_a_chat() -> None:
+    with OllamaServer(good_answer) as server:
+        c = characterise(build(HEADING), [MAG_CASE], chat_for(server), skip_llm="7 messages waiting")
+        assert server.calls == []
+    assert c.backend == "rules (deterministic, fallback: 7 messages waiting)"
