@@ -68,8 +68,8 @@ def _clip(x: float, lim: float) -> float:
 class Controller:
     """`update(mode, armed, rc, measured, dt)` → servo PWMs (µs), one per motor."""
 
-    def __init__(self, frame: str, gains: Gains | None = None) -> None:
-        self.mixer = Mixer(frame)
+    def __init__(self, frame: str, gains: Gains | None = None, direction: tuple[float, ...] | None = None) -> None:
+        self.mixer = Mixer(frame, direction)
         self.gains = gains or Gains()
         self.n = len(self.mixer.factors)
         self.reset()

@@ -92,7 +92,10 @@ class Plant:
         self._cob = tuple(b - c for b, c in zip(params.cob, params.cog, strict=True))
         # Each thruster's unit wrench in the body frame: axis and position x axis.
         self._thruster_wrench: list[tuple[float, float, float, float, float, float]] = []
-        for (tx, ty, tz), (ax, ay, az) in zip(params.thruster_position, params.thruster_axis, strict=True):
+        for (tx, ty, tz), axis, d in zip(params.thruster_position, params.thruster_axis, params.directions,
+                                         strict=True):
+            # A reversed motor (MOT_n_DIRECTION -1) gets mirrored PWMs and pushes along -axis for PWM > 1500.
+            ax, ay, az = (d * a for a in axis)
             px, py, pz = tx - params.cog[0], ty - params.cog[1], tz - params.cog[2]
             self._thruster_wrench.append((ax, ay, az, py * az - pz * ay, pz * ax - px * az, px * ay - py * ax))
         self.thrust = [0.0] * params.n_thrusters

@@ -38,6 +38,9 @@ class VehicleParams:
     thruster_axis: tuple[Vec3, ...]
     thrust_scale: float = 1.0  # multiplies the T200 table (the unit's spread, props, fouling)
     description: str = ""
+    # ArduSub's MOT_n_DIRECTION (+1 or -1 per motor; empty: all +1). A reversed motor's servo output is
+    # mirrored about 1500 µs and its propeller pushes the other way, so the vehicle moves the same.
+    motor_direction: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
@@ -45,12 +48,21 @@ class VehicleParams:
         n = len(FRAMES[self.frame])
         if len(self.thruster_position) != n or len(self.thruster_axis) != n:
             raise ValueError(f"frame {self.frame} needs {n} thrusters in {self.name}")
+        if self.motor_direction and (
+            len(self.motor_direction) != n or any(d not in (-1.0, 1.0) for d in self.motor_direction)
+        ):
+            raise ValueError(f"{self.name}: motor_direction needs {n} values, each 1 or -1")
         if self.mass <= 0 or self.buoyancy < 0 or min(self.inertia) <= 0:
             raise ValueError(f"{self.name}: mass and inertia must be positive, buoyancy non-negative")
 
     @property
     def n_thrusters(self) -> int:
         return len(self.thruster_position)
+
+    @property
+    def directions(self) -> tuple[float, ...]:
+        """MOT_n_DIRECTION of every motor (+1 where not given)."""
+        return self.motor_direction or (1.0,) * self.n_thrusters
 
     @property
     def net_buoyancy(self) -> float:
@@ -136,6 +148,8 @@ def load_params(name_or_path: str | Path) -> VehicleParams:
             raw[key] = _vec(raw[key])
         for key in ("thruster_position", "thruster_axis"):
             raw[key] = tuple(_vec(v) for v in raw[key])
+        if "motor_direction" in raw:
+            raw["motor_direction"] = _vec(raw["motor_direction"])
         for key in ("mass", "buoyancy", "thrust_scale"):
             if key in raw:
                 raw[key] = float(raw[key])

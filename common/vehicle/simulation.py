@@ -69,7 +69,7 @@ class Simulation:
         self.plant = Plant(self.params, physics_dt, substeps)
         self.plant.set_state(depth=initial_depth, yaw=initial_yaw)
         self.sensors = Sensors(self.rng, noise or Noise())
-        self.controller = Controller(self.params.frame)
+        self.controller = Controller(self.params.frame, direction=self.params.directions)
         parsed = tuple(
             f if isinstance(f, Fault) else parse_fault(f, fault_at, self.params.n_thrusters) for f in faults
         )

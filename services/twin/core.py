@@ -89,7 +89,7 @@ class Twin:
         self.params = params
         self.settings = settings
         self.plant = Plant(params, settings.physics_dt, settings.substeps)
-        self.controller = Controller(params.frame)
+        self.controller = Controller(params.frame, direction=params.directions)
         self.dt = self.plant.control_dt
         self.n = params.n_thrusters
         self._nominal = Effects(thruster_gain=[1.0] * self.n)

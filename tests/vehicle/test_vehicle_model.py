@@ -154,3 +154,26 @@ def test_disarmed_outputs_are_neutral() -> None:
     assert all(s.servo == (1500.0,) * 6 for s in sim.run(1.0))
     sim.command(armed=True)
     assert list(sim.run(0.1))[-1].servo[0] < 1110.0  # full forward, trimmed by the yaw hold
+
+
+def test_a_reversed_motor_mirrors_its_output_and_flies_the_same(tmp_path: Path) -> None:
+    params = load_params("bluerov2")
+    reversed_ = dataclasses.replace(params, motor_direction=(-1.0, -1.0, 1.0, 1.0, -1.0, 1.0))
+    path = tmp_path / "reversed.toml"
+    reversed_.save(path)
+    assert load_params(path) == reversed_
+    runs = []
+    for p in (params, reversed_):
+        sim = Simulation(p, pilot=None, noise=QUIET)
+        sim.command("STABILIZE", (1500, 1500, 1450, 1600, 1700, 1450), armed=True)
+        runs.append(list(sim.run(10.0))[-1])
+    normal, mirrored = runs
+    for i, d in enumerate(reversed_.motor_direction):
+        expected = normal.servo[i] if d > 0 else 3000.0 - normal.servo[i]
+        assert mirrored.servo[i] == pytest.approx(expected, abs=40.0)  # the T200's asymmetry shifts the trim
+    assert mirrored.true.u == pytest.approx(normal.true.u, rel=0.1)
+    assert mirrored.true.u > 0.3
+    with pytest.raises(ValueError, match="motor_direction needs 6"):
+        dataclasses.replace(params, motor_direction=(1.0, -1.0))
+    with pytest.raises(ValueError, match="each 1 or -1"):
+        dataclasses.replace(params, motor_direction=(1.0, 0.5, 1.0, 1.0, 1.0, 1.0))
