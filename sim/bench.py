@@ -6,6 +6,8 @@
 ``latency_p99_ms``        from the MAVLink message that completes a sample (it reaches the publish tick) leaving
                           a simulated vehicle's socket, through an `aura telemetry` process, to an outside Zenoh
                           subscriber, all on loopback (target: p99 under 5 ms)
+``baseline_udp_hop_p99_ms`` one plain UDP datagram between two processes of the same host: on a shared,
+                          loaded host the tail of both is how long a woken process waits for a core
 
 The log is ../shared/data/ardusub/small.tlog (real ArduSub) when it is there, else one recorded here
 from the simulator.
@@ -213,6 +215,36 @@ def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
             "latency_max_ms": float(arr.max()), "latency_samples": len(arr)}  # fmt: skip
 
 
+def udp_echo(out_path: str) -> None:
+    """The baseline's receiver (run in its own process): when each datagram arrived, and its send stamp."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(30.0)
+        print(sock.getsockname()[1], flush=True)
+        rows = []
+        while (data := sock.recv(64)) != b"end":
+            rows.append((time.monotonic(), float(data)))
+    Path(out_path).write_text(json.dumps(rows), encoding="utf-8")
+
+
+def udp_baseline(n: int, period: float) -> float:
+    """p99 (ms) of one plain UDP hop between two processes of this host: the floor under the latency tail."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "hops.json"
+        code = f"from aura.sim.bench import udp_echo; udp_echo({str(out)!r})"
+        with (subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) as echo,
+              socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock):
+            assert echo.stdout is not None
+            port = int(echo.stdout.readline())
+            for _ in range(n):
+                sock.sendto(repr(time.monotonic()).encode(), ("127.0.0.1", port))
+                time.sleep(period)
+            sock.sendto(b"end", ("127.0.0.1", port))
+            echo.wait(timeout=30)
+        hops = [(arrived - stamp) * 1000.0 for arrived, stamp in json.loads(out.read_text(encoding="utf-8"))]
+    return float(np.percentile(hops, 99))
+
+
 def run(quick: bool, seed: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -228,6 +260,7 @@ def run(quick: bool, seed: int) -> dict[str, Any]:
     # Ten times real time: 100 samples a second, every one of them timed.
     out.update(latency(20.0 if quick else 300.0, 10.0, seed))
     # The host is shared: a latency tail mostly measures how long a runnable process waits for a core.
+    out["baseline_udp_hop_p99_ms"] = udp_baseline(200 if quick else 1000, 0.01)
     out["load_average_1min"] = os.getloadavg()[0]
     out["cpu_count"] = os.cpu_count()
     out["targets"] = {"messages_per_s": ">= 5000", "sim_real_time_factor": ">= 50", "latency_p99_ms": "< 5"}
