@@ -18,6 +18,7 @@ import msgspec
 
 from aura.common import reasoning
 from aura.common.llm import LLMUnavailable, backend_label
+from aura.common.logs import Throttled
 from aura.common.schemas import Anomaly, Characterisation, RetrievedCase, SuspectedCause
 from aura.common.taxonomy import UNKNOWN, Taxonomy, load_taxonomy
 from aura.services.agent_a.config import AgentASettings
@@ -244,6 +245,9 @@ def characterise(
     )
 
 
+_unscored = Throttled(log, interval=3600.0)
+
+
 def cases_from_replies(replies: Sequence[bytes], timeout_s: float,
                        anomaly: Anomaly | None = None) -> tuple[list[RetrievedCase], str | None]:
     """Memory's ``aura.search/1`` replies as retrieved cases, and what went wrong if there are none.
@@ -266,6 +270,9 @@ def cases_from_replies(replies: Sequence[bytes], timeout_s: float,
             problems.append(f"memory reported: {result.error}")
         for hit in result.hits:
             case = reasoning.case_from_hit(hit, anomaly)
+            if anomaly is None and isinstance(hit.payload.get("anomaly"), dict):
+                _unscored.warning("unscored", "memory's hits are kept with memory's own scores (its fused rank, "
+                                  "not a similarity): pass the anomaly to cases_from_replies to judge relevance")
             if case is None:
                 log.info("ignored memory hit %s: it carries no usable label", hit.id)
             else:
