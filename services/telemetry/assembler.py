@@ -145,6 +145,9 @@ class Assembler:
         boot_ms = getattr(msg, "time_boot_ms", None) if msg.get_srcComponent() == self.component else None
         if boot_ms is not None:
             self._advance(boot_ms / 1000.0, wall_time)
+        if kind == "PARAM_VALUE":
+            self.frame = _frame_of(msg) or self.frame
+            return
         if self.clock is None:
             if kind == "STATUSTEXT":
                 self._pending_texts.append(msg)  # stamped when the clock starts
@@ -166,8 +169,6 @@ class Assembler:
             self._status(msg, seen)
         elif kind == "NAMED_VALUE_FLOAT" and msg.name == "PilotGain" and 0.0 < msg.value <= 1.0:
             self._gain = float(msg.value)
-        elif kind == "PARAM_VALUE":
-            self.frame = _frame_of(msg) or self.frame
 
     def _early(self, msg: Any, kind: str, src: int) -> None:
         """Before the submarine's heartbeat: remember what names its frame (it says so once, at boot)."""

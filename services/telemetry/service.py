@@ -2,8 +2,8 @@
 
 The main loop reads the pymavlink connection (a log is replayed at `--replay-speed` by a reader thread
 through a queue), feeds the Assembler, publishes each sample the moment the vehicle's clock reaches
-its tick, keeps the link (heartbeat, stream requests) and says when
-the vehicle falls silent, on wall time. Everything else is in the pure Assembler.
+its tick, keeps the link (heartbeat, stream requests) and says when the vehicle
+falls silent, on wall time. Everything else is in the pure Assembler.
 """
 
 import contextlib
@@ -158,6 +158,7 @@ def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Ev
 
 def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, next_item: Callable[[], Any],
           stop: threading.Event, replay: bool, publish: Any) -> None:  # fmt: skip
+    warn = Throttled(log)
     next_heartbeat = 0.0
     next_silent = math.inf
     next_wait_note = time.monotonic() + 10.0
@@ -177,12 +178,15 @@ def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, next_item: 
                 replay_wall = wall
                 asm.update_link(wall)  # a gap in a log is a silence of the vehicle
             was_silent = asm.link == "silent"
-            asm.feed(msg, wall)
+            try:
+                asm.feed(msg, wall)
+                for t in asm.ticks():
+                    publish(asm.sample(t))
+            except Exception as exc:  # noqa: BLE001 - one odd message must not take the link down
+                warn.warning("feed", "could not use a %s message (%r); carrying on", msg.get_type(), exc)
             if was_silent and asm.link == "ok":
                 resumes += 1
                 next_silent = math.inf
-            for t in asm.ticks():
-                publish(asm.sample(t))
         now = replay_wall if replay else time.monotonic()
         if item is not None and now < next_chores:
             continue  # the link's chores can wait a few milliseconds
