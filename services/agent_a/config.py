@@ -1,4 +1,19 @@
-"""Settings of Agent A: the ``[agent_a]`` section (and its ``[agent_a.llm]`` table) of AURA's configuration."""
+"""Settings of Agent A: the ``[agent_a]`` section (and its ``[agent_a.llm]`` table) of AURA's configuration.
+
+For example::
+
+    [agent_a]
+    k = 3                   # past cases asked of memory
+    search_timeout_s = 0.5
+
+    [agent_a.llm]
+    backend = "ollama"      # or "rules" (the default): deterministic, no LLM at all
+    model = "gemma3:4b"
+    host = "http://gpu-host:11434"   # unset: OLLAMA_HOST, else http://127.0.0.1:11434
+    timeout_s = 20          # one deadline per characterisation, retries included
+
+The flags of ``aura agent-a`` (``--llm``, ``--model``, ``--ollama-host``, ``--timeout``) override these.
+"""
 
 from typing import Annotated
 
