@@ -28,9 +28,10 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
-from aura.common.channels import SERVO_CHANNELS, wrap_angle
+from aura.common.channels import PILOT_CHANNELS, SERVO_CHANNELS, wrap_angle
 from aura.common.schemas import Telemetry
-from aura.common.vehicle import VehicleParams
+from aura.common.vehicle import Mixer, VehicleParams
+from aura.common.vehicle.controller import rc_norm
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
 
@@ -48,6 +49,44 @@ ANGLES = frozenset({"roll", "pitch", "yaw"})
 
 class FitError(ValueError):
     """A fit that cannot run: no usable samples, or an unknown knob."""
+
+
+def detect_directions(logs: Sequence[Sequence[Telemetry]], params: VehicleParams, fresh: float = 0.1,
+                      min_votes: int = 5) -> tuple[tuple[float, ...], list[str]]:
+    """MOT_n_DIRECTION read off the logs: in armed MANUAL the outputs are the mixed sticks, so a motor
+    whose output moves against its mix is reversed. Motors the logs do not move keep the parameter
+    set's direction. Also says when outputs beyond the frame's motors move like a Heavy's verticals."""
+    mixer = Mixer(params.frame)
+    n = params.n_thrusters
+    votes = [[0, 0] for _ in range(n)]  # [agree, against]
+    extra_moving = 0
+    for samples in logs:
+        for s in samples:
+            if s.mode != "MANUAL" or not s.armed:
+                continue
+            servo = [s.values.get(name) for name in SERVO_CHANNELS]
+            pilot = [s.values.get(name) for name in PILOT_CHANNELS]
+            if any(r is None or r.age > fresh for r in servo[:n]) or any(r is None or r.age > fresh for r in pilot):
+                continue
+            pitch, roll, throttle, yaw, forward, lateral = (rc_norm(r.value) for r in pilot if r is not None)
+            expected = mixer.pwm((roll, pitch, yaw, throttle, forward, lateral))
+            for i, (e, r) in enumerate(zip(expected, servo[:n], strict=True)):
+                if r is not None and abs(e - 1500.0) > 15.0 and abs(r.value - 1500.0) > 15.0:
+                    votes[i][0 if (e - 1500.0) * (r.value - 1500.0) > 0 else 1] += 1
+            if any(r is not None and r.age <= fresh and abs(r.value - 1500.0) > 30.0 for r in servo[n:]):
+                extra_moving += 1
+    directions = list(params.directions)
+    notes = []
+    for i, (agree, against) in enumerate(votes):
+        if agree + against >= min_votes and max(agree, against) >= 0.8 * (agree + against):
+            directions[i] = 1.0 if agree > against else -1.0
+    if directions != list(params.directions):
+        notes.append("motor directions from the logs' MANUAL stretches: "
+                     + " ".join(f"{i + 1}:{d:+.0f}" for i, d in enumerate(directions)))
+    if extra_moving >= 3:
+        notes.append(f"outputs beyond the {n} motors of frame {params.frame} move with the sticks: "
+                     "is this a vectored_6dof (Heavy) vehicle?")
+    return tuple(directions), notes
 
 
 def _scale_damping(axis: int) -> Callable[[VehicleParams, float], VehicleParams]:
@@ -94,7 +133,7 @@ KNOBS: dict[str, Knob] = {
     **{f"damping_{a}": Knob(f"damping_{a}", math.log(5.0), _scale_damping(i), "log scale") for i, a in enumerate(AXES)},
     "added_mass": Knob("added_mass", math.log(3.0), _added_mass, "log scale"),
     "thrust": Knob("thrust", math.log(1.5), _thrust, "log scale"),
-    "buoyancy": Knob("buoyancy", 10.0, _buoyancy, "N"),
+    "buoyancy": Knob("buoyancy", 20.0, _buoyancy, "N"),  # an untrimmed BlueROV2 floats with ~1.4 kg (14 N)
     "cog_x": Knob("cog_x", 0.03, _cog(0), "m"),
     "cog_y": Knob("cog_y", 0.03, _cog(1), "m"),
 }
@@ -120,7 +159,9 @@ class Observation:
 class Problem:
     """The twin's normalised prediction error over some logs, as a function of the parameters."""
 
-    def __init__(self, logs: Sequence[Sequence[Telemetry]], settings: TwinSettings, fresh: float = 0.12) -> None:
+    def __init__(self, logs: Sequence[Sequence[Telemetry]], settings: TwinSettings, n_servos: int,
+                 fresh: float = 0.12) -> None:
+        servos = set(SERVO_CHANNELS[:n_servos])
         self.logs = [list(x) for x in logs]
         self.settings = settings
         self.observations: list[list[Observation]] = []
@@ -131,7 +172,7 @@ class Problem:
                     scale = SCALES.get(name)
                     if scale is None or reading.age > fresh or not math.isfinite(reading.value):
                         continue
-                    if name.startswith("servo") and settings.input == "servo":
+                    if name.startswith("servo") and (settings.input == "servo" or name not in servos):
                         continue
                     obs.append(Observation(i, name, reading.value, scale))
             self.observations.append(obs)
@@ -177,10 +218,12 @@ class FitReport:
     evaluations: int
     fit_samples: int
     holdout_samples: int
+    notes: list[str] = dataclasses.field(default_factory=list)
 
     def summary(self) -> str:
         lines = [f"fitted {self.params.name} on {self.fit_samples} samples, {self.evaluations} twin runs; "
                  f"held out {self.holdout_samples} samples"]
+        lines += [f"  note: {note}" for note in self.notes]
         lines += [f"  {name:16s} {value:+.4g} ({KNOBS[name].unit})" for name, value in self.knobs.items()]
         lines.append(f"  held-out normalised cost: {self.cost_before:.4g} before, {self.cost_after:.4g} after")
         for name in self.before:
@@ -218,12 +261,16 @@ def fit(
         raise FitError(f"unknown knobs {unknown}; valid: {', '.join(KNOBS)}")
     if not 0.0 < holdout < 1.0:
         raise FitError("holdout must be between 0 and 1")
+    directions, notes = detect_directions(logs, start)
+    for note in notes:
+        log.warning("%s", note)
+    start = dataclasses.replace(start, motor_direction=directions)
     base = settings or TwinSettings()
     fit_settings = msgspec.structs.replace(base, reanchor_period=horizon, reanchor_min_interval=min(1.0, horizon),
                                        max_gap=max(base.max_gap, min(1.0, horizon)), log_interval=3600.0)
     parts = [split(samples, holdout) for samples in logs]
-    train = Problem([p[0] for p in parts if p[0]], fit_settings)
-    test = Problem([p[1] for p in parts if p[1]], fit_settings)
+    train = Problem([p[0] for p in parts if p[0]], fit_settings, start.n_thrusters)
+    test = Problem([p[1] for p in parts if p[1]], fit_settings, start.n_thrusters)
     if train.size == 0 or test.size == 0:
         raise FitError("no usable samples in the logs (are they empty, or of another vehicle?)")
     names = list(knobs)
@@ -267,6 +314,7 @@ def fit(
             evaluations=train.evaluations,
             fit_samples=sum(len(x) for x in train.logs),
             holdout_samples=sum(len(x) for x in test.logs),
+            notes=notes,
         )
     finally:
         twin_log.setLevel(level)

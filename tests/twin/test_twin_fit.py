@@ -1,5 +1,6 @@
 """`aura twin fit`: known parameters come back from simulated logs; a real ArduSub log runs through."""
 
+import dataclasses
 import struct
 from pathlib import Path
 
@@ -7,14 +8,15 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from aura.common.vehicle import LinkModel, Simulation, load_params
+from aura.common.vehicle import FAST_RATES, LinkModel, Simulation, load_params
 from aura.common.vehicle.pilot import Rc
 from aura.services.twin.cli import app
-from aura.services.twin.fit import KNOBS, FitError, apply_knobs, fit
+from aura.services.twin.fit import KNOBS, FitError, apply_knobs, detect_directions, fit
 from aura.services.twin.tlog import read_tlog
 
 SMALL_TLOG = Path("/work/shared/data/ardusub/small.tlog")
 BASE = load_params("bluerov2")
+SMALL_TLOG_DIRECTIONS = (-1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0)
 N: Rc = (1500.0, 1500.0, 1500.0, 1500.0, 1500.0, 1500.0)
 
 
@@ -92,9 +94,15 @@ def test_a_real_ardusub_log_fits_on_one_part_and_reports_on_the_rest() -> None:
     assert log.counts["ATTITUDE"] > 5 * log.counts["SERVO_OUTPUT_RAW"]
     armed = [s.t for s in log.samples if s.armed]
     assert armed
+    # It is a Heavy whose motors 1, 2, 5 and 8 are reversed (MOT_n_DIRECTION -1), as its MANUAL
+    # stretches show; a start from the 6-thruster set is told it looks like a Heavy.
+    heavy = load_params("heavy_vonbenzon2022")
+    assert detect_directions([log.samples], heavy)[0] == SMALL_TLOG_DIRECTIONS
+    assert any("vectored_6dof" in note for note in detect_directions([log.samples], BASE)[1])
     # The stretch around the armed part of the dive (the whole log takes `aura twin fit` longer).
     part = [s for s in log.samples if armed[0] - 30.0 <= s.t <= armed[-1] + 30.0]
-    report = fit([part], BASE, knobs=["buoyancy"], max_evaluations=4)
+    report = fit([part], heavy, knobs=["buoyancy"], max_evaluations=4)
+    assert report.params.motor_direction == SMALL_TLOG_DIRECTIONS
     assert report.fit_samples > report.holdout_samples > 0
     assert set(report.before) >= {"roll", "depth", "yaw_rate"}
     assert all(v == v for v in report.after.values())  # no NaN
@@ -138,3 +146,17 @@ def test_a_randomised_vehicle_is_recovered_where_the_log_tells() -> None:
         error_after = abs(terminal(fitted, axis, 20.0) - terminal(true, axis, 20.0))
         assert error_after < 0.3 * error_before, axis
     assert report.cost_after < report.cost_before
+
+
+def test_reversed_motors_are_read_off_a_manual_log() -> None:
+    reversed_ = dataclasses.replace(BASE, motor_direction=(1.0, -1.0, -1.0, 1.0, 1.0, -1.0))
+    sim = Simulation(reversed_, pilot=None, seed=4)
+    link = LinkModel(frame="vectored", rates=FAST_RATES, publish_hz=50.0)
+    samples = []
+    for sticks in (rc(forward=1700), rc(yaw=1650, lateral=1400), rc(throttle=1650, forward=1350)):
+        sim.command("MANUAL", sticks, armed=True)
+        samples += [x for s in sim.run(2.0) if (x := link(s)) is not None]
+    directions, notes = detect_directions([samples], BASE)
+    assert directions == reversed_.motor_direction
+    assert notes and "1:+1 2:-1 3:-1" in notes[0]
+    assert detect_directions([samples], reversed_) == (reversed_.motor_direction, [])
