@@ -445,7 +445,7 @@ class Dialogs:
             parts.append(f"Leading hypothesis: {name} ({lead.label}), {lead.probability:.0%}.")
             if lead.evidence:
                 parts.append("Evidence: " + "; ".join(lead.evidence[:3]) + ".")
-            others = ", ".join(f"{h.label} {h.probability:.0%}" for h in hyps[1:4])
+            others = ", ".join(f"{h.label} {h.probability:.0%}" for h in hyps[1:4] if h.probability >= 0.005)
             if others:
                 parts.append(f"Alternatives: {others}.")
             if lead.probability >= CONFIDENT and lead.label != UNKNOWN:

@@ -95,10 +95,6 @@ def characterisation_scores(c: Characterisation, taxonomy: Taxonomy) -> tuple[di
         scores.setdefault(label, 0.0)
         evidence.setdefault(label, [])
         sources.setdefault(label, [])
-    lead = " ".join(reasoning.facts(c.anomaly, limit=2))
-    for label in taxonomy.faults:
-        if evidence[label] and lead:
-            evidence[label].append(lead)
     if c.suspected is not None and c.suspected.label in scores:
         scores[c.suspected.label] += SUSPECT_WEIGHT * c.suspected.confidence
         evidence[c.suspected.label].insert(

@@ -48,11 +48,16 @@ class Sessions:
         return max((t.t for t in self.ordered(session)), default=0.0)
 
 
+DETAILED = 3  # hypotheses shown with their evidence; the rest by name and probability only
+
+
 def hypotheses_table(turn: DialogTurn) -> Table:
     table = Table("#", "cause", "p", "evidence", "sources", "test", expand=True, show_lines=True)
     for n, h in enumerate(turn.hypotheses, start=1):
-        table.add_row(str(n), h.label, f"{h.probability:.0%}", "\n".join(f"• {e}" for e in h.evidence[:4]),
-                      "\n".join(h.sources[:4]), h.test or "")
+        detailed = n <= DETAILED
+        table.add_row(str(n), h.label, f"{h.probability:.0%}",
+                      "\n".join(f"• {e}" for e in h.evidence[:4]) if detailed else "",
+                      "\n".join(h.sources[:4]) if detailed else "", h.test or "")
     return table
 
 
