@@ -57,8 +57,12 @@ class Sample:
 
 
 def _fault_spec(label: str, scale: float, primed: bool, rng: random.Random) -> str:
-    """A `--fault` spec; ``primed`` picks the first side, held-out draws the other."""
-    thruster = rng.choice([1, 5]) if primed else rng.choice([2, 3, 4, 6])
+    """A `--fault` spec; ``primed`` picks the first side, held-out draws the other.
+
+    Thrusters of the vectored frame come in mirror pairs (1-2 front, 3-4 rear, 5-6 vertical): primed
+    faults hit the right-hand one, held-out faults its left-hand twin.
+    """
+    thruster = rng.choice([1, 3, 5]) if primed else rng.choice([2, 4, 6])
     half = rng.uniform(0, 180) if primed else rng.uniform(180, 360)
     sign = 1.0 if primed else -1.0
     if label == "thruster_failure":
@@ -90,16 +94,27 @@ def _held_out_scale(label: str, rng: random.Random) -> float:
     return rng.choice([rng.uniform(0.8, 0.95), rng.uniform(2.0, 3.0)])
 
 
-def _simulate(spec: str, pilot: str, seed: int, onset: float, model: Any) -> Anomaly | None:
+def _events(pilot: str, seed: int, onset: float, model: Any, spec: str | None, *,
+            until: float | None = None) -> Iterator[Anomaly]:
     from aura.pipeline import Scenario, pairs
     from aura.services.detector.detector import Detector
 
     detector = Detector(model)
-    scenario = Scenario(pilot=pilot, faults=(spec,), fault_at=onset, seed=seed, duration=onset + 40.0, link="model")
+    scenario = Scenario(pilot=pilot, faults=(spec,) if spec else (), fault_at=onset, seed=seed,
+                        duration=until if until is not None else onset + 40.0, link="model")
     for real, twin in pairs(scenario):
         step = detector.step(real, twin)
         if step.anomaly is not None and step.anomaly.onset_t >= onset - 1.0:
-            return step.anomaly
+            yield step.anomaly
+
+
+def _simulate(spec: str, pilot: str, seed: int, onset: float, model: Any) -> Anomaly | None:
+    """The first anomaly the fault causes, or None. An event that the same run without the fault raises
+    as well (the pilot's manoeuvre, not the fault) is one an operator would call a false alarm: skipped."""
+    for anomaly in _events(pilot, seed, onset, model, spec):
+        nominal = _events(pilot, seed, onset, model, None, until=anomaly.detected_t + 1.0)
+        if not any(abs(other.onset_t - anomaly.onset_t) < 2.0 for other in nominal):
+            return anomaly
     return None
 
 

@@ -75,7 +75,8 @@ def open_client(settings: MemorySettings) -> tuple[QdrantClient, str]:
     if settings.url:
         where = settings.url
         try:
-            client = QdrantClient(url=settings.url, timeout=10)
+            # The version check would run on a thread of its own and fail there; get_collections asks instead.
+            client = QdrantClient(url=settings.url, timeout=10, check_compatibility=False)
             client.get_collections()
         except STORE_ERRORS as exc:
             raise StoreError(f"the Qdrant server at {where} did not answer: {exc}") from None

@@ -167,3 +167,29 @@ def test_knowledge_is_indexed_when_empty_and_searchable(settings: MemorySettings
     assert result.hits[0].payload["source"].endswith("thruster_failure.md")
     assert any("BR t/13377" in s for s in result.hits[0].payload["sources"])
     memory.close()
+
+
+def test_a_qdrant_server_that_does_not_answer_is_a_clear_error(settings: MemorySettings) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # nothing listens here once the socket closes
+    memory = Memory(msgspec.structs.replace(settings, url=f"http://127.0.0.1:{port}"))
+    assert not memory.open()
+    assert memory.store_error is not None and "did not answer" in memory.store_error
+
+
+def test_qdrant_sparse_vectors_give_the_same_lexical_winner_as_bm25(settings: MemorySettings,
+                                                                    make_diagnosis) -> None:
+    winners = []
+    for lexical in ("bm25", "sparse"):
+        memory = Memory(msgspec.structs.replace(settings, lexical=lexical, data_dir=f"{settings.data_dir}-{lexical}"))
+        assert memory.open() and memory.store is not None
+        assert memory.store.lexical == lexical
+        memory.on_diagnosis(make_diagnosis("tether_snag", "a", lesson="The tether caught on the ladder."))
+        memory.on_diagnosis(make_diagnosis("payload_shift", "b", lesson="The skid payload slid aft."))
+        hits = memory.store.search("cases", text="skid payload", signature=None, k=2, only=("lexical",))
+        winners.append(hits[0].payload["label"])
+        memory.close()
+    assert winners == ["payload_shift", "payload_shift"]
