@@ -4,20 +4,22 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
 
 - `load_params(name_or_path) -> VehicleParams` — built-in sets `bluerov2` (frame `vectored`, 6
   thrusters, trimmed +0.05 kg buoyant), `heavy_vonbenzon2022`, `heavy_wu2018` (`vectored_6dof`, 8),
-  or any TOML file (what `aura twin fit` writes: `VehicleParams.save(path)`).
+  or any TOML file (what `aura twin fit` writes: `VehicleParams.save(path)`). A file may give
+  `motor_direction` (ArduSub's MOT_n_DIRECTION, +1/-1 per motor): outputs mirror, the motion stays.
   `params.randomised(rng)` is the sim-to-real gap (hydrodynamics between the two Heavy sets, mass
   ±3%, buoyancy ±0.5% of displacement, thrust ±10%).
 - `Simulation(params, pilot="mission", faults=["thruster_failure:thruster=3"], fault_at=60, seed=1)`:
   `.step() -> Sample` advances one control period `.dt` (0.02 s: physics 250 Hz, controller and
-  hydrodynamic wrench 50 Hz); `.run(duration, every)` yields Samples. A Sample holds `t`, `mode`,
-  `armed`, `rc` (RC 1-6), `servo` (SERVO_OUTPUT_RAW), `measured` (Measurement: roll, pitch, yaw, p, q,
-  r, depth, climb, heading, pressure_depth, vn, ve, vd, voltage), `true` (TrueState), `voltage`,
-  `current`, `faults`. With `pilot=None`, drive it with `.command(mode, rc, armed)`.
+  hydrodynamic wrench 50 Hz, damping exact at steady state); `.run(duration, every)` yields Samples.
+  A Sample holds `t`, `mode`, `armed`, `rc` (RC 1-6), `servo` (SERVO_OUTPUT_RAW), `measured`
+  (Measurement: roll, pitch, yaw, p, q, r, depth, climb, heading, pressure_depth, vn, ve, vd,
+  voltage), `true` (TrueState), `voltage`, `current`, `faults`. With `pilot=None`, drive it with
+  `.command(mode, rc, armed)`.
 - `LinkModel(frame=..., rates=ARDUSUB_RATES, publish_hz=10)(sample) -> Telemetry | None`: what
   `aura telemetry` would publish for a Sample (each message at its own rate, values with their age),
   for feeding the twin and calibrating the detector without MAVLink; `sample_values(sample)`.
 - Parts: `Plant` (MuJoCo physics; `advance(pwm, voltage, effects)`, `state()`, `set_state(...)`),
-  `Controller(frame).update(mode, armed, rc, measured, dt) -> pwm`, `Mixer(frame)`, `T200`,
+  `Controller(frame, direction=...).update(mode, armed, rc, measured, dt) -> pwm`, `Mixer(frame)`, `T200`,
   `Sensors`/`Noise`/`QUIET`, `parse_fault(spec, onset)`, `FaultSet`, `FAULT_PARAMETERS`,
   `profile(name)` and `PROFILES` (hover, descend, yaw, transit, mission), `MODE_NUMBERS`.
 """
