@@ -40,6 +40,7 @@ log = logging.getLogger("aura.agent_b")
 
 MAX_HYPOTHESES = 5
 MAX_EVIDENCE = 6
+RECENT_CONCLUDED = 20  # concluded sessions a client starting up is shown (one session: always all of it)
 CONFIDENT = 0.9  # the paper's confirmation level: past it, the agent invites the operator to confirm
 Searcher = Callable[[str, int], list[SearchHit]]
 
@@ -210,8 +211,14 @@ class Dialogs:
                 return session
         return None
 
-    def history(self, session: str | None = None) -> list[DialogTurn]:
-        chosen = [self.sessions[session]] if session in self.sessions else [] if session else self.sessions.values()
+    def history(self, session: str | None = None, recent: int = RECENT_CONCLUDED) -> list[DialogTurn]:
+        """One session's turns; or every open session's and the ``recent`` last concluded ones'."""
+        if session is not None:
+            chosen = [self.sessions[session]] if session in self.sessions else []
+        else:
+            ordered = sorted(self.sessions.values(), key=lambda s: s.t)
+            concluded = {s.session for s in [s for s in ordered if not s.is_open][-recent:]} if recent > 0 else set()
+            chosen = [s for s in ordered if s.is_open or s.session in concluded]
         return [turn for s in chosen for turn in s.transcript]
 
     def unacked(self) -> list[Diagnosis]:

@@ -312,3 +312,17 @@ def test_an_operator_turn_is_on_disk_before_the_agent_replies(tmp_path: Path) ->
     assert not restarted.resume()  # once
     again = make(FileStore(tmp_path))
     assert not again.on_operator(op(sid, "context", "The tether is snagged on the ladder."))  # answered already
+
+
+def test_history_shows_open_sessions_and_the_recent_concluded_ones() -> None:
+    dialogs = make()
+    sids = []
+    for n in range(3):
+        sid = dialogs.on_characterisation(characterisation_for("tether_snag", TAX, vehicle=f"rov{n}",
+                                                                t=10.0 * (n + 1))).turns[0].session
+        sids.append(sid)
+    dialogs.on_operator(op(sids[0], "false_alarm"))
+    dialogs.on_operator(op(sids[1], "false_alarm"))
+    shown = {t.session for t in dialogs.history(recent=1)}
+    assert shown == {sids[1], sids[2]}  # the open one, and the latest concluded one
+    assert {t.session for t in dialogs.history(sids[0])} == {sids[0]}  # asked by name: always
