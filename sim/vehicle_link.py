@@ -133,9 +133,10 @@ class VehicleLink:
     def handle(self, msg: Any) -> None:
         """One message from the link (ground station, companion computer, anything)."""
         kind = msg.get_type()
-        target = getattr(msg, "target_system", 0)
-        if target not in (0, self.system_id) and kind != "HEARTBEAT":
-            self.ignored += 1
+        target = getattr(msg, "target_system", getattr(msg, "target", 0))
+        component = getattr(msg, "target_component", 0)
+        if target not in (0, self.system_id) or component not in (0, self.component_id):
+            self.ignored += 1  # for another vehicle, or another component of this one (a camera, say)
             return
         handler = _HANDLERS.get(kind)
         if handler is not None:
@@ -376,9 +377,9 @@ class VehicleLink:
         return []
 
     def _heartbeat(self, s: Sample) -> Any:
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if s.mode in ("STABILIZE", "ALT_HOLD"):
-            base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        # As real ArduSub reports it in every mode, MANUAL included (81 disarmed, 209 armed).
+        base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
         if s.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if self.failsafe_pilot or self.failsafe_gcs:

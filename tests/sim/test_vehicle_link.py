@@ -201,3 +201,21 @@ def test_a_thruster_fault_says_nothing() -> None:
                                   seed=1))
     texts = [m.text for m in of(run(link, 2.0), "STATUSTEXT")]
     assert texts == [link.autopilot.identity.firmware, "Frame: VECTORED"]
+
+
+def test_heartbeat_base_mode_is_ardusubs() -> None:
+    link = make_link(pilot=None)
+    link.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0))
+    link.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, 19))
+    assert of(run(link, 1.1), "HEARTBEAT")[-1].base_mode == 81  # MANUAL, disarmed, as a real log shows it
+    link.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    assert of(run(link, 1.1), "HEARTBEAT")[-1].base_mode == 209
+
+
+def test_a_command_for_another_component_is_not_the_autopilots() -> None:
+    link = make_link()
+    camera = from_gcs(mavlink.MAVLink_command_long_message(1, 100, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                           0, 0, 0, 0, 0, 0, 0))
+    link.handle(camera)
+    assert link.sim.armed and link.ignored == 1
+    assert not of(run(link, 0.1), "COMMAND_ACK")
