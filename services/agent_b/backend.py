@@ -6,6 +6,7 @@ backend produced it.
 """
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 from aura.common.schemas import Characterisation
@@ -18,13 +19,13 @@ TextKind = Literal["context", "challenge"]
 CHALLENGE_FACTOR = 0.5  # a challenged leader keeps half its weight: the operator doubts it, nothing more
 
 
+@dataclass(frozen=True)
 class Reading:
-    """How a reasoner reads one operator message: factors per cause and a note for the transcript."""
+    """How a reasoner reads one operator message: likelihood factors per cause, a note, the backend."""
 
-    def __init__(self, factors: Mapping[str, float], note: str, backend: str) -> None:
-        self.factors = dict(factors)
-        self.note = note
-        self.backend = backend
+    factors: dict[str, float]
+    note: str
+    backend: str
 
 
 class Reasoner(Protocol):
