@@ -17,7 +17,7 @@ def sim(
     ctx: typer.Context,
     *,
     mavlink: Annotated[str | None, typer.Option(
-        "--mavlink", help="pymavlink connection string [default: udpout:127.0.0.1:14550].")] = None,
+        "--mavlink", help="pymavlink connection string (default udpout:127.0.0.1:14550).")] = None,
     frame: Annotated[str | None, typer.Option(
         "--frame", help="vectored (BlueROV2, 6 thrusters) or vectored_6dof (Heavy, 8).")] = None,
     params: Annotated[str | None, typer.Option(

@@ -18,10 +18,10 @@ def telemetry(
     *,
     mavlink: Annotated[str | None, typer.Option(
         "--mavlink", help="pymavlink connection string: udpin:, udpout:, tcp:, a serial device or a .tlog "
-        "[default: udpin:0.0.0.0:14550].")] = None,
+        "(default udpin:0.0.0.0:14550).")] = None,
     replay_speed: Annotated[str | None, typer.Option(
-        "--replay-speed", help="A .tlog replayed N times real time, or max [default: 1].")] = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="Samples per second of vehicle time [default: 10].")
+        "--replay-speed", help="A .tlog replayed N times real time, or max (default 1).")] = None,
+    rate: Annotated[float | None, typer.Option("--rate", help="Samples per second of vehicle time (default 10).")
                     ] = None,
     baud: Annotated[int | None, typer.Option("--baud", help="Serial links only.")] = None,
     config: ConfigOption = None,
