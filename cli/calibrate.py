@@ -28,46 +28,60 @@ _GATING: dict[str, Any] = {}
 
 @dataclass(frozen=True)
 class RunSums:
-    n: int
-    sum: Any
-    outer: Any
+    """One run's residual sums: pooled, and per regime of the pilot's commands."""
+
+    sums: dict[str, tuple[int, Any, Any]]  # regime (or POOLED) -> (n, sum, outer)
     seconds: float
 
 
-def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any = None) -> Any:
-    """The residual rows of one run that the detector would evaluate (not gated, not re-anchoring)."""
-
+def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any = None) -> tuple[Any, list[str]]:
+    """The residual rows of one run that the detector would evaluate (not gated, not re-anchoring),
+    and the regime of each."""
     from aura.pipeline import pairs
 
     return residual_rows(pairs(scenario), channels, settings)
 
 
-def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None) -> Any:
+def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None,
+                  transient_s: float = 2.0, deadband_us: float = 25.0) -> tuple[Any, list[str]]:
     import numpy as np
 
     from aura.services.detector.config import DetectorSettings
+    from aura.services.detector.detector import POOLED
     from aura.services.detector.gating import Gatekeeper
+    from aura.services.detector.regimes import RegimeTracker
     from aura.services.detector.residuals import ResidualBuilder
 
     s = settings or DetectorSettings()
     gate = Gatekeeper(s)
     builder = ResidualBuilder(channels, s.max_age_s)
-    rows = []
+    tracker = RegimeTracker(transient_s=transient_s, deadband_us=deadband_us, max_age_s=s.max_age_s)
+    rows, regimes = [], []
     for real, twin in stream:
         reason = gate.reason(real)
         r = builder.build(real, twin)
+        regime = tracker.regime(real) or POOLED
         if reason is None and not twin.reanchored:
             rows.append(r)
-    return np.array(rows).reshape(-1, len(channels))
+            regimes.append(regime)
+    return np.array(rows).reshape(-1, len(channels)), regimes
 
 
 def _run_sums(job: tuple[Scenario, tuple[str, ...]]) -> RunSums:
+    import numpy as np
+
+    from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Accumulator
 
     scenario, channels = job
-    acc = Accumulator(len(channels))
-    acc.add(nominal_residuals(scenario, channels))
-    return RunSums(acc.n, acc.sum, acc.outer, scenario.duration)
+    rows, regimes = nominal_residuals(scenario, channels)
+    labels = np.asarray(regimes)
+    sums = {}
+    for name in {POOLED, *regimes}:
+        acc = Accumulator(len(channels))
+        acc.add(rows if name == POOLED else rows[labels == name])
+        sums[name] = (acc.n, acc.sum, acc.outer)
+    return RunSums(sums, scenario.duration)
 
 
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
@@ -84,32 +98,35 @@ def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float,
 
 
 def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating") -> Any:
-    """The residual sums over all scenarios, in a process pool of `jobs`, with a progress bar."""
+    """The residual sums (pooled and per regime) over all scenarios, in a pool of `jobs`, with a progress bar."""
     from rich.progress import Progress
 
-    from aura.services.detector.model import Accumulator
 
-    acc = Accumulator(len(channels))
+    accs: dict[str, Any] = {}
     work = [(s, channels) for s in scenarios]
     with Progress(transient=True) as progress:
         task = progress.add_task(label, total=len(work))
         if jobs <= 1:
             results: Iterator[RunSums] = map(_run_sums, work)
             for r in results:
-                _merge(acc, r)
+                _merge(accs, r, len(channels))
                 progress.advance(task)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 for r in pool.map(_run_sums, work):
-                    _merge(acc, r)
+                    _merge(accs, r, len(channels))
                     progress.advance(task)
-    return acc
+    return accs
 
 
-def _merge(acc: Any, r: RunSums) -> None:
-    acc.n += r.n
-    acc.sum += r.sum
-    acc.outer += r.outer
+def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
+    from aura.services.detector.model import Accumulator
+
+    for name, (n, total, outer) in r.sums.items():
+        acc = accs.setdefault(name, Accumulator(dim))
+        acc.n += n
+        acc.sum += total
+        acc.outer += outer
 
 
 def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
@@ -118,6 +135,7 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes)."""
     from aura.common.vehicle import PROFILES
     from aura.pipeline import twin_setup
+    from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Provenance, fit
     from aura.services.detector.residuals import default_channels
 
@@ -127,32 +145,39 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     if frame is not None and frame != model_frame:
         raise ValueError(f"parameter set {params} is frame {model_frame}, not {frame}")
     channels = default_channels(model_frame, twin_mode)
-    acc = sums_of(scenarios, channels, jobs)
+    accs = sums_of(scenarios, channels, jobs)
+    pooled = accs.pop(POOLED)
     prov = Provenance(
         source="simulation", command=_command(), seed=seed, runs=runs, seconds_per_run=duration,
         profiles=list(PROFILES), vehicles=f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)",
         rate_hz=scenarios[0].publish_hz, aura_version=_version(),
     )  # fmt: skip
-    return fit(acc, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
-               provenance=prov)
+    return fit(pooled, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
+               provenance=prov, regimes=accs)
 
 
 def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, shrinkage: float = 0.01,
                     twin: dict[str, Any] | None = None) -> Any:
+    import numpy as np
+
     from aura.pipeline import Scenario, replay, twin_setup
+    from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Accumulator, Provenance, fit
     from aura.services.detector.residuals import default_channels
 
     frame, twin_mode, policy = twin_setup(Scenario(params=params, twin=dict(twin or {})))
     channels = default_channels(frame, twin_mode)
+    accs: dict[str, Accumulator] = {}
     if refine is not None:
         refine.check(channels=channels, frame=frame, twin_mode=twin_mode, reanchor=policy)
-        acc = Accumulator.from_model(refine)
-    else:
-        acc = Accumulator(len(channels))
+        accs = Accumulator.from_model(refine)
+    acc = accs.setdefault(POOLED, Accumulator(len(channels)))
     for path in logs:
-        rows = residual_rows(replay(str(path), params=params, twin=twin), channels)
+        rows, regimes = residual_rows(replay(str(path), params=params, twin=twin), channels)
         used = acc.add(rows)
+        labels = np.asarray(regimes)
+        for name in set(regimes) - {POOLED}:
+            accs.setdefault(name, Accumulator(len(channels))).add(rows[labels == name])
         if used == 0:
             typer.echo(f"{path}: no nominal, ungated residual samples (disarmed or at the surface throughout?)")
     prov = Provenance(
@@ -162,7 +187,9 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, sh
     if refine is not None:
         prov.seed, prov.runs = refine.provenance.seed, refine.provenance.runs
         prov.seconds_per_run, prov.profiles = refine.provenance.seconds_per_run, refine.provenance.profiles
-    return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov)
+    accs.pop(POOLED)
+    return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov,
+               regimes=accs)
 
 
 def _params_for(frame: str) -> str:

@@ -150,7 +150,11 @@ def pairs(scenario: Scenario) -> Iterator[tuple[Telemetry, Telemetry]]:
 
 def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None = None,
            publish_hz: float = 10.0) -> Iterator[tuple[Telemetry, Telemetry]]:
-    """A recorded `.tlog` through the telemetry Assembler and the twin, as (real, twin) pairs."""
+    """A recorded `.tlog` through the telemetry Assembler and the twin, as (real, twin) pairs.
+
+    The log is read as `aura telemetry` reads one (pymavlink, robust parsing: corrupt or truncated
+    bytes are skipped), at full speed; samples come on the Assembler's ticks of vehicle time.
+    """
     import msgspec
     from pymavlink import mavutil
 
@@ -162,24 +166,19 @@ def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None =
 
     settings = msgspec.convert({"params": params, **(twin or {})}, TwinSettings)
     model = Twin(load_params(settings.params), settings)
-    assembler = Assembler(msgspec.convert({"publish_hz": publish_hz}, TelemetrySettings))
-    log = mavutil.mavlink_connection(path, dialect="ardupilotmega")
-    period = 1.0 / publish_hz
-    next_t: float | None = None
-    while True:
-        msg = log.recv_match(blocking=False)
-        if msg is None:
-            break
-        if msg.get_type() == "BAD_DATA":
-            continue
-        stamp = float(getattr(msg, "_timestamp", 0.0))
-        assembler.feed(msg, stamp)
-        if next_t is None:
-            next_t = stamp
-        if stamp >= next_t:
-            next_t += period
-            real = assembler.sample(stamp)
-            if real is not None:
-                predicted = model.predict(real)
-                if predicted is not None:
+    assembler = Assembler(msgspec.convert({"rate": publish_hz, "mavlink": path}, TelemetrySettings))
+    mavutil.set_dialect("ardupilotmega")
+    log = mavutil.mavlogfile(path, robust_parsing=True)
+    try:
+        while True:
+            msg = log.recv_match(blocking=False)
+            if msg is None:
+                break
+            assembler.feed(msg, float(getattr(msg, "_timestamp", 0.0)))
+            for tick in assembler.ticks():
+                real = assembler.sample(tick)
+                predicted = model.predict(real) if real is not None else None
+                if real is not None and predicted is not None:
                     yield real, predicted
+    finally:
+        log.close()

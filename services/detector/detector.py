@@ -26,13 +26,15 @@ from aura.common.schemas import Anomaly, Control, Gate, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.gating import Gatekeeper
-from aura.services.detector.model import ModelError, NormativeModel, min_std_of, regularise
+from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise
 from aura.services.detector.persistence import Persistence
+from aura.services.detector.regimes import RegimeTracker
 from aura.services.detector.residuals import ResidualBuilder
 
 log = logging.getLogger("aura.detector")
 
 GateReason = str
+POOLED = "pooled"
 _REFRESH_EVERY = 20  # adapted updates between re-inversions of Σ
 
 
@@ -73,6 +75,7 @@ class EventRecord(msgspec.Struct, kw_only=True):
     end_t: float | None = None
     false_alarm: bool = False
     residuals: list[list[float]] = []  # rows of t followed by the residual vector
+    regimes: list[str] = []  # the regime each row was evaluated in
 
 
 class DetectorState(msgspec.Struct, kw_only=True):
@@ -86,6 +89,7 @@ class DetectorState(msgspec.Struct, kw_only=True):
     model_mean: list[float]  # the model the adaptation started from, to notice a new model file
     mean: list[float]
     covariance: list[list[float]]
+    regimes: dict[str, RegimeStats] = {}
     updates: int = 0
     nominal: bool = False
     t: float = 0.0
@@ -97,6 +101,74 @@ class _Gating:
     reason: GateReason | None = None
     since: float = 0.0
     history: deque[Gate] = field(default_factory=lambda: deque(maxlen=32))
+
+
+class Stats:
+    """One mean and covariance (pooled or of one regime), with the inverses MD² needs."""
+
+    def __init__(self, mu: np.ndarray, sigma: np.ndarray, floors: np.ndarray) -> None:
+        self.origin = (mu.copy(), sigma.copy())
+        self.mu = mu.copy()
+        self.sigma = sigma.copy()
+        self.floors = floors
+        self.dim = len(mu)
+        self._inverses: dict[bytes, np.ndarray] = {}
+        self._since_refresh = 0
+        self.refresh()
+
+    def refresh(self) -> None:
+        self.precision = np.linalg.inv(self.sigma)
+        self._inverses.clear()
+
+    def sub_precision(self, present: np.ndarray) -> np.ndarray:
+        key = present.tobytes()
+        cached = self._inverses.get(key)
+        if cached is None:
+            idx = np.flatnonzero(present)
+            cached = self._inverses[key] = np.linalg.inv(self.sigma[np.ix_(idx, idx)])
+        return cached
+
+    def md2(self, r: np.ndarray) -> tuple[float, int]:
+        d = r - self.mu
+        present = ~np.isnan(d)
+        if present.all():
+            return float(d @ self.precision @ d), self.dim
+        n = int(present.sum())
+        if n == 0:
+            return math.nan, 0
+        dp = d[present]
+        return float(dp @ self.sub_precision(present) @ dp), n
+
+    def parts(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(indices present, d_i (Σ⁻¹ d)_i): each channel's part of MD²."""
+        d = r - self.mu
+        present = ~np.isnan(d)
+        idx = np.flatnonzero(present)
+        prec = self.precision if present.all() else self.sub_precision(present)
+        dp = d[idx]
+        return idx, dp * (prec @ dp)
+
+    def adapt(self, r: np.ndarray, alpha: float) -> None:
+        """The paper's exponentially weighted update: mu first, then Σ about the new mu."""
+        mu = (1.0 - alpha) * self.mu + alpha * r
+        d = r - mu
+        self.mu = mu
+        self.sigma = (1.0 - alpha) * self.sigma + alpha * np.outer(d, d)
+        self._since_refresh += 1
+        if self._since_refresh >= _REFRESH_EVERY:
+            self.settle()
+
+    def settle(self) -> None:
+        self._since_refresh = 0
+        if (np.diag(self.sigma) < self.floors**2).any():
+            # Residuals calmer than the telemetry's resolution must not make the detector hair-triggered.
+            self.sigma = regularise(self.sigma, shrinkage=0.0, min_std=self.floors)
+        try:
+            self.refresh()
+        except np.linalg.LinAlgError:
+            log.warning("the adapted covariance became singular: going back to the model's")
+            self.mu, self.sigma = self.origin[0].copy(), self.origin[1].copy()
+            self.refresh()
 
 
 class Detector:
@@ -116,18 +188,19 @@ class Detector:
         self.builder = ResidualBuilder(self.channels, s.max_age_s)
         self._floors = min_std_of(self.channels)
         self._new_id = new_id or _random_id(vehicle)
-        self.mu = model.mu.copy()
-        self.sigma = model.sigma.copy()
+        self.stats: dict[str, Stats] = {POOLED: Stats(model.mu, model.sigma, self._floors)}
+        for name, rs in model.regimes.items():
+            self.stats[name] = Stats(np.asarray(rs.mean), np.asarray(rs.covariance), self._floors)
+        self.regimes = RegimeTracker(transient_s=model.transient_s, deadband_us=model.deadband_us,
+                                     max_age_s=s.max_age_s)
+        self.regime = POOLED
         self._thresholds: dict[int, float] = {}
-        self._inverses: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-        self._refresh()
         self.dim = len(self.channels)
         self.threshold = self.threshold_for(self.dim)
         self.persistence = Persistence(s.persistence_k, s.persistence_n, s.rearm_s)
         self.nominal = False
         self.updates = 0
-        self._pending_updates = 0
-        self._pending: deque[tuple[float, np.ndarray]] = deque()
+        self._pending: deque[tuple[float, str, np.ndarray]] = deque()
         self._gating = _Gating()
         self.gatekeeper = Gatekeeper(s)
         self._trace: deque[tuple[float, float]] = deque()
@@ -147,41 +220,25 @@ class Detector:
             th = self._thresholds[dof] = chi2_threshold(self.settings.false_alarm_probability, dof)
         return th
 
-    def _refresh(self) -> None:
-        self._precision = np.linalg.inv(self.sigma)
-        self._inverses.clear()
+    @property
+    def mu(self) -> np.ndarray:
+        """The pooled mean (each regime has its own in `stats`)."""
+        return self.stats[POOLED].mu
 
-    def _sub_precision(self, present: np.ndarray) -> np.ndarray:
-        key = present.tobytes()
-        cached = self._inverses.get(key)
-        if cached is None:
-            idx = np.flatnonzero(present)
-            cached = (idx, np.linalg.inv(self.sigma[np.ix_(idx, idx)]))
-            self._inverses[key] = cached
-        return cached[1]
+    @property
+    def sigma(self) -> np.ndarray:
+        return self.stats[POOLED].sigma
 
-    def md2(self, r: np.ndarray) -> tuple[float, int]:
+    def md2(self, r: np.ndarray, regime: str = POOLED) -> tuple[float, int]:
         """MD² of a residual vector on the channels present, and its degrees of freedom."""
-        d = r - self.mu
-        present = ~np.isnan(d)
-        if present.all():
-            return float(d @ self._precision @ d), self.dim
-        n = int(present.sum())
-        if n == 0:
-            return math.nan, 0
-        dp = d[present]
-        return float(dp @ self._sub_precision(present) @ dp), n
+        return self.stats.get(regime, self.stats[POOLED]).md2(r)
 
-    def contributions(self, r: np.ndarray) -> dict[str, float]:
+    def contributions(self, r: np.ndarray, regime: str = POOLED) -> dict[str, float]:
         """Each channel's share of MD²: d_i (Σ⁻¹ d)_i, negatives clipped, normalised to sum to 1."""
-        d = r - self.mu
-        present = ~np.isnan(d)
-        if not present.any():
+        if np.isnan(r).all():
             return {}
-        idx = np.flatnonzero(present)
-        prec = self._precision if present.all() else self._sub_precision(present)
-        dp = d[idx]
-        parts = np.maximum(dp * (prec @ dp), 0.0)
+        idx, parts = self.stats.get(regime, self.stats[POOLED]).parts(r)
+        parts = np.maximum(parts, 0.0)
         total = float(parts.sum())
         if total <= 0.0 or not math.isfinite(total):
             return {}
@@ -227,12 +284,16 @@ class Detector:
         self._set_gate(reason, t)
         self._remember(t, real, twin)
         r = self.builder.build(real, twin)  # also keeps the twin's history for age alignment
+        regime = self.regimes.regime(real) or POOLED
+        if regime not in self.stats:
+            regime = POOLED
+        self.regime = regime
         if reason is not None:
             return StepResult(t, None, gated=reason)
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
             return StepResult(t, None, skipped=True)
-        m2, dof = self.md2(r)
+        m2, dof = self.stats[regime].md2(r)
         if dof == 0:
             return StepResult(t, r)
         th = self._thresholds.get(dof) or self.threshold_for(dof)
@@ -248,11 +309,11 @@ class Detector:
             result.ended = self.active.id
             self.active = None
         if self.active is not None:
-            self._keep_event_residual(self.active, t, r)
+            self._keep_event_residual(self.active, t, regime, r)
             if self.active.false_alarm and self.nominal:
-                self._adapt(r)
+                self._adapt(regime, r)
         else:
-            self._queue_nominal(t, r)
+            self._queue_nominal(t, regime, r)
         if self.dirty and s.state_file and t - self._last_saved_t >= s.save_every_s:
             self.save_state(s.state_file)
         return result
@@ -264,6 +325,7 @@ class Detector:
         self._trace.clear()
         self._window.clear()
         self.gatekeeper.restart()
+        self.regimes.restart()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t
@@ -284,10 +346,10 @@ class Detector:
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
         # The residuals from onset on were waiting in the adaptation queue: they belong to the event.
-        for tp, rp in self._pending:
+        for tp, gp, rp in self._pending:
             if tp >= onset:
-                self._keep_event_residual(event, tp, rp)
-        self._pending = deque((tp, rp) for tp, rp in self._pending if tp < onset)
+                self._keep_event_residual(event, tp, gp, rp)
+        self._pending = deque(item for item in self._pending if item[0] < onset)
         self.events[event.id] = event
         while len(self.events) > s.keep_events:
             self.events.pop(next(iter(self.events)))
@@ -296,51 +358,34 @@ class Detector:
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
         return build_anomaly(
             event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
-            md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=self.contributions(r),
+            md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=self.contributions(r, self.regime),
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share,
         )  # fmt: skip
 
-    def _keep_event_residual(self, event: EventRecord, t: float, r: np.ndarray) -> None:
+    def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:
         if len(event.residuals) < self.settings.keep_event_samples:
             event.residuals.append([t, *r.tolist()])
+            event.regimes.append(regime)
 
     # --- adaptation ------------------------------------------------------------------------------
 
-    def _queue_nominal(self, t: float, r: np.ndarray) -> None:
+    def _queue_nominal(self, t: float, regime: str, r: np.ndarray) -> None:
         """Hold a residual until it has left the persistence window without raising an event."""
         if not self.nominal:
             return
-        self._pending.append((t, r))
+        self._pending.append((t, regime, r))
         while len(self._pending) > self.settings.persistence_n:
-            _, old = self._pending.popleft()
-            self._adapt(old)
+            _, old_regime, old = self._pending.popleft()
+            self._adapt(old_regime, old)
 
-    def _adapt(self, r: np.ndarray) -> None:
+    def _adapt(self, regime: str, r: np.ndarray) -> None:
         if not np.isfinite(r).all():
             return  # only complete residual vectors are learnt from
-        a = self.settings.alpha
-        mu = (1.0 - a) * self.mu + a * r
-        d = r - mu
-        self.mu = mu
-        self.sigma = (1.0 - a) * self.sigma + a * np.outer(d, d)
+        stats = self.stats.get(regime, self.stats[POOLED])
+        stats.adapt(r, self.settings.alpha)
         self.updates += 1
-        self._pending_updates += 1
         self.dirty = True
-        if self._pending_updates >= _REFRESH_EVERY:
-            self._pending_updates = 0
-            self._refresh_adapted()
-
-    def _refresh_adapted(self) -> None:
-        if (np.diag(self.sigma) < self._floors**2).any():
-            # Residuals calmer than the telemetry's resolution must not make the detector hair-triggered.
-            self.sigma = regularise(self.sigma, shrinkage=0.0, min_std=self._floors)
-        try:
-            self._refresh()
-        except np.linalg.LinAlgError:
-            log.warning("the adapted covariance became singular: going back to the model's")
-            self.mu, self.sigma = self.model.mu.copy(), self.model.sigma.copy()
-            self._refresh()
 
     def control(self, message: Control) -> str:
         """Apply an operator or agent mark; returns what was done, for the log."""
@@ -356,12 +401,14 @@ class Detector:
             return f"event {event.id} was already marked a false alarm"
         event.false_alarm = True
         used = 0
-        for row in event.residuals:
+        regimes = event.regimes if len(event.regimes) == len(event.residuals) else [POOLED] * len(event.residuals)
+        for row, regime in zip(event.residuals, regimes, strict=True):
             r = np.asarray(row[1:])
             if np.isfinite(r).all():
-                self._adapt(r)
+                self._adapt(regime, r)
                 used += 1
-        self._refresh_adapted()
+        for stats in self.stats.values():
+            stats.settle()
         self.dirty = True
         return f"event {event.id} marked a false alarm by {message.by}: its window ({used} samples) learnt as nominal"
 
@@ -369,9 +416,12 @@ class Detector:
 
     def state(self) -> DetectorState:
         m = self.model
+        pooled = self.stats[POOLED]
         return DetectorState(
             channels=list(self.channels), frame=m.frame, twin_mode=m.twin_mode, reanchor=m.reanchor,
-            model_mean=list(m.mean), mean=self.mu.tolist(), covariance=self.sigma.tolist(),
+            model_mean=list(m.mean), mean=pooled.mu.tolist(), covariance=pooled.sigma.tolist(),
+            regimes={name: RegimeStats(mean=st.mu.tolist(), covariance=st.sigma.tolist())
+                     for name, st in self.stats.items() if name != POOLED},
             updates=self.updates, nominal=self.nominal, t=self._last_t if math.isfinite(self._last_t) else 0.0,
             events=list(self.events.values()),
         )  # fmt: skip
@@ -393,17 +443,24 @@ class Detector:
             raise ModelError("the saved detector state belongs to another state vector, frame or twin set-up")
         if not np.allclose(state.model_mean, m.mean):
             raise ModelError("the saved detector state was adapted from another normative model")
-        mu, sigma = np.asarray(state.mean), np.asarray(state.covariance)
-        if mu.shape != (self.dim,) or sigma.shape != (self.dim, self.dim) or not (
-            np.isfinite(mu).all() and np.isfinite(sigma).all()
-        ):
-            raise ModelError("the saved detector state is malformed")
-        try:
-            np.linalg.cholesky(sigma)
-        except np.linalg.LinAlgError:
-            raise ModelError("the saved detector state has a covariance that is not positive definite") from None
-        self.mu, self.sigma = mu, sigma
-        self._refresh()
+        if set(state.regimes) != set(self.stats) - {POOLED}:
+            raise ModelError("the saved detector state has other regimes than the normative model")
+        restored = {}
+        for name, (mean, cov) in {POOLED: (state.mean, state.covariance),
+                                  **{k: (v.mean, v.covariance) for k, v in state.regimes.items()}}.items():
+            mu, sigma = np.asarray(mean), np.asarray(cov)
+            if mu.shape != (self.dim,) or sigma.shape != (self.dim, self.dim) or not (
+                np.isfinite(mu).all() and np.isfinite(sigma).all()
+            ):
+                raise ModelError("the saved detector state is malformed")
+            try:
+                np.linalg.cholesky(sigma)
+            except np.linalg.LinAlgError:
+                raise ModelError("the saved detector state has a covariance that is not positive definite") from None
+            restored[name] = (mu, sigma)
+        for name, (mu, sigma) in restored.items():
+            self.stats[name].mu, self.stats[name].sigma = mu, sigma
+            self.stats[name].refresh()
         self.updates = state.updates
         self.nominal = state.nominal
         self.events = {e.id: e for e in state.events}

@@ -7,13 +7,15 @@ detector refuses a file made for another one instead of raising alarms from the 
 
 import datetime as dt
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib.resources import files
 from pathlib import Path
 from typing import Annotated
 
 import msgspec
 import numpy as np
+
+from aura.services.detector.regimes import REGIMES
 
 FORMAT = "aura.normative/1"
 
@@ -40,17 +42,24 @@ class Accumulator:
         return len(r)
 
     @classmethod
-    def from_model(cls, model: "NormativeModel") -> "Accumulator":
-        """The sums a model stands for (its sample count, mean and covariance), to refine it with more data."""
-        n = model.provenance.samples
-        if n < 2:
-            raise ModelError("the model does not record how many samples made it: cannot refine it")
-        acc = cls(len(model.channels))
-        mean, cov = model.mu, model.sigma
+    def from_moments(cls, n: int, mean: np.ndarray, cov: np.ndarray) -> "Accumulator":
+        acc = cls(len(mean))
         acc.n = n
         acc.sum = mean * n
         acc.outer = cov * (n - 1) + n * np.outer(mean, mean)
         return acc
+
+    @classmethod
+    def from_model(cls, model: "NormativeModel") -> dict[str, "Accumulator"]:
+        """The sums a model stands for (pooled as "pooled", and per regime), to refine it with more data."""
+        n = model.provenance.samples
+        if n < 2:
+            raise ModelError("the model does not record how many samples made it: cannot refine it")
+        out = {"pooled": cls.from_moments(n, model.mu, model.sigma)}
+        for name, rs in model.regimes.items():
+            if rs.samples >= 2:
+                out[name] = cls.from_moments(rs.samples, np.asarray(rs.mean), np.asarray(rs.covariance))
+        return out
 
     def merge(self, other: "Accumulator") -> None:
         self.n += other.n
@@ -82,14 +91,41 @@ class Provenance(msgspec.Struct, kw_only=True):
     aura_version: str = ""
 
 
+class RegimeStats(msgspec.Struct, kw_only=True):
+    """The residual mean and covariance within one operating regime (see `regimes`)."""
+
+    mean: list[float]
+    covariance: list[list[float]]
+    samples: int = 0
+
+
+def _validate(what: str, n: int, mean: list[float], covariance: list[list[float]]) -> None:
+    if len(mean) != n or len(covariance) != n or any(len(row) != n for row in covariance):
+        raise ValueError(f"{what}: mean and covariance must match the {n} channels")
+    values = [*mean, *(x for row in covariance for x in row)]
+    if not all(math.isfinite(x) for x in values):
+        raise ValueError(f"{what}: mean and covariance must be finite")
+    cov = np.asarray(covariance)
+    if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
+        raise ValueError(f"{what}: covariance must be symmetric")
+    try:
+        np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{what}: covariance is not positive definite") from None
+
+
 class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     format: str = FORMAT
     channels: list[str]
     frame: str
     twin_mode: str
     reanchor: str
-    mean: list[float]
+    mean: list[float]  # pooled over every regime: used when the regime is unknown
     covariance: list[list[float]]
+    # Per operating regime of the pilot's commands (steady, manoeuvre, transient); may be empty.
+    regimes: dict[str, RegimeStats] = {}
+    transient_s: Annotated[float, msgspec.Meta(ge=0.0)] = 2.0
+    deadband_us: Annotated[float, msgspec.Meta(gt=0.0)] = 25.0
     shrinkage: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     min_std: dict[str, float] = {}
     provenance: Provenance = msgspec.field(default_factory=Provenance)
@@ -100,18 +136,11 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
         n = len(self.channels)
         if n == 0 or len(set(self.channels)) != n:
             raise ValueError("channels must be a non-empty list without repeats")
-        if len(self.mean) != n or len(self.covariance) != n or any(len(row) != n for row in self.covariance):
-            raise ValueError(f"mean and covariance must match the {n} channels")
-        values = [*self.mean, *(x for row in self.covariance for x in row)]
-        if not all(math.isfinite(x) for x in values):
-            raise ValueError("mean and covariance must be finite")
-        cov = np.asarray(self.covariance)
-        if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
-            raise ValueError("covariance must be symmetric")
-        try:
-            np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise ValueError("covariance is not positive definite") from None
+        _validate("pooled", n, self.mean, self.covariance)
+        for name, stats in self.regimes.items():
+            if name not in REGIMES:
+                raise ValueError(f"unknown regime {name!r}; known: {', '.join(REGIMES)}")
+            _validate(f"regime {name}", n, stats.mean, stats.covariance)
 
     @property
     def mu(self) -> np.ndarray:
@@ -178,19 +207,32 @@ def min_std_of(channels: Sequence[str]) -> np.ndarray:
     return np.array([MIN_STD.get(c, 1.0) for c in channels])  # servos and pilot: 1 µs
 
 
+# A regime needs this many complete samples per channel to get its own statistics.
+MIN_REGIME_SAMPLES_PER_CHANNEL = 50
+
+
 def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str, reanchor: str,
-        shrinkage: float = 0.01, provenance: Provenance | None = None) -> NormativeModel:
-    """The normative model from accumulated nominal residuals."""
+        shrinkage: float = 0.01, provenance: Provenance | None = None,
+        regimes: Mapping[str, Accumulator] | None = None, transient_s: float = 2.0,
+        deadband_us: float = 25.0) -> NormativeModel:
+    """The normative model from accumulated nominal residuals: pooled, and per regime where enough."""
     mean, cov = acc.moments()
     floors = min_std_of(channels)
     reg = regularise(cov, shrinkage=shrinkage, min_std=floors)
+    by_regime = {}
+    for name, racc in (regimes or {}).items():
+        if racc.n >= MIN_REGIME_SAMPLES_PER_CHANNEL * len(channels):
+            rmean, rcov = racc.moments()
+            by_regime[name] = RegimeStats(mean=rmean.tolist(), covariance=regularise(
+                rcov, shrinkage=shrinkage, min_std=floors).tolist(), samples=racc.n)
     prov = provenance or Provenance()
     prov.samples = acc.n
     if not prov.created:
         prov.created = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     return NormativeModel(
         channels=list(channels), frame=frame, twin_mode=twin_mode, reanchor=reanchor,
-        mean=mean.tolist(), covariance=reg.tolist(), shrinkage=shrinkage,
+        mean=mean.tolist(), covariance=reg.tolist(), regimes=by_regime, transient_s=transient_s,
+        deadband_us=deadband_us, shrinkage=shrinkage,
         min_std=dict(zip(channels, floors.tolist(), strict=True)), provenance=prov,
     )  # fmt: skip
 

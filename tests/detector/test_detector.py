@@ -187,3 +187,53 @@ def test_model_for_another_twin_setup_is_refused(model) -> None:
         Detector(model, DetectorSettings(twin_mode="servo"))
     with pytest.raises(ModelError, match="frame"):
         Detector(model, DetectorSettings(frame="vectored_6dof"))
+
+
+def _with_sticks(pair, yaw: float = 1500.0):
+    from aura.common.channels import CHANNELS, PILOT_CHANNELS
+    from aura.common.schemas import Reading
+
+    real, twin = pair
+    for name in PILOT_CHANNELS:
+        ch = CHANNELS[name]
+        value = yaw if name == "pilot_yaw" else 1500.0
+        real.values[name] = Reading(value=value, msg="RC_CHANNELS", field=ch.field, unit="us")
+    return real, twin
+
+
+def test_regimes_follow_the_pilot_and_pick_their_own_statistics(model, nominal, make_pair) -> None:
+    from aura.services.detector.model import Accumulator, fit
+    from aura.services.detector.regimes import RegimeTracker
+
+    tracker = RegimeTracker(transient_s=1.0)
+    seen = []
+    for i in range(40):
+        stick = 1650.0 if 10 <= i < 30 else 1500.0
+        seen.append(tracker.regime(_with_sticks(make_pair(i * 0.1), yaw=stick)[0]))
+    assert seen[:10] == ["steady"] * 10
+    assert seen[10:20] == ["transient"] * 10 and seen[20:30] == ["manoeuvre"] * 10
+    assert seen[30:] == ["transient"] * 10
+    real, _ = make_pair(0.0)
+    assert RegimeTracker().regime(real) is None  # no pilot channels: unknown
+
+    # A model whose `transient` residuals are ten times wider: a 5 sigma (steady) step is an anomaly at
+    # rest but not right after a stick change.
+    wide = Accumulator(len(CH))
+    wide.add(nominal(20000, 1) * 10.0)
+    calm = Accumulator(len(CH))
+    calm.add(nominal(20000, 2))
+    pooled = Accumulator(len(CH))
+    pooled.merge(wide)
+    pooled.merge(calm)
+    m = fit(pooled, CH, frame="vectored", twin_mode="pilot", reanchor="period=10s", shrinkage=0.0,
+            regimes={"transient": wide, "steady": calm}, transient_s=5.0)
+    assert set(m.regimes) == {"transient", "steady"}
+    det = detector(m)
+    step = np.zeros(len(CH))
+    step[CH.index("yaw_rate")] = 0.15
+    at_rest = [det.step(*_with_sticks(make_pair(i * DT, step))) for i in range(5)]
+    assert det.regime == "steady" and any(s.anomaly for s in at_rest)
+    det2 = detector(m)
+    det2.step(*_with_sticks(make_pair(0.0)))
+    moving = [det2.step(*_with_sticks(make_pair((i + 1) * DT, step), yaw=1700.0)) for i in range(5)]
+    assert det2.regime == "transient" and not any(s.anomaly for s in moving)

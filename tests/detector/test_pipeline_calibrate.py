@@ -1,0 +1,117 @@
+"""The in-process pipeline (sim MAVLink → Assembler → twin), calibration from runs and from a .tlog."""
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from aura.calibrate import BENCH_SEED_BASE, build_model, calibrate, calibration_scenarios
+from aura.pipeline import Scenario, pairs, replay, twin_setup
+from aura.services.detector.model import load_model
+from aura.services.detector.residuals import default_channels
+
+
+def test_pairs_share_t_and_know_their_source() -> None:
+    got = list(pairs(Scenario(pilot="yaw", seed=5, duration=3.0)))
+    assert 25 <= len(got) <= 31  # 10 Hz
+    for real, twin in got:
+        assert real.t == twin.t
+        assert real.source == "real" and twin.source == "twin"
+    real, twin = got[-1]
+    assert real.values["servo1"].msg == "SERVO_OUTPUT_RAW"
+    assert "servo1" in twin.values and "yaw_rate" in twin.values
+    assert Scenario(faults=("buoyancy_loss:mass=0.3",), fault_at=12.0).onset == 12.0
+    assert Scenario().onset is None
+
+
+def test_twin_setup_names_what_a_model_is_made_for() -> None:
+    frame, mode, policy = twin_setup(Scenario())
+    assert (frame, mode) == ("vectored", "pilot")
+    assert "period=" in policy
+    assert twin_setup(Scenario(twin={"reanchor_period": 5.0}))[2] != policy
+
+
+def test_calibration_seeds_stay_clear_of_the_benchmark() -> None:
+    runs = calibration_scenarios(5, 10, params="bluerov2", duration=10.0)
+    assert [r.seed for r in runs] == [10, 11, 12, 13, 14]
+    assert len({r.pilot for r in runs}) == 5
+    with pytest.raises(ValueError, match="benchmark"):
+        calibration_scenarios(5, BENCH_SEED_BASE - 2, params="bluerov2", duration=10.0)
+
+
+def test_calibration_is_repeatable_from_its_seed() -> None:
+    a = build_model(runs=2, seed=3, duration=12.0, jobs=1)
+    b = build_model(runs=2, seed=3, duration=12.0, jobs=1)
+    c = build_model(runs=2, seed=4, duration=12.0, jobs=1)
+    assert a.channels == list(default_channels("vectored"))
+    assert a.mean == b.mean and a.covariance == b.covariance
+    assert a.mean != c.mean
+    assert a.provenance.seed == 3 and a.provenance.runs == 2 and a.provenance.samples > 100
+    np.linalg.cholesky(a.sigma)
+
+
+def test_calibrate_command_writes_a_model(tmp_path: Path) -> None:
+    import typer
+
+    app = typer.Typer()
+    app.command()(calibrate)
+    out = tmp_path / "m.json"
+    result = CliRunner().invoke(app, ["--runs", "1", "--duration", "12", "--jobs", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "wrote" in result.output
+    model = load_model(out)
+    assert model.frame == "vectored" and model.provenance.source == "simulation"
+    missing = CliRunner().invoke(app, ["--from-log", str(tmp_path / "absent.tlog"), "--out", str(out)])
+    assert missing.exit_code != 0
+
+
+def _write_tlog(path: Path, seconds: float) -> None:
+    """A .tlog as a ground station records it: 8-byte big-endian µs timestamps before each message."""
+    import msgspec
+
+    from aura.common.vehicle import Simulation
+    from aura.services.telemetry.config import TelemetrySettings
+    from aura.services.telemetry.joining import stream_requests
+    from aura.sim.vehicle_link import VehicleLink
+
+    sim = Simulation("bluerov2", pilot="mission", seed=9)
+    link = VehicleLink(sim)
+    for request in stream_requests(msgspec.convert({}, TelemetrySettings), link.system_id, link.component_id):
+        link.handle(request)
+    base = 1.7e9
+    with path.open("wb") as f:
+        for _ in range(round(seconds / sim.dt)):
+            t = sim.t
+            for msg in link.step():
+                f.write(struct.pack(">Q", int((base + t) * 1e6)) + link.encode(msg))
+
+
+def test_calibration_from_a_log_and_refining_a_model(tmp_path: Path) -> None:
+    log = tmp_path / "dive.tlog"
+    _write_tlog(log, 15.0)
+    got = list(replay(str(log)))
+    assert len(got) > 100
+    assert all(r.t == w.t for r, w in got)
+    import typer
+
+    app = typer.Typer()
+    app.command()(calibrate)
+    out = tmp_path / "logs.json"
+    result = CliRunner().invoke(app, ["--from-log", str(log), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    from_logs = load_model(out)
+    assert from_logs.provenance.source == "logs" and from_logs.provenance.logs == [str(log)]
+    base = tmp_path / "base.json"
+    build_model(runs=1, seed=2, duration=12.0, jobs=1).save(base)
+    refined = tmp_path / "refined.json"
+    result = CliRunner().invoke(app, ["--from-log", str(log), "--refine", str(base), "--out", str(refined)])
+    assert result.exit_code == 0, result.output
+    r = load_model(refined)
+    assert r.provenance.source == "simulation+logs"
+    assert r.provenance.samples == load_model(base).provenance.samples + from_logs.provenance.samples
+    # a truncated log is survived: what was read counts, the rest is dropped
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size // 2 + 7])
+    assert len(list(replay(str(cut)))) > 10
