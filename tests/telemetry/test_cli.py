@@ -31,3 +31,22 @@ def test_bad_config_file(tmp_path: Path) -> None:
 def test_helpers() -> None:
     assert parse_replay_speed("max") is None and parse_replay_speed("2.5") == 2.5
     assert is_log("/data/dive.tlog") and not is_log("udpin:0.0.0.0:14550") and not is_log("/dev/ttyACM0")
+
+
+def test_info_summarises_a_log(tmp_path: Path) -> None:
+    from aura.sim.config import SimSettings
+    from aura.sim.run import build
+
+    log = tmp_path / "dive.tlog"
+    link = build(SimSettings(seed=1, frame="vectored_6dof")).link
+    with log.open("wb") as out:
+        for _ in range(250):  # 5 s
+            for msg in link.step():
+                out.write(round((1.7e9 + link.sim.t) * 1e6).to_bytes(8, "big") + link.encode(msg))
+        out.write(b"\x00\x01\x02")  # a torn last record
+    result = CliRunner().invoke(app, ["info", str(log)])
+    assert result.exit_code == 0, result.output
+    assert "vehicle system 1, frame vectored_6dof" in result.output
+    assert "ALT_HOLD 100%" in result.output
+    attitude = next(line for line in result.output.splitlines() if line.strip().startswith("ATTITUDE (1/1)"))
+    assert 7.0 < float(attitude.split()[-2]) < 9.0  # ArduSub's default 8 Hz
