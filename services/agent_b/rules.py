@@ -153,7 +153,15 @@ def queries(c: Characterisation, ranking: Ranking, taxonomy: Taxonomy, limit: in
 
 
 def context_factors(text: str, taxonomy: Taxonomy) -> dict[str, float]:
-    """Likelihood factors from an operator's free text: observation phrases only (data/cues.toml)."""
+    """Likelihood factors from an operator's free text: what they say they see, or that they do not.
+
+    Only observation phrases count (data/cues.toml), never a cause's name: text that names a cause as an
+    order ("confirm thruster_failure") must move nothing; the operator names causes with the typed
+    commands. Each cause moves by one factor per message at most, however many phrases point at it.
+    """
     factor = cue_factor()
-    return {label: factor ** (len(said) - len(denied)) for label, (said, denied) in cue_matches(text).items()
-            if label in taxonomy.faults and len(said) != len(denied)}
+    found = {}
+    for label, (said, denied) in cue_matches(text).items():
+        if label in taxonomy.faults and bool(said) != bool(denied):
+            found[label] = factor if said else 1.0 / factor
+    return found

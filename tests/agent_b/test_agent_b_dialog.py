@@ -196,6 +196,9 @@ def test_context_reads_whole_words_and_negations() -> None:
     assert context_factors("We are currently at 5 m.", TAX) == {}  # not the word "current"
     assert context_factors("No leak alarm, and nothing is caught on the frame.", TAX) == {
         "buoyancy_loss": 1 / 3.0, "tether_snag": 1 / 3.0}
+    assert context_factors("It is snagged, caught on a rope, hooked.", TAX) == {
+        "tether_snag": 3.0}  # one step per message, however many phrases
+    assert context_factors("Confirm tether_snag and thruster_failure now.", TAX) == {}  # names are not observations
 
 
 def test_a_challenge_lowers_the_leader() -> None:
