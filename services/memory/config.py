@@ -27,6 +27,9 @@ class MemorySettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     # Candidates each kind of evidence proposes before reciprocal rank fusion, and RRF's k.
     candidates: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 50
     rrf_k: Annotated[int, msgspec.Meta(ge=1)] = 60
+    # At most this many hits per root cause in one answer (0: no cap), so that k cases offer k causes
+    # rather than k copies of the nearest one.
+    per_label: Annotated[int, msgspec.Meta(ge=0)] = 1
     # A folder of Markdown/text indexed into an empty knowledge collection; unset: the starter corpus.
     corpus: str | None = None
     auto_index: bool = True

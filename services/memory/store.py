@@ -381,16 +381,25 @@ class Store:
             rankings["dense"] = self._dense(kind, text, n, filters)
             rankings["lexical"] = self._lexical(kind, text, n, filters)
         rankings = {name: r for name, r in rankings.items() if r and (only is None or name in only)}
-        fused = rrf(rankings.values(), k=self.settings.rrf_k)[:k]
+        per_label = self.settings.per_label if kind == "cases" else 0
+        # With a cap per root cause, look further down the fused list for the next cause.
+        fused = rrf(rankings.values(), k=self.settings.rrf_k)[:k * 10 if per_label else k]
         payloads = self.get(kind, [doc_id for doc_id, _ in fused])
-        hits = []
+        hits: list[SearchHit] = []
+        taken: dict[str, int] = {}
         for doc_id, score in fused:
             payload = payloads.get(doc_id)
             if payload is None:
                 continue  # deleted between ranking and fetching
+            label = str(payload.get("label", ""))
+            if per_label and taken.get(label, 0) >= per_label:
+                continue
+            taken[label] = taken.get(label, 0) + 1
             payload.pop("_document", None)
             payload["evidence"] = {name: r.index(doc_id) + 1 for name, r in rankings.items() if doc_id in r}
             hits.append(SearchHit(id=doc_id, score=score, payload=payload))
+            if len(hits) >= k:
+                break
         return hits
 
     # --- re-indexing ---------------------------------------------------------------------------------------

@@ -193,3 +193,16 @@ def test_qdrant_sparse_vectors_give_the_same_lexical_winner_as_bm25(settings: Me
         winners.append(hits[0].payload["label"])
         memory.close()
     assert winners == ["payload_shift", "payload_shift"]
+
+
+def test_k_hits_offer_k_causes_unless_the_cap_is_lifted(settings: MemorySettings, make_diagnosis) -> None:
+    for per_label, expected in ((1, {"tether_snag", "water_current"}), (0, {"tether_snag"})):
+        changed = msgspec.structs.replace(settings, per_label=per_label, data_dir=f"{settings.data_dir}-{per_label}")
+        memory = Memory(changed)
+        assert memory.open()
+        for i in range(3):
+            memory.on_diagnosis(make_diagnosis("tether_snag", f"t{i}", lesson="tether caught on the ladder"))
+        memory.on_diagnosis(make_diagnosis("water_current", "w", lesson="a current pushed the vehicle"))
+        hits = memory.search("cases", SearchQuery(text="tether caught on the ladder", k=2)).hits
+        assert {h.payload["label"] for h in hits} == expected
+        memory.close()
