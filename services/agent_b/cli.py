@@ -62,8 +62,13 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
         typer.echo(f"aura agent-b: {exc}", err=True)
         raise typer.Exit(2) from None
     reasoner = build_reasoner(settings)
-    with shutdown_on_signals() as stop:
-        serve(settings, bus, reasoner, stop)
+    try:
+        with shutdown_on_signals() as stop:
+            serve(settings, bus, reasoner, stop)
+    finally:
+        close = getattr(getattr(reasoner, "chat", None), "close", None)
+        if callable(close):
+            close()  # the ollama client's connection pool
 
 
 @app.command("sessions")
