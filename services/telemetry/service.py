@@ -69,7 +69,11 @@ class Reader(threading.Thread):
         while not self.stop.is_set():
             try:
                 msg = self.conn.recv_match(blocking=not self.replay, timeout=0.25)
-            except Exception as exc:  # noqa: BLE001 - a serial unplugged or a socket error: say so, keep trying
+            except Exception as exc:  # noqa: BLE001 - a serial unplugged, a socket error, a log pymavlink chokes on
+                if self.replay:
+                    log.warning("cannot read further in the log (%r); replaying what was read", exc)
+                    self._finish()
+                    return
                 self._warn.warning("read", "reading the MAVLink link failed (%s); retrying", exc)
                 self.stop.wait(0.5)
                 continue
