@@ -42,11 +42,18 @@ def pilot(t: float) -> tuple[str, Rc]:
     return SCRIPT[-1][1], SCRIPT[-1][2]
 
 
-def write_tlog(path: Path, sim: Simulation, seconds: float) -> None:
-    """A .tlog as a ground station records it: 8-byte big-endian µs timestamp, then the MAVLink bytes."""
+def write_tlog(path: Path, sim: Simulation, seconds: float, stream_rate: int | None = None) -> None:
+    """A .tlog of `aura sim`'s vehicle as a ground station records it: 8-byte big-endian µs timestamp,
+    then the MAVLink bytes. `stream_rate` asks for every stream at that rate, as `aura telemetry` does."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
     from aura.sim.vehicle_link import VehicleLink
 
     link = VehicleLink(sim)
+    if stream_rate is not None:
+        request = mavlink.MAVLink_request_data_stream_message(1, 1, 0, stream_rate, 1)
+        request.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=191))
+        link.handle(request)
     with path.open("wb") as f:
         for _ in range(round(seconds / sim.dt)):
             for msg in link.step():
@@ -130,12 +137,13 @@ def terminal(p: object, axis: int, force: float) -> float:
     return float((-lin + (lin * lin + 4 * quad * f) ** 0.5) / (2 * quad))
 
 
-def test_a_randomised_vehicle_is_recovered_where_the_log_tells() -> None:
+def test_a_randomised_vehicle_is_recovered_where_the_log_tells(tmp_path: Path) -> None:
+    """From a .tlog of `aura sim`'s MAVLink, every stream at the 10 Hz `aura telemetry` asks for."""
     true = BASE.randomised(np.random.default_rng(3))
-    rates = {"HEARTBEAT": 1.0, **dict.fromkeys(
-        ("ATTITUDE", "VFR_HUD", "GLOBAL_POSITION_INT", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "SYS_STATUS"), 10.0)}
-    link = LinkModel(frame="vectored", rates=rates)
-    samples = [x for s in Simulation(true, pilot=pilot, seed=1).run(70.0) if (x := link(s)) is not None]
+    tlog = tmp_path / "randomised.tlog"
+    write_tlog(tlog, Simulation(true, pilot=pilot, seed=1), 70.0, stream_rate=10)
+    samples = read_tlog(str(tlog)).samples
+    assert 600 < len(samples) < 800
     report = fit([samples], BASE, knobs=["damping_surge", "damping_sway", "damping_heave", "damping_yaw",
                                          "buoyancy", "thrust"])
     fitted = report.params
