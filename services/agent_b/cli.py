@@ -2,13 +2,15 @@
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
-from aura.services.agent_b.backend import Reasoner, RulesReasoner
-from aura.services.agent_b.config import AgentBSettings
+
+if TYPE_CHECKING:
+    from aura.services.agent_b.backend import Reasoner
+    from aura.services.agent_b.config import AgentBSettings
 
 app = typer.Typer(help="The diagnostic reasoning agent (Agent B) and its dialog sessions with the operator.")
 
@@ -18,9 +20,10 @@ HostOption = Annotated[str | None, typer.Option("--ollama-host", help="Ollama's 
 StateOption = Annotated[Path | None, typer.Option("--state-dir", help="Where each session's file is kept.")]
 
 
-def build_reasoner(settings: AgentBSettings) -> Reasoner:
+def build_reasoner(settings: "AgentBSettings") -> "Reasoner":
     """The reasoner the settings ask for; the LLM one needs the ollama client, imported here."""
     from aura.common.llm import LLMSettings, StructuredChat, resolve_host
+    from aura.services.agent_b.backend import RulesReasoner
     from aura.services.agent_b.llm_backend import LLMReasoner
 
     if settings.llm == "rules":
@@ -50,6 +53,7 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     from aura.common.config import ConfigError, load_section
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
+    from aura.services.agent_b.config import AgentBSettings
     from aura.services.agent_b.service import serve
 
     setup_logging(log_level)
@@ -78,6 +82,7 @@ def sessions(state_dir: StateOption = None, config: ConfigOption = None) -> None
     from rich.table import Table
 
     from aura.common.config import ConfigError, load_section
+    from aura.services.agent_b.config import AgentBSettings
     from aura.services.agent_b.store import FileStore
 
     try:
