@@ -50,8 +50,9 @@ def build(settings: SimSettings) -> Built:
         params = params.randomised(np.random.default_rng(vehicle_rng))
     faults = [parse_fault(spec, settings.fault_at, params.n_thrusters) for spec in settings.faults]
     pilot = None if settings.profile == "none" else settings.profile
+    # A vehicle flown from a ground station boots disarmed, as ArduSub does; a scripted pilot is under way.
     sim = Simulation(params, pilot=pilot, faults=faults, seed=int(sim_seed.generate_state(1)[0]),
-                     initial_depth=settings.initial_depth)
+                     initial_depth=settings.initial_depth, armed=pilot is not None)
     return Built(VehicleLink(sim, settings.system_id, settings.component_id), seed, name)
 
 

@@ -120,3 +120,8 @@ def test_cli_lists_faults_and_profiles() -> None:
     assert result.exit_code == 0 and "thruster_failure:thruster=<required>" in result.output
     result = runner.invoke(app, ["profiles"])
     assert result.exit_code == 0 and "mission" in result.output.split()
+
+
+def test_a_vehicle_for_a_ground_station_boots_disarmed() -> None:
+    assert not build(SimSettings(seed=1, profile="none")).link.sim.armed
+    assert build(SimSettings(seed=1, profile="hover")).link.sim.armed
