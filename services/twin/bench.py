@@ -17,6 +17,8 @@ Figures:
 - `nominal_residual_rms`: twin minus real, per channel, for each quarter of a 30-minute mission
   (re-anchoring samples left out), with `reanchors_per_min`.
 - `servo_input_residual_rms`: the same in `servo` input mode (open loop on the real outputs).
+- `fit`: `aura twin fit` on 2 minutes of the randomised vehicle's telemetry: the knobs it found, the
+  net buoyancy and the surge speed a 20 N push gives (start, true, fitted), held-out cost before/after.
 - `dead_thruster`: the reference fault (thruster 1 dead from `onset_s`), the residual RMS per channel
   after onset beside the same run's nominal RMS before it, and their ratio.
 """
@@ -36,6 +38,7 @@ from aura.common.schemas import Telemetry, encode
 from aura.common.vehicle import LinkModel, Simulation, VehicleParams, load_params
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
+from aura.services.twin.fit import fit
 from aura.services.twin.service import Handler
 
 REQUESTED_RATES = {"HEARTBEAT": 1.0, "ATTITUDE": 10.0, "VFR_HUD": 10.0, "GLOBAL_POSITION_INT": 10.0,
@@ -57,6 +60,12 @@ def _stream(params: VehicleParams, seconds: float, seed: int, faults: tuple[str,
 def _diff(name: str, twin: float, real: float) -> float:
     d = twin - real
     return wrap_angle(d) if CHANNELS[name].angle else d
+
+
+def _terminal(p: VehicleParams, axis: int, force: float) -> float:
+    """The speed a steady `force` gives along `axis` (thrust scaled as the vehicle's)."""
+    lin, quad, f = p.linear_damping[axis], p.quadratic_damping[axis], force * p.thrust_scale
+    return (-lin + math.sqrt(lin * lin + 4.0 * quad * f)) / (2.0 * quad) if quad > 0 else f / lin
 
 
 def _rms(xs: list[float]) -> float:
@@ -152,6 +161,14 @@ def run(quick: bool, seed: int) -> dict[str, object]:
                     servo_res.setdefault(name, []).append(_diff(name, predicted, observed))
         progress.update(task, completed=1, total=1)
 
+        # `aura twin fit` on the randomised vehicle's telemetry: what it recovers, held-out error.
+        task = progress.add_task("fit", total=None)
+        fit_s = 40.0 if quick else 120.0
+        knobs = ["buoyancy", "damping_surge"] if quick else [
+            "buoyancy", "thrust", "damping_surge", "damping_sway", "damping_heave", "damping_yaw"]
+        report = fit([list(_stream(real, fit_s, seed + 3))], base, knobs=knobs)
+        progress.update(task, completed=1, total=1)
+
     nominal = {name: [round(_rms(q.get(name, [])), 5) for q in quarters] for name in REPORTED}
     fault_rms = {name: round(_rms(after.get(name, [])), 5) for name in REPORTED}
     fault_nominal = {name: round(_rms(before.get(name, [])), 5) for name in REPORTED}
@@ -179,6 +196,18 @@ def run(quick: bool, seed: int) -> dict[str, object]:
         "reanchors": {k.removeprefix("reanchor:"): v for k, v in stats.items() if k.startswith("reanchor:")},
         "servo_input_residual_rms": {name: round(_rms(v), 5) for name, v in sorted(servo_res.items())},
         "servo_input_s": servo_s,
+        "fit": {
+            "log_s": fit_s,
+            "knobs": {k: round(v, 4) for k, v in report.knobs.items()},
+            "net_buoyancy_n": {"start": round(base.net_buoyancy, 3), "true": round(real.net_buoyancy, 3),
+                               "fitted": round(report.params.net_buoyancy, 3)},
+            "surge_speed_at_20n": {"start": round(_terminal(base, 0, 20.0), 3),
+                                   "true": round(_terminal(real, 0, 20.0), 3),
+                                   "fitted": round(_terminal(report.params, 0, 20.0), 3)},
+            "heldout_cost_before": round(report.cost_before, 4),
+            "heldout_cost_after": round(report.cost_after, 4),
+            "twin_runs": report.evaluations,
+        },
         "dead_thruster": {
             "fault": "thruster_failure:thruster=1",
             "onset_s": onset,
