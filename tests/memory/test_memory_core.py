@@ -201,8 +201,9 @@ def test_k_hits_offer_k_causes_unless_the_cap_is_lifted(settings: MemorySettings
         memory = Memory(changed)
         assert memory.open()
         for i in range(3):
-            memory.on_diagnosis(make_diagnosis("tether_snag", f"t{i}", lesson="tether caught on the ladder"))
-        memory.on_diagnosis(make_diagnosis("water_current", "w", lesson="a current pushed the vehicle"))
-        hits = memory.search("cases", SearchQuery(text="tether caught on the ladder, vehicle pushed", k=2)).hits
+            memory.on_diagnosis(make_diagnosis("tether_snag", f"t{i}", seed=i))
+        memory.on_diagnosis(make_diagnosis("water_current", "w"))
+        query = make_diagnosis("tether_snag", "q", seed=7).anomaly
+        hits = memory.search("cases", SearchQuery(anomaly=query, k=2)).hits
         assert {h.payload["label"] for h in hits} == expected
         memory.close()
