@@ -16,6 +16,7 @@ from typing import Literal, Protocol
 
 import msgspec
 
+from aura.common import reasoning
 from aura.common.logs import Throttled
 from aura.common.schemas import (
     Characterisation,
@@ -40,6 +41,7 @@ log = logging.getLogger("aura.agent_b")
 
 MAX_HYPOTHESES = 5
 MAX_EVIDENCE = 6
+LESSON_QUOTE = 200  # characters of the operator's own words kept in a lesson
 RECENT_CONCLUDED = 20  # concluded sessions a client starting up is shown (one session: always all of it)
 CONFIDENT = 0.9  # the paper's confirmation level: past it, the agent invites the operator to confirm
 Searcher = Callable[[str, int], list[SearchHit]]
@@ -479,18 +481,20 @@ class Dialogs:
                          transcript=list(session.transcript), false_alarm=false_alarm)
 
     def _lesson(self, session: Session, root: RootCause | None, false_alarm: bool) -> str:
-        """The characterisation Agent A should have given: the facts, then what they turned out to mean."""
+        """The characterisation Agent A should have given: the facts, then what they turned out to mean,
+        how it was verified, and what the operator saw that the sensors could not."""
         anomaly = session.characterisations[0].anomaly
-        top = sorted(anomaly.signature, key=lambda e: -anomaly.contributions.get(e.channel, 0.0))[:3]
-        facts = "; ".join(f"{e.mavlink_msg}.{e.field} was {e.observed:.4g} {e.unit} while {e.expected:.4g} "
-                          f"was expected" for e in top) or session.characterisations[0].text
-        mode = f" in {anomaly.mode}" if anomaly.mode else ""
+        facts = " ".join(reasoning.facts(anomaly, limit=3)) or session.characterisations[0].text
+        mode = f"In {anomaly.mode}: " if anomaly.mode else ""
         if false_alarm or root is None:
-            return f"Observed{mode}: {facts}. The operator judged this normal running: a false alarm."
-        checks = [f"{e.check} = {e.value}" for e in session.events if isinstance(e, AnswerEvent)]
-        verified = f" Verified with {', '.join(checks)}." if checks else ""
-        return (f"Observed{mode}: {facts}. Root cause confirmed by the operator: {root.text} "
-                f"({root.label}).{verified}")
+            return f"{mode}{facts} The operator judged this normal running: a false alarm."
+        checks = [f"{self.taxonomy.check(e.check).title.lower()} gave {e.value}" for e in session.events
+                  if isinstance(e, AnswerEvent) and e.check in self.taxonomy.checks]
+        verified = f" Verified: {'; '.join(checks)}." if checks else ""
+        said = [t.text for t in session.transcript if t.who == "operator" and t.kind == "context" and t.text]
+        context = "".join(f' The operator reported: "{_clip(text, LESSON_QUOTE).rstrip(".")}".' for text in said[-2:])
+        cause = root.text.rstrip(". ")
+        return f"{mode}{facts} Root cause confirmed by the operator: {cause} ({root.label}).{verified}{context}"
 
     @staticmethod
     def _learned(session: Session) -> Mapping[str, str]:
@@ -498,6 +502,11 @@ class Dialogs:
         if d is not None and d.root_cause is not None and d.root_cause.new:
             return {d.root_cause.label: d.root_cause.description or d.root_cause.label}
         return {}
+
+
+def _clip(text: str, limit: int) -> str:
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 1] + "…"
 
 
 def _operator_key(turn: DialogTurn) -> str:

@@ -329,3 +329,15 @@ def test_history_shows_open_sessions_and_the_recent_concluded_ones() -> None:
     shown = {t.session for t in dialogs.history(recent=1)}
     assert shown == {sids[1], sids[2]}  # the open one, and the latest concluded one
     assert {t.session for t in dialogs.history(sids[0])} == {sids[0]}  # asked by name: always
+
+
+def test_the_lesson_has_the_facts_the_cause_the_verification_and_the_operators_words() -> None:
+    dialogs = make()
+    sid = dialogs.on_characterisation(characterisation_for("tether_snag", TAX, seed=2)).turns[0].session
+    dialogs.on_operator(answer_turn(sid, "tether_tension", "caught_pulling", turn=1))
+    dialogs.on_operator(op(sid, "context", "The tether is caught on the ladder of the pier."))
+    out = dialogs.on_operator(op(sid, "confirm", confirm=Confirmation(label="tether_snag")))
+    lesson = out.diagnoses[0].corrected_characterisation
+    assert lesson.startswith("In STABILIZE: Observed north velocity")
+    assert "(tether_snag)" in lesson and "tether at the surface gave caught_pulling" in lesson
+    assert 'The operator reported: "The tether is caught on the ladder of the pier".' in lesson
