@@ -27,7 +27,8 @@ Re-anchoring policy (what keeps the nominal residual bounded and stationary with
   and its statistics are the same in every period, hence bounded and stationary over any duration.
   Events re-anchor too: the first sample, a mode change or arming (ArduSub captures its heading and
   depth targets from its state on entering a mode, so anchoring first makes the twin capture the same
-  targets), a gap longer than `max_gap`, a restart of the vehicle clock, and a non-finite twin state.
+  targets), a gap longer than `max_gap`, the link coming back after the telemetry said it was silent
+  (silent samples are not predicted), a restart of the vehicle clock, and a non-finite twin state.
   Mode and arming events count only if the last re-anchor is at least `reanchor_min_interval` old; gaps
   are longer than that interval by configuration, so no event sequence re-anchors faster than it.
 - A re-anchoring sample (`reanchored=True`) carries the state the twin adopted (the real one where it
@@ -103,6 +104,7 @@ class Twin:
         self._pending: list[float] | None = None  # controller output at tau, not yet applied
         self._before_pending: Controller | None = None
         self._seq = 0
+        self._resync = False
         self.stats: Counter[str] = Counter()
 
     @property
@@ -124,10 +126,19 @@ class Twin:
             self._warn.warning("frame", "real vehicle reports frame %s, the twin is %s (%s): not predicting",
                                real.frame, self.params.frame, self.params.name)
             return None
+        if real.link == "silent":
+            # The telemetry says the vehicle fell silent (its values are the last it told): nothing to
+            # predict; the first sample after it re-anchors, since the vehicle went on without us.
+            self.stats["skipped:silent"] += 1
+            self._resync = True
+            self._warn.warning("silent", "the real vehicle's link is silent: not predicting until it is back")
+            return None
         t = real.t
         reason: str | None = None
         if self.last_t is None:
             reason = "start"
+        elif self._resync and t >= self.last_t:
+            reason = "link"
         elif t < self.last_t:
             if self.last_t - t <= self.settings.restart_after:
                 self.stats["dropped:out_of_order"] += 1
@@ -152,6 +163,7 @@ class Twin:
             elif self.settings.reanchor_period > 0 and t - self.last_anchor >= self.settings.reanchor_period:
                 reason = "scheduled"
         self.last_t = t
+        self._resync = False
         if reason is not None:
             self._reanchor(real, reason)
         self.inputs = inputs
@@ -247,7 +259,7 @@ class Twin:
             rates=(pick("roll_rate", s.p), pick("pitch_rate", s.q), pick("yaw_rate", s.r)),
             velocity_ned=(pick("vn", s.vn), pick("ve", s.ve), vd),
         )  # fmt: skip
-        if reason in ("start", "restart", "gap"):
+        if reason in ("start", "restart", "gap", "link"):
             self.tau = real.t
         self._pending = self._before_pending = None
         self.last_anchor = real.t

@@ -229,3 +229,17 @@ def test_a_heavy_twin_predicts_its_eight_outputs() -> None:
     assert len(preds) == 200
     assert set(SERVO_CHANNELS) <= set(preds[-1].values)
     assert preds[-1].values["servo1"].value < 1450.0  # forward flight: the front pair runs in reverse
+
+
+def test_a_silent_link_is_not_predicted_and_its_end_reanchors(caplog: pytest.LogCaptureFixture) -> None:
+    samples = stream_list(10.0)
+    twin = Twin(BASE, TwinSettings(reanchor_period=0.0))
+    for real in samples[:20]:
+        twin.predict(real)
+    with caplog.at_level(logging.WARNING, "aura.twin"):
+        for _ in range(10):
+            assert twin.predict(msgspec.structs.replace(samples[19], link="silent")) is None
+    assert len([r for r in caplog.records if "silent" in r.message]) == 1
+    back = twin.predict(samples[25])
+    assert back is not None and back.reanchored and twin.stats["reanchor:link"] == 1
+    assert twin.predict(samples[26]) is not None and twin.reanchors == 2
