@@ -190,7 +190,9 @@ class Twin:
 
     def _read_inputs(self, real: Telemetry) -> Inputs:
         held = self.inputs
-        mode = real.mode if real.mode is not None else _MODE_NAMES.get(real.mode_number or -1, held.mode)
+        mode = real.mode
+        if mode is None:
+            mode = held.mode if real.mode_number is None else _MODE_NAMES.get(real.mode_number, held.mode)
         armed = held.armed if real.armed is None else real.armed
         rc = tuple(v if (v := self._value(real, name)) is not None else old
                    for name, old in zip(PILOT_CHANNELS, held.rc, strict=True))

@@ -243,3 +243,12 @@ def test_a_silent_link_is_not_predicted_and_its_end_reanchors(caplog: pytest.Log
     back = twin.predict(samples[25])
     assert back is not None and back.reanchored and twin.stats["reanchor:link"] == 1
     assert twin.predict(samples[26]) is not None and twin.reanchors == 2
+
+
+def test_a_mode_number_alone_names_the_mode() -> None:
+    twin = Twin(BASE, TwinSettings())
+    real = stream_list(1.0)[0]
+    pred = twin.predict(msgspec.structs.replace(real, mode=None, mode_number=0))
+    assert pred is not None and pred.mode == "STABILIZE"
+    pred = twin.predict(msgspec.structs.replace(real, t=real.t + 0.1, mode=None, mode_number=None))
+    assert pred is not None and pred.mode == "STABILIZE"  # no news: the mode holds
