@@ -222,7 +222,7 @@ class OperatorClient:
         def read() -> None:
             while not stop.is_set():
                 try:
-                    lines.put(input())
+                    lines.put(input("you> "))
                 except (EOFError, KeyboardInterrupt):
                     lines.put(None)
                     return
