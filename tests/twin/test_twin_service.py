@@ -118,3 +118,22 @@ def test_aura_twin_answers_every_real_sample_over_zenoh(tmp_path: Path) -> None:
         os.killpg(proc.pid, signal.SIGTERM)
         assert proc.wait(timeout=DEADLINE) == 0
     assert "ignored a payload" in (tmp_path / "twin.log").read_text()
+
+
+def test_cli_refuses_a_bad_configuration_before_opening_a_session(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from aura.services.twin.cli import app
+
+    config = tmp_path / "aura.toml"
+    config.write_text("[twin]\n")
+    runner = CliRunner()
+    for args, message in [
+        (["--params", "no_such_vehicle"], "neither a built-in set"),
+        (["--params", "bluerov2", "--frame", "vectored_6dof"], "frame vectored_6dof"),
+        (["--input", "telepathy"], "input"),
+        (["--reanchor-period", "-1"], "reanchor_period"),
+    ]:
+        result = runner.invoke(app, ["--config", str(config), *args])
+        assert result.exit_code == 2, (args, result.output)
+        assert message in result.output, (args, result.output)
