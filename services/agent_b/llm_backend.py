@@ -23,7 +23,7 @@ from aura.common.logs import Throttled
 from aura.common.schemas import Characterisation
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.agent_b import rules
-from aura.services.agent_b.backend import Reading, TextKind, rules_reading
+from aura.services.agent_b.backend import CHALLENGE_FACTOR, Reading, TextKind, rules_reading
 from aura.services.agent_b.ranking import normalise
 from aura.services.agent_b.rules import Grounding, Query, Ranking
 
@@ -195,5 +195,8 @@ class LLMReasoner:
         except LLMUnavailable as exc:
             return rules_reading(text, kind, belief, taxonomy, backend=self._fallback("reading", exc))
         factors = {f.label: f.factor for f in answer.factors}
+        if kind == "challenge" and belief:
+            leader = max(belief, key=lambda k: belief[k])
+            factors.setdefault(leader, CHALLENGE_FACTOR)  # a challenge is doubt, unless the model argues back
         note = answer.note or "; ".join(f"{f.label}: x{f.factor:g} ({f.reason})" for f in answer.factors)
         return Reading(factors, note or "nothing that bears on a cause", self.chat.label)
