@@ -142,16 +142,6 @@ def session_id(vehicle: str, anomaly_id: str) -> str:
     return clean[:200]
 
 
-def slug_label(words: str) -> str:
-    """A new taxonomy label from the operator's words, e.g. 'Cable chafed on frame' -> cable_chafed_on_frame."""
-    slug = re.sub(r"[^a-z0-9]+", "_", words.lower()).strip("_")
-    if not slug:
-        slug = "operator_cause"
-    if not slug[0].isalpha():
-        slug = f"cause_{slug}"
-    return slug[:64].rstrip("_")
-
-
 def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, float]:
     """The belief now: the ranking with every operator event replayed over it."""
     belief = dict(session.ranking.belief)

@@ -18,7 +18,7 @@ from aura.common.schemas import (
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
 from aura.services.agent_b import ranking
 from aura.services.agent_b.backend import RulesReasoner
-from aura.services.agent_b.dialog import Dialogs, MemoryStore, Session, answer_turn, session_id, slug_label
+from aura.services.agent_b.dialog import Dialogs, MemoryStore, Session, answer_turn, session_id
 from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.store import FileStore
 
@@ -129,7 +129,7 @@ def test_reject_drops_a_hypothesis_and_everything_rejected_leaves_unknown() -> N
 def test_confirm_new_cause_makes_a_label_with_a_description() -> None:
     dialogs = make()
     sid = dialogs.on_characterisation(characterisation_for("entanglement_drag", TAX)).turns[0].session
-    label = slug_label("Camera tilt servo jammed against the frame")
+    label = "camera_tilt_servo_jammed_against_the_frame"  # as the operator client makes it
     out = dialogs.on_operator(op(sid, "confirm", confirm=Confirmation(
         label=label, new=True, description="Camera tilt servo jammed against the frame")))
     root = out.diagnoses[0].root_cause
@@ -294,7 +294,6 @@ def test_a_corrupt_session_file_is_skipped(tmp_path: Path) -> None:
 
 def test_session_ids_are_single_key_chunks() -> None:
     assert session_id("rov/1", "a*b?c#d$e") == "rov_1-a_b_c_d_e"
-    assert slug_label("42 volts!") == "cause_42_volts"
 
 
 def test_an_operator_turn_is_on_disk_before_the_agent_replies(tmp_path: Path) -> None:

@@ -51,6 +51,9 @@ def test_confirm_existing_and_new_causes() -> None:
     assert isinstance(new, Say) and new.confirm is not None
     assert new.confirm.new and new.confirm.label == "camera_housing_flooded"
     assert new.confirm.description == "Camera housing flooded"
+    digits = parse('confirm new "42 V on the camera line"', TAX)
+    assert isinstance(digits, Say) and digits.confirm is not None
+    assert digits.confirm.label == "cause_42_v_on_the_camera_line"  # a label starts with a letter
     learned = parse("confirm camera_housing_flooded", TAX, known_labels=("camera_housing_flooded",))
     assert isinstance(learned, Say) and learned.confirm is not None and not learned.confirm.new
 
