@@ -14,6 +14,7 @@ Grammar (case-insensitive command words; the rest is kept as typed)::
     sessions | use ID|N | show | help | quit
 """
 
+import re
 import shlex
 from dataclasses import dataclass
 from typing import Literal
@@ -58,8 +59,7 @@ _LOCAL = {"sessions": "sessions", "ls": "sessions", "list": "sessions", "use": "
 
 
 def _slug(words: str) -> str:
-    import re
-
+    """A new label from the operator's words: 'Camera housing flooded' -> camera_housing_flooded."""
     slug = re.sub(r"[^a-z0-9]+", "_", words.lower()).strip("_") or "operator_cause"
     if not slug[0].isalpha():
         slug = f"cause_{slug}"
