@@ -37,6 +37,8 @@ def sim(
         "--nominal-vehicle/--randomised-vehicle",
         help="Fly the parameter set as it is, or a randomised vehicle (the sim-to-real gap, the default).")
     ] = None,
+    tlog: Annotated[str | None, typer.Option(
+        "--tlog", help="Also record the link in this .tlog (stamped on vehicle time, for replays).")] = None,
     config: ConfigOption = None,
     log_level: LogLevelOption = "INFO",
 ) -> None:
@@ -50,7 +52,7 @@ def sim(
     setup_logging(log_level.upper())
     overrides = {"mavlink": mavlink, "frame": frame, "params": params, "profile": profile, "faults": fault or None,
                  "fault_at": fault_at, "seed": seed, "duration": duration, "speed": speed,
-                 "nominal_vehicle": nominal_vehicle}  # fmt: skip
+                 "nominal_vehicle": nominal_vehicle, "tlog": tlog}  # fmt: skip
     try:
         settings = load_section("sim", SimSettings, file=config, overrides=overrides)
         parse_speed(settings.speed)

@@ -25,6 +25,7 @@ class SimSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     system_id: Id = 1
     component_id: Id = 1
     status_every: Annotated[float, msgspec.Meta(gt=0.0)] = 30.0  # s of vehicle time between status lines
+    tlog: str | None = None  # also record the link as a ground station's .tlog (stamped on vehicle time)
 
 
 def parse_speed(text: str) -> float | None:

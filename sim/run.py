@@ -10,6 +10,7 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,21 @@ def open_mavlink(conn: str, system_id: int, component_id: int) -> Any:
 
     return mavutil.mavlink_connection(conn, dialect="ardupilotmega", source_system=system_id,
                                       source_component=component_id, robust_parsing=True)
+
+
+class TlogWriter:
+    """A ground station's .tlog: each packet after its 8-byte big-endian µs stamp, here on vehicle time."""
+
+    def __init__(self, path: Path, epoch: float | None = None) -> None:
+        self._out = path.open("wb")
+        self._epoch = time.time() if epoch is None else epoch
+
+    def write(self, vehicle_t: float, packet: bytes) -> None:
+        stamp = int((self._epoch + vehicle_t) * 1e6) & ~3  # the low bits name the link, as MAVProxy's do
+        self._out.write(stamp.to_bytes(8, "big") + bytes(packet))
+
+    def close(self) -> None:
+        self._out.close()
 
 
 @dataclass
@@ -80,6 +96,7 @@ def serve(settings: SimSettings, stop: threading.Event, built: Built | None = No
              settings.profile, ", ".join(str(f) for f in sim.faults.faults) or "none", settings.mavlink,
              settings.speed)  # fmt: skip
     conn = open_mavlink(settings.mavlink, settings.system_id, settings.component_id)
+    recorder = TlogWriter(Path(settings.tlog)) if settings.tlog else None
     warn = Throttled(log)
     stats = RunStats()
     active: tuple[str, ...] = ()
@@ -94,9 +111,14 @@ def serve(settings: SimSettings, stop: threading.Event, built: Built | None = No
                     warn.warning("bad", "ignored corrupt MAVLink bytes from the ground station")
                 else:
                     link.handle(incoming)
+                    if recorder is not None:
+                        recorder.write(sim.t, incoming.get_msgbuf())  # the vehicle's time as it arrives
             for msg in link.step():
-                conn.write(link.encode(msg))
+                buf = link.encode(msg)
+                conn.write(buf)
                 stats.sent += 1
+                if recorder is not None and link.last is not None:
+                    recorder.write(link.last.t, buf)
             sample = link.last
             if sample is not None:
                 if sample.faults != active:
@@ -115,6 +137,9 @@ def serve(settings: SimSettings, stop: threading.Event, built: Built | None = No
         stats.vehicle_time = sim.t
         stats.wall_time = time.monotonic() - wall0
         conn.close()
+        if recorder is not None:
+            recorder.close()
+            log.info("recorded the link in %s", settings.tlog)
     log.info("flew %.1f s of vehicle time in %.1f s (%.0fx), sent %d messages", stats.vehicle_time,
              stats.wall_time, stats.real_time_factor, stats.sent)
     return stats

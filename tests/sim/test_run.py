@@ -2,6 +2,7 @@
 
 import socket
 import threading
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -125,3 +126,31 @@ def test_cli_lists_faults_and_profiles() -> None:
 def test_a_vehicle_for_a_ground_station_boots_disarmed() -> None:
     assert not build(SimSettings(seed=1, profile="none")).link.sim.armed
     assert build(SimSettings(seed=1, profile="hover")).link.sim.armed
+
+
+def test_serve_records_a_tlog_that_replays_on_vehicle_time(tmp_path: Path) -> None:
+    from aura.services.telemetry.assembler import Assembler
+    from aura.services.telemetry.config import TelemetrySettings
+    from aura.services.telemetry.service import open_link
+
+    log = tmp_path / "sim.tlog"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.bind(("127.0.0.1", 0))
+        settings = SimSettings(mavlink=f"udpout:127.0.0.1:{sink.getsockname()[1]}", seed=2, duration=6.0,
+                               speed="max", profile="descend", tlog=str(log))
+        stats = serve(settings, threading.Event())
+    reader = open_link(TelemetrySettings(mavlink=str(log)))
+    asm = Assembler()
+    stamps, samples = [], []
+    try:
+        while (msg := reader.recv_match()) is not None:
+            assert msg.get_type() != "BAD_DATA"
+            stamps.append(msg._timestamp)
+            asm.feed(msg, msg._timestamp)
+            samples += [asm.sample(t) for t in asm.ticks()]
+    finally:
+        reader.close()
+    assert len(stamps) == stats.sent
+    # Stamped on vehicle time, so the log spans the flight, not the fraction of a second it took.
+    assert stamps[-1] - stamps[0] == pytest.approx(6.0, abs=0.15)
+    assert len(samples) >= 55 and all(s is not None and s.mode == "ALT_HOLD" for s in samples)
