@@ -65,6 +65,14 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     except ConfigError as exc:
         typer.echo(f"aura agent-b: {exc}", err=True)
         raise typer.Exit(2) from None
+    state = Path(settings.state_dir)
+    try:
+        state.mkdir(parents=True, exist_ok=True)
+        if not os.access(state, os.W_OK):
+            raise PermissionError("not writable")
+    except OSError as exc:
+        typer.echo(f"aura agent-b: the state directory {state} cannot hold the sessions: {exc}", err=True)
+        raise typer.Exit(2) from None
     reasoner = build_reasoner(settings)
     try:
         with shutdown_on_signals() as stop:

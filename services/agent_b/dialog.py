@@ -449,6 +449,9 @@ class Dialogs:
                 parts.append(f"Alternatives: {others}.")
             if lead.probability >= CONFIDENT and lead.label != UNKNOWN:
                 parts.append(f"If this matches what you see, confirm {lead.label}.")
+            if lead.label == UNKNOWN:
+                parts.append("None of the known causes fits well: if you found the cause, confirm it as a new "
+                             "one in your own words.")
         if check_id:
             check = self.taxonomy.check(check_id)
             parts.append(f"Please check {check.id} ({check.title}): {check.ask} "

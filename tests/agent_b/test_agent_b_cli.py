@@ -31,3 +31,11 @@ def test_a_bad_backend_is_a_clear_error() -> None:
     result = CliRunner().invoke(app, ["--llm", "gpt9"])
     assert result.exit_code == 2
     assert "agent_b" in result.output and "llm" in result.output
+
+
+def test_a_state_directory_that_cannot_be_made_is_a_clear_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    result = CliRunner().invoke(app, ["--state-dir", str(blocker / "state")])
+    assert result.exit_code == 2
+    assert "state directory" in result.output
