@@ -7,7 +7,9 @@ pilot's terminal: a scripted operator who knows the injected fault (or a person,
 fault (another magnitude, the other side) and shows what was learned.
 """
 
+import signal
 import socket
+import subprocess
 import sys
 import tempfile
 import threading
@@ -99,12 +101,22 @@ def write_config(workdir: Path, llm: str) -> Path:
 
 
 @contextmanager
-def supervised(commands: dict[str, list[str]]) -> Iterator[None]:
-    """The commands under `aura up`'s supervisor, in a thread, stopped on leaving."""
+def supervised(commands: dict[str, list[str]], log_file: Path | None = None) -> Iterator[None]:
+    """The commands under `aura up`'s supervisor, in a thread, stopped on leaving.
+
+    With ``log_file``, the services write their logs there instead of the terminal.
+    """
     from aura.up import Supervisor
 
     stop = threading.Event()
-    supervisor = Supervisor(commands, stop_timeout=5.0, kill_timeout=2.0)
+    if log_file is None:
+        supervisor = Supervisor(commands, stop_timeout=5.0, kill_timeout=2.0)
+    else:
+        def to_log(argv: Sequence[str]) -> "subprocess.Popen[bytes]":
+            with log_file.open("ab") as out:
+                return subprocess.Popen(list(argv), process_group=0, stdout=out, stderr=subprocess.STDOUT)
+
+        supervisor = Supervisor(commands, stop_timeout=5.0, kill_timeout=2.0, spawn=to_log)
     thread = threading.Thread(target=supervisor.run, args=(stop,), name="supervisor", daemon=True)
     thread.start()
     try:
@@ -184,14 +196,33 @@ def interactive_answer(console: Console, session: str) -> Answer:
     return answer
 
 
+@contextmanager
+def simulator(argv: Sequence[str], log_file: Path | None) -> Iterator[None]:
+    """The simulated vehicle for one dive: started once (a dive that ends is not restarted), stopped on leaving."""
+    out = log_file.open("ab") if log_file else None
+    process = subprocess.Popen(list(argv), process_group=0, stdout=out, stderr=subprocess.STDOUT if out else None)
+    try:
+        yield
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        if out:
+            out.close()
+
+
 def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_port: int, hub: str,
-             config: Path, speed: float, interactive: bool, timeout: float) -> DiveResult:
+             config: Path, speed: float, interactive: bool, timeout: float,
+             log_file: Path | None = None) -> DiveResult:
     """Start the vehicle side and the simulator for one dive; follow the payloads to a stored lesson."""
     from aura.up import build_commands
 
     started = time.monotonic()
     result = DiveResult(dive)
-    commands = build_commands(EDGE, config=config, connect=[hub], service_commands={
+    commands = build_commands(EDGE, config=config, connect=[hub], log_level="INFO", service_commands={
         "telemetry": ("telemetry", "--mavlink", f"udpin:127.0.0.1:{mavlink_port}"),
         "twin": ("twin",), "detector": ("detector",),
     })
@@ -199,9 +230,9 @@ def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_po
            "--profile", dive.profile, "--fault", dive.fault, "--fault-at", str(dive.fault_at),
            "--seed", str(dive.seed), "--speed", str(speed), "--duration", str(dive.fault_at + 120)]
     follower = Follower(result, console, bus, interactive)
-    with supervised(commands):
+    with supervised(commands, log_file):
         wait_alive(bus, EDGE, timeout=60.0)
-        with supervised({"sim": sim}):
+        with simulator(sim, log_file):
             deadline = time.monotonic() + timeout
             while result.ack is None and time.monotonic() < deadline:
                 message = inbox.get(timeout=0.5)
@@ -268,9 +299,10 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
 
     console = console or Console()
     config = write_config(workdir, llm)
+    log_file = workdir / "services.log"
     hub = f"tcp/127.0.0.1:{free_port()}"
     results: list[DiveResult] = []
-    with supervised(build_commands(HOST, config=config, listen=[hub])):
+    with supervised(build_commands(HOST, config=config, listen=[hub], log_level="INFO"), log_file):
         bus_config = BusConfig(connect=[hub])
         with open_bus(bus_config, "operator") as bus:
             inbox = Inbox()
@@ -286,8 +318,9 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
                 console.rule(dive.title)
                 results.append(run_dive(bus, inbox, dive, console, mavlink_port=free_port(socket.SOCK_DGRAM),
                                         hub=hub, config=config, speed=speed, interactive=interactive,
-                                        timeout=timeout))
+                                        timeout=timeout, log_file=log_file))
     summary(console, results)
+    console.rich.print(f"The services' logs, memory, session archives and pictures are in {workdir}")
     return results
 
 
@@ -307,18 +340,16 @@ def demo(
     speed: Annotated[float, typer.Option("--speed", help="Simulated time per wall-clock second.")] = 4.0,
     llm: Annotated[str, typer.Option("--llm", help="rules (no model needed) or ollama.")] = "rules",
     data_dir: Annotated[
-        Path | None, typer.Option("--data-dir", help="Keep the demo's memory and state here (default: a temp dir).")
+        Path | None, typer.Option("--data-dir", help="Keep the demo's memory and state here (default: a new temp dir).")
     ] = None,
 ) -> None:
     """A simulated vehicle with a fault, every service, a scripted operator, and what was learned."""
     from aura.common.logs import setup_logging
 
     setup_logging("WARNING")
-    if data_dir is not None:
-        data_dir.mkdir(parents=True, exist_ok=True)
-        results = run_demo(data_dir, interactive=interactive, speed=speed, llm=llm)
-    else:
-        with tempfile.TemporaryDirectory(prefix="aura-demo-") as tmp:
-            results = run_demo(Path(tmp), interactive=interactive, speed=speed, llm=llm)
+    # Kept afterwards: the archive, its pictures and the logs are worth a look.
+    workdir = data_dir or Path(tempfile.mkdtemp(prefix="aura-demo-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    results = run_demo(workdir, interactive=interactive, speed=speed, llm=llm)
     if not all(result.ack for result in results):
         raise typer.Exit(1)
