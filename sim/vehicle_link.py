@@ -42,6 +42,7 @@ class Stream(msgspec.Struct, forbid_unknown_fields=True):
 
 class Identity(msgspec.Struct, forbid_unknown_fields=True):
     firmware: str
+    version: tuple[int, int, int] = (4, 7, 0)
     gcs_system_id: int = 255
     heartbeat_rate: float = 1.0
 
@@ -177,12 +178,16 @@ class VehicleLink:
             interval = self.intervals.get(msg_id)
             self._queue(mavlink.MAVLink_message_interval_message(msg_id, -1 if interval is None else
                                                                  round(interval * 1e6)))
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and round(msg.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._queue(self._autopilot_version())
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             msg_id = round(msg.param1)
             if msg_id in self._default_interval:
                 self._requested.append(msg_id)
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._queue(self._autopilot_version())
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self._ack(cmd, result, msg)
@@ -238,6 +243,15 @@ class VehicleLink:
     def _ack(self, command: int, result: int, msg: Any) -> None:
         self._queue(mavlink.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                         msg.get_srcComponent()))
+
+    def _autopilot_version(self) -> Any:
+        """Who this autopilot is, for a ground station such as QGroundControl that asks."""
+        major, minor, patch = self.autopilot.identity.version
+        version = (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+        capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        return mavlink.MAVLink_autopilot_version_message(capabilities, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                         0, 0, 0)
 
     def _params(self) -> dict[str, float]:
         params = dict(self.autopilot.params)

@@ -219,3 +219,13 @@ def test_a_command_for_another_component_is_not_the_autopilots() -> None:
     link.handle(camera)
     assert link.sim.armed and link.ignored == 1
     assert not of(run(link, 0.1), "COMMAND_ACK")
+
+
+def test_autopilot_version_for_a_ground_station_that_asks() -> None:
+    link = make_link()
+    link.handle(command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
+    msgs = run(link, 0.1)
+    (version,) = of(msgs, "AUTOPILOT_VERSION")
+    assert version.flight_sw_version >> 16 == (4 << 8) | 7
+    assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert [a.result for a in of(msgs, "COMMAND_ACK")] == [mavlink.MAV_RESULT_ACCEPTED]
