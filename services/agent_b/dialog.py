@@ -137,7 +137,7 @@ class Outbox:
 
 def session_id(vehicle: str, anomaly_id: str) -> str:
     """A session id that is one Zenoh key chunk: no '/', '*', '$', '?', '#'."""
-    raw = f"{vehicle}-{anomaly_id}"
+    raw = anomaly_id if anomaly_id.startswith(f"{vehicle}-") else f"{vehicle}-{anomaly_id}"
     clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("_") or "session"
     return clean[:200]
 
@@ -161,16 +161,26 @@ def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, f
 
 
 def answer_evidence(session: Session, taxonomy: Taxonomy, label: str) -> list[str]:
-    notes = []
-    for event in session.events:
+    """What the operator's answers and words say of ``label``: telling answers first, the latest first.
+
+    An answer that only this kind of cause gives (its expected answer is not the normal one) tells the
+    most; one that contradicts the cause next; a normal answer the cause also expects tells little.
+    """
+    ranked: list[tuple[int, int, str]] = []
+    for order, event in enumerate(session.events):
         if isinstance(event, AnswerEvent) and event.check in taxonomy.checks and label != UNKNOWN:
-            expected = taxonomy.check(event.check).expected_answer(label)
-            verdict = "as this cause expects" if expected == event.value else f"this cause expects {expected}"
-            notes.append(f"operator: {event.check} = {event.value} ({verdict})")
+            check = taxonomy.check(event.check)
+            expected = check.expected_answer(label)
+            if expected == event.value:
+                weight = 0 if event.value != check.normal else 2
+                verdict = "as this cause expects"
+            else:
+                weight, verdict = 1, f"this cause expects {expected}"
+            ranked.append((weight, -order, f"operator: {event.check} = {event.value} ({verdict})"))
         elif isinstance(event, FactorEvent) and label in event.factors and event.factors[label] != 1.0:
             direction = "supports" if event.factors[label] > 1.0 else "weighs against"
-            notes.append(f"operator's {event.kind} {direction} it")
-    return notes
+            ranked.append((1, -order, f"operator's {event.kind} {direction} it"))
+    return [note for _, _, note in sorted(ranked)]
 
 
 class Dialogs:
@@ -406,11 +416,11 @@ class Dialogs:
         ordered = sorted((k for k, p in belief.items() if p > 0.0), key=lambda k: (-belief[k], k))
         found = []
         for label in ordered[:MAX_HYPOTHESES]:
-            # What the data said first, then what the operator's answers added, the latest of those last.
+            # The most telling answer first, then what the data said, then the other answers.
             said = session.ranking.evidence.get(label, [])[: MAX_EVIDENCE - 2]
-            answers = answer_evidence(session, self.taxonomy, label)[-(MAX_EVIDENCE - len(said)):]
+            answers = answer_evidence(session, self.taxonomy, label)[: MAX_EVIDENCE - len(said)]
             found.append(Hypothesis(label=label, probability=round(min(1.0, belief[label]), 6),
-                                    evidence=[*said, *answers],
+                                    evidence=[*answers[:1], *said, *answers[1:]],
                                     sources=list(dict.fromkeys(session.ranking.sources.get(label, []))),
                                     test=ranking.confirming_check(label, self.taxonomy, asked)))
         return found
