@@ -16,6 +16,7 @@ a lesson or a document that tries to give orders changes nothing here.
 import contextlib
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import msgspec
 
@@ -408,3 +409,48 @@ def hypotheses(ranked: Sequence[Scored], limit: int = 5) -> list[Hypothesis]:
         except msgspec.ValidationError:
             continue
     return out
+
+
+# --- calibration -------------------------------------------------------------------------------------
+
+
+def fit_cue_weights(
+    examples: Sequence[tuple[str, Anomaly]],
+    taxonomy: Taxonomy,
+    *,
+    pull: float = 0.003,
+    keep: float = 0.3,
+) -> dict[str, dict[str, float]]:
+    """Cue weights for each taxonomy fault, fitted to labelled anomalies (e.g. the detector's, on the
+    simulator with known injected faults), for the ``cues`` tables of faults.toml.
+
+    A multinomial logistic fit of the labels on the cues, pulled toward the taxonomy's present weights
+    by ``pull`` (an L2 penalty), so that faults with few or no examples keep their hand-set pattern.
+    Weights are rounded to 0.1 and those below ``keep`` in size dropped, so the file stays readable.
+    """
+    import numpy as np
+    from scipy.optimize import minimize
+
+    labels = list(taxonomy.faults)
+    rows = [(labels.index(label), cues(anomaly)) for label, anomaly in examples if label in taxonomy.faults]
+    if not rows:
+        raise ValueError("no example carries a taxonomy label")
+    x = np.array([[found[c] for c in CUES] for _, found in rows])
+    y = np.array([i for i, _ in rows])
+    w0 = np.array([[taxonomy.faults[label].cues.get(c, 0.0) for c in CUES] for label in labels])
+
+    def loss(flat: Any) -> tuple[float, Any]:
+        w = flat.reshape(w0.shape)
+        s = x @ w.T
+        s = s - s.max(axis=1, keepdims=True)
+        p = np.exp(s)
+        p /= p.sum(axis=1, keepdims=True)
+        onehot = np.zeros_like(p)
+        onehot[np.arange(len(y)), y] = 1.0
+        nll = -float(np.log(p[np.arange(len(y)), y]).mean())
+        grad = (p - onehot).T @ x / len(y) + 2.0 * pull * (w - w0)
+        return nll + pull * float(((w - w0) ** 2).sum()), grad.ravel()
+
+    fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    return {label: {c: round(float(fitted[i, j]), 1) for j, c in enumerate(CUES) if abs(fitted[i, j]) >= keep}
+            for i, label in enumerate(labels)}
