@@ -73,6 +73,9 @@ def fit_command(  # noqa: PLR0917 (a typer command: one parameter per option)
     holdout: Annotated[float, typer.Option("--holdout", help="Fraction of each log kept out of the fit.")] = 0.3,
     knobs: Annotated[str | None, typer.Option("--knobs", help="Comma-separated knobs to fit (default: all).")] = None,
     max_evaluations: Annotated[int, typer.Option("--max-evaluations", help="Twin runs the fit may take.")] = 200,
+    horizon: Annotated[
+        float, typer.Option("--horizon", help="Seconds of free prediction between re-anchors in the fit.")
+    ] = 5.0,
     config: ConfigOption = None,
     log_level: LogLevelOption = "INFO",
 ) -> None:
@@ -89,7 +92,7 @@ def fit_command(  # noqa: PLR0917 (a typer command: one parameter per option)
         start = load_params(settings.params)
         chosen = [k.strip() for k in knobs.split(",") if k.strip()] if knobs else list(DEFAULT_KNOBS)
         report = fit_logs([str(p) for p in logs], start, holdout=holdout, settings=settings, knobs=chosen,
-                          max_evaluations=max_evaluations)
+                          max_evaluations=max_evaluations, horizon=horizon)
     except (ValueError, FitError, OSError) as exc:
         typer.echo(f"aura twin fit: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -261,7 +261,10 @@ def fit(
         raise FitError(f"unknown knobs {unknown}; valid: {', '.join(KNOBS)}")
     if not 0.0 < holdout < 1.0:
         raise FitError("holdout must be between 0 and 1")
+    if not horizon > 0.0:
+        raise FitError("horizon must be positive (seconds of free prediction)")
     directions, notes = detect_directions(logs, start)
+    notes = list(notes)
     for note in notes:
         log.warning("%s", note)
     start = dataclasses.replace(start, motor_direction=directions)
@@ -304,6 +307,9 @@ def fit(
             + ", ".join(f"{n} {v * KNOBS[n].span:+.4g}" for n, v in zip(names, result.x, strict=True)),
         )
         after_r = test.residuals(fitted)
+        if np.mean(np.square(after_r)) > np.mean(np.square(before_r)):
+            notes.append("the fitted set predicts the held-out part worse than the starting one: these logs do not "
+                         "determine all these knobs (fit fewer, or give logs with more varied manoeuvres)")
         report = FitReport(
             params=fitted,
             knobs={n: float(v * KNOBS[n].span) for n, v in zip(names, result.x, strict=True)},
@@ -323,7 +329,7 @@ def fit(
 
 def fit_logs(paths: Sequence[str], start: VehicleParams, *, holdout: float = 0.3,
              settings: TwinSettings | None = None, knobs: Sequence[str] = DEFAULT_KNOBS,
-             max_evaluations: int = 200) -> FitReport:
+             max_evaluations: int = 200, horizon: float = 5.0) -> FitReport:
     """`aura twin fit LOG...`: read each .tlog and fit."""
     from aura.services.twin.tlog import read_tlog
 
@@ -333,4 +339,5 @@ def fit_logs(paths: Sequence[str], start: VehicleParams, *, holdout: float = 0.3
         log.info("%s: %d samples (%s)", path, len(tlog.samples),
                  ", ".join(f"{k} {v}" for k, v in tlog.counts.most_common(6)))
         logs.append(tlog.samples)
-    return fit(logs, start, settings=settings, knobs=knobs, holdout=holdout, max_evaluations=max_evaluations)
+    return fit(logs, start, settings=settings, knobs=knobs, holdout=holdout, max_evaluations=max_evaluations,
+               horizon=horizon)
