@@ -2,8 +2,9 @@
 
 `Twin(params, settings).predict(real)` takes one `aura.telemetry/1` sample of the real vehicle and
 returns the twin's sample for the same `t` (`source="twin"`), or None when it cannot predict that
-sample (out of order, or from another frame). Between two real samples the twin steps its own MuJoCo
-plant at the control period with the inputs of the earlier sample held (zero-order hold, causal).
+sample (out of order, from another frame, or while the link is silent). Between two real samples the
+twin steps its own MuJoCo plant at the control period with the inputs of the earlier sample held
+(zero-order hold, causal).
 
 Inputs. In `pilot` mode the pilot's six RC channels and the flight mode go through the ArduSub-like
 controller, which flies on the twin's own state, so the servo outputs are part of the prediction. In
@@ -14,7 +15,8 @@ as long as it lasts. Missing or non-finite inputs hold their last good value (ne
 Re-anchoring policy (what keeps the nominal residual bounded and stationary without absorbing faults):
 
 - What is re-anchored: only the kinematic state, from the real values that are fresh (age at most
-  `max_age`) and finite: attitude, body rates, depth, NED velocities. The controller's integrators
+  `max_age`) and finite among `settings.anchor`: attitude, body rates, depth, NED velocities (leave the
+  velocities out for a vehicle that only dead-reckons them). The controller's integrators
   and the twin's servo outputs are never re-anchored: a fault the real controller compensates (a dead
   thruster in STABILIZE, lost buoyancy in ALT_HOLD) shows as servo residuals that persist however
   often the twin re-anchors. The controller's held heading and depth targets move with the state
@@ -30,7 +32,8 @@ Re-anchoring policy (what keeps the nominal residual bounded and stationary with
   targets), a gap longer than `max_gap`, the link coming back after the telemetry said it was silent
   (silent samples are not predicted), a restart of the vehicle clock, and a non-finite twin state.
   Mode and arming events count only if the last re-anchor is at least `reanchor_min_interval` old; gaps
-  are longer than that interval by configuration, so no event sequence re-anchors faster than it.
+  are longer than that interval by configuration, and link returns and clock restarts each need a
+  silence or a jump of the clock first, so bad input cannot make the twin re-anchor sample after sample.
 - A re-anchoring sample (`reanchored=True`) carries the state the twin adopted (the real one where it
   was fresh): its state residual is zero by construction, and a detector should leave it out.
 
