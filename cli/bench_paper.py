@@ -222,7 +222,7 @@ class Parts:
         self.recorder.put("aura/memory/search", query)
         result = self.memory.search("cases", query)
         self.recorder.put("aura/memory/search", result)
-        found, _problem = cases_from_replies([encode(result)], 1.0)
+        found, _problem = cases_from_replies([encode(result)], 1.0, anomaly)
         return found
 
     def knowledge(self, text: str, k: int) -> list[SearchHit]:

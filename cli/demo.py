@@ -57,9 +57,9 @@ class Dive:
 
 
 DIVES = (
-    Dive("first dive: a thruster loses most of its thrust", "thruster_degradation:thruster=1,efficiency=0.2", seed=11),
+    Dive("first dive: a thruster loses most of its thrust", "thruster_degradation:thruster=1,efficiency=0.2", seed=31),
     Dive("second dive: a similar fault, on the other side and milder",
-         "thruster_degradation:thruster=2,efficiency=0.4", seed=12),
+         "thruster_degradation:thruster=2,efficiency=0.4", seed=32),
 )
 
 
