@@ -134,7 +134,7 @@ def simulated(labels: list[str], prime: int, held: int, seed: int) -> tuple[list
         task = progress.add_task("simulating faults", total=len(labels) * (prime + held))
         for label in labels:
             got = tries = 0
-            while got < prime and tries < prime * 4:
+            while got < prime and tries < prime * 8:
                 tries += 1
                 spec = _fault_spec(label, rng.uniform(1.0, 1.5), True, rng)
                 pilot = rng.choice(PRIMED_PILOTS)
@@ -167,8 +167,17 @@ def _diagnosis(sample: Sample, session: str) -> Diagnosis:
 def recall_at_3(settings: MemorySettings, primed: list[Sample], held_out: list[Sample],
                 only: tuple[str, ...] | None = None) -> float | None:
     """Recall@3 of the true root cause over ``held_out``, with ``only`` these kinds of evidence."""
+    found = recall_per_class(settings, primed, held_out, only)
+    total = sum(n for _, n in found.values())
+    return round(sum(right for right, _ in found.values()) / total, 3) if total else None
+
+
+def recall_per_class(settings: MemorySettings, primed: list[Sample], held_out: list[Sample],
+                     only: tuple[str, ...] | None = None) -> dict[str, tuple[int, int]]:
+    """(right, asked) per true root cause."""
+    found: dict[str, tuple[int, int]] = {}
     if not held_out:
-        return None
+        return found
     memory = Memory(settings)
     try:
         if not memory.open() or memory.store is None:
@@ -177,7 +186,6 @@ def recall_at_3(settings: MemorySettings, primed: list[Sample], held_out: list[S
             ack = memory.on_diagnosis(_diagnosis(sample, f"prime-{i}"))
             if not ack.stored:
                 raise RuntimeError(f"priming failed: {ack.error}")
-        right = 0
         for sample in held_out:
             query = SearchQuery(anomaly=sample.anomaly, k=3)
             if only is None:
@@ -187,8 +195,9 @@ def recall_at_3(settings: MemorySettings, primed: list[Sample], held_out: list[S
 
                 sig = signature_of(sample.anomaly)
                 hits = memory.store.search("cases", text=sig.text, signature=sig.vector, k=3, only=only)
-            right += sample.label in [h.payload["label"] for h in hits]
-        return right / len(held_out)
+            right, asked = found.get(sample.label, (0, 0))
+            found[sample.label] = (right + (sample.label in [h.payload["label"] for h in hits]), asked + 1)
+        return found
     finally:
         memory.close()
 
@@ -287,7 +296,7 @@ def run(quick: bool, seed: int) -> dict[str, object]:
     logging.getLogger("aura.memory").setLevel(logging.WARNING)
     labels = list(load_taxonomy().labels)
     if quick:
-        labels = labels[:2]
+        labels = ["tether_snag", "buoyancy_loss"]  # two classes the detector catches at once
     prime, held = (2, 1) if quick else (PRIME_PER_CLASS, 12)
     started = time.perf_counter()
     primed, held_out, missed = simulated(labels, prime, held, seed)
@@ -305,7 +314,11 @@ def run(quick: bool, seed: int) -> dict[str, object]:
         def fresh(name: str, **changes: Any) -> MemorySettings:
             return msgspec.structs.replace(base, data_dir=str(Path(tmp) / name), **changes)
 
-        result["recall_at_3"] = recall_at_3(fresh("none"), primed, held_out)
+        per_class = recall_per_class(fresh("none"), primed, held_out)
+        asked = sum(n for _, n in per_class.values())
+        result["recall_at_3"] = round(sum(r for r, _ in per_class.values()) / asked, 3) if asked else None
+        result["recall_at_3_per_class"] = {label: f"{r}/{n}" for label, (r, n) in per_class.items()}
+        result["primed_per_class"] = {label: sum(1 for s in primed if s.label == label) for label in labels}
         result["recall_at_3_by_evidence"] = {
             "signature": recall_at_3(fresh("sig"), primed, held_out, ("signature",)),
             "lexical": recall_at_3(fresh("lex"), primed, held_out, ("lexical",)),
