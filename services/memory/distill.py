@@ -6,6 +6,7 @@ corrected one (the lesson). Only confirmed causes are distilled: never a false a
 whose last operator word was a rejection.
 """
 
+import math
 import uuid
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -48,11 +49,18 @@ def verdict(diagnosis: Diagnosis) -> tuple[Verdict, str]:
 
 
 def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
-    """The anomaly without its raw windows and trace, which stay in the session archive."""
+    """The anomaly without its raw windows and trace, which stay in the session archive.
+
+    Non-finite numbers are left out: they mean nothing to retrieval and JSON (a Qdrant server, an
+    export) cannot carry them.
+    """
+    contributions = {k: v for k, v in anomaly.contributions.items() if math.isfinite(v)}
+    signature = [e for e in anomaly.signature
+                 if all(math.isfinite(x) for x in (e.expected, e.observed, e.deviation))]
     core = anomaly.__class__(
         vehicle=anomaly.vehicle, t=anomaly.t, seq=anomaly.seq, id=anomaly.id, onset_t=anomaly.onset_t,
         detected_t=anomaly.detected_t, md2=anomaly.md2, threshold=anomaly.threshold, dof=anomaly.dof,
-        p_value=anomaly.p_value, contributions=dict(anomaly.contributions), signature=list(anomaly.signature),
+        p_value=anomaly.p_value, contributions=contributions, signature=signature,
         mode=anomaly.mode, frame=anomaly.frame, gated=list(anomaly.gated),
     )
     out: dict[str, Any] = to_builtins(core)

@@ -44,3 +44,17 @@ def test_a_case_rebuilds_from_its_payload(make_diagnosis) -> None:
     again = case_from_payload(case.payload)
     assert again.signature == case.signature
     assert again.document == case.document
+
+
+def test_non_finite_numbers_stay_out_of_the_case(make_diagnosis) -> None:
+    import json
+    import math
+
+    d = make_diagnosis("tether_snag")
+    d.anomaly.contributions["servo1"] = math.nan
+    d.anomaly.signature[0].observed = math.inf
+    case = distil(d)
+    assert case is not None
+    assert "servo1" not in case.payload["anomaly"]["contributions"]
+    assert len(case.payload["anomaly"]["signature"]) == len(d.anomaly.signature) - 1
+    json.dumps(case.payload, allow_nan=False)  # a server or an export can carry it
