@@ -30,7 +30,9 @@ Re-anchoring policy (what keeps the nominal residual bounded and stationary with
   Events re-anchor too: the first sample, a mode change or arming (ArduSub captures its heading and
   depth targets from its state on entering a mode, so anchoring first makes the twin capture the same
   targets), a gap longer than `max_gap`, the link coming back after the telemetry said it was silent
-  (silent samples are not predicted), a restart of the vehicle clock, and a non-finite twin state.
+  (silent samples are not predicted), a restart of the vehicle clock, a non-finite twin state, and
+  the arrival of a state channel the last anchor lacked (a link's first samples often carry no state
+  yet: this happens at most once per channel).
   Mode and arming events count only if the last re-anchor is at least `reanchor_min_interval` old; gaps
   are longer than that interval by configuration, and link returns and clock restarts each need a
   silence or a jump of the clock first, so bad input cannot make the twin re-anchor sample after sample.
@@ -102,6 +104,9 @@ class Twin:
         self.tau = 0.0  # the twin's own time
         self.last_t: float | None = None
         self.last_anchor = -math.inf
+        # Anchor channels the real sample lacked at the last re-anchor (the first samples of a link
+        # often carry no state yet): the twin re-anchors as they become known, at most once per channel.
+        self._unanchored: frozenset[str] = frozenset()
         self.inputs = Inputs(None, False, (NEUTRAL_PWM,) * 6, (NEUTRAL_PWM,) * self.n, settings.input,
                              DEFAULT_VOLTAGE)
         self._pending: list[float] | None = None  # controller output at tau, not yet applied
@@ -165,6 +170,8 @@ class Twin:
                     reason = "mode" if inputs.mode != self.inputs.mode else "arming"
             elif self.settings.reanchor_period > 0 and t - self.last_anchor >= self.settings.reanchor_period:
                 reason = "scheduled"
+            elif any(self._fresh(real, name) is not None for name in self._unanchored):
+                reason = "complete"
         self.last_t = t
         self._resync = False
         if reason is not None:
@@ -268,6 +275,7 @@ class Twin:
             self.tau = real.t
         self._pending = self._before_pending = None
         self.last_anchor = real.t
+        self._unanchored = frozenset(name for name in self._anchor if self._fresh(real, name) is None)
         self.stats[f"reanchor:{reason}"] += 1
 
     # --- output ---------------------------------------------------------------------------------------
