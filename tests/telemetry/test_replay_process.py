@@ -12,7 +12,10 @@ import zenoh
 
 from aura.common.schemas import Telemetry, decode
 
-SMALL = Path("/work/shared/data/ardusub/small.tlog")
+# The real ArduSub log beside the checkout (../shared), wherever the checkout is.
+SMALL = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",
+                          Path("/work/shared/data/ardusub/small.tlog")) if p.is_file()),
+             Path("/work/shared/data/ardusub/small.tlog"))
 pytestmark = [pytest.mark.integration,
               pytest.mark.skipif(not SMALL.is_file(), reason="the shared ArduSub log is not on this machine")]
 

@@ -14,7 +14,10 @@ from aura.services.twin.cli import app
 from aura.services.twin.fit import KNOBS, FitError, apply_knobs, detect_directions, fit
 from aura.services.twin.tlog import read_tlog
 
-SMALL_TLOG = Path("/work/shared/data/ardusub/small.tlog")
+# The real ArduSub log beside the checkout (../shared), wherever the checkout is.
+SMALL_TLOG = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",
+                          Path("/work/shared/data/ardusub/small.tlog")) if p.is_file()),
+             Path("/work/shared/data/ardusub/small.tlog"))
 BASE = load_params("bluerov2")
 SMALL_TLOG_DIRECTIONS = (-1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0)
 N: Rc = (1500.0, 1500.0, 1500.0, 1500.0, 1500.0, 1500.0)
