@@ -105,7 +105,7 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
 
     labels = load_taxonomy().labels
     repeats = 1 if quick else 3
-    profiles = ("yaw", "mission") if quick else PROFILES
+    profiles = ("yaw",) if quick else PROFILES
     scales = (1.0,) if quick else SCALES
     base = BENCH_SEED_BASE + seed * 100_000
     rng = np.random.default_rng(base)
@@ -121,11 +121,12 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
                     faults.append(Case(label, fault_spec(label, scale, rng, 6), scale, pilot, base + i, onset,
                                        manoeuvre, onset + HORIZON_S))
     nominal_s = 600.0 if quick else 1800.0
-    n_nominal = 2 if quick else 60  # 60 x 30 min = 30 h, every profile alike
+    n_nominal = 1 if quick else 60  # 60 x 30 min = 30 h, every profile alike
     nominal = [Case("nominal", "", 0.0, PROFILES[j % len(PROFILES)], base + 50_000 + j, math.inf, False, nominal_s)
                for j in range(n_nominal)]
-    n_tune = 2 if quick else 10
-    tune = [Case("tuning", "", 0.0, PROFILES[j % len(PROFILES)], base + 80_000 + j, math.inf, False, 600.0)
+    n_tune = 1 if quick else 10
+    tune = [Case("tuning", "", 0.0, PROFILES[j % len(PROFILES)], base + 80_000 + j, math.inf, False,
+                 300.0 if quick else 600.0)
             for j in range(n_tune)]
     return faults, nominal, tune
 

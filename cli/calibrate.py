@@ -42,8 +42,13 @@ def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any
     return residual_rows(pairs(scenario), channels, settings)
 
 
-def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None,
-                  transient_s: float = 2.0, deadband_us: float = 25.0) -> tuple[Any, list[str]]:
+# The normative model's regimes: stick state, and phase since the twin's last re-anchor (s).
+TRANSIENT_S = 2.0
+DEADBAND_US = 25.0
+PHASE_EDGES = (0.0, 3.0, 6.0)
+
+
+def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None) -> tuple[Any, list[str]]:
     import numpy as np
 
     from aura.services.detector.config import DetectorSettings
@@ -55,12 +60,13 @@ def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any 
     s = settings or DetectorSettings()
     gate = Gatekeeper(s)
     builder = ResidualBuilder(channels, s.max_age_s)
-    tracker = RegimeTracker(transient_s=transient_s, deadband_us=deadband_us, max_age_s=s.max_age_s)
+    tracker = RegimeTracker(transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, max_age_s=s.max_age_s,
+                            phase_edges=PHASE_EDGES)
     rows, regimes = [], []
     for real, twin in stream:
         reason = gate.reason(real)
         r = builder.build(real, twin)
-        regime = tracker.regime(real) or POOLED
+        regime = tracker.regime(real, twin) or POOLED
         if reason is None and not twin.reanchored:
             rows.append(r)
             regimes.append(regime)
@@ -153,7 +159,8 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
         rate_hz=scenarios[0].publish_hz, aura_version=_version(),
     )  # fmt: skip
     return fit(pooled, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
-               provenance=prov, regimes=accs)
+               provenance=prov, regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US,
+               phase_edges=PHASE_EDGES)
 
 
 def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, shrinkage: float = 0.01,
@@ -189,7 +196,7 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, sh
         prov.seconds_per_run, prov.profiles = refine.provenance.seconds_per_run, refine.provenance.profiles
     accs.pop(POOLED)
     return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov,
-               regimes=accs)
+               regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES)
 
 
 def _params_for(frame: str) -> str:

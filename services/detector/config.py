@@ -16,7 +16,7 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     twin_mode: str | None = None
     reanchor: str | None = None
     # Per-sample false-alarm probability of the chi-squared threshold.
-    false_alarm_probability: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 1e-6
+    false_alarm_probability: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 1e-8
     # k of the last n samples must exceed the threshold before an event is raised.
     persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
     persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5

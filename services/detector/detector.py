@@ -192,7 +192,7 @@ class Detector:
         for name, rs in model.regimes.items():
             self.stats[name] = Stats(np.asarray(rs.mean), np.asarray(rs.covariance), self._floors)
         self.regimes = RegimeTracker(transient_s=model.transient_s, deadband_us=model.deadband_us,
-                                     max_age_s=s.max_age_s)
+                                     max_age_s=s.max_age_s, phase_edges=model.phase_edges)
         self.regime = POOLED
         self._thresholds: dict[int, float] = {}
         self.dim = len(self.channels)
@@ -284,7 +284,7 @@ class Detector:
         self._set_gate(reason, t)
         self._remember(t, real, twin)
         r = self.builder.build(real, twin)  # also keeps the twin's history for age alignment
-        regime = self.regimes.regime(real) or POOLED
+        regime = self.regimes.regime(real, twin) or POOLED
         if regime not in self.stats:
             regime = POOLED
         self.regime = regime

@@ -15,7 +15,7 @@ from typing import Annotated
 import msgspec
 import numpy as np
 
-from aura.services.detector.regimes import REGIMES
+from aura.services.detector.regimes import regime_names
 
 FORMAT = "aura.normative/1"
 
@@ -125,6 +125,7 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     # Per operating regime of the pilot's commands (steady, manoeuvre, transient); may be empty.
     regimes: dict[str, RegimeStats] = {}
     transient_s: Annotated[float, msgspec.Meta(ge=0.0)] = 2.0
+    phase_edges: list[float] = []  # bins of time since the twin's last re-anchor (s); empty: no phases
     deadband_us: Annotated[float, msgspec.Meta(gt=0.0)] = 25.0
     shrinkage: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     min_std: dict[str, float] = {}
@@ -137,9 +138,12 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
         if n == 0 or len(set(self.channels)) != n:
             raise ValueError("channels must be a non-empty list without repeats")
         _validate("pooled", n, self.mean, self.covariance)
+        known = regime_names(self.phase_edges)
+        if self.phase_edges and (self.phase_edges[0] != 0.0 or sorted(self.phase_edges) != self.phase_edges):
+            raise ValueError("phase_edges must start at 0 and increase")
         for name, stats in self.regimes.items():
-            if name not in REGIMES:
-                raise ValueError(f"unknown regime {name!r}; known: {', '.join(REGIMES)}")
+            if name not in known:
+                raise ValueError(f"unknown regime {name!r}; known: {', '.join(known)}")
             _validate(f"regime {name}", n, stats.mean, stats.covariance)
 
     @property
@@ -214,7 +218,7 @@ MIN_REGIME_SAMPLES_PER_CHANNEL = 50
 def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str, reanchor: str,
         shrinkage: float = 0.01, provenance: Provenance | None = None,
         regimes: Mapping[str, Accumulator] | None = None, transient_s: float = 2.0,
-        deadband_us: float = 25.0) -> NormativeModel:
+        deadband_us: float = 25.0, phase_edges: Sequence[float] = ()) -> NormativeModel:
     """The normative model from accumulated nominal residuals: pooled, and per regime where enough."""
     mean, cov = acc.moments()
     floors = min_std_of(channels)
@@ -232,6 +236,7 @@ def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str
     return NormativeModel(
         channels=list(channels), frame=frame, twin_mode=twin_mode, reanchor=reanchor,
         mean=mean.tolist(), covariance=reg.tolist(), regimes=by_regime, transient_s=transient_s,
+        phase_edges=list(phase_edges),
         deadband_us=deadband_us, shrinkage=shrinkage,
         min_std=dict(zip(channels, floors.tolist(), strict=True)), provenance=prov,
     )  # fmt: skip

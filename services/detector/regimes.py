@@ -12,9 +12,15 @@ change (false alarms), so the model holds a mean and covariance per regime:
 
 The regime comes from the real sample's pilot channels (MANUAL_CONTROL or RC_CHANNELS), which the
 detector sees as they are; when they are missing the pooled statistics are used.
+
+The twin re-anchors to the real state on a fixed schedule, so integrated errors (heading above all:
+a twin that turns 2 % slower is degrees off after a long turn) grow from zero after each anchor. The
+regime therefore also names the phase since the twin's last re-anchor, one of the bins that start at
+`phase_edges` (s): `manoeuvre:2` is a held command late in the re-anchoring period.
 """
 
 import math
+from collections.abc import Sequence
 
 from aura.common.channels import PILOT_CHANNELS
 from aura.common.schemas import Telemetry
@@ -23,16 +29,38 @@ REGIMES: tuple[str, ...] = ("steady", "manoeuvre", "transient")
 NEUTRAL_US = 1500.0
 
 
+def regime_names(phase_edges: Sequence[float]) -> tuple[str, ...]:
+    if not phase_edges:
+        return REGIMES
+    return tuple(f"{r}:{i}" for r in REGIMES for i in range(len(phase_edges)))
+
+
 class RegimeTracker:
-    def __init__(self, *, transient_s: float = 2.0, deadband_us: float = 25.0, max_age_s: float = 1.0) -> None:
+    def __init__(self, *, transient_s: float = 2.0, deadband_us: float = 25.0, max_age_s: float = 1.0,
+                 phase_edges: Sequence[float] = ()) -> None:
         self.transient_s = transient_s
         self.deadband_us = deadband_us
         self.max_age_s = max_age_s
+        self.phase_edges = tuple(phase_edges)
         self._last: tuple[float, ...] | None = None
         self._changed = -math.inf
+        self._anchor = -math.inf
 
-    def regime(self, real: Telemetry) -> str | None:
+    def regime(self, real: Telemetry, twin: Telemetry | None = None) -> str | None:
         """The regime of this sample, or None when the pilot's commands are not known."""
+        stick = self._stick(real)
+        if not self.phase_edges or stick is None:
+            return stick
+        if twin is not None and twin.reanchored:
+            self._anchor = twin.t
+        since = real.t - self._anchor
+        phase = 0
+        for i, edge in enumerate(self.phase_edges):
+            if since >= edge:
+                phase = i
+        return f"{stick}:{phase}"
+
+    def _stick(self, real: Telemetry) -> str | None:
         offsets = []
         values = real.values
         for name in PILOT_CHANNELS:
@@ -53,3 +81,4 @@ class RegimeTracker:
     def restart(self) -> None:
         self._last = None
         self._changed = -math.inf
+        self._anchor = -math.inf

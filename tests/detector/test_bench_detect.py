@@ -1,0 +1,44 @@
+"""`aura bench detect` in its quick form: every figure the issue names is there and well-formed."""
+
+import pytest
+
+from aura.bench_detect import DETECTORS, cases, fault_spec
+from aura.calibrate import BENCH_SEED_BASE
+from aura.common.taxonomy import load_taxonomy
+from aura.common.vehicle import parse_fault
+
+
+def test_cases_cover_the_taxonomy_on_seeds_clear_of_calibration() -> None:
+    import numpy as np
+
+    faults, nominal, tuning = cases(quick=False, seed=1)
+    labels = {c.label for c in faults}
+    assert labels == set(load_taxonomy().labels)
+    assert {c.pilot for c in faults} == {"hover", "descend", "yaw", "transit", "mission"}
+    assert sum(c.duration for c in nominal) >= 30 * 3600
+    seeds = [c.seed for c in [*faults, *nominal, *tuning]]
+    assert min(seeds) >= BENCH_SEED_BASE and len(set(seeds)) == len(seeds)
+    for c in faults:
+        assert c.onset < c.duration
+        parse_fault(c.spec, c.onset, 6)  # every spec is one the simulator takes
+    rng = np.random.default_rng(0)
+    for label in labels:
+        assert parse_fault(fault_spec(label, 1.0, rng, 6)).name == label
+
+
+@pytest.mark.slow
+def test_quick_bench_reports_every_figure() -> None:
+    from aura.bench_detect import run
+
+    result = run(True, 1)
+    assert result["nominal_hours"] > 0
+    assert result["samples_per_s"] > 0
+    for name in DETECTORS:
+        figures = result[name]
+        assert 0.0 <= figures["detection_rate"] <= 1.0
+        assert set(figures["median_delay_s"]) == set(load_taxonomy().labels)
+        assert figures["false_alarms_per_hour"] >= 0.0
+        assert figures["false_alarms_per_hour_95_upper"] > figures["false_alarms_per_hour"]
+        assert all(0.0 <= v <= 1.0 for curve in figures["detection_rate_vs_magnitude"].values()
+                   for v in curve.values())
+    assert result["detection_rate"] == result["chi2"]["detection_rate"]
