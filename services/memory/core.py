@@ -6,6 +6,7 @@ diagnoses are not acknowledged as stored (agent_b sends them again), and the sto
 """
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +39,7 @@ class Memory:
         self.store: Store | None = None
         self.store_error: str | None = "not opened yet"
         self._throttle = Throttled(log)
+        self._last_attempt = -math.inf
 
     # --- the store's life ----------------------------------------------------------------------------
 
@@ -60,6 +62,14 @@ class Memory:
                  self.embedder.name if self.embedder else "none")
         self._auto_index(store)
         return True
+
+    def _reopen(self) -> bool:
+        """Try the store again, at most once per ``retry_s``: a storm of queries must not hammer it."""
+        now = time.monotonic()
+        if now - self._last_attempt < self.settings.retry_s:
+            return False
+        self._last_attempt = now
+        return self.open()
 
     def _auto_index(self, store: Store) -> None:
         if not self.settings.auto_index or store.count("knowledge") > 0:
@@ -111,7 +121,7 @@ class Memory:
         if case is None:
             log.info("session %s archived, not distilled: %s", diagnosis.session, note)
             return ack(True)
-        if self.store is None and not self.open():
+        if self.store is None and not self._reopen():
             return ack(False, f"memory store unavailable: {self.store_error}")
         assert self.store is not None
         cause = diagnosis.root_cause
@@ -132,6 +142,15 @@ class Memory:
             return ack(False, str(exc))
         log.info("session %s distilled into case %s (%s)", diagnosis.session, case.id, cause.label)
         return ack(True)
+
+    def set_plot(self, session: str, plot_png: str) -> bool:
+        """Record where a session's residual plot is (relative to the archive folder); False if unknown."""
+        record = self.archive.read(session)
+        if record is None:
+            return False
+        record.plot_png = plot_png
+        self.archive.write(record)
+        return True
 
     def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
         """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
@@ -155,7 +174,7 @@ class Memory:
             return SearchResult(vehicle=query.vehicle, t=query.t, hits=hits, error=error,
                                 elapsed_ms=(time.perf_counter() - started) * 1000.0)
 
-        if self.store is None and not self.open():
+        if self.store is None and not self._reopen():
             return result([], f"memory store unavailable: {self.store_error}")
         assert self.store is not None
         signature = None

@@ -207,3 +207,26 @@ def test_k_hits_offer_k_causes_unless_the_cap_is_lifted(settings: MemorySettings
         hits = memory.search("cases", SearchQuery(anomaly=query, k=2)).hits
         assert {h.payload["label"] for h in hits} == expected
         memory.close()
+
+
+def test_a_plot_path_is_kept_across_a_resend(memory: Memory, make_diagnosis) -> None:
+    d = make_diagnosis(session="plotted")
+    assert not memory.set_plot("plotted", "plotted.png")  # nothing archived yet
+    memory.on_diagnosis(d)
+    assert memory.set_plot("plotted", "plotted.png")
+    memory.on_diagnosis(d)  # agent_b resent it
+    record = memory.archive.read("plotted")
+    assert record is not None and record.plot_png == "plotted.png"
+
+
+def test_a_broken_store_is_tried_again_at_most_once_per_retry_interval(settings: MemorySettings) -> None:
+    holder = Memory(settings)
+    assert holder.open()
+    blocked = Memory(msgspec.structs.replace(settings, retry_s=3600.0))
+    first = blocked.search("cases", SearchQuery(text="x"))
+    holder.close()
+    second = blocked.search("cases", SearchQuery(text="x"))  # free now, but not asked again so soon
+    assert first.error is not None and second.error is not None
+    assert blocked.open()  # the service's tick asks regardless
+    assert blocked.search("cases", SearchQuery(text="x")).error is None
+    blocked.close()
