@@ -182,13 +182,19 @@ class Store:
     def collection(self, kind: Kind) -> str:
         return self.settings.cases_collection if kind == "cases" else self.settings.knowledge_collection
 
-    def _wanted_metadata(self, kind: Kind) -> dict[str, Any]:
+    def _wanted_metadata(self, kind: Kind, found: Mapping[str, Any] | None = None) -> dict[str, Any]:
         meta: dict[str, Any] = {"aura_kind": kind, "embedding": "none", "embedding_dim": 0}
         if self.embedder is not None:
             try:
                 meta.update(embedding=self.embedder.name, embedding_dim=self.embedder.dimension())
             except EmbeddingError as exc:
-                raise StoreError(f"cannot learn the embedding dimension: {exc}") from None
+                if found is None or found.get("embedding") != self.embedder.name:
+                    raise StoreError(f"cannot learn the embedding dimension: {exc}") from None
+                # The model is down but the collection says what it was built with: serve without it
+                # for now (retrieval works without the dense evidence) rather than not at all.
+                self._throttle.warning("embed-open", "embedding backend down at start (%s); trusting the "
+                                       "collection's record of %s", exc, self.embedder.name)
+                meta.update(embedding=self.embedder.name, embedding_dim=found.get("embedding_dim"))
         if kind == "cases":
             spec = load_spec()
             meta.update(signature_version=spec.version, signature_dim=spec.dimension)
@@ -209,11 +215,11 @@ class Store:
 
     def _ensure(self, kind: Kind, *, check: bool = True) -> None:
         name = self.collection(kind)
-        wanted = self._wanted_metadata(kind)
         if not self.client.collection_exists(name):
-            self._create(kind, wanted)
+            self._create(kind, self._wanted_metadata(kind))
             return
         found = self.client.get_collection(name).config.metadata or {}
+        wanted = self._wanted_metadata(kind, found)
         keys = ("embedding", "embedding_dim", "signature_version", "signature_dim")
         differs = [k for k in keys if k in wanted and found.get(k) != wanted[k]]
         if differs and check:
