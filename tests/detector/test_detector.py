@@ -237,3 +237,34 @@ def test_regimes_follow_the_pilot_and_pick_their_own_statistics(model, nominal, 
     det2.step(*_with_sticks(make_pair(0.0)))
     moving = [det2.step(*_with_sticks(make_pair((i + 1) * DT, step), yaw=1700.0)) for i in range(5)]
     assert det2.regime == "transient" and not any(s.anomaly for s in moving)
+
+
+def test_regime_statistics_adapt_and_survive_a_restart(tmp_path: Path, nominal, make_pair) -> None:
+    from aura.services.detector.model import Accumulator, fit
+
+    accs = {}
+    for i, name in enumerate(("steady:0", "steady:1")):
+        accs[name] = Accumulator(len(CH))
+        accs[name].add(nominal(5000, 20 + i))
+    pooled = Accumulator(len(CH))
+    for a in accs.values():
+        pooled.merge(a)
+    m = fit(pooled, CH, frame="vectored", twin_mode="pilot", reanchor="period=10s", regimes=accs,
+            phase_edges=(0.0, 5.0))
+    det = detector(m, alpha=0.05)
+    det.control(Control(command="nominal", nominal=True))
+    rows = nominal(100, 30) + 0.01
+    for i, r in enumerate(rows):
+        real, twin = _with_sticks(make_pair(i * 0.1, r))
+        twin.reanchored = i == 0
+        det.step(real, twin)
+    assert det.regime == "steady:1"  # 9.9 s after the twin's re-anchor
+    assert not np.array_equal(det.stats["steady:0"].mu, m.regimes["steady:0"].mean)
+    assert not np.array_equal(det.stats["steady:1"].mu, m.regimes["steady:1"].mean)
+    path = tmp_path / "state.json"
+    det.save_state(path)
+    again = detector(m)
+    assert again.load_state(path)
+    for name in ("pooled", "steady:0", "steady:1"):
+        assert np.allclose(again.stats[name].mu, det.stats[name].mu)
+        assert np.allclose(again.stats[name].sigma, det.stats[name].sigma)
