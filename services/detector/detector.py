@@ -3,7 +3,9 @@
 MD² = (r - mu)ᵀ Σ⁻¹ (r - mu) against a chi-squared threshold at the configured per-sample false-alarm
 probability, with k-of-n persistence and re-arming. Missing channels are left out: the statistic is
 then computed on the marginal distribution of the channels present, against the threshold for that
-many degrees of freedom. Detection is gated (disarmed, MOTOR_DETECT, settling after arming or a mode
+many degrees of freedom. mu and Σ are those of the sample's operating regime (the pilot's commands
+and the phase since the twin's last re-anchor, see `regimes`), or the pooled ones when the regime is
+unknown or was not calibrated. Detection is gated (disarmed, MOTOR_DETECT, settling after arming or a mode
 change, at the surface, link silent, no twin partner), and each event says what was gated around it.
 
 mu and Σ adapt by exponentially weighted estimates only while the operator has marked running as
@@ -269,7 +271,12 @@ class Detector:
     def no_partner(self, real: Telemetry) -> None:
         """A real sample whose twin never came: detection is held off over it."""
         g = self._gating
-        if g.reason is None:
+        if g.reason is not None:
+            return
+        last = g.history[-1] if g.history else None
+        if last is not None and last.reason == "no_partner" and last.until is not None and real.t - last.until <= 1.0:
+            last.until = max(last.until, real.t)  # one stretch, not one entry per sample
+        else:
             g.history.append(Gate(reason="no_partner", since=real.t, until=real.t))
 
     # --- the step --------------------------------------------------------------------------------
