@@ -19,7 +19,7 @@ from aura.common.schemas import Diagnosis, DiagnosisAck, SearchQuery, SearchResu
 from aura.common.taxonomy import load_taxonomy
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
-from aura.services.memory.distill import distil, verdict
+from aura.services.memory.distill import case_from_payload, distil, verdict
 from aura.services.memory.embed import Embedder, make_embedder
 from aura.services.memory.knowledge import index_path, starter_corpus
 from aura.services.memory.signature import signature_of
@@ -126,13 +126,13 @@ class Memory:
         assert self.store is not None
         cause = diagnosis.root_cause
         assert cause is not None
+        learned = cause.label not in load_taxonomy().faults
+        description = cause.description or cause.text
+        if learned:  # a cause the taxonomy did not know: its description is matched like the lesson
+            case = case_from_payload({**case.payload, "new_label": True, "label_description": description})
         try:
-            if cause.label not in load_taxonomy().faults:
-                description = cause.description or cause.text
-                if self.labels.add(cause.label, description, diagnosis.session, diagnosis.t):
-                    log.info("learned a new cause %r: %s", cause.label, description)
-                case.payload["new_label"] = True
-                case.payload["label_description"] = description
+            if learned and self.labels.add(cause.label, description, diagnosis.session, diagnosis.t):
+                log.info("learned a new cause %r: %s", cause.label, description)
             self.store.upsert_cases([case])
         except StoreError as exc:
             self._fail(exc)
