@@ -17,7 +17,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "telemetry": ("aura.sim.bench",),
     "twin": ("aura.services.twin.bench",),
     "detect": ("aura.bench_detect",),
-    "memory": ("aura.services.memory.bench",),
+    "memory": ("aura.bench_memory",),
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
 }
