@@ -149,7 +149,15 @@ def _tuning_job(job: tuple[Case, Any]) -> tuple[Any, int, int]:
     return np.array(rows).reshape(-1, len(model.channels)), len(rows), exceed
 
 
+def _quiet() -> None:
+    """The vehicle's own STATUSTEXTs (a compass anomaly, say) are the telemetry's to log, not the bench's."""
+    import logging
+
+    logging.getLogger("aura.telemetry").setLevel(logging.ERROR)
+
+
 def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
+    _quiet()
     from aura.pipeline import pairs
     from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold
     from aura.services.detector.detector import Detector
