@@ -57,9 +57,8 @@ class Dive:
 
 
 DIVES = (
-    Dive("first dive: a thruster loses most of its thrust", "thruster_degradation:thruster=1,efficiency=0.2", seed=31),
-    Dive("second dive: a similar fault, on the other side and milder",
-         "thruster_degradation:thruster=2,efficiency=0.4", seed=32),
+    Dive("first dive: the tether snags and pulls to starboard", "tether_snag:force=40,azimuth=90", seed=31),
+    Dive("second dive: a similar snag, milder and pulling to port", "tether_snag:force=25,azimuth=270", seed=32),
 )
 
 

@@ -111,6 +111,7 @@ class Memory:
             previous_plot = previous.plot_png if previous else None
         except ArchiveError as exc:
             log.warning("replacing an unreadable session record: %s", exc)
+        previous_plot = previous_plot or self._draw(diagnosis)
         record = SessionRecord(session=diagnosis.session, vehicle=diagnosis.vehicle, t=diagnosis.t, status=status,
                                note=note, case_id=cid, plot_png=previous_plot, diagnosis=diagnosis)
         try:
@@ -142,6 +143,18 @@ class Memory:
             return ack(False, str(exc))
         log.info("session %s distilled into case %s (%s)", diagnosis.session, case.id, cause.label)
         return ack(True)
+
+    def _draw(self, diagnosis: Diagnosis) -> str | None:
+        """The residual picture beside the session's record (its name), or None if it cannot be drawn."""
+        from aura.common.plots import render_anomaly
+
+        path = self.archive.path(diagnosis.session).with_suffix(".png")
+        try:
+            render_anomaly(diagnosis.anomaly, path)
+        except (OSError, ValueError) as exc:  # a picture is a help, never a reason to lose the record
+            self._throttle.warning("plot", "no residual picture for session %s: %s", diagnosis.session, exc)
+            return None
+        return path.name
 
     def set_plot(self, session: str, plot_png: str) -> bool:
         """Record where a session's residual plot is (relative to the archive folder); False if unknown."""

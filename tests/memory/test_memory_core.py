@@ -25,7 +25,8 @@ def test_a_confirmed_diagnosis_is_stored_archived_and_acknowledged(memory: Memor
     assert memory.store.count("cases") == 1
     record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
     assert record.status == "distilled"
-    assert record.plot_png is None
+    assert record.plot_png == "s-1.png"  # the residual picture sits beside the record
+    assert (memory.archive.path("s-1").parent / record.plot_png).read_bytes()[:4] == b"\x89PNG"
     assert record.diagnosis.transcript[-1].kind == "confirm"
     assert record.diagnosis.anomaly.id == d.anomaly.id
 
