@@ -136,7 +136,7 @@ def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
 
 
 def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
-                duration: float = 300.0, jobs: int = 2, shrinkage: float = 0.01,
+                duration: float = 1800.0, jobs: int = 2, shrinkage: float = 0.01,
                 twin: dict[str, Any] | None = None, link: str = "mavlink") -> Any:
     """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes)."""
     from aura.common.vehicle import PROFILES
@@ -154,7 +154,8 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     accs = sums_of(scenarios, channels, jobs)
     pooled = accs.pop(POOLED)
     prov = Provenance(
-        source="simulation", command=_command(), seed=seed, runs=runs, seconds_per_run=duration,
+        source="simulation", command=f"aura calibrate --runs {runs} --duration {duration:g} --seed {seed} "
+        f"--params {params} --shrinkage {shrinkage:g}", seed=seed, runs=runs, seconds_per_run=duration,
         profiles=list(PROFILES), vehicles=f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)",
         rate_hz=scenarios[0].publish_hz, aura_version=_version(),
     )  # fmt: skip
@@ -217,12 +218,13 @@ def _version() -> str:
 
 
 def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
-    runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated nominal runs.")] = 60,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated nominal runs.")] = 20,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Model file to write [normative_FRAME.json].")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Run i uses seed SEED+i.")] = 1,
     frame: Annotated[str, typer.Option("--frame", help="vectored (BlueROV2) or vectored_6dof (Heavy).")] = "vectored",
     params: Annotated[str | None, typer.Option("--params", help="The twin's parameter set or TOML file.")] = None,
-    duration: Annotated[float, typer.Option("--duration", min=10.0, help="Seconds per simulated run.")] = 300.0,
+    duration: Annotated[float, typer.Option("--duration", min=10.0, help="Seconds per simulated run (as long as "
+                                            "a dive: the twin's residuals drift over a long one).")] = 1800.0,
     from_log: Annotated[list[Path] | None, typer.Option("--from-log", help="Nominal .tlog files (repeatable).")] = None,
     refine: Annotated[Path | None, typer.Option("--refine", help="With --from-log: refine this model.")] = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
