@@ -196,12 +196,12 @@ def interactive_answer(console: Console, session: str) -> Answer:
 
 
 @contextmanager
-def simulator(argv: Sequence[str], log_file: Path | None) -> Iterator[None]:
-    """The simulated vehicle for one dive: started once (a dive that ends is not restarted), stopped on leaving."""
+def run_once(argv: Sequence[str], log_file: Path | None = None) -> Iterator[subprocess.Popen[bytes]]:
+    """A command that is not restarted when it ends (a dive, a log replay), stopped on leaving."""
     out = log_file.open("ab") if log_file else None
     process = subprocess.Popen(list(argv), process_group=0, stdout=out, stderr=subprocess.STDOUT if out else None)
     try:
-        yield
+        yield process
     finally:
         process.send_signal(signal.SIGINT)
         try:
@@ -231,7 +231,7 @@ def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_po
     follower = Follower(result, console, bus, interactive)
     with supervised(commands, log_file):
         wait_alive(bus, EDGE, timeout=60.0)
-        with simulator(sim, log_file):
+        with run_once(sim, log_file):
             deadline = time.monotonic() + timeout
             while result.ack is None and time.monotonic() < deadline:
                 message = inbox.get(timeout=0.5)

@@ -19,23 +19,36 @@ EDGE = ("telemetry", "twin", "detector")
 HOST = ("memory", "agent-a", "agent-b")
 
 
-def replay(
+def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     log_file: Annotated[Path, typer.Argument(help="A MAVLink telemetry log (.tlog) of a past dive.")],
     replay_speed: Annotated[str, typer.Option("--replay-speed", help="N times real time, or max.")] = "1",
+    params: Annotated[
+        str, typer.Option("--params", help="The vehicle's parameter set (bluerov2, heavy_..., or a TOML file).")
+    ] = "bluerov2",
     config: ConfigOption = None,
     connect: ConnectOption = None,
     log_level: LogLevelOption = "WARNING",
 ) -> None:
     """Replay a recorded .tlog through telemetry, twin and detector, and talk with the agents about it."""
+    from aura.common.bus import open_bus
+    from aura.common.config import BusConfig
     from aura.common.logs import setup_logging
-    from aura.demo import free_port, supervised
+    from aura.common.vehicle import load_params
+    from aura.demo import free_port, run_once, supervised, wait_alive
     from aura.up import build_commands
 
     setup_logging(log_level)
     if not log_file.is_file():
         raise typer.BadParameter(f"no such log file: {log_file}", param_hint="LOG_FILE")
-    telemetry = ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed)
-    service_commands = {name: (name,) for name in (*EDGE, *HOST)} | {"telemetry": telemetry}
+    try:
+        frame = load_params(params).frame
+    except (OSError, ValueError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="--params") from None
+    service_commands: dict[str, tuple[str, ...]] = {name: (name,) for name in (*EDGE, *HOST)} | {
+        "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
+        "twin": ("twin", "--params", params),
+        "detector": ("detector", "--frame", frame),
+    }
     if connect:
         # The topside runs elsewhere: only the vehicle side here, joining the given endpoints.
         commands = build_commands(EDGE, config=config, connect=connect, log_level=log_level,
@@ -45,11 +58,17 @@ def replay(
         commands = build_commands((*EDGE, *HOST), config=config, listen=[hub], log_level=log_level,
                                   service_commands=service_commands)
         connect = [hub]
+    # The log is replayed once: telemetry ends with it, while the rest stays up for the dialog.
+    telemetry = commands.pop("telemetry")
     operator = [sys.executable, "-m", "aura", "operator", *(f for e in connect for f in ("--connect", e))]
     if config:
         operator += ["--config", str(config)]
     with supervised(commands):
-        # The operator's client in the foreground: the pilot answers, confirms, or calls a false alarm.
-        code = subprocess.call(operator)
+        # The log plays only once twin and detector listen, so that its first fault is not missed.
+        with open_bus(BusConfig(connect=list(connect)), "operator") as bus:
+            wait_alive(bus, [name for name in commands if name in (*EDGE, *HOST)], timeout=90.0)
+        with run_once(telemetry):
+            # The operator's client in the foreground: the pilot answers, confirms, or calls a false alarm.
+            code = subprocess.call(operator)
     if code:
         raise typer.Exit(code)

@@ -1,0 +1,23 @@
+"""`aura replay`: bad arguments are refused before any service starts."""
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from aura.app import app
+
+runner = CliRunner()
+
+
+def test_a_missing_log_is_refused(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["replay", str(tmp_path / "nowhere.tlog")])
+    assert result.exit_code == 2
+    assert "no such log file" in result.output
+
+
+def test_an_unknown_parameter_set_is_refused(tmp_path: Path) -> None:
+    log = tmp_path / "dive.tlog"
+    log.write_bytes(b"")
+    result = runner.invoke(app, ["replay", str(log), "--params", "no_such_vehicle"])
+    assert result.exit_code == 2
+    assert "no_such_vehicle" in result.output
