@@ -219,7 +219,8 @@ def _version() -> str:
 
 def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
     runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated nominal runs.")] = 20,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Model file to write [normative_FRAME.json].")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="Model file to write (default: normative_FRAME.json here).")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Run i uses seed SEED+i.")] = 1,
     frame: Annotated[str, typer.Option("--frame", help="vectored (BlueROV2) or vectored_6dof (Heavy).")] = "vectored",
     params: Annotated[str | None, typer.Option("--params", help="The twin's parameter set or TOML file.")] = None,
