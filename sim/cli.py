@@ -44,7 +44,8 @@ def sim(
 ) -> None:
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.config import ConfigError, load_section
+    from aura.common.cli import exit_on
+    from aura.common.config import load_section
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
     from aura.sim.config import SimSettings, parse_speed
@@ -53,15 +54,12 @@ def sim(
     overrides = {"mavlink": mavlink, "frame": frame, "params": params, "profile": profile, "faults": fault or None,
                  "fault_at": fault_at, "seed": seed, "duration": duration, "speed": speed,
                  "nominal_vehicle": nominal_vehicle, "tlog": tlog}  # fmt: skip
-    try:
+    with exit_on("aura sim", ValueError):  # ConfigError and bad speeds alike
         settings = load_section("sim", SimSettings, file=config, overrides=overrides)
         parse_speed(settings.speed)
         from aura.sim.run import build, serve
 
         built = build(settings)
-    except (ConfigError, ValueError) as exc:
-        typer.echo(f"aura sim: {exc}", err=True)
-        raise typer.Exit(2) from None
     with shutdown_on_signals() as stop:
         serve(settings, stop, built)
 

@@ -68,18 +68,16 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     """Serve: characterise every anomaly on <root>/anomaly and publish it on <root>/characterisation."""
     if ctx.invoked_subcommand is not None:
         return
+    from aura.common.cli import exit_on
     from aura.common.config import ConfigError
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
     from aura.services.agent_a.service import serve
 
     setup_logging(log_level)
-    try:
+    with exit_on("agent-a", ConfigError):
         settings = _settings(config, llm, model, ollama_host, timeout)
         bus = bus_from_flags(config, zenoh, connect, listen)
-    except ConfigError as exc:
-        typer.echo(f"agent-a: {exc}", err=True)
-        raise typer.Exit(2) from None
     chat = _chat(settings)
     with shutdown_on_signals() as stop:
         serve(settings, bus, chat, stop)

@@ -49,22 +49,15 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     """Serve: open a dialog on each characterisation, talk with the operator, send confirmed diagnoses."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags
-    from aura.common.config import ConfigError, load_section
-    from aura.common.logs import setup_logging
+    from aura.common.cli import serve_setup
     from aura.common.service import shutdown_on_signals
     from aura.services.agent_b.config import AgentBSettings
     from aura.services.agent_b.service import serve
 
-    setup_logging(log_level)
-    try:
-        settings = load_section("agent_b", AgentBSettings, file=config, overrides={
-            "llm": llm, "model": model, "ollama_host": ollama_host,
-            "state_dir": str(state_dir) if state_dir else None})
-        bus = bus_from_flags(config, zenoh, connect, listen)
-    except ConfigError as exc:
-        typer.echo(f"aura agent-b: {exc}", err=True)
-        raise typer.Exit(2) from None
+    settings, bus = serve_setup("aura agent-b", "agent_b", AgentBSettings, log_level=log_level, config=config,
+                                overrides={"llm": llm, "model": model, "ollama_host": ollama_host,
+                                           "state_dir": str(state_dir) if state_dir else None},
+                                zenoh=zenoh, connect=connect, listen=listen)
     state = Path(settings.state_dir)
     try:
         state.mkdir(parents=True, exist_ok=True)

@@ -72,7 +72,7 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     """Serve: distil confirmed diagnoses, answer <root>/memory/search and <root>/knowledge/search."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags
+    from aura.common.cli import bus_from_flags, exit_on
     from aura.common.config import ConfigError
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
@@ -81,17 +81,10 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
 
     setup_logging(log_level)
     memory = _memory(config, data_dir, url, embedding)
-    try:
+    with exit_on("aura memory", ConfigError):
         bus = bus_from_flags(config, zenoh, connect, listen)
-    except ConfigError as exc:
-        typer.echo(f"aura memory: {exc}", err=True)
-        raise typer.Exit(2) from None
-    with shutdown_on_signals() as stop:
-        try:
-            serve(memory, bus, stop)
-        except EmbeddingMismatchError as exc:
-            typer.echo(f"aura memory: {exc}", err=True)
-            raise typer.Exit(2) from None
+    with shutdown_on_signals() as stop, exit_on("aura memory", EmbeddingMismatchError):
+        serve(memory, bus, stop)
 
 
 def _resolve(store: "Store", which: str) -> list[tuple[str, dict[str, Any]]]:

@@ -21,18 +21,15 @@ def _client(config: Path | None, zenoh: Path | None, connect: list[str] | None, 
     from rich.console import Console
 
     from aura.common.bus import open_bus
-    from aura.common.cli import bus_from_flags
+    from aura.common.cli import bus_from_flags, exit_on
     from aura.common.config import ConfigError
     from aura.common.logs import setup_logging
     from aura.common.taxonomy import load_taxonomy
     from aura.services.operator.client import OperatorClient
 
     setup_logging(log_level)
-    try:
+    with exit_on("aura operator", ConfigError):
         bus_config = bus_from_flags(config, zenoh, connect, listen)
-    except ConfigError as exc:
-        typer.echo(f"aura operator: {exc}", err=True)
-        raise typer.Exit(2) from None
     with open_bus(bus_config, "operator") as bus:
         yield OperatorClient(bus, load_taxonomy(), Console())
 

@@ -32,8 +32,8 @@ def telemetry(
 ) -> None:
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags
-    from aura.common.config import ConfigError, load_section
+    from aura.common.cli import bus_from_flags, exit_on
+    from aura.common.config import load_section
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
     from aura.services.telemetry.config import TelemetrySettings, parse_replay_speed
@@ -41,15 +41,12 @@ def telemetry(
 
     setup_logging(log_level.upper())
     overrides = {"mavlink": mavlink, "replay_speed": replay_speed, "rate": rate, "baud": baud}
-    try:
+    with exit_on("aura telemetry", ValueError, LinkError):  # ValueError: ConfigError and bad speeds alike
         settings = load_section("telemetry", TelemetrySettings, file=config, overrides=overrides)
         parse_replay_speed(settings.replay_speed)
         bus = bus_from_flags(config, zenoh, connect, listen)
         with shutdown_on_signals() as stop:
             serve(settings, bus, stop)
-    except (ConfigError, ValueError, LinkError) as exc:
-        typer.echo(f"aura telemetry: {exc}", err=True)
-        raise typer.Exit(2) from None
 
 
 @app.command("info")
