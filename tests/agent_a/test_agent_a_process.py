@@ -1,20 +1,13 @@
 """`aura agent-a` as a real process with Zenoh peers on loopback: anomaly in, memory asked, characterisation out."""
 
-import contextlib
-import os
-import signal
-import socket
-import subprocess
-import sys
 import time
-import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from aura.common.bus import Bus, Inbox, open_bus, reply
-from aura.common.config import BusConfig
+from aura.common.bus import Inbox, open_bus, reply
 from aura.common.ollama_server import OllamaServer
 from aura.common.schemas import (
     Characterisation,
@@ -28,54 +21,18 @@ from aura.services.agent_a.samples import DEG, build
 
 pytestmark = pytest.mark.integration
 
-DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
 HEADING = [("heading", 2 * DEG, 35 * DEG, 0.8), ("yaw_rate", 0.0, 0.01, 0.01)]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+@pytest.fixture
+def agent_a(aura: Any, tmp_path: Path) -> Callable[..., Any]:
+    """agent_a(port, root, *flags): `aura agent-a` listening on the port, logging to tmp_path/agent_a.log."""
 
+    def start(port: int, root: str, *args: str) -> Any:
+        return aura(["agent-a", "--listen", f"tcp/127.0.0.1:{port}", "--log-level", "DEBUG", *args],
+                    env={"AURA_BUS__ROOT": root}, log=tmp_path / "agent_a.log", clean=False)
 
-def wait_for(condition: Callable[[], bool], what: str, every: Callable[[], None] | None = None) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        if every is not None:
-            every()
-        time.sleep(0.05)
-
-
-@contextlib.contextmanager
-def agent_a(tmp: Path, port: int, root: str, *args: str) -> Iterator[tuple[subprocess.Popen[bytes], Path]]:
-    log_path = tmp / "agent_a.log"
-    env = {**os.environ, "AURA_BUS__ROOT": root}
-    env.pop("AURA_CONFIG", None)
-    with log_path.open("ab") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "aura", "agent-a", "--listen", f"tcp/127.0.0.1:{port}",
-                                 "--log-level", "DEBUG", *args],
-                                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
-        yield proc, log_path
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-
-
-def wait_alive(bus: Bus, proc: subprocess.Popen[bytes], log: Path) -> None:
-    def up() -> bool:
-        if proc.poll() is not None:
-            pytest.fail(f"agent-a exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
-        return "agent_a" in bus.alive(timeout=0.5)
-
-    wait_for(up, "agent_a's liveliness token")
+    return start
 
 
 def characterisations(inbox: Inbox, into: list[Characterisation]) -> list[Characterisation]:
@@ -85,16 +42,17 @@ def characterisations(inbox: Inbox, into: list[Characterisation]) -> list[Charac
     return into
 
 
-def test_anomaly_to_characterisation_with_memory_and_an_open_session(tmp_path: Path) -> None:
-    port, root = free_port(), f"test{uuid.uuid4().hex[:8]}/aura"
-    peer = BusConfig(connect=[f"tcp/127.0.0.1:{port}"], root=root)
+def test_anomaly_to_characterisation_with_memory_and_an_open_session(
+    tmp_path: Path, free_port: Any, bus_root: str, peer: Any, agent_a: Any, wait_for: Any, wait_serving: Any,
+) -> None:
+    port, root, log = free_port(), bus_root, tmp_path / "agent_a.log"
     queries: list[SearchQuery] = []
-    with agent_a(tmp_path, port, root) as (proc, log), open_bus(peer, "memory") as bus:
+    with agent_a(port, root) as proc, open_bus(peer(root, port), "memory") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.characterisation, inbox, tag="out")
         search = Inbox()
         bus.serve(bus.keys.memory_search, search, tag="search")
-        wait_alive(bus, proc, log)
+        wait_serving(bus, proc, log, "agent_a")
         out: list[Characterisation] = []
 
         def answer_memory() -> None:
@@ -138,15 +96,16 @@ def test_anomaly_to_characterisation_with_memory_and_an_open_session(tmp_path: P
     assert "ignored a payload" in log.read_text()
 
 
-def test_llm_slow_and_memory_down_still_give_a_deterministic_answer(tmp_path: Path) -> None:
-    port, root = free_port(), f"test{uuid.uuid4().hex[:8]}/aura"
-    peer = BusConfig(connect=[f"tcp/127.0.0.1:{port}"], root=root)
+def test_llm_slow_and_memory_down_still_give_a_deterministic_answer(
+    tmp_path: Path, free_port: Any, bus_root: str, peer: Any, agent_a: Any, wait_for: Any, wait_serving: Any,
+) -> None:
+    port, root, log = free_port(), bus_root, tmp_path / "agent_a.log"
     with OllamaServer(mode="slow", delay_s=10.0) as server, \
-            agent_a(tmp_path, port, root, "--llm", "ollama", "--ollama-host", server.host, "--timeout", "0.5") \
-            as (proc, log), open_bus(peer, "detector") as bus:
+            agent_a(port, root, "--llm", "ollama", "--ollama-host", server.host, "--timeout", "0.5") as proc, \
+            open_bus(peer(root, port), "detector") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.characterisation, inbox, tag="out")
-        wait_alive(bus, proc, log)
+        wait_serving(bus, proc, log, "agent_a")
         out: list[Characterisation] = []
         anomaly = build(HEADING, anomaly_id="a-78")
         wait_for(lambda: bool(characterisations(inbox, out)), "a characterisation",
