@@ -1,21 +1,13 @@
 """The learning loop at Agent A's end, with the real memory service: first a transcription, then, once an
 operator-confirmed diagnosis is stored, a characterisation that names the cause and cites the case."""
 
-import contextlib
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
-import uuid
-from collections.abc import Callable, Iterator
+import functools
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from aura.common.bus import Inbox, open_bus
-from aura.common.config import BusConfig
 from aura.common.schemas import Anomaly, Characterisation, Diagnosis, DiagnosisAck, RootCause, decode
 from aura.services.agent_a.samples import TYPICAL, build
 
@@ -24,49 +16,21 @@ pytestmark = pytest.mark.integration
 DEADLINE = 40.0  # generous on a shared machine; nothing is asserted about speed
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(condition: Callable[[], bool], what: str, every: Callable[[], None] | None = None) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        if every is not None:
-            every()
-        time.sleep(0.1)
-
-
-@contextlib.contextmanager
-def process(args: list[str], root: str, log_path: Path) -> Iterator[subprocess.Popen[bytes]]:
-    env = {**os.environ, "AURA_BUS__ROOT": root}
-    env.pop("AURA_CONFIG", None)
-    with log_path.open("ab") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "aura", *args, "--log-level", "DEBUG"], stdout=log,
-                                stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-
-
-def test_a_confirmed_case_makes_the_next_characterisation_specific(tmp_path: Path) -> None:
-    a_port, m_port, root = free_port(), free_port(), f"test{uuid.uuid4().hex[:8]}/aura"
-    peer = BusConfig(connect=[f"tcp/127.0.0.1:{a_port}", f"tcp/127.0.0.1:{m_port}"], root=root)
+def test_a_confirmed_case_makes_the_next_characterisation_specific(
+    tmp_path: Path, free_port: Any, bus_root: str, peer: Any, aura: Any, wait_for: Any,
+) -> None:
+    a_port, m_port, root = free_port(), free_port(), bus_root
+    wait_for = functools.partial(wait_for, deadline=DEADLINE, poll=0.1)
     agent_args = ["agent-a", "--listen", f"tcp/127.0.0.1:{a_port}", "--connect", f"tcp/127.0.0.1:{m_port}"]
     memory_args = ["memory", "--data-dir", str(tmp_path / "memory"), "--listen", f"tcp/127.0.0.1:{m_port}",
                    "--connect", f"tcp/127.0.0.1:{a_port}"]
-    with process(memory_args, root, tmp_path / "memory.log") as memory, \
-            process(agent_args, root, tmp_path / "agent_a.log") as agent, open_bus(peer, "agent_b") as bus:
+
+    def process(args: list[str], log: Path) -> Any:
+        return aura([*args, "--log-level", "DEBUG"], env={"AURA_BUS__ROOT": root}, log=log, clean=False)
+
+    with process(memory_args, tmp_path / "memory.log") as memory, \
+            process(agent_args, tmp_path / "agent_a.log") as agent, \
+            open_bus(peer(root, a_port, m_port), "agent_b") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.characterisation, inbox, tag="out")
         bus.subscribe(bus.keys.diagnosis_ack_all, inbox, tag="ack")

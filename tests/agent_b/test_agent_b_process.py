@@ -1,22 +1,14 @@
 """`aura agent-b` as a real process with a Zenoh peer on loopback: a characterisation in, a dialog, a diagnosis
 resent until memory acknowledges it, and a restart mid-session that loses nothing."""
 
-import contextlib
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
-import uuid
-from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
 
-from aura.common.bus import Bus, Inbox, Message, open_bus, reply
+from aura.common.bus import Inbox, Message, open_bus, reply
 from aura.common.config import BusConfig
 from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.schemas import (
@@ -36,64 +28,29 @@ from aura.services.agent_b.store import FileStore
 
 pytestmark = pytest.mark.integration
 
-DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(condition: Callable[[], bool], what: str, every: Callable[[], None] | None = None) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        if every is not None:
-            every()
-        time.sleep(0.05)
-
-
 class Harness:
-    def __init__(self, tmp: Path) -> None:
-        self.port = free_port()
-        self.root = f"test{uuid.uuid4().hex[:8]}/aura"
+    """`aura agent-b` on one port and key root, restartable on the same state directory."""
+
+    def __init__(self, tmp: Path, port: int, root: str, aura: Any) -> None:
+        self.port = port
+        self.root = root
         self.state = tmp / "state"
         self.log = tmp / "agent_b.log"
+        self._aura = aura
 
-    @contextlib.contextmanager
-    def agent_b(self, plots: bool = False, *extra: str) -> Iterator[subprocess.Popen[bytes]]:
-        env = {**os.environ, "AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2",
+    def agent_b(self, plots: bool = False, *extra: str) -> Any:
+        env = {"AURA_BUS__ROOT": self.root, "AURA_AGENT_B__RESEND_INITIAL": "0.2",
                "AURA_AGENT_B__PLOTS": "true" if plots else "false"}
-        env.pop("AURA_CONFIG", None)
-        with self.log.open("ab") as log:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "aura", "agent-b", "--listen", f"tcp/127.0.0.1:{self.port}",
-                 "--state-dir", str(self.state), "--log-level", "DEBUG", *extra],
-                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        try:
-            yield proc
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait(timeout=5)
+        return self._aura(["agent-b", "--listen", f"tcp/127.0.0.1:{self.port}", "--state-dir", str(self.state),
+                           "--log-level", "DEBUG", *extra], env=env, log=self.log, clean=False)
 
     def peer(self) -> BusConfig:
         return BusConfig(connect=[f"tcp/127.0.0.1:{self.port}"], root=self.root)
 
 
-def wait_alive(bus: Bus, proc: subprocess.Popen[bytes], log: Path) -> None:
-    def up() -> bool:
-        if proc.poll() is not None:
-            pytest.fail(f"agent-b exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
-        return "agent_b" in bus.alive(timeout=0.5)
-
-    wait_for(up, "agent_b's liveliness token")
+@pytest.fixture
+def h(tmp_path: Path, free_port: Any, bus_root: str, aura: Any) -> Harness:
+    return Harness(tmp_path, free_port(), bus_root, aura)
 
 
 def received(inbox: Inbox, into: list[Message]) -> list[Message]:
@@ -110,15 +67,14 @@ def operator(session: str, turn: int, kind: str, **kw: object) -> DialogTurn:
     return DialogTurn(session=session, turn=turn, who="operator", kind=kind, seq=turn, **kw)  # type: ignore[arg-type]
 
 
-def test_characterisation_to_acknowledged_diagnosis(tmp_path: Path) -> None:
-    h = Harness(tmp_path)
+def test_characterisation_to_acknowledged_diagnosis(h: Harness, wait_for: Any, wait_serving: Any) -> None:
     c = characterisation_for("tether_snag", load_taxonomy(), seed=7)
     with h.agent_b(plots=True) as proc, open_bus(h.peer(), "memory") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
         bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
         bus.serve(bus.keys.knowledge_search, inbox, tag="search")
-        wait_alive(bus, proc, h.log)
+        wait_serving(bus, proc, h.log, "agent_b")
         seen: list[Message] = []
 
         def serve_search() -> None:
@@ -164,8 +120,7 @@ def test_characterisation_to_acknowledged_diagnosis(tmp_path: Path) -> None:
         wait_for(acked, "the acknowledgement on disk")
 
 
-def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
-    h = Harness(tmp_path)
+def test_restart_mid_session_loses_nothing(h: Harness, wait_for: Any, wait_serving: Any) -> None:
     c = characterisation_for("magnetic_interference", load_taxonomy(), seed=2, primed=True)
     with open_bus(h.peer(), "operator") as bus:
         inbox = Inbox()
@@ -173,7 +128,7 @@ def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
         bus.subscribe(bus.keys.diagnosis, inbox, tag="diagnosis")
         seen: list[Message] = []
         with h.agent_b() as proc:
-            wait_alive(bus, proc, h.log)
+            wait_serving(bus, proc, h.log, "agent_b")
             wait_for(lambda: bool(agent_turns(received(inbox, seen))), "the first turn",
                      every=lambda: bus.put(bus.keys.characterisation, c))
             first = agent_turns(seen)[0]
@@ -182,7 +137,7 @@ def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
             wait_for(lambda: len(agent_turns(received(inbox, seen))) >= 2, "the reply to the context")
         # agent-b is stopped mid-session; a new process picks the session up from its state directory.
         with h.agent_b() as proc:
-            wait_alive(bus, proc, h.log)
+            wait_serving(bus, proc, h.log, "agent_b")
             history: list[DialogTurn] = []
 
             def ask_history() -> None:
@@ -201,7 +156,7 @@ def test_restart_mid_session_loses_nothing(tmp_path: Path) -> None:
             assert [t.kind for t in d.transcript][:3] == ["question", "context", "question"]
 
 
-def test_the_ollama_backend_and_its_fallback_in_the_process(tmp_path: Path) -> None:
+def test_the_ollama_backend_and_its_fallback_in_the_process(h: Harness, wait_for: Any, wait_serving: Any) -> None:
     def answer(call: ChatCall) -> str:
         props = call.format.get("properties", {}) if isinstance(call.format, dict) else {}
         if "queries" in props:
@@ -211,14 +166,13 @@ def test_the_ollama_backend_and_its_fallback_in_the_process(tmp_path: Path) -> N
                                                "evidence": ["heading jumped with no yaw rate"]}]})
         return json.dumps({"factors": [], "note": "nothing new"})
 
-    h = Harness(tmp_path)
     c = characterisation_for("magnetic_interference", load_taxonomy(), seed=9)
     with OllamaServer(answer) as server, open_bus(h.peer(), "operator") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.dialog_all, inbox, tag="dialog")
         seen: list[Message] = []
         with h.agent_b(False, "--llm", "ollama", "--ollama-host", server.host) as proc:
-            wait_alive(bus, proc, h.log)
+            wait_serving(bus, proc, h.log, "agent_b")
             wait_for(lambda: bool(agent_turns(received(inbox, seen))), "the first turn",
                      every=lambda: bus.put(bus.keys.characterisation, c))
             first = agent_turns(seen)[0]
