@@ -1,93 +1,61 @@
 """`aura memory` as a real process with a Zenoh peer on loopback: diagnoses acknowledged, searches answered,
 bad input answered with errors, and a store locked by another process taken over once it is free."""
 
-import contextlib
 import os
 import random
 import signal
-import socket
-import subprocess
-import sys
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import pytest
 
 from aura.common.bus import Bus, Inbox, open_bus
-from aura.common.config import BusConfig
 from aura.common.schemas import DiagnosisAck, SearchQuery, SearchResult, decode
 from aura.services.memory import synthetic
 
 pytestmark = pytest.mark.integration
 
-DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
+@pytest.fixture
+def memory_process(aura: Any) -> Callable[..., Any]:
+    """memory_process(data_dir, port, root, log): `aura memory` on that store, listening on the port."""
+
+    def start(data_dir: Path, port: int, root: str, log: Path) -> Any:
+        return aura(["memory", "--listen", f"tcp/127.0.0.1:{port}", "--data-dir", str(data_dir), "--log-level",
+                     "DEBUG"], env={"AURA_BUS__ROOT": root, "AURA_MEMORY__RETRY_S": "0.3"}, log=log, clean=False)
+
+    return start
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+@pytest.fixture
+def ask(wait_for: Any) -> Callable[[Bus, str, SearchQuery], SearchResult]:
+    """ask(bus, key, query): the first answer, asked again until one comes."""
+
+    def first_answer(bus: Bus, key: str, query: SearchQuery) -> SearchResult:
+        answers: list[bytes] = []
+
+        def answered() -> bool:
+            answers.extend(bus.ask(key, query, timeout=2.0))
+            return bool(answers)
+
+        wait_for(answered, f"an answer on {key}")
+        return decode(answers[0], SearchResult)
+
+    return first_answer
 
 
-def wait_for(condition: Callable[[], bool], what: str) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        time.sleep(0.05)
-
-
-@contextlib.contextmanager
-def memory_process(data_dir: Path, port: int, root: str, log: Path) -> Iterator[subprocess.Popen[bytes]]:
-    env = {**os.environ, "AURA_BUS__ROOT": root, "AURA_MEMORY__RETRY_S": "0.3"}
-    env.pop("AURA_CONFIG", None)
-    with log.open("ab") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "aura", "memory", "--listen", f"tcp/127.0.0.1:{port}",
-             "--data-dir", str(data_dir), "--log-level", "DEBUG"],
-            stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-
-
-def wait_alive(bus: Bus, proc: subprocess.Popen[bytes], log: Path) -> None:
-    def up() -> bool:
-        if proc.poll() is not None:
-            pytest.fail(f"memory exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
-        return "memory" in bus.alive(timeout=0.5)
-
-    wait_for(up, "memory's liveliness token")
-
-
-def ask(bus: Bus, key: str, query: SearchQuery) -> SearchResult:
-    answers: list[bytes] = []
-
-    def answered() -> bool:
-        answers.extend(bus.ask(key, query, timeout=2.0))
-        return bool(answers)
-
-    wait_for(answered, f"an answer on {key}")
-    return decode(answers[0], SearchResult)
-
-
-def test_diagnosis_acknowledged_then_retrieved_and_bad_input_answered(tmp_path: Path, make_diagnosis) -> None:
-    port, root, log = free_port(), f"test{uuid.uuid4().hex[:8]}/aura", tmp_path / "memory.log"
-    with memory_process(tmp_path / "mem", port, root, log) as proc, \
-            open_bus(BusConfig(connect=[f"tcp/127.0.0.1:{port}"], root=root), "agent_b") as bus:
+def test_diagnosis_acknowledged_then_retrieved_and_bad_input_answered(
+    tmp_path: Path, make_diagnosis, free_port: Any, bus_root: str, peer: Any, memory_process: Any, ask: Any,
+    wait_for: Any, wait_serving: Any,
+) -> None:
+    port, root, log = free_port(), bus_root, tmp_path / "memory.log"
+    with memory_process(tmp_path / "mem", port, root, log) as proc, open_bus(peer(root, port), "agent_b") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.diagnosis_ack_all, inbox, tag="ack")
-        wait_alive(bus, proc, log)
+        wait_serving(bus, proc, log, "memory")
 
         knowledge = ask(bus, bus.keys.knowledge_search, SearchQuery(text="compass calibration near steel", k=2))
         assert knowledge.error is None
@@ -128,17 +96,19 @@ def test_diagnosis_acknowledged_then_retrieved_and_bad_input_answered(tmp_path: 
     assert "ignored a diagnosis" in log.read_text()
 
 
-def test_a_store_held_by_another_process_is_taken_over_when_free(tmp_path: Path) -> None:
+def test_a_store_held_by_another_process_is_taken_over_when_free(
+    tmp_path: Path, free_port: Any, peer: Any, memory_process: Any, ask: Any, wait_for: Any, wait_serving: Any,
+) -> None:
     data = tmp_path / "mem"
     first_port, second_port = free_port(), free_port()
     first_root, second_root = f"a{uuid.uuid4().hex[:8]}/aura", f"b{uuid.uuid4().hex[:8]}/aura"
     with memory_process(data, first_port, first_root, tmp_path / "first.log") as first, \
-            open_bus(BusConfig(connect=[f"tcp/127.0.0.1:{first_port}"], root=first_root), "agent_a") as bus1:
-        wait_alive(bus1, first, tmp_path / "first.log")
+            open_bus(peer(first_root, first_port), "agent_a") as bus1:
+        wait_serving(bus1, first, tmp_path / "first.log", "memory")
         assert ask(bus1, bus1.keys.knowledge_search, SearchQuery(text="leak")).error is None
         with memory_process(data, second_port, second_root, tmp_path / "second.log") as second, \
-                open_bus(BusConfig(connect=[f"tcp/127.0.0.1:{second_port}"], root=second_root), "agent_a") as bus2:
-            wait_alive(bus2, second, tmp_path / "second.log")
+                open_bus(peer(second_root, second_port), "agent_a") as bus2:
+            wait_serving(bus2, second, tmp_path / "second.log", "memory")
             locked = ask(bus2, bus2.keys.knowledge_search, SearchQuery(text="leak"))
             assert locked.error is not None and "held by another process" in locked.error
             os.killpg(first.pid, signal.SIGTERM)
