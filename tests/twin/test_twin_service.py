@@ -4,13 +4,9 @@ import contextlib
 import os
 import queue
 import signal
-import socket
-import subprocess
-import sys
 import time
-import uuid
-from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -44,55 +40,27 @@ def test_handler_publishes_one_twin_sample_per_real_one_and_skips_bad_payloads()
     assert len(handler.latencies) == len(real)
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(condition: Callable[[], bool], what: str) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        time.sleep(0.02)
-
-
-@contextlib.contextmanager
-def twin_process(tmp_path: Path, root: str, endpoint: str) -> Iterator[subprocess.Popen[bytes]]:
+def twin_process(aura: Any, tmp_path: Path, root: str, endpoint: str) -> Any:
     config = tmp_path / "aura.toml"
     config.write_text(f'[bus]\nroot = "{root}"\n\n[twin]\nparams = "bluerov2"\nreanchor_period = 5.0\n')
-    env = {k: v for k, v in os.environ.items() if not k.startswith("AURA_")}
-    with (tmp_path / "twin.log").open("wb") as output:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "aura", "twin", "--config", str(config), "--listen", endpoint, "--log-level",
-             "INFO"], env=env, stdout=output, stderr=subprocess.STDOUT, start_new_session=True,
-        )
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=DEADLINE)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=DEADLINE)
+    return aura(["twin", "--config", str(config), "--listen", endpoint, "--log-level", "INFO"])
 
 
 @pytest.mark.integration
-def test_aura_twin_answers_every_real_sample_over_zenoh(tmp_path: Path) -> None:
-    root = f"test{uuid.uuid4().hex[:8]}/aura"
+def test_aura_twin_answers_every_real_sample_over_zenoh(
+    tmp_path: Path, free_port: Any, bus_root: str, aura: Any, wait_for: Any,
+) -> None:
+    root = bus_root
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     got: queue.Queue[bytes] = queue.Queue()
     real = samples(6.0)
-    with twin_process(tmp_path, root, endpoint) as proc, \
+    with twin_process(aura, tmp_path, root, endpoint) as proc, \
             zenoh.open(zenoh_config(BusConfig(connect=[endpoint], root=root))) as session:
         def twin_up() -> bool:
             assert proc.poll() is None, (tmp_path / "twin.log").read_text()
             return any(r.ok is not None for r in session.liveliness().get(f"{root}/health/twin", timeout=1.0))
 
-        wait_for(twin_up, "the twin's liveliness token")
+        wait_for(twin_up, "the twin's liveliness token", deadline=DEADLINE, poll=0.02)
         session.declare_subscriber(f"{root}/telemetry/twin", lambda s: got.put(s.payload.to_bytes()))
         pub = session.declare_publisher(f"{root}/telemetry/real")
         # The token comes before the twin's subscriber: repeat the first sample until it is answered
