@@ -2,11 +2,9 @@
 
 import contextlib
 import logging
-import socket
 import threading
-import time
-import uuid
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 import zenoh
@@ -30,20 +28,6 @@ pytestmark = pytest.mark.integration
 DEADLINE = 30.0  # generous: the machine is shared; nothing is asserted about how fast it was
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(condition: Callable[[], bool], what: str) -> None:
-    end = time.monotonic() + DEADLINE
-    while not condition():
-        if time.monotonic() > end:
-            pytest.fail(f"gave up waiting for {what}")
-        time.sleep(0.01)
-
-
 def tokens(bus: Bus, key: str) -> set[str]:
     return {str(r.ok.key_expr) for r in bus.session.liveliness().get(key, timeout=1.0) if r.ok is not None}
 
@@ -57,9 +41,9 @@ def ready_marker(bus: Bus, name: str) -> Iterator[str]:
 
 
 class Peers:
-    def __init__(self) -> None:
-        self.port = free_port()
-        self.root = f"test{uuid.uuid4().hex[:8]}/aura"
+    def __init__(self, port: int, root: str) -> None:
+        self.port = port
+        self.root = root
         self.listen = f"tcp/127.0.0.1:{self.port}"
 
     def listener(self) -> BusConfig:
@@ -70,12 +54,12 @@ class Peers:
 
 
 @pytest.fixture
-def peers() -> Peers:
-    return Peers()
+def peers(free_port: Any, bus_root: str) -> Peers:
+    return Peers(free_port(), bus_root)
 
 
 @pytest.fixture
-def pair(peers: Peers) -> Iterator[tuple[Bus, Bus]]:
+def pair(peers: Peers, wait_for: Any) -> Iterator[tuple[Bus, Bus]]:
     """``memory`` listening, ``operator`` connected to it; each sees the other's liveliness token."""
     with open_bus(peers.listener(), "memory") as a, open_bus(peers.connector(), "operator") as b:
         wait_for(lambda: "memory" in b.alive(), "the memory token at the operator")
@@ -103,7 +87,7 @@ def test_open_bus_declares_the_services_token(pair: tuple[Bus, Bus]) -> None:
     assert (a.service, a.vehicle, a.keys.root) == ("memory", "rov9", b.keys.root)
 
 
-def test_put_and_subscribe_through_an_inbox(pair: tuple[Bus, Bus]) -> None:
+def test_put_and_subscribe_through_an_inbox(pair: tuple[Bus, Bus], wait_for: Any) -> None:
     a, b = pair
     inbox = Inbox()
     a.subscribe(a.keys.telemetry_real, inbox, tag="real")
@@ -121,7 +105,7 @@ def test_put_and_subscribe_through_an_inbox(pair: tuple[Bus, Bus]) -> None:
     assert inbox.dropped == 0
 
 
-def test_a_full_inbox_drops_the_oldest(pair: tuple[Bus, Bus]) -> None:
+def test_a_full_inbox_drops_the_oldest(pair: tuple[Bus, Bus], wait_for: Any) -> None:
     a, b = pair
     inbox = Inbox(capacity=3)
     a.subscribe(a.keys.anomaly, inbox)
@@ -135,7 +119,7 @@ def test_a_full_inbox_drops_the_oldest(pair: tuple[Bus, Bus]) -> None:
     assert inbox.get(timeout=0) is None
 
 
-def test_serve_and_ask(pair: tuple[Bus, Bus]) -> None:
+def test_serve_and_ask(pair: tuple[Bus, Bus], wait_for: Any) -> None:
     a, b = pair
     inbox = Inbox()
     a.serve(a.keys.memory_search, inbox)
@@ -160,7 +144,7 @@ def test_ask_with_nobody_serving_returns_nothing(pair: tuple[Bus, Bus]) -> None:
     assert b.ask(b.keys.knowledge_search, SearchQuery(text="x"), timeout=1.0) == []
 
 
-def test_liveliness_up_and_down_through_watch_health(peers: Peers, pair: tuple[Bus, Bus]) -> None:
+def test_liveliness_up_and_down_through_watch_health(peers: Peers, pair: tuple[Bus, Bus], wait_for: Any) -> None:
     a, _ = pair
     inbox = Inbox()
     a.watch_health(inbox)
@@ -186,7 +170,7 @@ def test_liveliness_up_and_down_through_watch_health(peers: Peers, pair: tuple[B
 
 
 def test_a_corrupt_payload_is_reported_and_the_loop_goes_on(
-    pair: tuple[Bus, Bus], caplog: pytest.LogCaptureFixture
+    pair: tuple[Bus, Bus], caplog: pytest.LogCaptureFixture, wait_for: Any
 ) -> None:
     a, b = pair
     inbox = Inbox()
