@@ -32,19 +32,16 @@ def telemetry(
 ) -> None:
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags, exit_on
-    from aura.common.config import load_section
-    from aura.common.logs import setup_logging
+    from aura.common.cli import exit_on, serve_setup
     from aura.common.service import shutdown_on_signals
     from aura.services.telemetry.config import TelemetrySettings, parse_replay_speed
     from aura.services.telemetry.service import LinkError, serve
 
-    setup_logging(log_level.upper())
     overrides = {"mavlink": mavlink, "replay_speed": replay_speed, "rate": rate, "baud": baud}
-    with exit_on("aura telemetry", ValueError, LinkError):  # ValueError: ConfigError and bad speeds alike
-        settings = load_section("telemetry", TelemetrySettings, file=config, overrides=overrides)
+    settings, bus = serve_setup("aura telemetry", "telemetry", TelemetrySettings, log_level=log_level.upper(),
+                                config=config, overrides=overrides, zenoh=zenoh, connect=connect, listen=listen)
+    with exit_on("aura telemetry", ValueError, LinkError):  # a bad replay speed; a link that cannot open
         parse_replay_speed(settings.replay_speed)
-        bus = bus_from_flags(config, zenoh, connect, listen)
         with shutdown_on_signals() as stop:
             serve(settings, bus, stop)
 

@@ -40,22 +40,20 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     """Serve: predict every sample of <root>/telemetry/real on <root>/telemetry/twin."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags, exit_on
-    from aura.common.config import ConfigError, load_section
-    from aura.common.logs import setup_logging
+    from aura.common.cli import exit_on, serve_setup
+    from aura.common.config import ConfigError
     from aura.common.service import shutdown_on_signals
     from aura.common.vehicle import load_params
     from aura.services.twin.config import TwinSettings
     from aura.services.twin.service import serve
 
-    setup_logging(log_level)
+    settings, bus = serve_setup("aura twin", "twin", TwinSettings, log_level=log_level, config=config, overrides={
+        "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period},
+        zenoh=zenoh, connect=connect, listen=listen)
     with exit_on("aura twin", ValueError):  # ConfigError and bad parameter files alike
-        settings = load_section("twin", TwinSettings, file=config, overrides={
-            "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period})
         vehicle = load_params(settings.params)
         if settings.frame is not None and settings.frame != vehicle.frame:
             raise ConfigError(f"[twin] frame {settings.frame} but parameter set {vehicle.name} is {vehicle.frame}")
-        bus = bus_from_flags(config, zenoh, connect, listen)
     with shutdown_on_signals() as stop:
         serve(bus, settings, vehicle, stop)
 
