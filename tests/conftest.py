@@ -4,6 +4,7 @@ processes in their own process group stopped on a deadline, waiting for a condit
 pytest runs with --import-mode=importlib, so tests cannot import a helper module; fixtures are how they share."""
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -12,7 +13,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -131,3 +132,19 @@ def _wait_alive(session: zenoh.Session, key: str, deadline: float) -> None:
 def wait_alive() -> Callable[[zenoh.Session, str, float], None]:
     """Block until the liveliness token `key` is up on a raw Zenoh session, or fail at `deadline` (monotonic)."""
     return _wait_alive
+
+
+def _zenoh_session(*, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
+    conf = zenoh.Config()
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("scouting/multicast/enabled", "false")  # loopback only: never meet another test's peers
+    return zenoh.open(conf)
+
+
+@pytest.fixture
+def zenoh_session() -> Callable[..., zenoh.Session]:
+    """zenoh_session(connect=[...], listen=[...]): a raw Zenoh test peer, scouting off; use it in `with`."""
+    return _zenoh_session

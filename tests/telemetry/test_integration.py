@@ -1,6 +1,5 @@
 """`aura sim` and `aura telemetry` as real processes on loopback, watched by an outside Zenoh subscriber."""
 
-import json
 import os
 import queue
 import signal
@@ -47,7 +46,7 @@ def sim_flags(s: SimSettings, port: int) -> list[str]:
 
 def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(
     tmp_path: Path, free_port: Callable[[int], int], aura: Any,
-    wait_alive: Callable[[zenoh.Session, str, float], None],
+    wait_alive: Callable[[zenoh.Session, str, float], None], zenoh_session: Any,
 ) -> None:
     faulted = reference(SIM)
     nominal = reference(SimSettings(**{**{f: getattr(SIM, f) for f in SIM.__struct_fields__}, "faults": []}))
@@ -61,10 +60,7 @@ def test_sim_and_telemetry_processes_carry_the_vehicle_onto_zenoh(
     got: queue.Queue[Telemetry] = queue.Queue()
     deadline = time.monotonic() + 60.0
     with aura(["telemetry", "--mavlink", f"udpin:127.0.0.1:{udp}", "--listen", endpoint], ) as tel:
-        conf = zenoh.Config()
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        with zenoh.open(conf) as session:
+        with zenoh_session(connect=[endpoint]) as session:
             wait_alive(session, "aura/health/telemetry", deadline)
             sub = session.declare_subscriber(
                 "aura/telemetry/real", lambda s: got.put(decode(s.payload.to_bytes(), Telemetry)))

@@ -1,7 +1,6 @@
 """`aura telemetry` on a live link with a scripted vehicle: what it sends, and bad input on the wire."""
 
 import itertools
-import json
 import queue
 import random
 import socket
@@ -22,7 +21,7 @@ pytestmark = pytest.mark.integration
 
 def test_telemetry_joins_as_a_listener_and_survives_bad_input(
     tmp_path: Path, free_port: Callable[[int], int], aura: Any,
-    wait_alive: Callable[[zenoh.Session, str, float], None],
+    wait_alive: Callable[[zenoh.Session, str, float], None], zenoh_session: Any,
 ) -> None:
     udp, zport = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{zport}"
@@ -37,10 +36,7 @@ def test_telemetry_joins_as_a_listener_and_survives_bad_input(
           socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock):
         sock.bind(("127.0.0.1", 0))
         sock.setblocking(False)
-        conf = zenoh.Config()
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        with zenoh.open(conf) as session:
+        with zenoh_session(connect=[endpoint]) as session:
             wait_alive(session, "aura/health/telemetry", deadline)
             sub = session.declare_subscriber(
                 "aura/telemetry/real", lambda s: got.put(decode(s.payload.to_bytes(), Telemetry)))

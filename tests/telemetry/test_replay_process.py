@@ -1,6 +1,5 @@
 """`aura telemetry --mavlink small.tlog --replay-speed max` as a process: a real log onto Zenoh, then it exits."""
 
-import json
 import queue
 import socket
 from collections.abc import Callable
@@ -8,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import zenoh
 
 from aura.common.schemas import Telemetry, decode
 
@@ -20,13 +18,12 @@ pytestmark = [pytest.mark.integration,
               pytest.mark.skipif(not SMALL.is_file(), reason="the shared ArduSub log is not on this machine")]
 
 
-def test_replay_of_a_real_log_reaches_a_subscriber(free_port: Callable[[int], int], aura: Any) -> None:
+def test_replay_of_a_real_log_reaches_a_subscriber(
+    free_port: Callable[[int], int], aura: Any, zenoh_session: Any,
+) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     got: queue.Queue[bytes] = queue.Queue()
-    conf = zenoh.Config()
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    with zenoh.open(conf) as session:
+    with zenoh_session(listen=[endpoint]) as session:
         # The subscriber is there first, and the service connects to it: no sample is published unseen.
         sub = session.declare_subscriber("aura/telemetry/real", lambda s: got.put(s.payload.to_bytes()))
         with aura(["telemetry", "--mavlink", str(SMALL), "--replay-speed", "max", "--connect", endpoint]) as tel:
