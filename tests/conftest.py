@@ -33,7 +33,7 @@ def _free_port(kind: int = socket.SOCK_STREAM) -> int:
         return port
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def free_port() -> Callable[..., int]:
     """A port nobody listens on now: free_port() for TCP, free_port(socket.SOCK_DGRAM) for UDP."""
     return _free_port
@@ -49,7 +49,7 @@ def peer_config(root: str, *ports: int) -> BusConfig:
     return BusConfig(connect=[f"tcp/127.0.0.1:{p}" for p in ports], root=root)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def peer() -> Callable[..., BusConfig]:
     """peer(root, port, ...): a test peer's bus configuration connecting to those loopback ports."""
     return peer_config
@@ -95,13 +95,13 @@ def _wait_for(condition: Callable[[], bool], what: str, every: Callable[[], None
         time.sleep(poll)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def wait_for() -> Callable[..., None]:
     """wait_for(condition, what, every=None, deadline=30, poll=0.05): fail the test if it never holds."""
     return _wait_for
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def wait_serving() -> Callable[..., None]:
     """wait_serving(bus, proc, log, service): until `service`'s liveliness token is up; fail at once, with the
     end of its log, if the process exits first."""
@@ -128,7 +128,7 @@ def _wait_alive(session: zenoh.Session, key: str, deadline: float) -> None:
         assert seen.wait(max(0.0, deadline - time.monotonic())), f"{key} never came up"
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def wait_alive() -> Callable[[zenoh.Session, str, float], None]:
     """Block until the liveliness token `key` is up on a raw Zenoh session, or fail at `deadline` (monotonic)."""
     return _wait_alive
@@ -144,7 +144,7 @@ def _zenoh_session(*, connect: Sequence[str] = (), listen: Sequence[str] = ()) -
     return zenoh.open(conf)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def zenoh_session() -> Callable[..., zenoh.Session]:
     """zenoh_session(connect=[...], listen=[...]): a raw Zenoh test peer, scouting off; use it in `with`."""
     return _zenoh_session

@@ -3,13 +3,12 @@
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
 import threading
 import time
-import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -136,12 +135,6 @@ SERVICE = textwrap.dedent("""
 """)
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def health_event(inbox: Inbox, wanted: tuple[str, str], proc: subprocess.Popen[str]) -> None:
     end = time.monotonic() + DEADLINE
     while time.monotonic() < end:
@@ -155,11 +148,13 @@ def health_event(inbox: Inbox, wanted: tuple[str, str], proc: subprocess.Popen[s
 
 @pytest.mark.integration
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_a_service_process_stops_cleanly_on_a_signal(tmp_path: Path, signum: signal.Signals) -> None:
+def test_a_service_process_stops_cleanly_on_a_signal(
+    tmp_path: Path, signum: signal.Signals, free_port: Callable[[], int], bus_root: str,
+) -> None:
     script = tmp_path / "tiny_service.py"
     script.write_text(SERVICE, encoding="utf-8")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    root = f"test{uuid.uuid4().hex[:8]}"
+    root = bus_root
     with open_bus(BusConfig(listen=[endpoint], root=root), "operator") as bus:
         inbox = Inbox()
         bus.watch_health(inbox)

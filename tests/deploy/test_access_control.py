@@ -10,7 +10,6 @@ import queue
 import select
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -38,13 +37,6 @@ ALLOWED = {
 }
 
 pytestmark = pytest.mark.integration
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 def localised(name: str, certs: Path, into: Path, identity: str | None = None) -> Path:
@@ -86,7 +78,7 @@ class Link:
 
 
 @pytest.fixture(scope="module")
-def link(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Link]:
+def link(tmp_path_factory: pytest.TempPathFactory, free_port: Callable[[], int]) -> Iterator[Link]:
     if shutil.which("openssl") is None:
         pytest.skip("openssl is needed to make the certificates")
     base = tmp_path_factory.mktemp("acl")
