@@ -170,12 +170,8 @@ def test_knowledge_is_indexed_when_empty_and_searchable(settings: MemorySettings
     memory.close()
 
 
-def test_a_qdrant_server_that_does_not_answer_is_a_clear_error(settings: MemorySettings) -> None:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]  # nothing listens here once the socket closes
+def test_a_qdrant_server_that_does_not_answer_is_a_clear_error(settings: MemorySettings, free_port) -> None:
+    port = free_port()  # nothing listens here once the socket closes
     memory = Memory(msgspec.structs.replace(settings, url=f"http://127.0.0.1:{port}"))
     assert not memory.open()
     assert memory.store_error is not None and "did not answer" in memory.store_error
