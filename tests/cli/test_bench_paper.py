@@ -1,0 +1,55 @@
+"""`aura bench paper` on a small scenario file: the protocol runs on the real parts and checks for leaks."""
+
+from pathlib import Path
+
+import pytest
+
+from aura.bench_paper import Recorder, ScenarioSpec, evaluate, load_scenarios
+from aura.common.schemas import Anomaly, Telemetry
+
+SCENARIOS = """
+[[priming]]
+fault = "buoyancy_loss:mass=0.8"
+profile = "hover"
+seed = 7101
+
+[[validation]]
+fault = "buoyancy_loss:mass=1.2"
+profile = "hover"
+seed = 7201
+"""
+
+
+def test_a_primed_memory_makes_the_second_encounter_more_specific(tmp_path: Path) -> None:
+    path = tmp_path / "scenarios.toml"
+    path.write_text(SCENARIOS)
+    result = evaluate(load_scenarios(path), show_progress=False)
+    assert result["truth_leaks"] == []
+    assert result["priming"][0]["confirmed"] == "buoyancy_loss"
+    assert result["priming"][0]["case"]
+    row = result["classes"]["vertical_motion"]
+    assert row["n_first"] == row["n_post"] == 1
+    assert result["css_post"] >= result["css_first"]
+    assert result["turns_post"] <= result["turns_first"]
+    assert result["backend_share"] == {"rules": 1.0}
+
+
+def test_the_leak_check_finds_the_injected_fault_in_what_the_agents_see() -> None:
+    spec = ScenarioSpec(fault="tether_snag:force=40,azimuth=90")
+    clean = Recorder()
+    clean.put("aura/telemetry/real", Telemetry(t=1.0))
+    assert clean.leaks(spec) == []
+    leaky = Recorder()
+    leaky.put("aura/anomaly", Anomaly(id="a1", onset_t=1, detected_t=1, md2=1, threshold=1, dof=1, p_value=0.5,
+                                      mode="tether_snag"))
+    leaky.prompts.append("the vehicle has force=40 on it")
+    found = leaky.leaks(spec)
+    assert any("label 'tether_snag'" in leak for leak in found)
+    assert any("'force=40'" in leak for leak in found)
+
+
+def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text('[[priming]]\nfault = "gremlins:count=3"\n[[validation]]\nfault = "buoyancy_loss"\n')
+    with pytest.raises(ValueError, match="gremlins"):
+        load_scenarios(path)
