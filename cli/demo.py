@@ -267,10 +267,13 @@ class Follower:
         elif tag == "dialog":
             self.dialog(decode(payload, DialogTurn))
         elif tag == "diagnosis":
-            result.diagnosis = decode(payload, Diagnosis)
+            diagnosis = decode(payload, Diagnosis)
+            if diagnosis.session in self.answerers:
+                result.diagnosis = diagnosis
         elif tag == "ack":
             ack = decode(payload, DiagnosisAck)
-            if ack.stored and result.ack is None:
+            # Only this dive's sessions: agent_b may still be resending an earlier dive's diagnosis.
+            if ack.stored and result.ack is None and ack.session in self.answerers:
                 result.ack = ack
                 console.learned(result.diagnosis, ack)
 
