@@ -22,7 +22,6 @@ evidence both ways at 1,000 (in-process BM25 against Qdrant sparse vectors with 
 import contextlib
 import logging
 import random
-import socket
 import statistics
 import tempfile
 import threading
@@ -35,6 +34,7 @@ from typing import Any
 
 import msgspec
 
+from aura.common.bus import free_port
 from aura.common.schemas import Anomaly, Diagnosis, RootCause, SearchQuery, SearchResult, decode
 from aura.services.memory import synthetic
 from aura.services.memory.config import MemorySettings
@@ -202,12 +202,6 @@ def recall_per_class(settings: MemorySettings, primed: list[Sample], held_out: l
         memory.close()
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _fill(settings: MemorySettings, n: int, seed: int) -> None:
     """``n`` synthetic cases, written straight into the store in batches."""
     rng = random.Random(seed)
@@ -237,7 +231,7 @@ def _serving(settings: MemorySettings) -> Iterator[Any]:
     from aura.common.config import BusConfig
     from aura.services.memory.service import serve
 
-    port = _free_port()
+    port = free_port()
     root = f"bench{random.randrange(10**8)}/aura"
     stop, ready = threading.Event(), threading.Event()
     memory = Memory(settings)

@@ -22,7 +22,7 @@ from typing import Annotated
 
 import typer
 
-from aura.common.bus import Bus, Inbox, open_bus
+from aura.common.bus import Bus, Inbox, free_port, open_bus
 from aura.common.config import BusConfig
 from aura.common.schemas import (
     Anomaly,
@@ -75,13 +75,6 @@ class DiveResult:
     @property
     def turns(self) -> int:
         return sum(1 for turn in self.transcript if turn.who == "operator")
-
-
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
 
 
 def write_config(workdir: Path, llm: str) -> Path:

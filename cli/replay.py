@@ -30,11 +30,11 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     log_level: LogLevelOption = "WARNING",
 ) -> None:
     """Replay a recorded .tlog through telemetry, twin and detector, and talk with the agents about it."""
-    from aura.common.bus import open_bus
+    from aura.common.bus import free_port, open_bus
     from aura.common.config import BusConfig
     from aura.common.logs import setup_logging
     from aura.common.vehicle import load_params
-    from aura.demo import free_port, run_once, supervised, wait_alive
+    from aura.demo import run_once, supervised, wait_alive
     from aura.up import build_commands
 
     setup_logging(log_level)

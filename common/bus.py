@@ -9,6 +9,7 @@ import itertools
 import json
 import logging
 import queue
+import socket
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +21,14 @@ from aura.common.keys import Keys
 from aura.common.schemas import Envelope, encode
 
 log = logging.getLogger("aura.bus")
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A loopback port nobody listens on now (TCP by default, socket.SOCK_DGRAM for UDP)."""
+    with socket.socket(socket.AF_INET, kind) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:

@@ -32,6 +32,7 @@ import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 
+from aura.common.bus import free_port
 from aura.common.schemas import Telemetry, decode, encode
 from aura.sim.config import SimSettings
 
@@ -97,13 +98,6 @@ def sim_speed(frame: Literal["vectored", "vectored_6dof"], seconds: float, seed:
     return stats.real_time_factor
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @contextlib.contextmanager
 def _telemetry_process(udp: int, endpoint: str) -> Iterator[subprocess.Popen[bytes]]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("AURA_")}
@@ -161,7 +155,7 @@ def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
 
     from aura.sim.run import build
 
-    udp, zport = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
+    udp, zport = free_port(socket.SOCK_DGRAM), free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     sent: dict[int, float] = {}  # tick number (t * rate) → when the message that reached it left
     link = build(SimSettings(frame="vectored", seed=seed, profile="mission")).link

@@ -7,7 +7,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -21,22 +20,16 @@ import pytest
 import zenoh
 
 from aura.common.bus import Bus
+from aura.common.bus import free_port as _free_port_on_loopback
 from aura.common.config import BusConfig
 
 DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
 
 
-def _free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @pytest.fixture(scope="session")  # a pure function: any fixture may use it
 def free_port() -> Callable[..., int]:
     """A port nobody listens on now: free_port() for TCP, free_port(socket.SOCK_DGRAM) for UDP."""
-    return _free_port
+    return _free_port_on_loopback
 
 
 @pytest.fixture

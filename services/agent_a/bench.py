@@ -6,7 +6,6 @@
 """
 
 import random
-import socket
 import statistics
 import threading
 import time
@@ -16,6 +15,7 @@ from typing import Any
 import msgspec
 from rich.progress import track
 
+from aura.common.bus import free_port
 from aura.common.config import BusConfig
 from aura.common.llm import LLMSettings, StructuredChat
 from aura.common.ollama_server import OllamaServer
@@ -72,13 +72,6 @@ def llm_latency(n: int, seed: int) -> dict[str, float]:
     return {"agent_a_llm_overhead_ms_p95": _p95(ms)}
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
 def _heard(bus: Any, inbox: Any, anomaly: Anomaly, timeout_s: float) -> bool:
     """Publish ``anomaly`` once and wait a little longer than the LLM timeout for its characterisation."""
     from aura.common.bus import reply
@@ -107,7 +100,7 @@ def fallback_on_bus(timeout_s: float, runs: int, seed: int) -> dict[str, float]:
     from aura.common.schemas import Characterisation, SearchResult, decode
     from aura.services.agent_a.service import serve
 
-    port, root = _free_port(), f"bench{uuid.uuid4().hex[:8]}/aura"
+    port, root = free_port(), f"bench{uuid.uuid4().hex[:8]}/aura"
     agent_bus = BusConfig(listen=[f"tcp/127.0.0.1:{port}"], root=root)
     peer_bus = BusConfig(connect=[f"tcp/127.0.0.1:{port}"], root=root)
     rng = random.Random(seed)

@@ -3,7 +3,6 @@
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,7 +14,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from aura.common.bus import Inbox, Message, open_bus
+from aura.common.bus import Inbox, Message, free_port, open_bus
 from aura.common.config import BusConfig
 from aura.common.schemas import Anomaly, Control, decode, encode
 from aura.services.detector.config import DetectorSettings
@@ -91,12 +90,6 @@ def test_nominal_marks_reach_the_detector(model, make_pair) -> None:
 # --- a real process ----------------------------------------------------------------------------------
 
 DEADLINE = 30.0
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_for(condition: Callable[[], bool], what: str) -> None:
