@@ -8,6 +8,14 @@ EmbeddingBackend = Literal["none", "ollama", "local"]
 LexicalBackend = Literal["auto", "bm25", "sparse"]
 
 
+class EvidenceWeights(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """How much each kind of evidence counts in the fusion of rankings (0 leaves it out)."""
+
+    signature: Annotated[float, msgspec.Meta(ge=0)] = 1.0
+    dense: Annotated[float, msgspec.Meta(ge=0)] = 1.0
+    lexical: Annotated[float, msgspec.Meta(ge=0)] = 1.0
+
+
 class MemorySettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     # Everything memory keeps: the Qdrant local store (qdrant/), session archive (sessions/), labels.
     data_dir: str = "aura-data/memory"
@@ -27,6 +35,7 @@ class MemorySettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     # Candidates each kind of evidence proposes before reciprocal rank fusion, and RRF's k.
     candidates: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 50
     rrf_k: Annotated[int, msgspec.Meta(ge=1)] = 60
+    weights: EvidenceWeights = msgspec.field(default_factory=EvidenceWeights)
     # At most this many hits per root cause in one answer (0: no cap), so that k cases offer k causes
     # rather than k copies of the nearest one.
     per_label: Annotated[int, msgspec.Meta(ge=0)] = 1

@@ -111,7 +111,6 @@ class Memory:
             previous_plot = previous.plot_png if previous else None
         except ArchiveError as exc:
             log.warning("replacing an unreadable session record: %s", exc)
-        previous_plot = previous_plot or self._draw(diagnosis)
         record = SessionRecord(session=diagnosis.session, vehicle=diagnosis.vehicle, t=diagnosis.t, status=status,
                                note=note, case_id=cid, plot_png=previous_plot, diagnosis=diagnosis)
         try:
@@ -144,13 +143,25 @@ class Memory:
         log.info("session %s distilled into case %s (%s)", diagnosis.session, case.id, cause.label)
         return ack(True)
 
-    def _draw(self, diagnosis: Diagnosis) -> str | None:
-        """The residual picture beside the session's record (its name), or None if it cannot be drawn."""
+    def draw_plot(self, diagnosis: Diagnosis) -> str | None:
+        """Draw the residual picture beside an archived session's record, once; its name, or None.
+
+        Apart from ``on_diagnosis`` so that the service draws after the acknowledgement: matplotlib takes
+        a good part of a second, and agent_b should not wait for a picture.
+        """
         from aura.common.plots import render_anomaly
 
+        try:
+            record = self.archive.read(diagnosis.session)
+        except ArchiveError as exc:
+            log.warning("no residual picture for session %s: %s", diagnosis.session, exc)
+            return None
+        if record is None or record.plot_png:
+            return record.plot_png if record else None
         path = self.archive.path(diagnosis.session).with_suffix(".png")
         try:
             render_anomaly(diagnosis.anomaly, path)
+            self.set_plot(diagnosis.session, path.name)
         except (OSError, ValueError) as exc:  # a picture is a help, never a reason to lose the record
             self._throttle.warning("plot", "no residual picture for session %s: %s", diagnosis.session, exc)
             return None

@@ -93,6 +93,11 @@ class Bm25Index:
         self._length[slot] = 0
         return True
 
+    def field(self, doc_id: str, name: str) -> str:
+        """A stored document's filterable field (empty if it has none, or the document is gone)."""
+        slot = self._slot.get(doc_id)
+        return "" if slot is None else self._fields[slot].get(name, "")
+
     def _posting(self, term: str) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]] | None:
         cached = self._arrays.get(term)
         if cached is None:

@@ -47,6 +47,7 @@ class MemoryService:
                 self._ack(nack)
             return
         self._ack(self.memory.on_diagnosis(diagnosis))
+        self.memory.draw_plot(diagnosis)
 
     def on_query(self, kind: Kind, message: Message) -> None:
         assert message.query is not None

@@ -4,7 +4,7 @@ The same code drives qdrant-client's embedded local mode (a folder, one process 
 server (a URL). Each collection records in its metadata the embedding model and dimension it was built
 with and the signature's version; opening it with others is a clear error naming the re-index command.
 Evidence per query (signature vector, dense embedding, lexical match) is ranked separately and fused by
-reciprocal rank fusion.
+reciprocal rank fusion, each kind weighted as [memory.weights] says.
 """
 
 import logging
@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+import msgspec
 from qdrant_client import QdrantClient
 from qdrant_client import models as qm
 from qdrant_client.http.exceptions import ApiException
@@ -42,6 +43,8 @@ _BATCH = 256
 T = TypeVar("T")
 # (point id, payload, lexical document, text to embed, signature vector)
 _Item = tuple[str, dict[str, Any], str, str, list[float] | None]
+# Best first: (point id, root-cause label; empty for knowledge chunks)
+_Ranking = list[tuple[str, str]]
 
 # What qdrant-client raises when a store cannot be read or written: its own API errors (server), and in
 # local mode the errors of its JSON metadata, its sqlite files and their pickled points, or its lock.
@@ -339,20 +342,24 @@ class Store:
 
     # --- searching ---------------------------------------------------------------------------------------
 
-    def _lexical(self, kind: Kind, text: str, limit: int, filters: Mapping[str, str]) -> list[str]:
+    def _query(self, kind: Kind, query: Any, using: str, limit: int, filters: Mapping[str, str]) -> _Ranking:
         name = self.collection(kind)
-        index = self._bm25.get(name)
+        # Only the label: a whole payload is deep-copied in local mode, and most candidates are not kept.
+        response = self._retry_missing(kind, lambda: self.client.query_points(
+            name, query=query, using=using, limit=limit, query_filter=_filter(filters), with_payload=["label"]))
+        return [(str(p.id), str((p.payload or {}).get("label", ""))) for p in response.points]
+
+    def _lexical(self, kind: Kind, text: str, limit: int, filters: Mapping[str, str]) -> _Ranking:
+        index = self._bm25.get(self.collection(kind))
         if index is not None:
-            return [doc_id for doc_id, _ in index.search(text, limit, filters)]
+            return [(doc_id, index.field(doc_id, "label")) for doc_id, _ in index.search(text, limit, filters)]
         indices, values = sparse_terms(text)
         if not indices:
             return []
         query = qm.SparseVector(indices=indices, values=[1.0] * len(values))
-        response = self._retry_missing(kind, lambda: self.client.query_points(
-            name, query=query, using=LEXICAL, limit=limit, query_filter=_filter(filters), with_payload=False))
-        return [str(p.id) for p in response.points]
+        return self._query(kind, query, LEXICAL, limit, filters)
 
-    def _dense(self, kind: Kind, text: str, limit: int, filters: Mapping[str, str]) -> list[str]:
+    def _dense(self, kind: Kind, text: str, limit: int, filters: Mapping[str, str]) -> _Ranking:
         if self.embedder is None or not text:
             return []
         try:
@@ -360,52 +367,50 @@ class Store:
         except EmbeddingError as exc:
             self._throttle.warning("embed-query", "searching without the dense evidence: %s", exc)
             return []
-        name = self.collection(kind)
-        response = self._retry_missing(kind, lambda: self.client.query_points(
-            name, query=vector, using=DENSE, limit=limit, query_filter=_filter(filters), with_payload=False))
-        return [str(p.id) for p in response.points]
-
-    def _signature(self, vector: list[float], limit: int, filters: Mapping[str, str]) -> list[str]:
-        name = self.collection("cases")
-        response = self._retry_missing("cases", lambda: self.client.query_points(
-            name, query=vector, using=SIGNATURE, limit=limit, query_filter=_filter(filters), with_payload=False))
-        return [str(p.id) for p in response.points]
+        return self._query(kind, vector, DENSE, limit, filters)
 
     def search(self, kind: Kind, *, text: str, signature: list[float] | None, k: int,
                filters: Mapping[str, str] | None = None, only: tuple[str, ...] | None = None) -> list[SearchHit]:
-        """The ``k`` best hits by reciprocal rank fusion of every kind of evidence the query allows.
+        """The ``k`` best hits by weighted reciprocal rank fusion of every kind of evidence the query allows.
 
         ``only`` keeps some kinds of evidence (``signature``, ``dense``, ``lexical``), for measuring each.
         """
         filters = filters or {}
         check_filters(filters)
         n = max(self.settings.candidates, k)
-        rankings: dict[str, list[str]] = {}
+        rankings: dict[str, _Ranking] = {}
         if kind == "cases" and signature is not None:
-            rankings["signature"] = self._signature(signature, n, filters)
+            rankings["signature"] = self._query("cases", signature, SIGNATURE, n, filters)
         if text:
             rankings["dense"] = self._dense(kind, text, n, filters)
             rankings["lexical"] = self._lexical(kind, text, n, filters)
         rankings = {name: r for name, r in rankings.items() if r and (only is None or name in only)}
+        label_of = {doc_id: label for ranking in rankings.values() for doc_id, label in ranking}
+        weights = msgspec.structs.asdict(self.settings.weights)
+        fused = rrf([[doc_id for doc_id, _ in r] for r in rankings.values()], k=self.settings.rrf_k,
+                    weights=[weights[name] for name in rankings])
+        # With a cap per root cause, the next cause further down the fused list takes the place.
         per_label = self.settings.per_label if kind == "cases" else 0
-        # With a cap per root cause, look further down the fused list for the next cause.
-        fused = rrf(rankings.values(), k=self.settings.rrf_k)[:k * 10 if per_label else k]
-        payloads = self.get(kind, [doc_id for doc_id, _ in fused])
-        hits: list[SearchHit] = []
+        chosen: list[tuple[str, float]] = []
         taken: dict[str, int] = {}
         for doc_id, score in fused:
-            payload = payloads.get(doc_id)
-            if payload is None:
-                continue  # deleted between ranking and fetching
-            label = str(payload.get("label", ""))
+            label = label_of[doc_id]
             if per_label and taken.get(label, 0) >= per_label:
                 continue
             taken[label] = taken.get(label, 0) + 1
-            payload.pop("_document", None)
-            payload["evidence"] = {name: r.index(doc_id) + 1 for name, r in rankings.items() if doc_id in r}
-            hits.append(SearchHit(id=doc_id, score=score, payload=payload))
-            if len(hits) >= k:
+            chosen.append((doc_id, score))
+            if len(chosen) >= k:
                 break
+        payloads = self.get(kind, [doc_id for doc_id, _ in chosen])
+        hits: list[SearchHit] = []
+        for doc_id, score in chosen:
+            payload = payloads.get(doc_id)
+            if payload is None:
+                continue  # deleted between ranking and fetching
+            payload.pop("_document", None)
+            payload["evidence"] = {name: rank for name, r in rankings.items()
+                                   for rank, (other, _) in enumerate(r, start=1) if other == doc_id}
+            hits.append(SearchHit(id=doc_id, score=score, payload=payload))
         return hits
 
     # --- re-indexing ---------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import pytest
 from aura.common.schemas import SearchQuery, encode
 from aura.services.memory import synthetic
 from aura.services.memory.archive import SessionRecord
-from aura.services.memory.config import MemorySettings
+from aura.services.memory.config import EvidenceWeights, MemorySettings
 from aura.services.memory.core import Memory
 from aura.services.memory.distill import case_id
 
@@ -25,7 +25,10 @@ def test_a_confirmed_diagnosis_is_stored_archived_and_acknowledged(memory: Memor
     assert memory.store.count("cases") == 1
     record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
     assert record.status == "distilled"
-    assert record.plot_png == "s-1.png"  # the residual picture sits beside the record
+    assert record.plot_png is None  # drawn after the acknowledgement, beside the record
+    assert memory.draw_plot(d) == "s-1.png"
+    record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
+    assert record.plot_png == "s-1.png"
     assert (memory.archive.path("s-1").parent / record.plot_png).read_bytes()[:4] == b"\x89PNG"
     assert record.diagnosis.transcript[-1].kind == "confirm"
     assert record.diagnosis.anomaly.id == d.anomaly.id
@@ -227,3 +230,21 @@ def test_a_broken_store_is_tried_again_at_most_once_per_retry_interval(settings:
     assert blocked.open()  # the service's tick asks regardless
     assert blocked.search("cases", SearchQuery(text="x")).error is None
     blocked.close()
+
+
+def test_each_kind_of_evidence_counts_as_much_as_its_weight(settings: MemorySettings, make_diagnosis) -> None:
+    """Numbers that point at one case and words that point at another: the weights decide."""
+    from aura.services.memory.signature import signature_of
+
+    numbers = signature_of(make_diagnosis("tether_snag", "q", seed=2).anomaly).vector
+    winners = {}
+    for name, weights in (("signature", EvidenceWeights(lexical=0.0)), ("lexical", EvidenceWeights(signature=0.0))):
+        memory = Memory(msgspec.structs.replace(settings, weights=weights, data_dir=f"{settings.data_dir}-{name}"))
+        assert memory.open() and memory.store is not None
+        memory.on_diagnosis(make_diagnosis("tether_snag", "t", seed=1))
+        memory.on_diagnosis(make_diagnosis("payload_shift", "p", lesson="The skid payload slid aft."))
+        hits = memory.store.search("cases", text="skid payload slid", signature=numbers, k=2)
+        winners[name] = hits[0].payload["label"]
+        assert name in hits[0].payload["evidence"]  # each hit says which evidence ranked it, and where
+        memory.close()
+    assert winners == {"signature": "tether_snag", "lexical": "payload_shift"}
