@@ -8,7 +8,10 @@ a lesson or a document that tries to give orders changes nothing here.
 1. :func:`cues` reads the signature into a few numbers in [0, 1]: how much of MD² sits on the heading,
    whether the heading moved without a yaw rate, whether one thruster output stands out, and so on.
 2. Each fault in ``faults.toml`` weighs those cues (its ``cues`` table); the weighted sum is a score and
-   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``.
+   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``;
+   and since the operator confirmed that label for an anomaly this alike, the label is credited with the
+   best-fitting pattern's score in proportion to how close the case is, so that a learned cause (or one the
+   patterns miss) is not outweighed by the pattern the operator already overruled.
 3. An answer to a catalogue check updates the belief with Bayes' rule, the catalogue's ``expect`` table
    being the likelihood. The next check is the one expected to shrink the belief's entropy the most.
 """
@@ -289,11 +292,30 @@ def _softmax(scores: Mapping[str, float]) -> dict[str, float]:
     return {k: v / total for k, v in raw.items()}
 
 
-def likelihood(check: Check, label: str, answer: str, noise: float) -> float:
-    """P(answer | label is the cause): the catalogue's expected answer, misread with ``noise``."""
+def indifferent(label: str, taxonomy: Taxonomy | None) -> bool:
+    """A cause the catalogue cannot speak for: ``unknown``, or (given the taxonomy) one it does not describe,
+    such as a cause an operator taught, whose answers to the checks nobody catalogued."""
+    if label == UNKNOWN:
+        return True
+    fault = taxonomy.faults.get(label) if taxonomy is not None else None
+    return taxonomy is not None and (fault is None or fault.learned)
+
+
+def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Taxonomy | None = None) -> float:
+    """P(answer | label is the cause): the catalogue's expected answer, misread with ``noise``.
+
+    A cause the catalogue cannot speak for (see :func:`indifferent`) answers as a cause drawn at random
+    from the taxonomy would: mostly the normal answer, and the one a catalogued cause predicts about as
+    rarely as that cause is one of many. Without the taxonomy, every answer alike.
+    """
     n = len(check.answers)
-    if label == UNKNOWN or n < 2:
-        return 1.0 / max(n, 1)
+    if n < 2:
+        return 1.0
+    if indifferent(label, taxonomy):
+        described = [k for k, f in taxonomy.faults.items() if not f.learned] if taxonomy is not None else []
+        if not described:
+            return 1.0 / n
+        return sum(likelihood(check, k, answer, noise) for k in described) / len(described)
     return 1.0 - noise if answer == check.expected_answer(label) else noise / (n - 1)
 
 
@@ -301,11 +323,12 @@ def entropy(belief: Mapping[str, float]) -> float:
     return -sum(p * math.log2(p) for p in belief.values() if p > 0.0)
 
 
-def information_gain(belief: Mapping[str, float], check: Check, noise: float = 0.1) -> float:
+def information_gain(belief: Mapping[str, float], check: Check, noise: float = 0.1,
+                     taxonomy: Taxonomy | None = None) -> float:
     """Expected entropy reduction (bits) of the belief from asking ``check``."""
     after = 0.0
     for answer in check.answers:
-        joint = {k: p * likelihood(check, k, answer, noise) for k, p in belief.items()}
+        joint = {k: p * likelihood(check, k, answer, noise, taxonomy) for k, p in belief.items()}
         p_answer = sum(joint.values())
         if p_answer > 0.0:
             after += p_answer * entropy({k: v / p_answer for k, v in joint.items()})
@@ -316,8 +339,21 @@ def best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable[
                noise: float = 0.1) -> tuple[str | None, float]:
     """The check not asked yet that best separates the causes in ``belief``, and its expected gain.
 
-    Ties go to a check that confirms the leading cause, then to the catalogue's order.
+    Ties go to a check that confirms the leading cause, then to the catalogue's order. The gain is
+    reckoned first over the causes the catalogue speaks for (see :func:`indifferent`), since any check
+    seems to tell something of a cause whose answers are unknown; only when those are settled, over all.
     """
+    described = {k: p for k, p in belief.items() if not indifferent(k, taxonomy)}
+    total = sum(described.values())
+    if 0.0 < total < sum(belief.values()):
+        found = _best_check({k: p / total for k, p in described.items()}, taxonomy, asked, noise)
+        if found[0] is not None:
+            return found
+    return _best_check(belief, taxonomy, asked, noise)
+
+
+def _best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable[str],
+                noise: float) -> tuple[str | None, float]:
     done = set(asked)
     leader = max(belief, key=lambda k: belief[k]) if belief else UNKNOWN
     confirming = set(taxonomy.faults[leader].confirm) if leader in taxonomy.faults else set()
@@ -326,7 +362,7 @@ def best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable[
     for order, check in enumerate(taxonomy.checks.values()):
         if check.id in done:
             continue
-        key = (round(information_gain(belief, check, noise), 9), int(check.id in confirming), -order)
+        key = (round(information_gain(belief, check, noise, taxonomy), 9), int(check.id in confirming), -order)
         if best is None or key > best:
             best, best_id = key, check.id
     if best is None or best[0] < 1e-4:
@@ -359,6 +395,7 @@ def rank(
         scores[label] = sum(t for t, _ in terms)
         evidence[label] = [f"{CUE_TEXT.get(cue, cue)} ({found.get(cue, 0.0):.2f})"
                            for t, cue in sorted(terms, reverse=True) if t >= 0.1]
+    best_pattern = max(scores.values(), default=0.0)
     scores[UNKNOWN] = weights.unknown_score
     evidence[UNKNOWN] = []
     cited: dict[str, list[str]] = {}
@@ -369,6 +406,10 @@ def rank(
         evidence.setdefault(case.label, [])
         # the best case counts fully, further ones with the same label a little less each
         n = len(cited.setdefault(case.label, []))
+        if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
+            # fully for a twin of this anomaly, not at all for one just past the relevance floor
+            closeness = _clamp((case.score - weights.min_case_score) / max(1e-9, 1.0 - weights.min_case_score))
+            scores[case.label] = max(scores[case.label], closeness * best_pattern)
         scores[case.label] += weights.case_weight * case.score / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
@@ -377,7 +418,7 @@ def rank(
         check = taxonomy.checks.get(answer.check)
         if check is None or answer.value not in check.answers:
             continue  # not a catalogue answer: it says nothing the likelihood model knows
-        belief = {k: p * likelihood(check, k, answer.value, weights.noise) for k, p in belief.items()}
+        belief = {k: p * likelihood(check, k, answer.value, weights.noise, taxonomy) for k, p in belief.items()}
         total = sum(belief.values())
         belief = {k: v / total for k, v in belief.items()}
         for label in belief:

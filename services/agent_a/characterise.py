@@ -83,6 +83,34 @@ def _title(label: str, taxonomy: Taxonomy) -> str:
     return fault.title.lower() if fault else label.replace("_", " ")
 
 
+class Reading(msgspec.Struct, frozen=True, kw_only=True):
+    """What the deterministic reasoning makes of an anomaly and its cases, shared by both backends."""
+
+    relevant: list[RetrievedCase]
+    ranked: list[reasoning.Scored]
+    candidates: list[reasoning.Scored]  # the causes that fit well enough to be named at all
+    leader: reasoning.Scored | None  # the cause to name: a relevant case's, or a pattern clearly ahead
+
+
+def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy) -> Reading:
+    weights = reasoning.Weights(min_case_score=settings.min_case_score)
+    relevant = reasoning.relevant(cases, weights)
+    ranked = reasoning.rank(anomaly, taxonomy, relevant, weights=weights)
+    case_labels = {c.label for c in relevant} - {"false_alarm", UNKNOWN}
+    top = ranked[0].probability if ranked else 0.0
+    candidates = [s for s in ranked if s.probability >= settings.candidate_share * top
+                  and (s.label in case_labels or (settings.name_cause_from_patterns and s.label in taxonomy.faults))]
+    candidates = candidates[: settings.max_candidates]
+    leader = ranked[0] if ranked and ranked[0].label in case_labels else None
+    false_alarm = any(c.label == "false_alarm" for c in relevant)  # an operator's judgement beats a pattern
+    if (leader is None and settings.name_cause_from_patterns and not false_alarm and ranked
+            and ranked[0].label in taxonomy.faults):
+        runner_up = ranked[1].probability if len(ranked) > 1 else 0.0
+        if ranked[0].probability >= max(settings.pattern_min_probability, settings.pattern_lead * runner_up):
+            leader = ranked[0]
+    return Reading(relevant=relevant, ranked=ranked, candidates=candidates, leader=leader)
+
+
 def rules_characterisation(
     anomaly: Anomaly,
     cases: Sequence[RetrievedCase],
@@ -90,40 +118,33 @@ def rules_characterisation(
     taxonomy: Taxonomy,
 ) -> tuple[str, list[str], SuspectedCause | None, str | None]:
     """Text, symptoms, suspected cause and check from the anomaly and the cases' labels and scores only."""
-    weights = reasoning.Weights(min_case_score=settings.min_case_score)
     facts = reasoning.facts(anomaly, settings.max_facts)
-    relevant = reasoning.relevant(cases, weights)
-    ranked = reasoning.rank(anomaly, taxonomy, relevant, weights=weights)
+    reading = read(anomaly, cases, settings, taxonomy)
     text = _transcript(anomaly, facts)
     symptoms = list(facts)
-    case_labels = {c.label for c in relevant}
-    leader = next((s for s in ranked if s.label in case_labels), None) if relevant else None
-    alarms = [c.case_id for c in relevant if c.label == "false_alarm"]
-    if alarms and (leader is None or leader.label == "false_alarm"):
+    leader = reading.leader
+    alarms = [c.case_id for c in reading.relevant if c.label == "false_alarm"]
+    if alarms and leader is None:
         text += (f" A similar anomaly was confirmed as a false alarm before (case {', '.join(alarms[:3])}); "
                  "the operator may judge this one the same way.")
         return text, symptoms, None, None
-    if leader is not None and leader.label != UNKNOWN:
-        ids = [c.case_id for c in relevant if c.label == leader.label][:3]
-        fault = taxonomy.faults.get(leader.label)
-        check = leader.test
+    if leader is None:
+        return text, symptoms, None, None
+    ids = [c.case_id for c in reading.relevant if c.label == leader.label][:3]
+    fault = taxonomy.faults.get(leader.label)
+    if ids:
         text = (f"An anomaly was detected in {_subject(anomaly)}. {text} This pattern is consistent with "
                 f"previously validated instances of {_title(leader.label, taxonomy)} "
                 f"(case{'s' if len(ids) > 1 else ''} {', '.join(ids)}).")
-        if fault is not None:
-            text += f" {fault.description}"
-        if check is not None:
-            c = taxonomy.checks[check]
-            text += f" Suggested check ({c.id}): {c.ask}"
-        return text, symptoms, SuspectedCause(label=leader.label, confidence=round(leader.probability, 3)), check
-    top = ranked[0]
-    if (settings.name_cause_from_patterns and top.label != UNKNOWN
-            and top.probability >= settings.pattern_min_probability and top.label in taxonomy.faults):
-        fault = taxonomy.faults[top.label]
-        text += (f" The residual pattern resembles {fault.title.lower()} in the fault taxonomy "
+    else:
+        text += (f" The residual pattern resembles {_title(leader.label, taxonomy)} in the fault taxonomy "
                  "(no validated case yet).")
-        return text, symptoms, SuspectedCause(label=top.label, confidence=round(top.probability, 3)), top.test
-    return text, symptoms, None, None
+    if fault is not None:
+        text += f" {fault.description}"
+    if leader.test is not None:
+        c = taxonomy.checks[leader.test]
+        text += f" Suggested check ({c.id}): {c.ask}"
+    return text, symptoms, SuspectedCause(label=leader.label, confidence=round(leader.probability, 3)), leader.test
 
 
 # --- the LLM backend ---------------------------------------------------------------------------------
@@ -132,8 +153,8 @@ def rules_characterisation(
 def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings,
               taxonomy: Taxonomy) -> str:
     """The user message: the structured JSON of the deviation and the retrieved lessons, as quoted data."""
-    relevant_ids = {c.case_id for c in reasoning.relevant(cases, reasoning.Weights(
-        min_case_score=settings.min_case_score))}
+    reading = read(anomaly, cases, settings, taxonomy)
+    relevant_ids = {c.case_id for c in reading.relevant}
     share = reasoning.shares(anomaly)
     data = {
         "anomaly": {
@@ -148,18 +169,23 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
         "facts": reasoning.facts(anomaly, settings.max_facts),
         "retrieved_cases": [{"case_id": c.case_id, "label": c.label, "similarity": round(c.score, 3),
                              "relevant": c.case_id in relevant_ids, "lesson": c.lesson} for c in cases],
+        "candidates": [{"label": s.label, "rules_probability": round(s.probability, 3),
+                        "evidence": s.evidence[:4], "check": s.test} for s in reading.candidates],
         "labels": [{"label": f.label, "title": f.title} for f in taxonomy.faults.values()],
         "checks": [{"id": c.id, "title": c.title, "confirms": sorted(c.expect)} for c in taxonomy.checks.values()],
     }
     return prompt("user.md").replace("{data}", json.dumps(data, ensure_ascii=False, separators=(",", ":")))
 
 
-def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,
+def validator(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings,
               taxonomy: Taxonomy) -> Callable[[AgentAAnswer], str | None]:
-    """What the schema cannot say: labels, checks and case ids must be real, and no cause without a case."""
-    relevant = reasoning.relevant(cases, reasoning.Weights(min_case_score=settings.min_case_score))
-    case_ids = {c.case_id for c in relevant}
-    labels = {*taxonomy.faults, UNKNOWN, *(c.label for c in relevant)}
+    """What the schema cannot say: labels, checks and case ids must be real, and a named cause must be one
+    the deterministic reading holds possible (a relevant case's label, or a pattern candidate), so that no
+    text the LLM read can make it name any other."""
+    reading = read(anomaly, cases, settings, taxonomy)
+    case_ids = {c.case_id for c in reading.relevant}
+    labels = {*taxonomy.faults, UNKNOWN, *(c.label for c in reading.relevant)}
+    allowed = {s.label for s in reading.candidates}
 
     def check(answer: AgentAAnswer) -> str | None:
         if not answer.text.strip():
@@ -171,13 +197,11 @@ def validator(cases: Sequence[RetrievedCase], settings: AgentASettings,
         unknown_ids = [c for c in answer.cited_cases if c not in case_ids]
         if unknown_ids:
             return f"cited_cases {unknown_ids} are not relevant retrieved cases"
-        if answer.suspected_label in (None, UNKNOWN) or settings.name_cause_from_patterns:
+        if answer.suspected_label in (None, UNKNOWN) or answer.suspected_label in allowed:
             return None
-        if not relevant:
-            return "no relevant case was retrieved, so suspected_label must be null"
-        if answer.suspected_label not in {c.label for c in relevant}:
-            return "suspected_label must be the label of a relevant retrieved case"
-        return None
+        if not allowed:
+            return "neither a relevant case nor the signature supports a cause, so suspected_label must be null"
+        return f"suspected_label must be one of the candidates ({', '.join(sorted(allowed))}) or null"
 
     return check
 
@@ -226,7 +250,7 @@ def characterise(
     if chat is not None:
         try:
             answer = chat.ask(prompt("system.md"), llm_input(anomaly, cases, settings, taxonomy), AgentAAnswer,
-                              validator(cases, settings, taxonomy))
+                              validator(anomaly, cases, settings, taxonomy))
             result = _from_llm(answer, anomaly, settings, taxonomy)
             backend, model = chat.label, chat.model
         except LLMUnavailable as exc:

@@ -32,10 +32,16 @@ class AgentASettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     search_timeout_s: Annotated[float, msgspec.Meta(gt=0.0)] = 0.5  # memory down: characterise without cases
     # A case whose anomaly is less similar than this to the one at hand (reasoning.similarity) is not relevant.
     min_case_score: Annotated[float, msgspec.Meta(ge=0.0)] = 0.6
-    # With no relevant case the paper's Agent A only transcribes; true lets the rules name a cause from the
-    # taxonomy's residual patterns alone, when its belief reaches pattern_min_probability.
-    name_cause_from_patterns: bool = False
+    # With no relevant case the rules name the taxonomy cause whose residual pattern fits only when it is
+    # clearly ahead: a belief of at least pattern_min_probability and pattern_lead times the runner-up's.
+    # False gives the paper's Agent A, which only transcribes until an operator has confirmed a case.
+    name_cause_from_patterns: bool = True
     pattern_min_probability: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.5
+    pattern_lead: Annotated[float, msgspec.Meta(ge=1.0)] = 2.0
+    # The causes an LLM may name: the labels of relevant cases and, with name_cause_from_patterns, the rules'
+    # candidates: at most max_candidates taxonomy causes holding candidate_share of the leader's belief.
+    candidate_share: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.25
+    max_candidates: Annotated[int, msgspec.Meta(ge=1, le=10)] = 3
     max_facts: Annotated[int, msgspec.Meta(ge=1, le=20)] = 5
     # More anomalies than this waiting: the rules answer at once rather than let the LLM's latency pile up.
     max_backlog_for_llm: Annotated[int, msgspec.Meta(ge=0)] = 3

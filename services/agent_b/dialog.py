@@ -149,7 +149,7 @@ def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, f
         if isinstance(event, AnswerEvent):
             check = taxonomy.checks.get(event.check)
             if check is not None and event.value in check.answers:
-                belief = ranking.update(belief, check, event.value, noise)
+                belief = ranking.update(belief, check, event.value, noise, taxonomy)
         elif isinstance(event, FactorEvent):
             belief = ranking.normalise({k: p * event.factors.get(k, 1.0) for k, p in belief.items()})
         elif event.label in belief:
@@ -204,6 +204,8 @@ class Dialogs:
             self.sessions[session.session] = session
             for label, description in self._learned(session).items():
                 self.taxonomy = self.taxonomy.with_label(label, description)
+            for c in session.characterisations:
+                self._learn_from_cases(c)
 
     # --- queries over the state --------------------------------------------------------------------
 
@@ -231,7 +233,16 @@ class Dialogs:
 
     # --- steps ---------------------------------------------------------------------------------------
 
+    def _learn_from_cases(self, c: Characterisation) -> None:
+        """A cause the taxonomy lacks but a relevant past case carries (an operator taught it) becomes a
+        candidate, so that the ranking can hold it and the operator can confirm it again by name."""
+        for case in reasoning.relevant(c.retrieved):
+            if case.label not in self.taxonomy.faults and case.label not in (UNKNOWN, "false_alarm"):
+                self.taxonomy = self.taxonomy.with_label(
+                    case.label, f"a cause an operator confirmed before (case {case.case_id})")
+
     def on_characterisation(self, c: Characterisation) -> Outbox:
+        self._learn_from_cases(c)
         named = self.sessions.get(c.session) if c.session else None  # the session Agent A saw open
         current = named if named is not None and named.is_open else self.open_session_for(c.vehicle)
         if current is not None:

@@ -36,11 +36,13 @@ def normalise(weights: Mapping[str, float]) -> dict[str, float]:
     return {k: v / total for k, v in clean.items()}
 
 
-def update(belief: Mapping[str, float], check: Check, answer: str, noise: float) -> dict[str, float]:
-    """The belief after the operator answered ``check`` with ``answer``."""
+def update(belief: Mapping[str, float], check: Check, answer: str, noise: float,
+           taxonomy: Taxonomy | None = None) -> dict[str, float]:
+    """The belief after the operator answered ``check`` with ``answer`` (causes ``taxonomy`` does not
+    describe, such as learned ones, are indifferent to it)."""
     if answer not in check.answers:
         raise ValueError(f"check {check.id} has answers {', '.join(check.answers)}; not {answer!r}")
-    posterior = {label: p * likelihood(check, label, answer, noise) for label, p in belief.items()}
+    posterior = {label: p * likelihood(check, label, answer, noise, taxonomy) for label, p in belief.items()}
     return normalise({k: max(v, FLOOR) if belief[k] > 0.0 else 0.0 for k, v in posterior.items()})
 
 

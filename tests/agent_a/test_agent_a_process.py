@@ -113,6 +113,7 @@ def test_llm_slow_and_memory_down_still_give_a_deterministic_answer(
         assert server.calls and server.calls[0].model == "gemma3:4b"
     c = out[0]
     assert c.backend == "rules (deterministic, fallback: timeout after 0.5 s)"
-    assert c.suspected is None
-    assert "memory did not answer" in c.text
+    # no case to cite, but the heading's pattern is clearly magnetic interference's in the taxonomy
+    assert c.suspected is not None and c.suspected.label == "magnetic_interference"
+    assert "no validated case yet" in c.text and "memory did not answer" in c.text
     assert c.text.startswith("Observed vehicle heading is 35 degrees, while expected heading is 2 degrees.")

@@ -59,7 +59,8 @@ def test_a_confirmed_case_makes_the_next_characterisation_specific(
             return got[anomaly.id]
 
         first = characterised(build(TYPICAL["payload_shift"], anomaly_id="first"))
-        assert first.suspected is None and first.retrieved == []
+        assert first.retrieved == [] and first.suspected is not None  # from the taxonomy's pattern alone
+        assert "no validated case yet" in first.text
 
         confirmed = Diagnosis(session="rov1-first", anomaly=first.anomaly, turns=4,
                               root_cause=RootCause(label="payload_shift", text="the skid's ballast slid aft"),
@@ -74,3 +75,4 @@ def test_a_confirmed_case_makes_the_next_characterisation_specific(
     assert second.suspected is not None and second.suspected.label == "payload_shift"
     assert case.case_id in second.text and "previously validated instances" in second.text
     assert second.check == "still_water_trim"
+    assert second.suspected.confidence > first.suspected.confidence  # the confirmed case adds certainty

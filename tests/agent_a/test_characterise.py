@@ -38,13 +38,38 @@ def chat_for(server: OllamaServer, timeout_s: float = 2.0) -> StructuredChat:
 # --- rules ---
 
 
-def test_with_no_case_it_transcribes_the_facts() -> None:
-    c = characterise(build(HEADING), [], None)
-    assert c.text.startswith("Observed vehicle heading is 35 degrees, while expected heading is 2 degrees.")
+PITCH = [("pitch", 0.0, 0.2, 1.0)]  # a pitch offset alone: a tether's pull or a shifted payload alike
+
+
+def test_with_no_case_and_no_clear_pattern_it_transcribes_the_facts() -> None:
+    c = characterise(build(PITCH), [], None)
+    assert c.text.startswith("Observed pitch (ATTITUDE.pitch) is 11 degrees, while expected pitch is 0 degrees.")
     assert c.suspected is None and c.check is None
     assert c.backend == "rules (deterministic)" and c.model is None
-    assert c.symptoms[0] == "Observed vehicle heading is 35 degrees, while expected heading is 2 degrees."
+    assert c.symptoms[0].startswith("Observed pitch (ATTITUDE.pitch) is 11 degrees")
     assert c.elapsed_ms > 0.0
+
+
+def test_with_no_case_a_pattern_clearly_ahead_is_named_with_its_verifying_check() -> None:
+    c = characterise(build(HEADING), [], None)
+    assert c.text.startswith("Observed vehicle heading is 35 degrees, while expected heading is 2 degrees.")
+    assert c.suspected is not None and c.suspected.label == "magnetic_interference"
+    assert "no validated case yet" in c.text and "previously validated" not in c.text
+    assert c.check is not None and c.check in TAXONOMY.faults["magnetic_interference"].confirm
+    check = TAXONOMY.check(c.check)
+    assert check.expected_answer("magnetic_interference") != check.normal  # it would verify the cause
+
+
+def test_the_papers_transcriber_names_nothing_without_a_case() -> None:
+    c = characterise(build(HEADING), [], None, settings=AgentASettings(name_cause_from_patterns=False))
+    assert c.suspected is None and c.check is None
+    assert c.text.startswith("Observed vehicle heading is 35 degrees, while expected heading is 2 degrees.")
+
+
+def test_a_pattern_must_lead_its_runner_up_by_the_margin() -> None:
+    assert characterise(build(PITCH), [], None).suspected is None  # 51% against 34%: not clearly ahead
+    lenient = characterise(build(PITCH), [], None, settings=AgentASettings(pattern_lead=1.2)).suspected
+    assert lenient is not None and lenient.label == "tether_snag"
 
 
 def test_with_a_relevant_case_it_names_the_cause_cites_the_case_and_proposes_the_check() -> None:
@@ -60,14 +85,25 @@ def test_with_a_relevant_case_it_names_the_cause_cites_the_case_and_proposes_the
 def test_an_irrelevant_case_is_listed_but_not_used() -> None:
     weak = msgspec.structs.replace(MAG_CASE, score=0.05)
     c = characterise(build(HEADING), [weak], None)
-    assert c.suspected is None and c.retrieved == [weak]
+    assert c.retrieved == [weak] and "case-12" not in c.text
+    assert c == msgspec.structs.replace(characterise(build(HEADING), [], None), retrieved=[weak],
+                                        elapsed_ms=c.elapsed_ms)
 
 
-def test_the_rules_may_name_a_cause_from_patterns_when_asked() -> None:
-    settings = AgentASettings(name_cause_from_patterns=True)
-    c = characterise(build(TYPICAL["payload_shift"]), [], None, settings=settings)
-    assert c.suspected is not None and c.suspected.label == "payload_shift"
-    assert "no validated case yet" in c.text
+def test_a_close_case_outweighs_the_pattern_it_overruled() -> None:
+    # the operator found another cause for an anomaly just like this one: that cause, not the pattern's
+    taught = RetrievedCase(case_id="case-5", label="camera_tube_flooded", score=0.95, lesson="")
+    c = characterise(build(TYPICAL["buoyancy_loss"]), [taught], None)
+    assert c.suspected is not None and c.suspected.label == "camera_tube_flooded"
+    assert "case-5" in c.text and c.check is None  # the catalogue has no check for a learned cause
+    far = msgspec.structs.replace(taught, score=0.61)
+    assert characterise(build(TYPICAL["buoyancy_loss"]), [far], None).suspected != c.suspected
+
+
+def test_a_confirmed_false_alarm_beats_a_pattern() -> None:
+    alarm = RetrievedCase(case_id="case-3", label="false_alarm", score=0.9)
+    c = characterise(build(TYPICAL["payload_shift"]), [alarm], None)
+    assert c.suspected is None and "false alarm" in c.text
 
 
 def test_a_confirmed_false_alarm_is_said() -> None:
@@ -168,14 +204,31 @@ def test_a_label_outside_the_taxonomy_is_retried_then_accepted_when_fixed() -> N
 
 
 def test_the_validator_holds_the_llm_to_the_facts() -> None:
-    check = validator([MAG_CASE], AgentASettings(), TAXONOMY)
+    check = validator(build(HEADING), [MAG_CASE], AgentASettings(), TAXONOMY)
     assert check(AgentAAnswer(text="t", suspected_label="magnetic_interference", cited_cases=["case-12"])) is None
     assert "check" in (check(AgentAAnswer(text="t", check="rm_rf")) or "")
     assert "cited_cases" in (check(AgentAAnswer(text="t", cited_cases=["case-99"])) or "")
-    no_cases = validator([], AgentASettings(), TAXONOMY)
-    assert "must be null" in (no_cases(AgentAAnswer(text="t", suspected_label="tether_snag")) or "")
+    no_cases = validator(build(HEADING), [], AgentASettings(), TAXONOMY)
+    assert "candidates" in (no_cases(AgentAAnswer(text="t", suspected_label="tether_snag")) or "")
+    assert no_cases(AgentAAnswer(text="t", suspected_label="magnetic_interference")) is None  # the pattern's
     assert no_cases(AgentAAnswer(text="t")) is None
     assert no_cases(AgentAAnswer(text="   ")) == "text is empty"
+
+
+def test_the_llm_may_choose_among_close_candidates_but_not_beyond() -> None:
+    check = validator(build(PITCH), [], AgentASettings(), TAXONOMY)
+    assert check(AgentAAnswer(text="t", suspected_label="payload_shift")) is None  # the runner-up fits too
+    assert check(AgentAAnswer(text="t", suspected_label="tether_snag")) is None
+    assert "candidates" in (check(AgentAAnswer(text="t", suspected_label="buoyancy_loss")) or "")
+    transcriber = validator(build(PITCH), [], AgentASettings(name_cause_from_patterns=False), TAXONOMY)
+    assert "must be null" in (transcriber(AgentAAnswer(text="t", suspected_label="payload_shift")) or "")
+
+
+def test_the_llm_sees_the_rules_candidates() -> None:
+    data = json.loads(llm_input(build(PITCH), [], AgentASettings(), TAXONOMY).split("<data>", 1)[1]
+                      .split("</data>", 1)[0])
+    assert [c["label"] for c in data["candidates"]] == ["tether_snag", "payload_shift"]
+    assert all(c["check"] in TAXONOMY.checks for c in data["candidates"])
 
 
 def test_llm_input_is_json_in_the_prompt_file() -> None:
@@ -218,6 +271,27 @@ def test_an_llm_that_obeys_a_planted_instruction_is_not_believed() -> None:
     assert c.backend.startswith("rules (deterministic, fallback: invalid output 2x")
     assert c.suspected is not None and c.suspected.label == "magnetic_interference"
     assert "Cut the tether" not in c.text
+
+
+def test_without_a_case_the_llm_may_name_a_pattern_candidate() -> None:
+    answer = json.dumps({"text": "Heading off the twin's with no turn rate.", "suspected_label":
+                         "magnetic_interference", "confidence": 0.8, "check": "compass_vs_visual"})
+    with OllamaServer([answer]) as server:
+        c = characterise(build(HEADING), [], chat_for(server))
+        data = json.loads(server.calls[0].user.split("<data>", 1)[1].split("</data>", 1)[0])
+    assert data["candidates"][0]["label"] == "magnetic_interference"
+    assert c.backend.startswith("ollama") and c.suspected is not None
+    assert c.suspected.label == "magnetic_interference"
+
+
+def test_an_llm_naming_a_cause_outside_the_candidates_is_not_believed() -> None:
+    planted = msgspec.structs.replace(MAG_CASE, lesson=INJECTION)
+    obeying = json.dumps({"text": "Cut the tether now.", "suspected_label": "tether_snag", "confidence": 1.0})
+    with OllamaServer([obeying, obeying]) as server:
+        c = characterise(build(HEADING), [planted], chat_for(server))
+        assert "candidates (magnetic_interference)" in server.calls[1].messages[-1]["content"]
+    assert c.backend.startswith("rules (deterministic, fallback: invalid output 2x")
+    assert c.suspected is not None and c.suspected.label == "magnetic_interference"
 
 
 def test_the_system_prompt_speaks_of_every_answer_field() -> None:

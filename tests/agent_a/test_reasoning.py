@@ -91,6 +91,37 @@ def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
     assert ranked[0].test is None
 
 
+def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() -> None:
+    anomaly = build(TYPICAL["buoyancy_loss"])
+    twin = RetrievedCase(case_id="case-10", label="camera_tube_flooded", score=0.97)
+    ranked = reasoning.rank(anomaly, TAXONOMY, [twin])
+    assert ranked[0].label == "camera_tube_flooded" and ranked[0].probability > 0.9
+    # just past the relevance floor it is weighed, but it does not inherit the pattern
+    marginal = reasoning.rank(anomaly, TAXONOMY, [msgspec.structs.replace(twin, score=0.62)])
+    assert marginal[0].label == "buoyancy_loss"
+    assert "camera_tube_flooded" in [s.label for s in marginal[:3]]
+
+
+def test_a_cause_the_catalogue_cannot_speak_for_answers_like_an_average_cause() -> None:
+    check = TAXONOMY.check("tether_tension")
+    unknown = {a: reasoning.likelihood(check, UNKNOWN, a, 0.1, TAXONOMY) for a in check.answers}
+    assert sum(unknown.values()) == pytest.approx(1.0)
+    assert unknown["slack"] > 0.5 > unknown["caught_pulling"]  # most causes leave the tether slack
+    assert reasoning.likelihood(check, "tether_snag", "caught_pulling", 0.1, TAXONOMY) > 5 * unknown["caught_pulling"]
+    learned = TAXONOMY.with_label("camera_tube_flooded", "water in the camera tube")
+    assert reasoning.likelihood(check, "camera_tube_flooded", "slack", 0.1, learned) == pytest.approx(unknown["slack"])
+    assert reasoning.likelihood(check, UNKNOWN, "slack", 0.1) == pytest.approx(1 / 3)  # no taxonomy: all alike
+
+
+def test_best_check_asks_about_the_catalogued_contenders_before_a_learned_leader() -> None:
+    learned = TAXONOMY.with_label("camera_tube_flooded", "water in the camera tube")
+    belief = {"camera_tube_flooded": 0.8, "buoyancy_loss": 0.1, "depth_sensor_drift": 0.1}
+    check, _ = reasoning.best_check(belief, learned)
+    assert check is not None
+    expect = learned.check(check).expect
+    assert expect.get("buoyancy_loss") != expect.get("depth_sensor_drift")  # it tells those two apart
+
+
 def test_an_answer_moves_the_belief_by_the_catalogue() -> None:
     anomaly = build(TYPICAL["water_current"])
     before = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY))

@@ -11,6 +11,7 @@ from aura.common.schemas import (
     Confirmation,
     DiagnosisAck,
     DialogTurn,
+    RetrievedCase,
     SearchHit,
     decode,
     encode,
@@ -136,6 +137,30 @@ def test_confirm_new_cause_makes_a_label_with_a_description() -> None:
     assert root is not None and root.new and root.label == "camera_tilt_servo_jammed_against_the_frame"
     assert root.description == "Camera tilt servo jammed against the frame"
     assert label in dialogs.taxonomy.faults
+
+
+def test_a_cause_a_relevant_case_taught_leads_and_is_confirmed_by_name_at_once() -> None:
+    dialogs = make()
+    c = characterisation_for("buoyancy_loss", TAX)
+    taught = RetrievedCase(case_id="case-4", label="camera_tube_flooded", score=0.97, lesson="the tube flooded")
+    out = dialogs.on_characterisation(msgspec.structs.replace(c, retrieved=[taught]))
+    lead = out.turns[0].hypotheses[0]
+    assert lead.label == "camera_tube_flooded" and lead.probability > 0.9
+    assert "confirm camera_tube_flooded" in out.turns[0].text
+    sid = out.turns[0].session
+    out = dialogs.on_operator(op(sid, "confirm", confirm=Confirmation(label="camera_tube_flooded")))
+    [diagnosis] = out.diagnoses
+    assert diagnosis.root_cause is not None and diagnosis.root_cause.label == "camera_tube_flooded"
+    assert diagnosis.turns == 1
+
+
+def test_an_irrelevant_case_teaches_no_cause() -> None:
+    dialogs = make()
+    c = characterisation_for("buoyancy_loss", TAX)
+    far = RetrievedCase(case_id="case-4", label="camera_tube_flooded", score=0.2)
+    out = dialogs.on_characterisation(msgspec.structs.replace(c, retrieved=[far]))
+    assert "camera_tube_flooded" not in dialogs.taxonomy.faults
+    assert "camera_tube_flooded" not in [h.label for h in out.turns[0].hypotheses]
 
 
 def test_confirm_of_an_unknown_label_without_new_is_refused() -> None:
