@@ -180,10 +180,22 @@ class Outcome:
     leaks: list[str] = field(default_factory=list)
     case_id: str | None = None
     seconds: float = 0.0
+    suspected: tuple[str, float] | None = None  # Agent A's named cause and its confidence
+    check: str | None = None  # Agent A's proposed check
+    cases: list[tuple[str, float]] = field(default_factory=list)  # what memory returned: label, similarity
+    agent_b_lead: tuple[str, float] | None = None  # Agent B's first leading hypothesis
 
     @property
     def diagnosed(self) -> bool:
         return self.confirmed == self.spec.true_cause()
+
+    def record(self, taxonomy: Taxonomy) -> dict[str, Any]:
+        """The run as the report shows it: what the agents made of it, beside what was injected."""
+        return {"phase": self.phase, "fault": self.spec.fault, "profile": self.spec.profile,
+                "class": self.spec.class_in(taxonomy), "truth": self.spec.true_cause(), "detected": self.detected,
+                "css_agent_a": self.css_agent_a, "css_agent_b": self.css_agent_b, "turns": self.turns,
+                "confirmed": self.confirmed, "suspected": self.suspected, "check": self.check,
+                "cases": self.cases, "agent_b_lead": self.agent_b_lead}
 
 
 def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored") -> Anomaly | None:
@@ -287,6 +299,10 @@ def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"],
         characterisation = parts.characterise(anomaly)
         truth = spec.true_cause()
         outcome.css_agent_a = css(characterisation.suspected, characterisation.check, truth, parts.taxonomy)
+        suspected = characterisation.suspected
+        outcome.suspected = (suspected.label, round(suspected.confidence, 3)) if suspected else None
+        outcome.check = characterisation.check
+        outcome.cases = [(c.label, round(c.score, 3)) for c in characterisation.retrieved]
         outcome.backends.append(characterisation.backend)
         operator = ScriptedOperator(truth, parts.taxonomy, description=spec.description or "")
         first, diagnosis, backends = parts.dialog(characterisation, operator)
@@ -295,6 +311,7 @@ def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"],
             from aura.common.schemas import SuspectedCause
 
             lead = first.hypotheses[0]
+            outcome.agent_b_lead = (lead.label, round(lead.probability, 3))
             outcome.css_agent_b = css(SuspectedCause(label=lead.label, confidence=lead.probability),
                                       first.check or lead.test, truth, parts.taxonomy)
         if diagnosis is not None and diagnosis.root_cause is not None:
@@ -382,6 +399,11 @@ def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
                     f"css_agent_b_{phase}": round(css_b, 2),
                     f"turns_{phase}": round(turns, 2), f"turns_{phase}_sd": round(turns_sd, 2),
                     f"diagnosed_{phase}": sum(o.diagnosed for o in chosen), f"n_{phase}": len(chosen)}
+            # the agents' own share: the runs the detector raised an anomaly for (a miss scores 1 and 10 turns)
+            seen = [o for o in chosen if o.detected]
+            row |= {f"css_{phase}_detected": round(mean_sd([o.css_agent_a for o in seen])[0], 2),
+                    f"turns_{phase}_detected": round(mean_sd([o.turns for o in seen])[0], 2),
+                    f"n_{phase}_detected": len(seen)}
         rows[cls] = row
     return rows
 
@@ -435,6 +457,7 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
                     for o in outcomes if o.phase == "priming"],
         "missed_detections": [f"{o.phase}: {o.spec.fault}" for o in outcomes if not o.detected],
         "undiagnosed": [f"{o.phase}: {o.spec.fault}" for o in outcomes if o.detected and not o.diagnosed],
+        "runs": [o.record(taxonomy) for o in outcomes],
         "llm": llm.backend,
         "backend_share": shares,
         # A table is the LLM's only if every answer came from it.

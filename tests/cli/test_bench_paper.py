@@ -32,6 +32,10 @@ def test_a_primed_memory_makes_the_second_encounter_more_specific(tmp_path: Path
     assert result["css_post"] >= result["css_first"]
     assert result["turns_post"] <= result["turns_first"]
     assert result["backend_share"] == {"rules": 1.0}
+    first, post = (r for r in result["runs"] if r["phase"] != "priming")
+    assert first["cases"] == [] and post["cases"][0][0] == "buoyancy_loss"  # the primed case, retrieved
+    assert post["suspected"][0] == "buoyancy_loss" and post["turns"] == row["turns_post"]
+    assert row["n_post_detected"] == 1 and row["css_post_detected"] == row["css_post"]
 
 
 def test_the_leak_check_finds_the_injected_fault_in_what_the_agents_see() -> None:
