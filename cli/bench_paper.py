@@ -74,11 +74,13 @@ class ScenarioSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, ren
         return self.paper_class or taxonomy.fault(self.label).paper_class
 
     def secrets(self) -> tuple[list[str], list[str]]:
-        """What no payload may carry: the spec and its parameters; and the labels the vehicle side must not."""
+        """What no payload may carry: the spec and its parameters; and what the vehicle side must not: the
+        labels and the operator's words for the cause. Those two the operator says when it confirms, and
+        from then on they are its own words in the dialog, the diagnosis and memory, as a label is."""
         _, _, rest = self.fault.partition(":")
         params = [p.strip() for p in rest.split(",") if p.strip()]
-        anywhere = [self.fault, *params, *([self.description] if self.description else [])]
-        vehicle_side = [self.label, self.true_cause()]
+        anywhere = [self.fault, *params]
+        vehicle_side = [self.label, self.true_cause(), *([self.description] if self.description else [])]
         return anywhere, vehicle_side
 
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from aura.bench_paper import Recorder, ScenarioSpec, evaluate, load_scenarios
-from aura.common.schemas import Anomaly, Telemetry
+from aura.common.schemas import Anomaly, Confirmation, DialogTurn, StatusText, Telemetry
 
 SCENARIOS = """
 [[priming]]
@@ -50,6 +50,19 @@ def test_the_leak_check_finds_the_injected_fault_in_what_the_agents_see() -> Non
     found = leaky.leaks(spec)
     assert any("label 'tether_snag'" in leak for leak in found)
     assert any("'force=40'" in leak for leak in found)
+
+
+def test_the_operators_own_words_for_a_new_cause_are_no_leak_but_from_the_vehicle_they_are() -> None:
+    words = "water in the camera tube"
+    spec = ScenarioSpec(fault="buoyancy_loss:mass=0.9", truth="camera_tube_flooded", description=words)
+    said = Recorder()
+    said.put("aura/dialog/s1/operator", DialogTurn(session="s1", turn=1, who="operator", kind="confirm",
+                                                   text=f"Found it: {words}.", confirm=Confirmation(
+                                                       label="camera_tube_flooded", description=words, new=True)))
+    assert said.leaks(spec) == []
+    vehicle = Recorder()
+    vehicle.put("aura/telemetry/real", Telemetry(t=1.0, statustext=[StatusText(t=1.0, severity=6, text=words)]))
+    assert any(repr(words) in leak for leak in vehicle.leaks(spec))
 
 
 def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) -> None:
