@@ -9,11 +9,16 @@ LexicalBackend = Literal["auto", "bm25", "sparse"]
 
 
 class EvidenceWeights(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
-    """How much each kind of evidence counts in the fusion of rankings (0 leaves it out)."""
+    """How much each kind of evidence counts in the fusion of rankings (0 leaves it out).
+
+    For a query from an anomaly, the words matched (lexically or by embedding) are the signature's own
+    numbers put into words, coarser than the numbers: they count half, so that they break the
+    signature's near-ties without overturning it.
+    """
 
     signature: Annotated[float, msgspec.Meta(ge=0)] = 1.0
-    dense: Annotated[float, msgspec.Meta(ge=0)] = 1.0
-    lexical: Annotated[float, msgspec.Meta(ge=0)] = 1.0
+    dense: Annotated[float, msgspec.Meta(ge=0)] = 0.5
+    lexical: Annotated[float, msgspec.Meta(ge=0)] = 0.5
 
 
 class MemorySettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):

@@ -53,7 +53,9 @@ class Bm25Index:
         self._length: list[int] = []
         self._fields: list[Mapping[str, str]] = []
         self._postings: dict[str, dict[int, int]] = {}
+        # Per-term scores and document lengths as arrays, for the corpus as it is now.
         self._arrays: dict[str, tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]] = {}
+        self._lengths: npt.NDArray[np.float64] | None = None
         self._doc_terms: list[list[str]] = []
         self._live = 0
         self._total_length = 0
@@ -73,9 +75,9 @@ class Bm25Index:
         self._doc_terms.append(list(counts))
         for term, tf in counts.items():
             self._postings.setdefault(term, {})[slot] = tf
-            self._arrays.pop(term, None)
         self._live += 1
         self._total_length += length
+        self._changed()
 
     def remove(self, doc_id: str) -> bool:
         slot = self._slot.pop(doc_id, None)
@@ -85,27 +87,44 @@ class Bm25Index:
             posting = self._postings.get(term)
             if posting is not None:
                 posting.pop(slot, None)
-                self._arrays.pop(term, None)
         self._ids[slot] = None
         self._doc_terms[slot] = []
         self._live -= 1
         self._total_length -= self._length[slot]
         self._length[slot] = 0
+        self._changed()
         return True
+
+    def _changed(self) -> None:
+        # Every score depends on the corpus size and mean length, so one document changes them all.
+        self._arrays.clear()
+        self._lengths = None
 
     def field(self, doc_id: str, name: str) -> str:
         """A stored document's filterable field (empty if it has none, or the document is gone)."""
         slot = self._slot.get(doc_id)
         return "" if slot is None else self._fields[slot].get(name, "")
 
-    def _posting(self, term: str) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]] | None:
+    def _term_scores(self, term: str) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]] | None:
+        """The slots holding ``term`` and its BM25 score in each, kept until the corpus changes.
+
+        Documents arrive one per confirmed diagnosis while queries come many a minute: scoring each term
+        once per corpus leaves a query a few scatter-adds (it was 7 ms at 20,000 documents).
+        """
         cached = self._arrays.get(term)
         if cached is None:
             posting = self._postings.get(term)
             if not posting:
                 return None
-            cached = (np.fromiter(posting.keys(), np.int64, len(posting)),
-                      np.fromiter(posting.values(), np.float64, len(posting)))
+            slots = np.fromiter(posting.keys(), np.int64, len(posting))
+            tf = np.fromiter(posting.values(), np.float64, len(posting))
+            n = self._live
+            avgdl = max(self._total_length / n, 1e-9)
+            if self._lengths is None:
+                self._lengths = np.asarray(self._length, dtype=np.float64)
+            idf = math.log(1.0 + (n - len(slots) + 0.5) / (len(slots) + 0.5))
+            norm = self.k1 * (1.0 - self.b + self.b * self._lengths[slots] / avgdl)
+            cached = (slots, idf * tf * (self.k1 + 1.0) / (tf + norm))
             self._arrays[term] = cached
         return cached
 
@@ -113,19 +132,12 @@ class Bm25Index:
         terms = set(tokens(text))
         if not terms or not self._live:
             return []
-        n = self._live
-        avgdl = max(self._total_length / n, 1e-9)
-        lengths = np.asarray(self._length, dtype=np.float64)
         scores = np.zeros(len(self._ids))
         for term in terms:
-            posting = self._posting(term)
-            if posting is None:
-                continue
-            slots, tf = posting
-            df = len(slots)
-            idf = math.log(1.0 + (n - df + 0.5) / (df + 0.5))
-            norm = self.k1 * (1.0 - self.b + self.b * lengths[slots] / avgdl)
-            scores[slots] += idf * tf * (self.k1 + 1.0) / (tf + norm)
+            found = self._term_scores(term)
+            if found is not None:
+                slots, term_scores = found
+                scores[slots] += term_scores
         candidates = np.flatnonzero(scores > 0)
         order = candidates[np.argsort(-scores[candidates], kind="stable")]
         keep: Callable[[int], bool] = (lambda _s: True) if not filters else (
