@@ -33,6 +33,7 @@ from aura.common.schemas import (
     PayloadError,
     decode,
 )
+from aura.common.service import stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.evaluation import ScriptedOperator
 
@@ -196,12 +197,7 @@ def run_once(argv: Sequence[str], log_file: Path | None = None) -> Iterator[subp
     try:
         yield process
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        stop_process_group(process, signal.SIGINT, timeout=5.0)
         if out:
             out.close()
 

@@ -1,7 +1,10 @@
 """The service lifecycle: a loop over the inbox that survives bad input and stops on SIGINT/SIGTERM."""
 
+import contextlib
 import logging
+import os
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -63,3 +66,18 @@ def run_loop(
                 tick(time.monotonic())
             except Exception:
                 log.exception("periodic work failed; carrying on")
+
+
+def stop_process_group(process: subprocess.Popen[bytes], signum: signal.Signals = signal.SIGTERM,
+                       timeout: float = 10.0) -> int:
+    """Stop a child started in a process group of its own: ``signum`` to the group, SIGKILL after
+    ``timeout``. Returns its exit code."""
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signum)
+    try:
+        return process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        return process.wait(timeout=5.0)

@@ -16,7 +16,6 @@ from the simulator.
 import contextlib
 import json
 import os
-import signal
 import socket
 import struct
 import subprocess
@@ -34,6 +33,7 @@ from rich.progress import Progress
 
 from aura.common.bus import free_port
 from aura.common.schemas import Telemetry, decode, encode
+from aura.common.service import stop_process_group
 from aura.sim.config import SimSettings
 
 REAL_LOG = Path("/work/shared/data/ardusub/small.tlog")
@@ -109,13 +109,7 @@ def _telemetry_process(udp: int, endpoint: str) -> Iterator[subprocess.Popen[byt
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
+            stop_process_group(proc)
 
 
 def subscribe(endpoint: str, out_path: str, seconds: float) -> None:

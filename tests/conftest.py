@@ -6,7 +6,6 @@ pytest runs with --import-mode=importlib, so tests cannot import a helper module
 import contextlib
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -22,6 +21,7 @@ import zenoh
 from aura.common.bus import Bus
 from aura.common.bus import free_port as _free_port_on_loopback
 from aura.common.config import BusConfig
+from aura.common.service import stop_process_group
 
 DEADLINE = 30.0  # generous on a shared machine; nothing is asserted about speed
 
@@ -66,13 +66,7 @@ def aura(tmp_path: Path) -> Callable[..., contextlib.AbstractContextManager[subp
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
+            stop_process_group(proc)
 
     return start
 
