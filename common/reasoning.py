@@ -58,6 +58,8 @@ CUE_TEXT: dict[str, str] = {
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
+# Cues read from the telemetry window around onset, which memory does not keep with a stored case.
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext"})
 
 
 class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -245,8 +247,10 @@ def similarity(a: Anomaly, b: Anomaly) -> float:
     sa, sb = shares(a), shares(b)
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
+    # a stored case has lost its window: compare only the cues both can show
+    keys = CUES if a.window_real and b.window_real else tuple(k for k in CUES if k not in WINDOW_CUES)
     return (0.5 * _cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names])
-            + 0.5 * _cosine([ca[k] for k in CUES], [cb[k] for k in CUES]))
+            + 0.5 * _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
 
 
 def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCase | None:

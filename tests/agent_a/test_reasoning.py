@@ -151,6 +151,14 @@ def test_information_gain_is_zero_for_a_check_that_tells_nothing() -> None:
     assert reasoning.information_gain(belief, TAXONOMY.check("leak_check")) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_a_stored_case_without_its_window_is_as_similar_as_it_was() -> None:
+    said = "EKF3 IMU0 ground mag anomaly, yaw re-aligned"
+    live = build(TYPICAL["magnetic_interference"], statustext=said)
+    stored = msgspec.structs.replace(build(TYPICAL["magnetic_interference"], statustext=said), window_real=[])
+    assert reasoning.similarity(live, stored) == pytest.approx(1.0)
+    assert reasoning.similarity(live, live) == pytest.approx(1.0)
+
+
 def test_hits_from_memory_become_cases() -> None:
     good = SearchHit(id="c1", score=0.8, payload={"label": "payload_shift", "lesson": "ballast moved"})
     nested = SearchHit(id="c2", score=0.7, payload={"root_cause": {"label": "tether_snag"},
