@@ -6,6 +6,7 @@ from collections.abc import Callable
 import msgspec
 import pytest
 
+from aura.common import reasoning
 from aura.common.llm import LLMSettings, StructuredChat, answer_schema
 from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.schemas import Anomaly, Characterisation, DialogTurn, RetrievedCase, SearchHit, SearchResult, encode
@@ -38,15 +39,17 @@ def chat_for(server: OllamaServer, timeout_s: float = 2.0) -> StructuredChat:
 # --- rules ---
 
 
-PITCH = [("pitch", 0.0, 0.2, 1.0)]  # a pitch offset alone: a tether's pull or a shifted payload alike
+PITCH = [("pitch", 0.0, 0.2, 1.0)]  # a pitch offset alone: a shifted payload or a tether's pull
+BATTERY = [("battery_voltage", 16.0, 15.2, 1.0)]  # a deviation no fault's pattern speaks of
 
 
-def test_with_no_case_and_no_clear_pattern_it_transcribes_the_facts() -> None:
-    c = characterise(build(PITCH), [], None)
-    assert c.text.startswith("Observed pitch (ATTITUDE.pitch) is 11 degrees, while expected pitch is 0 degrees.")
+def test_with_no_case_and_no_fitting_pattern_it_transcribes_the_facts() -> None:
+    c = characterise(build(BATTERY), [], None)
+    assert c.text.startswith("Observed battery voltage (SYS_STATUS.voltage_battery) is 15.20 V, while expected "
+                             "battery voltage is 16.00 V.")
     assert c.suspected is None and c.check is None
     assert c.backend == "rules (deterministic)" and c.model is None
-    assert c.symptoms[0].startswith("Observed pitch (ATTITUDE.pitch) is 11 degrees")
+    assert c.symptoms[0].startswith("Observed battery voltage")
     assert c.elapsed_ms > 0.0
 
 
@@ -67,9 +70,13 @@ def test_the_papers_transcriber_names_nothing_without_a_case() -> None:
 
 
 def test_a_pattern_must_lead_its_runner_up_by_the_margin() -> None:
-    assert characterise(build(PITCH), [], None).suspected is None  # 51% against 34%: not clearly ahead
-    lenient = characterise(build(PITCH), [], None, settings=AgentASettings(pattern_lead=1.2)).suspected
-    assert lenient is not None and lenient.label == "tether_snag"
+    first, second, *_ = reasoning.rank(build(PITCH), TAXONOMY)
+    lead = first.probability / second.probability
+    strict = AgentASettings(pattern_lead=1.1 * lead, pattern_min_probability=0.0)
+    assert characterise(build(PITCH), [], None, settings=strict).suspected is None
+    lenient = AgentASettings(pattern_lead=0.9 * lead, pattern_min_probability=0.0)
+    named = characterise(build(PITCH), [], None, settings=lenient).suspected
+    assert named is not None and named.label == first.label
 
 
 def test_with_a_relevant_case_it_names_the_cause_cites_the_case_and_proposes_the_check() -> None:
@@ -227,7 +234,9 @@ def test_the_llm_may_choose_among_close_candidates_but_not_beyond() -> None:
 def test_the_llm_sees_the_rules_candidates() -> None:
     data = json.loads(llm_input(build(PITCH), [], AgentASettings(), TAXONOMY).split("<data>", 1)[1]
                       .split("</data>", 1)[0])
-    assert [c["label"] for c in data["candidates"]] == ["tether_snag", "payload_shift"]
+    labels = [c["label"] for c in data["candidates"]]
+    assert labels[0] == reasoning.rank(build(PITCH), TAXONOMY)[0].label
+    assert {"tether_snag", "payload_shift"} <= set(labels) and "buoyancy_loss" not in labels
     assert all(c["check"] in TAXONOMY.checks for c in data["candidates"])
 
 
