@@ -95,6 +95,14 @@ class Inbox:
     def __len__(self) -> int:
         return self._queue.qsize()
 
+    def drain(self) -> list[Message]:
+        """Everything waiting now, in order of arrival (what a stopping service still has to finish)."""
+        out: list[Message] = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                out.append(self._queue.get_nowait())
+        return out
+
 
 def _payload_bytes(payload: zenoh.ZBytes | None) -> bytes:
     return b"" if payload is None else payload.to_bytes()

@@ -143,29 +143,38 @@ class Memory:
         log.info("session %s distilled into case %s (%s)", diagnosis.session, case.id, cause.label)
         return ack(True)
 
-    def draw_plot(self, diagnosis: Diagnosis) -> str | None:
-        """Draw the residual picture beside an archived session's record, once; its name, or None.
+    def needs_plot(self, session: str) -> bool:
+        """Whether an archived session still lacks its residual picture."""
+        try:
+            record = self.archive.read(session)
+        except ArchiveError:
+            return False
+        return record is not None and not record.plot_png
 
-        Apart from ``on_diagnosis`` so that the service draws after the acknowledgement: matplotlib takes
-        a good part of a second, and agent_b should not wait for a picture.
+    def render_plot(self, diagnosis: Diagnosis) -> str | None:
+        """Draw a session's residual picture beside its record; its file name, or None if it cannot be drawn.
+
+        Writes the picture only, never the record, so that the service can draw on a thread of its own
+        (matplotlib takes a good part of a second) and record the name on its loop with ``set_plot``.
         """
         from aura.common.plots import render_anomaly
 
-        try:
-            record = self.archive.read(diagnosis.session)
-        except ArchiveError as exc:
-            log.warning("no residual picture for session %s: %s", diagnosis.session, exc)
-            return None
-        if record is None or record.plot_png:
-            return record.plot_png if record else None
         path = self.archive.path(diagnosis.session).with_suffix(".png")
         try:
             render_anomaly(diagnosis.anomaly, path)
-            self.set_plot(diagnosis.session, path.name)
         except (OSError, ValueError) as exc:  # a picture is a help, never a reason to lose the record
             self._throttle.warning("plot", "no residual picture for session %s: %s", diagnosis.session, exc)
             return None
         return path.name
+
+    def draw_plot(self, diagnosis: Diagnosis) -> str | None:
+        """``render_plot`` and ``set_plot`` in one go, for a session that lacks its picture."""
+        if not self.needs_plot(diagnosis.session):
+            return None
+        name = self.render_plot(diagnosis)
+        if name is not None:
+            self.set_plot(diagnosis.session, name)
+        return name
 
     def set_plot(self, session: str, plot_png: str) -> bool:
         """Record where a session's residual plot is (relative to the archive folder); False if unknown."""

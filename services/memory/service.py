@@ -7,6 +7,7 @@ timeout; a diagnosis is acknowledged on ``<root>/diagnosis/ack/<session>`` once 
 
 import logging
 import threading
+from concurrent.futures import Future, ThreadPoolExecutor
 
 from aura.common.bus import Bus, Inbox, Message, open_bus, reply
 from aura.common.config import BusConfig
@@ -21,14 +22,19 @@ SERVICE = "memory"
 
 
 class MemoryService:
-    def __init__(self, bus: Bus, memory: Memory) -> None:
+    def __init__(self, bus: Bus, memory: Memory, inbox: Inbox, painter: ThreadPoolExecutor) -> None:
         self.bus = bus
         self.memory = memory
+        self.inbox = inbox
+        # Residual pictures are drawn on a thread of their own: queries must not wait for matplotlib.
+        self.painter = painter
         self._warn = Throttled(log)
 
     def handle(self, message: Message) -> None:
         if message.tag == "diagnosis":
             self.on_diagnosis(message)
+        elif message.tag == "plotted":
+            self.memory.set_plot(message.key, message.payload.decode())
         elif message.tag in ("cases", "knowledge") and message.query is not None:
             kind: Kind = "cases" if message.tag == "cases" else "knowledge"
             self.on_query(kind, message)
@@ -47,7 +53,18 @@ class MemoryService:
                 self._ack(nack)
             return
         self._ack(self.memory.on_diagnosis(diagnosis))
-        self.memory.draw_plot(diagnosis)
+        if self.memory.needs_plot(diagnosis.session):
+            self.painter.submit(self.memory.render_plot, diagnosis).add_done_callback(
+                lambda done: self._plotted(diagnosis.session, done))
+
+    def _plotted(self, session: str, done: "Future[str | None]") -> None:
+        if done.cancelled():
+            return
+        if (failed := done.exception()) is not None:
+            self._warn.warning("plot", "no residual picture for session %s: %r", session, failed)
+            return
+        if (name := done.result()) is not None:  # back to the loop, which alone writes the archive
+            self.inbox.put(Message(tag="plotted", key=session, payload=name.encode()))
 
     def on_query(self, kind: Kind, message: Message) -> None:
         assert message.query is not None
@@ -73,11 +90,16 @@ def serve(memory: Memory, bus_config: BusConfig, stop: threading.Event, ready: t
         bus.serve(bus.keys.memory_search, inbox, tag="cases")
         bus.serve(bus.keys.knowledge_search, inbox, tag="knowledge")
         memory.open()
-        service = MemoryService(bus, memory)
-        log.info("memory serving %s and %s", bus.keys.memory_search, bus.keys.knowledge_search)
-        if ready is not None:
-            ready.set()
-        try:
-            run_loop(inbox, service.handle, stop, log, tick=service.tick, tick_interval=memory.settings.retry_s)
-        finally:
-            memory.close()
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="memory-plots") as painter:
+            service = MemoryService(bus, memory, inbox, painter)
+            log.info("memory serving %s and %s", bus.keys.memory_search, bus.keys.knowledge_search)
+            if ready is not None:
+                ready.set()
+            try:
+                run_loop(inbox, service.handle, stop, log, tick=service.tick, tick_interval=memory.settings.retry_s)
+            finally:
+                painter.shutdown(wait=True)
+                for message in inbox.drain():
+                    if message.tag == "plotted":
+                        service.handle(message)
+                memory.close()

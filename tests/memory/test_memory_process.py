@@ -94,6 +94,11 @@ def test_diagnosis_acknowledged_then_retrieved_and_bad_input_answered(
         os.killpg(proc.pid, signal.SIGTERM)
         assert proc.wait(timeout=15) == 0
     assert "ignored a diagnosis" in log.read_text()
+    # Drawn off the loop after the ack, and recorded at the latest on the way out.
+    sessions = tmp_path / "mem" / "sessions"
+    record = msgspec.json.decode((sessions / "sess-42.json").read_bytes())
+    assert record["plot_png"] == "sess-42.png"
+    assert (sessions / "sess-42.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_a_store_held_by_another_process_is_taken_over_when_free(
