@@ -132,6 +132,17 @@ def list_cases(  # noqa: PLR0917 (a typer command: one parameter per option)
     Console().print(f"{len(rows)} cases")
 
 
+def _named_cases(memory: "Memory", which: str) -> tuple["Store", list[tuple[str, dict[str, Any]]]]:
+    """The open store and the cases ``which`` names; a clear error and exit 1 when it names none."""
+    store = _open(memory)
+    found = _resolve(store, which)
+    if not found:
+        memory.close()
+        typer.echo(f"aura memory: no case {which!r}", err=True)
+        raise typer.Exit(1)
+    return store, found
+
+
 @app.command("show")
 def show(
     which: Annotated[str, typer.Argument(help="A case id or a session id.")],
@@ -142,12 +153,8 @@ def show(
     from aura.services.memory.store import strip_internal
 
     memory = _memory(config, data_dir, url, embedding, auto_index=False)
-    store = _open(memory)
-    found = _resolve(store, which)
+    _, found = _named_cases(memory, which)
     memory.close()
-    if not found:
-        typer.echo(f"aura memory: no case {which!r}", err=True)
-        raise typer.Exit(1)
     for _, payload in found:
         out = strip_internal(payload)
         archive = memory.archive.path(str(payload.get("session", "")))
@@ -225,12 +232,7 @@ def forget(  # noqa: PLR0917 (a typer command: one parameter per option)
 ) -> None:
     """Remove a case from retrieval (its session archive file stays)."""
     memory = _memory(config, data_dir, url, embedding, auto_index=False)
-    store = _open(memory)
-    found = _resolve(store, which)
-    if not found:
-        memory.close()
-        typer.echo(f"aura memory: no case {which!r}", err=True)
-        raise typer.Exit(1)
+    store, found = _named_cases(memory, which)
     ids = [pid for pid, _ in found]
     if not yes and not typer.confirm(f"forget {len(ids)} case(s) {', '.join(ids)}?"):
         memory.close()
