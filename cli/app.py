@@ -29,6 +29,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("up", "aura.up", "up"),
     ("router", "aura.up", "router"),
     ("calibrate", "aura.calibrate", "calibrate"),
+    ("calibrate-cues", "aura.calibrate_cues", "calibrate_cues"),
     ("replay", "aura.replay", "replay"),
     ("bench", "aura.bench", "bench"),
 )

@@ -1,0 +1,291 @@
+"""`aura calibrate-cues`: the taxonomy's cue weights (the `cues` tables of faults.toml), fitted to the anomalies
+the detector raises on the simulator.
+
+Every fault of the taxonomy is flown over a spread of its parameters (`SPREAD`: both signs of a drift, bias
+or tilt; tethers and currents from eight directions; every thruster), each run by the next pilot profile on a
+vehicle randomised away from the twin's model, the fault starting at a random time. The detector (its shipped
+normative model) raises the anomaly exactly as the service does, and the first one the fault causes is kept
+(as `aura bench memory` keeps it: an event the same run without the fault raises too is skipped). The rules
+backend's cues of those anomalies (aura.common.reasoning.cues), plus Agent A's typical samples (with and
+without shares of MD², counted `SAMPLE_REPEATS` times), are fitted by reasoning.fit_cue_weights, pulled
+toward the present weights. The same spread at a held-out seed tells top-1 accuracy before and after.
+
+Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
+`--write` rewrites only the `cues = {...}` lines of faults.toml, and only when the check seed's top-1 is
+no worse than with the present weights.
+"""
+
+import contextlib
+import random
+import tomllib
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from functools import cache
+from importlib.resources import files
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from aura.calibrate import BENCH_SEED_BASE
+
+# Per fault, the parameters flown; run i of a fault flies its i-th, with profile i mod 5.
+SPREAD: dict[str, tuple[str, ...]] = {
+    "thruster_failure": tuple(f"thruster_failure:thruster={t}" for t in (1, 2, 3, 4, 5, 6, 1, 2, 3, 4)),
+    "thruster_degradation": tuple(f"thruster_degradation:thruster={t},efficiency={e:g}"
+                                  for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]),
+    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a}"
+                         for f, a in [(20, a) for a in range(0, 360, 45)] + [(40, 90), (40, 270)]),
+    "payload_shift": tuple(f"payload_shift:{axis}={v:g}" for axis, v in [
+        ("roll", 10), ("roll", -10), ("pitch", 10), ("pitch", -10), ("roll", 20),
+        ("roll", -20), ("pitch", 20), ("pitch", -20), ("roll", 15), ("pitch", -15)]),
+    "magnetic_interference": tuple(f"magnetic_interference:bias={s * b:g}" for b in (20, 30, 45, 60, 90)
+                                   for s in (1, -1)),
+    "buoyancy_loss": tuple(f"buoyancy_loss:mass={m:g}" for m in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2, 1.5, 2.0)),
+    "depth_sensor_drift": tuple(f"depth_sensor_drift:rate={s * r:g}" for r in (0.05, 0.08, 0.1, 0.15, 0.2)
+                                for s in (1, -1)),
+    "entanglement_drag": tuple(f"entanglement_drag:factor={f:g}"
+                               for f in (1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0)),
+    "water_current": tuple(f"water_current:speed={v:g},direction={d}"
+                           for v, d in [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225)]),
+}
+SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each
+ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
+SEEDS_PER_RUN_SEED = 1000  # run i of seed S flies scenario seed S * 1000 + i
+
+
+@dataclass(frozen=True)
+class Run:
+    label: str
+    spec: str
+    pilot: str
+    seed: int
+    onset: float
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The fitted weights, and top-1 accuracy on the check seed's anomalies before and after."""
+
+    weights: dict[str, dict[str, float]]
+    examples: int  # fitted on: simulated anomalies plus the typical samples
+    simulated: int
+    checked: int
+    before: float
+    after: float
+    samples_first: tuple[int, int]  # (typical samples ranked first with the fitted weights, samples)
+    per_fault: dict[str, tuple[int, int, int]]  # label -> (right before, right after, checked)
+
+
+def spread_runs(seed: int, labels: Sequence[str] | None = None, per_fault: int | None = None) -> list[Run]:
+    """The runs of the spread at `seed`: every fault of `labels` (default: all), its first `per_fault` parameters."""
+    from aura.common.vehicle import PROFILES
+
+    chosen = [(label, SPREAD[label][:per_fault]) for label in (labels or SPREAD)]
+    total = sum(len(specs) for _, specs in chosen)
+    if seed < 0 or (seed + 1) * SEEDS_PER_RUN_SEED > BENCH_SEED_BASE or total > SEEDS_PER_RUN_SEED:
+        raise ValueError(f"calibration seeds must stay below {BENCH_SEED_BASE} (the benchmarks' start there)")
+    rng = random.Random(seed)
+    runs: list[Run] = []
+    for label, specs in chosen:
+        for i, spec in enumerate(specs):
+            runs.append(Run(label, spec, PROFILES[i % len(PROFILES)], seed * SEEDS_PER_RUN_SEED + len(runs),
+                            rng.uniform(*ONSET_S)))
+    return runs
+
+
+@cache
+def _model() -> Any:
+    from aura.services.detector.config import DetectorSettings
+    from aura.services.detector.model import default_model
+
+    return default_model(DetectorSettings().frame)
+
+
+def _anomaly(run: Run) -> tuple[str, Any]:
+    from aura.bench_memory import _simulate
+
+    return run.label, _simulate(run.spec, run.pilot, run.seed, run.onset, _model())
+
+
+def simulate(runs: Sequence[Run], jobs: int = 1, label: str = "simulating faults") -> list[tuple[str, Any]]:
+    """(true label, the detector's anomaly) for each run the detector caught, in a pool of `jobs`."""
+    from rich.progress import Progress
+
+    found: list[tuple[str, Any]] = []
+    with Progress(transient=True) as progress, contextlib.ExitStack() as stack:
+        task = progress.add_task(label, total=len(runs))
+        mapper = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map if jobs > 1 else map
+        for truth, anomaly in mapper(_anomaly, runs):
+            if anomaly is not None:
+                found.append((truth, anomaly))
+            progress.advance(task)
+    return found
+
+
+def typical_examples(labels: Sequence[str] | None = None) -> list[tuple[str, Any]]:
+    """Agent A's typical samples, with and without shares of MD², `SAMPLE_REPEATS` times each."""
+    from aura.services.agent_a.samples import TYPICAL, build
+
+    return [(label, build(rows, shares=with_shares)) for label, rows in TYPICAL.items()
+            if labels is None or label in labels for with_shares in (True, False)] * SAMPLE_REPEATS
+
+
+def with_cues(taxonomy: Any, weights: Mapping[str, Mapping[str, float]]) -> Any:
+    """The taxonomy with these faults' cue weights in place of its own."""
+    import msgspec
+
+    return taxonomy.__class__({label: msgspec.structs.replace(f, cues=dict(weights[label])) if label in weights
+                               else f for label, f in taxonomy.faults.items()}, taxonomy.checks)
+
+
+def right(examples: Sequence[tuple[str, Any]], taxonomy: Any) -> list[bool]:
+    """For each example, whether the rules backend ranks its true label first."""
+    from aura.common import reasoning
+
+    return [reasoning.rank(anomaly, taxonomy)[0].label == truth for truth, anomaly in examples]
+
+
+def fit(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
+        samples: Sequence[tuple[str, Any]]) -> Fit:
+    from aura.common import reasoning
+
+    if not checked_on:
+        raise ValueError("the check seed gave no anomaly to check on")
+    weights = reasoning.fit_cue_weights([*fitted_on, *samples], taxonomy)
+    fitted = with_cues(taxonomy, weights)
+    before, after = right(checked_on, taxonomy), right(checked_on, fitted)
+    per_fault: dict[str, tuple[int, int, int]] = {}
+    for (truth, _), b, a in zip(checked_on, before, after, strict=True):
+        rb, ra, n = per_fault.get(truth, (0, 0, 0))
+        per_fault[truth] = (rb + b, ra + a, n + 1)
+    distinct = samples[: len(samples) // SAMPLE_REPEATS]
+    return Fit(weights=weights, examples=len(fitted_on) + len(samples), simulated=len(fitted_on),
+               checked=len(checked_on), before=sum(before) / len(before), after=sum(after) / len(after),
+               samples_first=(sum(right(distinct, fitted)), len(distinct)), per_fault=per_fault)
+
+
+# --- faults.toml -------------------------------------------------------------------------------------
+
+
+def faults_file() -> Path:
+    """The taxonomy's faults.toml itself (an editable install links it to the source tree's)."""
+    return Path(str(files("aura.common") / "data" / "faults.toml")).resolve()
+
+
+def cues_line(weights: Mapping[str, float]) -> str:
+    """A `cues = {...}` line, the heaviest weights first, as the file writes them."""
+    ordered = sorted(weights.items(), key=lambda kv: -abs(kv[1]))
+    return "cues = { " + ", ".join(f"{cue} = {w:g}" for cue, w in ordered) + " }"
+
+
+def rewrite_cues(text: str, weights: Mapping[str, Mapping[str, float]]) -> str:
+    """faults.toml's text with the `cues` line of each fault in `weights` replaced; every other line kept."""
+    out = []
+    label: str | None = None
+    for line in text.splitlines(keepends=True):
+        if line.startswith("[[fault]]"):
+            label = None
+        elif line.startswith("label = "):
+            label = tomllib.loads(line)["label"]
+        elif line.startswith("cues = ") and label is not None and label in weights:
+            out.append(cues_line(weights[label]) + line[len(line.rstrip("\r\n")):])
+            continue
+        out.append(line)
+    return "".join(out)
+
+
+def weights_in(text: str) -> dict[str, dict[str, float]]:
+    """The cue weights a faults.toml text gives each fault."""
+    return {f["label"]: {k: float(v) for k, v in f.get("cues", {}).items()} for f in tomllib.loads(text)["fault"]}
+
+
+def distance(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[str, float]]) -> tuple[float, float]:
+    """(mean, largest) absolute difference between two sets of weights, a missing weight counting as zero."""
+    diffs = [abs(a.get(label, {}).get(cue, 0.0) - b.get(label, {}).get(cue, 0.0))
+             for label in set(a) | set(b) for cue in set(a.get(label, {})) | set(b.get(label, {}))]
+    return (sum(diffs) / len(diffs), max(diffs)) if diffs else (0.0, 0.0)
+
+
+# --- the command -------------------------------------------------------------------------------------
+
+
+def _report(result: Fit, committed: Mapping[str, Mapping[str, float]], seed: int, check_seed: int) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"top-1 on check seed {check_seed}")
+    for column in ("fault", "before", "after", "anomalies"):
+        table.add_column(column, justify="left" if column == "fault" else "right")
+    for label, (b, a, n) in sorted(result.per_fault.items()):
+        table.add_row(label, f"{b}/{n}", f"{a}/{n}", str(n))
+    console = Console()
+    console.print(table)
+    mean, largest = distance(result.weights, committed)
+    first, samples = result.samples_first
+    console.print(
+        f"fitted on {result.simulated} anomalies at seed {seed} and {result.examples - result.simulated} typical "
+        f"samples; checked on {result.checked} at seed {check_seed}: top-1 {result.before:.0%} -> "
+        f"{result.after:.0%}; typical samples first {first}/{samples}; against faults.toml's weights the fit "
+        f"differs by {mean:.2f} on average, {largest:.1f} at most")
+
+
+def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the runs fitted on.")] = 11,
+    check_seed: Annotated[int, typer.Option("--check-seed", min=0, help="Held-out seed of the runs checked on.")] = 12,
+    write: Annotated[bool, typer.Option("--write", help="Rewrite faults.toml's cue weights when the check seed's "
+                                        "top-1 is no worse.")] = False,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Write a copy of faults.toml with the fitted "
+                                             "weights here (to compare, whatever --write does).")] = None,
+    base: Annotated[Path | None, typer.Option("--base", help="A faults.toml whose cue weights the fit starts from "
+                                              "and is pulled toward (default: the taxonomy's own).")] = None,
+    fault: Annotated[list[str] | None, typer.Option("--fault", help="Only this fault (repeatable).")] = None,
+    per_fault: Annotated[int | None, typer.Option("--per-fault", min=1, help="Only the first N parameters of "
+                                                  "each fault's spread.")] = None,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
+) -> None:
+    """Fit the taxonomy's cue weights to the detector's anomalies on simulated faults."""
+    from aura.common.taxonomy import load_taxonomy
+
+    if seed == check_seed:
+        raise typer.BadParameter("the check seed must differ from the fitted seed", param_hint="--check-seed")
+    unknown = sorted(set(fault or ()) - set(SPREAD))
+    if unknown:
+        raise typer.BadParameter(f"{', '.join(unknown)}: not in the spread ({', '.join(SPREAD)})",
+                                 param_hint="--fault")
+    path = faults_file()
+    text = path.read_text(encoding="utf-8")
+    taxonomy = load_taxonomy()
+    if base is not None:
+        taxonomy = with_cues(taxonomy, weights_in(base.read_text(encoding="utf-8")))
+    try:
+        runs = spread_runs(seed, fault, per_fault), spread_runs(check_seed, fault, per_fault)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--seed") from None
+    fitted_on = simulate(runs[0], jobs, f"seed {seed}")
+    checked_on = simulate(runs[1], jobs, f"check seed {check_seed}")
+    try:
+        result = fit(taxonomy, fitted_on, checked_on, typical_examples(fault))
+    except ValueError as exc:
+        typer.echo(f"calibration failed: {exc}", err=True)
+        raise typer.Exit(1) from None
+    _report(result, weights_in(text), seed, check_seed)
+    present = result.before if base is None else sum(right(checked_on, load_taxonomy())) / result.checked
+    if base is not None:
+        typer.echo(f"faults.toml's own weights: top-1 {present:.0%} on the check seed")
+    updated = rewrite_cues(text, result.weights)
+    if out is not None:
+        out.write_text(updated, encoding="utf-8")
+        typer.echo(f"wrote {out} (faults.toml with the fitted weights)")
+    if not write:
+        return
+    if result.after < present:
+        typer.echo(f"not written: top-1 {result.after:.0%} is below faults.toml's own {present:.0%} on the "
+                   "check seed", err=True)
+        raise typer.Exit(1)
+    if updated == text:
+        typer.echo(f"{path}: the weights are unchanged")
+        return
+    path.write_text(updated, encoding="utf-8")
+    typer.echo(f"wrote {path}")

@@ -1,0 +1,75 @@
+"""`aura calibrate-cues`: the spread's seeds, the fit on a tiny spread, and faults.toml rewritten in place."""
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from aura import calibrate_cues
+from aura.app import app
+from aura.calibrate import BENCH_SEED_BASE
+from aura.calibrate_cues import (
+    SPREAD,
+    faults_file,
+    fit,
+    rewrite_cues,
+    simulate,
+    spread_runs,
+    typical_examples,
+    weights_in,
+)
+from aura.common.taxonomy import load_taxonomy
+
+TAXONOMY = load_taxonomy()
+
+
+def test_the_spread_covers_every_fault_on_seeds_of_its_own() -> None:
+    assert set(SPREAD) == set(TAXONOMY.faults)
+    fitted, checked = spread_runs(11), spread_runs(12)
+    assert len(fitted) == len(checked) == sum(len(specs) for specs in SPREAD.values())
+    assert {r.spec for r in fitted} == {r.spec for r in checked}
+    assert not {r.seed for r in fitted} & {r.seed for r in checked}
+    assert max(r.seed for r in (*fitted, *checked)) < BENCH_SEED_BASE
+    assert spread_runs(11) == fitted  # the seed alone decides every run
+    with pytest.raises(ValueError, match="below"):
+        spread_runs(BENCH_SEED_BASE // 1000)
+
+
+def test_written_weights_read_back_and_every_other_line_stays() -> None:
+    samples = typical_examples()
+    result = fit(TAXONOMY, [], samples, samples)
+    text = faults_file().read_text(encoding="utf-8")
+    updated = rewrite_cues(text, result.weights)
+    assert weights_in(updated) == result.weights != weights_in(text)
+    kept = [line for line in text.splitlines() if not line.startswith("cues = ")]
+    assert [line for line in updated.splitlines() if not line.startswith("cues = ")] == kept
+    assert result.samples_first == (len(TAXONOMY.faults) * 2, len(TAXONOMY.faults) * 2)
+
+
+def test_write_rewrites_the_file_when_the_check_seed_is_no_worse(monkeypatch: pytest.MonkeyPatch,
+                                                                 tmp_path: Path) -> None:
+    target = tmp_path / "faults.toml"
+    target.write_text(faults_file().read_text(encoding="utf-8"), encoding="utf-8")
+    monkeypatch.setattr(calibrate_cues, "faults_file", lambda: target)
+
+    def samples_instead(runs: Any, jobs: int, label: str) -> list[tuple[str, Any]]:
+        return typical_examples()  # no simulation: the command's wiring alone
+
+    monkeypatch.setattr(calibrate_cues, "simulate", samples_instead)
+    result = CliRunner().invoke(app, ["calibrate-cues", "--write", "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    assert "top-1" in result.output and f"wrote {target}" in result.output
+    samples = typical_examples()
+    assert weights_in(target.read_text(encoding="utf-8")) == fit(TAXONOMY, samples, samples, samples).weights
+
+
+@pytest.mark.slow
+def test_on_a_tiny_spread_the_fit_raises_the_check_seeds_top1() -> None:
+    labels = ["magnetic_interference", "depth_sensor_drift"]
+    fitted_on = simulate(spread_runs(11, labels, per_fault=2), 1, "seed 11")
+    checked_on = simulate(spread_runs(12, labels, per_fault=2), 1, "seed 12")
+    assert fitted_on and checked_on and {label for label, _ in fitted_on} <= set(labels)
+    result = fit(TAXONOMY, fitted_on, checked_on, typical_examples(labels))
+    assert result.after > result.before  # 0 of 3 -> 2 of 3 when written
+    assert result.samples_first == (4, 4)
