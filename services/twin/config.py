@@ -22,6 +22,11 @@ class TwinSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     reanchor_period: NonNegative = 10.0
     # No two re-anchors closer than this in vehicle time (mode changes and arming re-anchor too).
     reanchor_min_interval: NonNegative = 1.0
+    # Adopt the real heading (depth) when the pilot releases the yaw stick (in ALT_HOLD, the throttle): ArduSub
+    # captures its heading (depth) target there, and the twin then captures the same one, not its own drift.
+    # Off by default: `aura bench detect` showed no gain in detection or false alarms (the shipped models
+    # are calibrated without it; a model records it in its re-anchoring policy).
+    retarget_on_release: bool = False
     # The real channels the twin adopts when it re-anchors (leave out velocities a vehicle without a DVL
     # only dead-reckons); vd falls back to -climb.
     anchor: list[str] = msgspec.field(default_factory=lambda: list(ANCHOR_CHANNELS))

@@ -36,6 +36,13 @@ Re-anchoring policy (what keeps the nominal residual bounded and stationary with
   Mode and arming events count only if the last re-anchor is at least `reanchor_min_interval` old; gaps
   are longer than that interval by configuration, and link returns and clock restarts each need a
   silence or a jump of the clock first, so bad input cannot make the twin re-anchor sample after sample.
+- Targets: when the pilot releases the yaw stick in STABILIZE or ALT_HOLD, or the throttle in ALT_HOLD
+  (`retarget_on_release`), ArduSub captures its heading or depth target from its state; a twin that had
+  drifted through a long turn would capture its own heading, tens of degrees off, and hold it until the
+  next anchor. So on a release the twin adopts the real heading (depth) alone, its target moving with
+  it, and captures the real vehicle's target. Like a mode change this is an event of the pilot's
+  commands, never of the residual, and it touches no integrator; it is not a re-anchor (the sample is
+  evaluated, the schedule runs on).
 - A re-anchoring sample (`reanchored=True`) carries the state the twin adopted (the real one where it
   was fresh): its state residual is zero by construction, and a detector should leave it out.
 
@@ -54,6 +61,7 @@ from aura.common.channels import CHANNELS, PILOT_CHANNELS, SERVO_CHANNELS, wrap_
 from aura.common.logs import Throttled
 from aura.common.schemas import Reading, Telemetry
 from aura.common.vehicle import MODE_NUMBERS, MODES, Controller, Effects, Measured, Plant, TrueState, VehicleParams
+from aura.common.vehicle.controller import rc_norm
 from aura.services.twin.config import TwinSettings
 
 log = logging.getLogger("aura.twin")
@@ -65,6 +73,8 @@ STATE_CHANNELS = (
     "vn", "ve", "vd", "groundspeed",
 )  # fmt: skip
 _MODE_NAMES = {number: name for name, number in MODE_NUMBERS.items()}
+# Per mode, the RC channels (0-based: pitch, roll, throttle, yaw, ...) whose release captures a held target.
+HOLDS = {"STABILIZE": ((3, "yaw"),), "ALT_HOLD": ((2, "depth"), (3, "yaw"))}
 
 
 @dataclass(frozen=True)
@@ -119,7 +129,9 @@ class Twin:
     def policy(self) -> str:
         """The re-anchoring policy in one line, for the detector's calibration to record."""
         s = self.settings
-        return f"period={s.reanchor_period:g}s,min_interval={s.reanchor_min_interval:g}s,max_age={s.max_age:g}s"
+        release = ",release" if s.retarget_on_release else ""
+        return (f"period={s.reanchor_period:g}s,min_interval={s.reanchor_min_interval:g}s,"
+                f"max_age={s.max_age:g}s{release}")
 
     @property
     def reanchors(self) -> int:
@@ -176,6 +188,8 @@ class Twin:
         self._resync = False
         if reason is not None:
             self._reanchor(real, reason)
+        else:
+            self._retarget(real, self._released(inputs))
         self.inputs = inputs
         servo = self._control_now()
         return self._telemetry(real, servo, reanchored=reason is not None)
@@ -215,6 +229,17 @@ class Twin:
             self._warn.warning(f"mode:{mode}", "mode %s is not one the twin's controller flies (%s): "
                                "driving the twin with the real servo outputs while it lasts", mode, ", ".join(MODES))
         return Inputs(mode, armed, rc, servo, drive, held.voltage if voltage is None or voltage <= 0 else voltage)
+
+    def _released(self, inputs: Inputs) -> tuple[str, ...]:
+        """The held targets ArduSub captures between the last inputs and these because the pilot let go of
+        their stick: "yaw" (the heading, in STABILIZE and ALT_HOLD), "depth" (in ALT_HOLD)."""
+        held = self.inputs
+        if (not self.settings.retarget_on_release or inputs.drive != "pilot" or not inputs.armed
+                or held.mode != inputs.mode or inputs.mode not in HOLDS):
+            return ()
+        deadzone = self.controller.gains.stick_deadzone
+        return tuple(target for ch, target in HOLDS[inputs.mode]
+                     if abs(rc_norm(held.rc[ch])) > deadzone >= abs(rc_norm(inputs.rc[ch])))
 
     # --- stepping -------------------------------------------------------------------------------------
 
@@ -259,13 +284,9 @@ class Twin:
         depth = pick("depth", s.depth)
         climb = self._fresh(real, "climb")
         vd = pick("vd", s.vd if climb is None else -climb)
-        c = self.controller
-        if c.yaw_target is not None:
-            c.yaw_target = wrap_angle(c.yaw_target + wrap_angle(yaw - s.yaw))
-        if c.depth_target is not None:
-            c.depth_target += depth - s.depth
+        self._move_targets(wrap_angle(yaw - s.yaw), depth - s.depth)
         if reason in ("start", "restart"):
-            c.reset()
+            self.controller.reset()
         self.plant.set_state(
             north=s.north, east=s.east, depth=depth, roll=roll, pitch=pitch, yaw=yaw,
             rates=(pick("roll_rate", s.p), pick("pitch_rate", s.q), pick("yaw_rate", s.r)),
@@ -277,6 +298,33 @@ class Twin:
         self.last_anchor = real.t
         self._unanchored = frozenset(name for name in self._anchor if self._fresh(real, name) is None)
         self.stats[f"reanchor:{reason}"] += 1
+
+    def _move_targets(self, yaw_shift: float, depth_shift: float) -> None:
+        """The controller's held heading and depth targets move with the state the twin adopts."""
+        c = self.controller
+        if c.yaw_target is not None:
+            c.yaw_target = wrap_angle(c.yaw_target + yaw_shift)
+        if c.depth_target is not None:
+            c.depth_target += depth_shift
+
+    def _retarget(self, real: Telemetry, released: tuple[str, ...]) -> None:
+        """Adopt the real heading (depth) where the pilot just released its stick, the controller's target
+        moving with it: the twin then captures the target the real vehicle captured. Only that state is
+        adopted (the velocities of a vehicle changing sticks are the worst moment to take stale readings)."""
+        if not released:
+            return
+        s = self.plant.state()
+        yaw = self._fresh(real, "yaw") if "yaw" in released else None
+        depth = self._fresh(real, "depth") if "depth" in released else None
+        if yaw is None and depth is None:
+            return
+        self._move_targets(0.0 if yaw is None else wrap_angle(yaw - s.yaw), 0.0 if depth is None else depth - s.depth)
+        self.plant.set_state(
+            north=s.north, east=s.east, depth=s.depth if depth is None else depth, roll=s.roll, pitch=s.pitch,
+            yaw=s.yaw if yaw is None else yaw, rates=(s.p, s.q, s.r), velocity_ned=(s.vn, s.ve, s.vd),
+        )  # fmt: skip
+        self._pending = self._before_pending = None
+        self.stats["retarget:" + "+".join(released)] += 1
 
     # --- output ---------------------------------------------------------------------------------------
 
