@@ -167,15 +167,6 @@ class Memory:
             return None
         return path.name
 
-    def draw_plot(self, diagnosis: Diagnosis) -> str | None:
-        """``render_plot`` and ``set_plot`` in one go, for a session that lacks its picture."""
-        if not self.needs_plot(diagnosis.session):
-            return None
-        name = self.render_plot(diagnosis)
-        if name is not None:
-            self.set_plot(diagnosis.session, name)
-        return name
-
     def set_plot(self, session: str, plot_png: str) -> bool:
         """Record where a session's residual plot is (relative to the archive folder); False if unknown."""
         record = self.archive.read(session)

@@ -386,9 +386,9 @@ class Store:
             rankings["lexical"] = self._lexical(kind, text, n, filters)
         rankings = {name: r for name, r in rankings.items() if r and (only is None or name in only)}
         label_of = {doc_id: label for ranking in rankings.values() for doc_id, label in ranking}
+        ranked_ids = {name: [doc_id for doc_id, _ in r] for name, r in rankings.items()}
         weights = msgspec.structs.asdict(self.settings.weights)
-        fused = rrf([[doc_id for doc_id, _ in r] for r in rankings.values()], k=self.settings.rrf_k,
-                    weights=[weights[name] for name in rankings])
+        fused = rrf(ranked_ids.values(), k=self.settings.rrf_k, weights=[weights[name] for name in ranked_ids])
         # With a cap per root cause, the next cause further down the fused list takes the place.
         per_label = self.settings.per_label if kind == "cases" else 0
         chosen: list[tuple[str, float]] = []
@@ -408,8 +408,7 @@ class Store:
             if payload is None:
                 continue  # deleted between ranking and fetching
             payload.pop("_document", None)
-            payload["evidence"] = {name: rank for name, r in rankings.items()
-                                   for rank, (other, _) in enumerate(r, start=1) if other == doc_id}
+            payload["evidence"] = {name: ids.index(doc_id) + 1 for name, ids in ranked_ids.items() if doc_id in ids}
             hits.append(SearchHit(id=doc_id, score=score, payload=payload))
         return hits
 

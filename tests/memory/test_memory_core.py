@@ -26,7 +26,10 @@ def test_a_confirmed_diagnosis_is_stored_archived_and_acknowledged(memory: Memor
     record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
     assert record.status == "distilled"
     assert record.plot_png is None  # drawn after the acknowledgement, beside the record
-    assert memory.draw_plot(d) == "s-1.png"
+    assert memory.needs_plot("s-1")
+    assert memory.render_plot(d) == "s-1.png"
+    assert memory.set_plot("s-1", "s-1.png")
+    assert not memory.needs_plot("s-1")
     record = msgspec.json.decode(memory.archive.path("s-1").read_bytes(), type=SessionRecord)
     assert record.plot_png == "s-1.png"
     assert (memory.archive.path("s-1").parent / record.plot_png).read_bytes()[:4] == b"\x89PNG"
