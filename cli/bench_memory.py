@@ -108,7 +108,7 @@ def _events(pilot: str, seed: int, onset: float, model: Any, spec: str | None, *
             yield step.anomaly
 
 
-def _simulate(spec: str, pilot: str, seed: int, onset: float, model: Any) -> Anomaly | None:
+def first_anomaly(spec: str, pilot: str, seed: int, onset: float, model: Any) -> Anomaly | None:
     """The first anomaly the fault causes, or None. An event that the same run without the fault raises
     as well (the pilot's manoeuvre, not the fault) is one an operator would call a false alarm: skipped."""
     for anomaly in _events(pilot, seed, onset, model, spec):
@@ -138,7 +138,7 @@ def simulated(labels: list[str], prime: int, held: int, seed: int) -> tuple[list
                 tries += 1
                 spec = _fault_spec(label, rng.uniform(1.0, 1.5), True, rng)
                 pilot = rng.choice(PRIMED_PILOTS)
-                found = _simulate(spec, pilot, rng.randrange(10**9), rng.uniform(35.0, 70.0), model)
+                found = first_anomaly(spec, pilot, rng.randrange(10**9), rng.uniform(35.0, 70.0), model)
                 if found is not None:
                     primed.append(Sample(label, spec, pilot, found))
                     got += 1
@@ -146,7 +146,7 @@ def simulated(labels: list[str], prime: int, held: int, seed: int) -> tuple[list
             for _ in range(held):
                 spec = _fault_spec(label, _held_out_scale(label, rng), False, rng)
                 pilot = rng.choice(HELD_OUT_PILOTS)
-                found = _simulate(spec, pilot, rng.randrange(10**9), rng.uniform(35.0, 70.0), model)
+                found = first_anomaly(spec, pilot, rng.randrange(10**9), rng.uniform(35.0, 70.0), model)
                 if found is None:
                     missed += 1
                 else:

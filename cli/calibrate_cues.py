@@ -104,9 +104,9 @@ def _model() -> Any:
 
 
 def _anomaly(run: Run) -> tuple[str, Any]:
-    from aura.bench_memory import _simulate
+    from aura.bench_memory import first_anomaly
 
-    return run.label, _simulate(run.spec, run.pilot, run.seed, run.onset, _model())
+    return run.label, first_anomaly(run.spec, run.pilot, run.seed, run.onset, _model())
 
 
 def simulate(runs: Sequence[Run], jobs: int = 1, label: str = "simulating faults") -> list[tuple[str, Any]]:
