@@ -1,7 +1,7 @@
 """`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
 
-Each benchmark is a module with `run(quick: bool, seed: int) -> dict`; this module only finds it,
-runs it and prints what it measured.
+Each benchmark is a function `run(quick: bool, seed: int) -> dict` (a module's `run`, or the one
+named after a colon); this module only finds it, runs it and prints what it measured.
 """
 
 import importlib
@@ -17,6 +17,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "telemetry": ("aura.sim.bench",),
     "twin": ("aura.services.twin.bench",),
     "detect": ("aura.bench_detect",),
+    "detect-commissioned": ("aura.bench_detect:run_commissioned",),
     "memory": ("aura.bench_memory",),
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
@@ -29,9 +30,9 @@ def runners(name: str) -> list[Runner]:
     if name not in BENCHES:
         raise typer.BadParameter(f"unknown benchmark {name!r}; choose one of: {', '.join(BENCHES)}")
     found: list[Runner] = []
-    for module_name in BENCHES[name]:
-        module = importlib.import_module(module_name)
-        found.append(module.run)
+    for entry in BENCHES[name]:
+        module_name, _, function = entry.partition(":")
+        found.append(getattr(importlib.import_module(module_name), function or "run"))
     return found
 
 

@@ -9,6 +9,11 @@ The chi-squared detector runs online, pair by pair, exactly as the service runs 
 separate nominal runs to the chi-squared detector's per-sample alarm fraction there.
 
 A fault counts as detected when the first event at or after its onset comes within `HORIZON_S`.
+
+`aura bench detect-commissioned` runs the same cases as a team that has commissioned its vehicle:
+a pool of vehicles, each flown for `COMMISSION_S` per profile of operator-vouched nominal running first,
+the twin's damping fitted to those logs (`aura twin fit --knobs`, the knobs speeds and turn rates determine),
+and every case then run on one of the pool's vehicles against its fitted twin, with the shipped model.
 """
 
 import math
@@ -27,6 +32,13 @@ SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
 DETECTORS = ("chi2", "fixed_threshold", "cusum")
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
+# Commissioning: nominal running per profile (s), the vehicles of the pool, and the knobs fitted. Speed
+# and turn rate at a command fix each axis's damping for the twin's thrust; fitting the thrust too only
+# trades it against the damping (it runs to its bound), so it stays as published.
+COMMISSION_S = 120.0
+COMMISSION_VEHICLES = 30
+COMMISSION_KNOBS = ("damping_surge", "damping_sway", "damping_heave", "damping_yaw")
+COMMISSION_EVALUATIONS = 60
 
 
 @dataclass(frozen=True)
@@ -39,10 +51,13 @@ class Case:
     onset: float
     manoeuvre: bool
     duration: float
+    vehicle_seed: int | None = None  # a commissioned pool's vehicle; None: the case's own
+    twin_params: str | None = None  # the twin's parameter file fitted to that vehicle
 
     def scenario(self) -> Scenario:
         return Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
-                        seed=self.seed, duration=self.duration)
+                        seed=self.seed, vehicle_seed=self.vehicle_seed, duration=self.duration,
+                        twin={"params": self.twin_params} if self.twin_params else {})
 
 
 @dataclass
@@ -129,6 +144,51 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
                  300.0 if quick else 600.0)
             for j in range(n_tune)]
     return faults, nominal, tune
+
+
+def _commission_job(job: tuple[int, int, float]) -> tuple[int, str, dict[str, float], float]:
+    """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted TOML, knobs, held-out gain)."""
+    _quiet()
+    from aura.common.vehicle import PROFILES, load_params
+    from aura.pipeline import real_samples
+    from aura.services.twin.fit import fit
+
+    vehicle_seed, log_seed, seconds = job
+    logs = [list(real_samples(Scenario(pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed, duration=seconds)))
+            for j, pilot in enumerate(PROFILES)]
+    report = fit(logs, load_params("bluerov2"), knobs=COMMISSION_KNOBS, max_evaluations=COMMISSION_EVALUATIONS)
+    gain = report.cost_before / report.cost_after if report.cost_after > 0 else math.inf
+    return vehicle_seed, report.params.to_toml(), report.knobs, gain
+
+
+def commission(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
+               folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
+    """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    base = BENCH_SEED_BASE + seed * 100_000
+    n_vehicles = 1 if quick else COMMISSION_VEHICLES
+    seconds = 30.0 if quick else COMMISSION_S
+    jobs = [(base + 90_000 + v, base + 95_000 + 10 * v, seconds) for v in range(n_vehicles)]
+    fitted = list(_pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
+    files: list[tuple[int, str]] = []
+    for vehicle_seed, toml, _, _ in fitted:
+        path = Path(folder) / f"vehicle_{vehicle_seed}.toml"
+        path.write_text(toml, encoding="utf-8")
+        files.append((vehicle_seed, str(path)))
+
+    def assign(group: list[Case]) -> list[Case]:
+        return [replace(c, vehicle_seed=files[i % len(files)][0], twin_params=files[i % len(files)][1])
+                for i, c in enumerate(group)]
+
+    gains = sorted(g for _, _, _, g in fitted)
+    summary = {
+        "vehicles": n_vehicles, "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
+        "held_out_cost_ratio_median": round(statistics.median(gains), 3),  # before / after the fit
+        "fitted": {str(v): {k: round(x, 3) for k, x in knobs.items()} for v, _, knobs, _ in fitted},
+    }
+    return assign(faults), assign(nominal), assign(tuning), summary
 
 
 def _tuning_job(job: tuple[Case, Any]) -> tuple[Any, int, int]:
@@ -243,9 +303,19 @@ def throughput(model: Any, seconds: float = 120.0) -> float:
     return len(stream) / (time.perf_counter() - start)
 
 
-def run(quick: bool, seed: int) -> dict[str, Any]:
-    import numpy as np
+def run(quick: bool, seed: int, *, commissioned: bool = False) -> dict[str, Any]:
+    """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first."""
+    import tempfile
 
+    with tempfile.TemporaryDirectory(prefix="aura-commission-") as folder:
+        return _run(quick, seed, folder if commissioned else None)
+
+
+def run_commissioned(quick: bool, seed: int) -> dict[str, Any]:
+    return run(quick, seed, commissioned=True)
+
+
+def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any]:
     from aura.services.detector.baselines import statistics as baseline_stats
     from aura.services.detector.baselines import tune
     from aura.services.detector.config import DetectorSettings
@@ -255,6 +325,10 @@ def run(quick: bool, seed: int) -> dict[str, Any]:
     model = default_model(settings.frame)
     workers = 2
     faults, nominal, tuning = cases(quick, seed)
+    commissioning: dict[str, Any] | None = None
+    if commission_folder is not None:
+        faults, nominal, tuning, commissioning = commission(faults, nominal, tuning, quick=quick, seed=seed,
+                                                            folder=commission_folder, workers=workers)
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
     tuned = list(_pool_map(_tuning_job, [(c, model) for c in tuning], workers, "tuning baselines"))
@@ -281,6 +355,8 @@ def run(quick: bool, seed: int) -> dict[str, Any]:
         "nominal_hours": round(hours, 2),
         "baseline_tuning": {"alarm_fraction": fraction, "tuning_samples": n_tune, **thresholds},
     }
+    if commissioning is not None:
+        result["commissioning"] = commissioning
     for name in DETECTORS:
         result[name] = _figures(name, fault_out, outcomes, hours)
     det_time = sum(o.detector_s for o in outcomes)
@@ -290,7 +366,6 @@ def run(quick: bool, seed: int) -> dict[str, Any]:
     for key in ("detection_rate", "median_delay_s", "false_alarms_per_hour", "samples_per_s"):
         result[key] = result["chi2"][key]
     result["dead_thruster_manoeuvre_median_delay_s"] = result["chi2"]["dead_thruster_manoeuvre_median_delay_s"]
-    del np
     return result
 
 

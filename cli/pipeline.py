@@ -31,6 +31,9 @@ class Scenario:
     faults: tuple[str, ...] = ()
     fault_at: float = 0.0
     seed: int = 0
+    # The vehicle's own draw (its parameters, noise, start): None takes `seed`. Another run of the same vehicle
+    # shares it and differs in `seed`.
+    vehicle_seed: int | None = None
     duration: float = 60.0
     randomise: bool = True
     noise_scale: tuple[float, float] = (0.7, 1.3)  # each run's sensor noise, drawn in this range
@@ -73,7 +76,7 @@ def _simulation(scenario: Scenario) -> Any:
 
     from aura.common.vehicle import Noise, Simulation, load_params
 
-    rng = np.random.default_rng([scenario.seed, 0xA0])
+    rng = np.random.default_rng([scenario.seed if scenario.vehicle_seed is None else scenario.vehicle_seed, 0xA0])
     base = load_params(scenario.params)
     params = base.randomised(rng) if scenario.randomise else base
     lo, hi = scenario.noise_scale

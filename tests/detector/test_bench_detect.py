@@ -1,5 +1,7 @@
 """`aura bench detect` in its quick form: every figure the issue names is there and well-formed."""
 
+from pathlib import Path
+
 import pytest
 
 from aura.bench_detect import DETECTORS, cases, fault_spec
@@ -42,3 +44,22 @@ def test_quick_bench_reports_every_figure() -> None:
         assert all(0.0 <= v <= 1.0 for curve in figures["detection_rate_vs_magnitude"].values()
                    for v in curve.values())
     assert result["detection_rate"] == result["chi2"]["detection_rate"]
+
+
+@pytest.mark.slow
+def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_path: Path) -> None:
+    from aura.bench_detect import commission
+    from aura.common.vehicle import load_params
+
+    faults, nominal, tuning = cases(quick=True, seed=1)
+    faults2, nominal2, tuning2, summary = commission(faults, nominal, tuning, quick=True, seed=1,
+                                                     folder=str(tmp_path), workers=1)
+    assert summary["vehicles"] == 1 and summary["held_out_cost_ratio_median"] > 0
+    vehicles = {c.vehicle_seed for c in [*faults2, *nominal2, *tuning2]}
+    assert len(vehicles) == 1 and None not in vehicles
+    assert [c.seed for c in faults2] == [c.seed for c in faults]  # the same runs, on the pool's vehicle
+    fitted = load_params(faults2[0].twin_params or "")
+    assert fitted != load_params("bluerov2")
+    scenario = faults2[0].scenario()
+    assert scenario.twin == {"params": faults2[0].twin_params}
+    assert scenario.vehicle_seed == faults2[0].vehicle_seed

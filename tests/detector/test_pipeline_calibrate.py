@@ -26,6 +26,19 @@ def test_pairs_share_t_and_know_their_source() -> None:
     assert Scenario().onset is None
 
 
+def test_a_vehicle_seed_keeps_the_vehicle_and_changes_the_run() -> None:
+    from aura.pipeline import _simulation
+
+    first = _simulation(Scenario(seed=7, vehicle_seed=42))
+    again = _simulation(Scenario(seed=8, vehicle_seed=42))
+    other = _simulation(Scenario(seed=8))
+    assert first.params == again.params
+    assert first.params != other.params
+    a = [r.values["depth"].value for r, _ in pairs(Scenario(pilot="descend", seed=7, vehicle_seed=42, duration=4.0))]
+    b = [r.values["depth"].value for r, _ in pairs(Scenario(pilot="descend", seed=8, vehicle_seed=42, duration=4.0))]
+    assert a != b  # the same vehicle, another run (its sensor noise)
+
+
 def test_twin_setup_names_what_a_model_is_made_for() -> None:
     frame, mode, policy = twin_setup(Scenario())
     assert (frame, mode) == ("vectored", "pilot")
