@@ -11,9 +11,9 @@ separate nominal runs to the chi-squared detector's per-sample alarm fraction th
 A fault counts as detected when the first event at or after its onset comes within `HORIZON_S`.
 
 `aura bench detect-commissioned` runs the same cases as a team that has commissioned its vehicle:
-a pool of vehicles, each flown for `COMMISSION_S` per profile of operator-vouched nominal running first,
-the twin's damping fitted to those logs (`aura twin fit --knobs`, the knobs speeds and turn rates determine),
-and every case then run on one of the pool's vehicles against its fitted twin, with the shipped model.
+a pool of vehicles, each flown through every profile in operator-vouched nominal running first and its
+twin fitted to those logs (`pipeline.commission`), and every case then run on one of the pool's vehicles
+against its fitted twin, with the shipped model made for fitted twins (`aura calibrate --commissioned`).
 """
 
 import math
@@ -32,13 +32,7 @@ SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
 DETECTORS = ("chi2", "fixed_threshold", "cusum")
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
-# Commissioning: nominal running per profile (s), the vehicles of the pool, and the knobs fitted. Speed
-# and turn rate at a command fix each axis's damping for the twin's thrust; fitting the thrust too only
-# trades it against the damping (it runs to its bound), so it stays as published.
-COMMISSION_S = 120.0
-COMMISSION_VEHICLES = 30
-COMMISSION_KNOBS = ("damping_surge", "damping_sway", "damping_heave", "damping_yaw")
-COMMISSION_EVALUATIONS = 60
+COMMISSION_VEHICLES = 30  # the commissioned pool
 
 
 @dataclass(frozen=True)
@@ -149,23 +143,21 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
 def _commission_job(job: tuple[int, int, float]) -> tuple[int, str, dict[str, float], float]:
     """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted TOML, knobs, held-out gain)."""
     _quiet()
-    from aura.common.vehicle import PROFILES, load_params
-    from aura.pipeline import real_samples
-    from aura.services.twin.fit import fit
+    from aura.pipeline import commission
 
     vehicle_seed, log_seed, seconds = job
-    logs = [list(real_samples(Scenario(pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed, duration=seconds)))
-            for j, pilot in enumerate(PROFILES)]
-    report = fit(logs, load_params("bluerov2"), knobs=COMMISSION_KNOBS, max_evaluations=COMMISSION_EVALUATIONS)
+    report = commission(vehicle_seed, log_seed, seconds)
     gain = report.cost_before / report.cost_after if report.cost_after > 0 else math.inf
     return vehicle_seed, report.params.to_toml(), report.knobs, gain
 
 
-def commission(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
-               folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
+def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
+                      folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     from dataclasses import replace
     from pathlib import Path
+
+    from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
 
     base = BENCH_SEED_BASE + seed * 100_000
     n_vehicles = 1 if quick else COMMISSION_VEHICLES
@@ -321,13 +313,13 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     from aura.services.detector.config import DetectorSettings
     from aura.services.detector.model import default_model
 
-    settings = DetectorSettings()
-    model = default_model(settings.frame)
+    settings = DetectorSettings(commissioned=commission_folder is not None)
+    model = default_model(settings.frame, settings.commissioned)
     workers = 2
     faults, nominal, tuning = cases(quick, seed)
     commissioning: dict[str, Any] | None = None
     if commission_folder is not None:
-        faults, nominal, tuning, commissioning = commission(faults, nominal, tuning, quick=quick, seed=seed,
+        faults, nominal, tuning, commissioning = commissioned_pool(faults, nominal, tuning, quick=quick, seed=seed,
                                                             folder=commission_folder, workers=workers)
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
@@ -346,7 +338,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     samples = sum(o.samples for o in outcomes)
     result: dict[str, Any] = {
         "model": {"frame": model.frame, "twin_mode": model.twin_mode, "reanchor": model.reanchor,
-                  "seed": model.provenance.seed, "runs": model.provenance.runs},
+                  "seed": model.provenance.seed, "runs": model.provenance.runs, "command": model.provenance.command},
         "settings": {"false_alarm_probability": settings.false_alarm_probability,
                      "persistence": f"{settings.persistence_k} of {settings.persistence_n}",
                      "rearm_s": settings.rearm_s, "settling_s": settings.settling_s},

@@ -73,13 +73,19 @@ def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any 
     return np.array(rows).reshape(-1, len(channels)), regimes
 
 
-def _run_sums(job: tuple[Scenario, tuple[str, ...]]) -> RunSums:
+# A commissioned calibration run's nominal logs fly seeds this far above the run's own.
+COMMISSION_SEED_OFFSET = 500_000
+
+
+def _run_sums(job: tuple[Scenario, tuple[str, ...], bool]) -> RunSums:
     import numpy as np
 
     from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Accumulator
 
-    scenario, channels = job
+    scenario, channels, commissioned = job
+    if commissioned:
+        return _commissioned_sums(scenario, channels)
     rows, regimes = nominal_residuals(scenario, channels)
     labels = np.asarray(regimes)
     sums = {}
@@ -90,12 +96,29 @@ def _run_sums(job: tuple[Scenario, tuple[str, ...]]) -> RunSums:
     return RunSums(sums, scenario.duration)
 
 
+def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...]) -> RunSums:
+    """A run against a twin first fitted to the same vehicle's nominal logs (as a team commissions one)."""
+    import tempfile
+    from pathlib import Path
+
+    from aura.pipeline import commission
+
+    report = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, params=scenario.params)
+    with tempfile.TemporaryDirectory(prefix="aura-calibrate-") as folder:
+        fitted = Path(folder) / "fitted.toml"
+        report.params.save(fitted)
+        run = scenario.with_(vehicle_seed=scenario.seed, twin={**scenario.twin, "params": str(fitted)})
+        return _run_sums((run, channels, False))
+
+
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
                           link: str = "mavlink") -> list[Scenario]:
     from aura.common.vehicle import PROFILES
 
-    if seed < 0 or seed + runs > BENCH_SEED_BASE:
-        raise ValueError(f"calibration seeds must stay within 0..{BENCH_SEED_BASE - 1} (the benchmark's start there)")
+    limit = BENCH_SEED_BASE - COMMISSION_SEED_OFFSET
+    if seed < 0 or seed + runs > limit:
+        raise ValueError(f"calibration seeds must stay within 0..{limit - 1} (the benchmark's start at "
+                         f"{BENCH_SEED_BASE}, a commissioned run's logs {COMMISSION_SEED_OFFSET} above its own)")
     return [
         Scenario(params=params, pilot=PROFILES[i % len(PROFILES)], seed=seed + i, duration=duration,
                  twin=dict(twin or {}), link=link)  # type: ignore[arg-type]
@@ -103,13 +126,13 @@ def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float,
     ]
 
 
-def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating") -> Any:
+def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating",
+            commissioned: bool = False) -> Any:
     """The residual sums (pooled and per regime) over all scenarios, in a pool of `jobs`, with a progress bar."""
     from rich.progress import Progress
 
-
     accs: dict[str, Any] = {}
-    work = [(s, channels) for s in scenarios]
+    work = [(s, channels, commissioned) for s in scenarios]
     with Progress(transient=True) as progress:
         task = progress.add_task(label, total=len(work))
         if jobs <= 1:
@@ -137,10 +160,11 @@ def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
 
 def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
                 duration: float = 1800.0, jobs: int = 2, shrinkage: float = 0.01,
-                twin: dict[str, Any] | None = None, link: str = "mavlink") -> Any:
-    """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes)."""
+                twin: dict[str, Any] | None = None, link: str = "mavlink", commissioned: bool = False) -> Any:
+    """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes); with
+    `commissioned`, each run against a twin fitted to its vehicle's nominal logs first."""
     from aura.common.vehicle import PROFILES
-    from aura.pipeline import twin_setup
+    from aura.pipeline import COMMISSION_KNOBS, twin_setup
     from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Provenance, fit
     from aura.services.detector.residuals import default_channels
@@ -151,12 +175,15 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     if frame is not None and frame != model_frame:
         raise ValueError(f"parameter set {params} is frame {model_frame}, not {frame}")
     channels = default_channels(model_frame, twin_mode)
-    accs = sums_of(scenarios, channels, jobs)
+    accs = sums_of(scenarios, channels, jobs, commissioned=commissioned)
     pooled = accs.pop(POOLED)
+    vehicles = f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)"
+    if commissioned:
+        vehicles += f"; each run's twin fitted to its vehicle's nominal logs ({', '.join(COMMISSION_KNOBS)})"
     prov = Provenance(
         source="simulation", command=f"aura calibrate --runs {runs} --duration {duration:g} --seed {seed} "
-        f"--params {params} --shrinkage {shrinkage:g}", seed=seed, runs=runs, seconds_per_run=duration,
-        profiles=list(PROFILES), vehicles=f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)",
+        f"--params {params} --shrinkage {shrinkage:g}" + (" --commissioned" if commissioned else ""), seed=seed,
+        runs=runs, seconds_per_run=duration, profiles=list(PROFILES), vehicles=vehicles,
         rate_hz=scenarios[0].publish_hz, aura_version=_version(),
     )  # fmt: skip
     return fit(pooled, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
@@ -231,6 +258,9 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
     shrinkage: Annotated[float, typer.Option("--shrinkage", min=0.0, max=1.0,
                                              help="Shrinkage of the correlations toward the identity.")] = 0.01,
+    commissioned: Annotated[bool, typer.Option(
+        "--commissioned", help="Simulated: fit each run's twin to its vehicle's nominal logs first, for a "
+        "detector whose twin was fitted with `aura twin fit`.")] = False,
 ) -> None:
     """Calibrate the detector's normative residual model (mean and regularised covariance)."""
     from aura.services.detector.model import ModelError, load_model
@@ -244,7 +274,7 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
             model = model_from_logs(from_log, params=params or _params_for(frame), refine=base, shrinkage=shrinkage)
         else:
             model = build_model(runs=runs, seed=seed, frame=frame, params=params, duration=duration, jobs=jobs,
-                                shrinkage=shrinkage)
+                                shrinkage=shrinkage, commissioned=commissioned)
     except (ModelError, ValueError) as exc:
         typer.echo(f"calibration failed: {exc}", err=True)
         raise typer.Exit(1) from None

@@ -151,6 +151,28 @@ def pairs(scenario: Scenario) -> Iterator[tuple[Telemetry, Telemetry]]:
             yield real, predicted
 
 
+# Commissioning, as a team commissions its own vehicle: nominal running per pilot profile (s), then the
+# twin's damping fitted to those logs (`aura twin fit --knobs`). Speed and turn rate at a command fix each
+# axis's damping for the twin's thrust; fitting the thrust too only trades it against the damping (it
+# runs to its bound), so it stays as published.
+COMMISSION_S = 120.0
+COMMISSION_KNOBS = ("damping_surge", "damping_sway", "damping_heave", "damping_yaw")
+COMMISSION_EVALUATIONS = 60
+
+
+def commission(vehicle_seed: int, log_seed: int, seconds: float = COMMISSION_S, params: str = "bluerov2") -> Any:
+    """The twin fitted to a simulated vehicle's nominal running, one run of each pilot profile (a FitReport).
+
+    Run j flies seed `log_seed + j` on the vehicle `vehicle_seed` draws."""
+    from aura.common.vehicle import PROFILES, load_params
+    from aura.services.twin.fit import fit
+
+    logs = [list(real_samples(Scenario(params=params, pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed,
+                                       duration=seconds)))
+            for j, pilot in enumerate(PROFILES)]
+    return fit(logs, load_params(params), knobs=COMMISSION_KNOBS, max_evaluations=COMMISSION_EVALUATIONS)
+
+
 def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None = None,
            publish_hz: float = 10.0) -> Iterator[tuple[Telemetry, Telemetry]]:
     """A recorded `.tlog` through the telemetry Assembler and the twin, as (real, twin) pairs.

@@ -51,7 +51,8 @@ def detector(
     try:
         settings = load_section("detector", DetectorSettings, file=config, overrides=overrides)
         bus = bus_from_flags(config, zenoh, connect, listen)
-        normative = load_model(settings.model) if settings.model else default_model(settings.frame)
+        normative = load_model(settings.model) if settings.model else default_model(settings.frame,
+                                                                                  settings.commissioned)
         det = Detector(normative, settings, vehicle=bus.vehicle)
         if settings.state_file:
             det.load_state(settings.state_file)

@@ -12,6 +12,9 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # The normative model file; None takes the shipped default for `frame`.
     model: str | None = None
     frame: str = "vectored"
+    # The twin was fitted to this vehicle (`aura twin fit`): the shipped default is then the model made for
+    # fitted twins (`aura calibrate --commissioned`), whose residuals are tighter.
+    commissioned: bool = False
     # What the model must have been calibrated for; None accepts what the file says.
     twin_mode: str | None = None
     reanchor: str | None = None

@@ -257,12 +257,15 @@ def parse_model(data: bytes, where: str = "model") -> NormativeModel:
         raise ModelError(f"{where} is not a usable normative model: {exc}") from None
 
 
-def default_model_path(frame: str) -> Path:
-    return Path(str(files("aura.services.detector") / "data" / f"normative_{frame}.json"))
+def default_model_path(frame: str, commissioned: bool = False) -> Path:
+    name = f"normative_{frame}_commissioned.json" if commissioned else f"normative_{frame}.json"
+    return Path(str(files("aura.services.detector") / "data" / name))
 
 
-def default_model(frame: str) -> NormativeModel:
-    path = default_model_path(frame)
+def default_model(frame: str, commissioned: bool = False) -> NormativeModel:
+    """The shipped model for `frame`; `commissioned`: the one made for a twin fitted to its vehicle."""
+    path = default_model_path(frame, commissioned)
     if not path.is_file():
-        raise ModelError(f"no shipped normative model for frame {frame!r} ({path}); run `aura calibrate`")
+        what, how = (" and a fitted twin", "aura calibrate --commissioned") if commissioned else ("", "aura calibrate")
+        raise ModelError(f"no shipped normative model for frame {frame!r}{what} ({path}); run `{how}`")
     return load_model(path)

@@ -48,11 +48,11 @@ def test_quick_bench_reports_every_figure() -> None:
 
 @pytest.mark.slow
 def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_path: Path) -> None:
-    from aura.bench_detect import commission
+    from aura.bench_detect import commissioned_pool
     from aura.common.vehicle import load_params
 
     faults, nominal, tuning = cases(quick=True, seed=1)
-    faults2, nominal2, tuning2, summary = commission(faults, nominal, tuning, quick=True, seed=1,
+    faults2, nominal2, tuning2, summary = commissioned_pool(faults, nominal, tuning, quick=True, seed=1,
                                                      folder=str(tmp_path), workers=1)
     assert summary["vehicles"] == 1 and summary["held_out_cost_ratio_median"] > 0
     vehicles = {c.vehicle_seed for c in [*faults2, *nominal2, *tuning2]}
