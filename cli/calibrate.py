@@ -19,7 +19,7 @@ from typing import Annotated, Any
 
 import typer
 
-from aura.pipeline import Scenario
+from aura.pipeline import COMMISSION_S, Scenario
 
 BENCH_SEED_BASE = 1_000_000
 # The residuals are gated exactly as the detector gates them; only these settings matter here.
@@ -77,15 +77,15 @@ def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any 
 COMMISSION_SEED_OFFSET = 500_000
 
 
-def _run_sums(job: tuple[Scenario, tuple[str, ...], bool]) -> RunSums:
+def _run_sums(job: tuple[Scenario, tuple[str, ...], float | None]) -> RunSums:
     import numpy as np
 
     from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Accumulator
 
-    scenario, channels, commissioned = job
-    if commissioned:
-        return _commissioned_sums(scenario, channels)
+    scenario, channels, commission_s = job
+    if commission_s is not None:
+        return _commissioned_sums(scenario, channels, commission_s)
     rows, regimes = nominal_residuals(scenario, channels)
     labels = np.asarray(regimes)
     sums = {}
@@ -96,19 +96,19 @@ def _run_sums(job: tuple[Scenario, tuple[str, ...], bool]) -> RunSums:
     return RunSums(sums, scenario.duration)
 
 
-def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...]) -> RunSums:
-    """A run against a twin first fitted to the same vehicle's nominal logs (as a team commissions one)."""
+def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...], seconds: float) -> RunSums:
+    """A run against a twin first fitted to `seconds` per profile of the same vehicle's nominal running."""
     import tempfile
     from pathlib import Path
 
     from aura.pipeline import commission
 
-    report = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, params=scenario.params)
+    report = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, seconds, params=scenario.params)
     with tempfile.TemporaryDirectory(prefix="aura-calibrate-") as folder:
         fitted = Path(folder) / "fitted.toml"
         report.params.save(fitted)
         run = scenario.with_(vehicle_seed=scenario.seed, twin={**scenario.twin, "params": str(fitted)})
-        return _run_sums((run, channels, False))
+        return _run_sums((run, channels, None))
 
 
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
@@ -127,12 +127,12 @@ def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float,
 
 
 def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating",
-            commissioned: bool = False) -> Any:
+            commission_s: float | None = None) -> Any:
     """The residual sums (pooled and per regime) over all scenarios, in a pool of `jobs`, with a progress bar."""
     from rich.progress import Progress
 
     accs: dict[str, Any] = {}
-    work = [(s, channels, commissioned) for s in scenarios]
+    work = [(s, channels, commission_s) for s in scenarios]
     with Progress(transient=True) as progress:
         task = progress.add_task(label, total=len(work))
         if jobs <= 1:
@@ -160,9 +160,10 @@ def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
 
 def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
                 duration: float = 1800.0, jobs: int = 2, shrinkage: float = 0.01,
-                twin: dict[str, Any] | None = None, link: str = "mavlink", commissioned: bool = False) -> Any:
+                twin: dict[str, Any] | None = None, link: str = "mavlink", commission_s: float | None = None) -> Any:
     """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes); with
-    `commissioned`, each run against a twin fitted to its vehicle's nominal logs first."""
+    `commission_s`, each run against a twin first fitted to that much of its vehicle's nominal running
+    per profile."""
     from aura.common.vehicle import PROFILES
     from aura.pipeline import COMMISSION_KNOBS, twin_setup
     from aura.services.detector.detector import POOLED
@@ -175,16 +176,17 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     if frame is not None and frame != model_frame:
         raise ValueError(f"parameter set {params} is frame {model_frame}, not {frame}")
     channels = default_channels(model_frame, twin_mode)
-    accs = sums_of(scenarios, channels, jobs, commissioned=commissioned)
+    accs = sums_of(scenarios, channels, jobs, commission_s=commission_s)
     pooled = accs.pop(POOLED)
     vehicles = f"{params} randomised (hydrodynamics, mass, buoyancy, thrust, sensor noise)"
-    if commissioned:
-        vehicles += f"; each run's twin fitted to its vehicle's nominal logs ({', '.join(COMMISSION_KNOBS)})"
+    if commission_s is not None:
+        vehicles += (f"; each run's twin fitted to {commission_s:g} s per profile of its vehicle's nominal running "
+                     f"({', '.join(COMMISSION_KNOBS)})")
+    command = f"aura calibrate --runs {runs} --duration {duration:g} --seed {seed} --params {params} " \
+              f"--shrinkage {shrinkage:g}" + (" --commissioned" if commission_s is not None else "")
     prov = Provenance(
-        source="simulation", command=f"aura calibrate --runs {runs} --duration {duration:g} --seed {seed} "
-        f"--params {params} --shrinkage {shrinkage:g}" + (" --commissioned" if commissioned else ""), seed=seed,
-        runs=runs, seconds_per_run=duration, profiles=list(PROFILES), vehicles=vehicles,
-        rate_hz=scenarios[0].publish_hz, aura_version=_version(),
+        source="simulation", command=command, seed=seed, runs=runs, seconds_per_run=duration,
+        profiles=list(PROFILES), vehicles=vehicles, rate_hz=scenarios[0].publish_hz, aura_version=_version(),
     )  # fmt: skip
     return fit(pooled, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
                provenance=prov, regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US,
@@ -274,7 +276,7 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
             model = model_from_logs(from_log, params=params or _params_for(frame), refine=base, shrinkage=shrinkage)
         else:
             model = build_model(runs=runs, seed=seed, frame=frame, params=params, duration=duration, jobs=jobs,
-                                shrinkage=shrinkage, commissioned=commissioned)
+                                shrinkage=shrinkage, commission_s=COMMISSION_S if commissioned else None)
     except (ModelError, ValueError) as exc:
         typer.echo(f"calibration failed: {exc}", err=True)
         raise typer.Exit(1) from None

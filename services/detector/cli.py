@@ -23,6 +23,9 @@ def detector(
     model: Annotated[Path | None, typer.Option(
         "--model", help="Normative model file from `aura calibrate` [default: the shipped one for the frame].")] = None,
     frame: Annotated[str | None, typer.Option("--frame", help="vectored or vectored_6dof [default: vectored].")] = None,
+    commissioned: Annotated[bool | None, typer.Option(
+        "--commissioned", help="The twin was fitted to this vehicle (`aura twin fit`): the shipped model for "
+        "fitted twins.")] = None,
     state_file: Annotated[Path | None, typer.Option(
         "--state-file", help="Where the adapted mean and covariance survive a restart.")] = None,
     false_alarm_probability: Annotated[float | None, typer.Option(
@@ -45,7 +48,7 @@ def detector(
     from aura.services.detector.service import serve
 
     setup_logging(log_level.upper())
-    overrides = {"model": str(model) if model else None, "frame": frame,
+    overrides = {"model": str(model) if model else None, "frame": frame, "commissioned": commissioned,
                  "state_file": str(state_file) if state_file else None,
                  "false_alarm_probability": false_alarm_probability}
     try:
@@ -67,6 +70,7 @@ def detector(
 def show_model(
     file: Annotated[Path | None, typer.Argument(help="A model file [default: the shipped one for --frame].")] = None,
     frame: Annotated[str, typer.Option("--frame", help="vectored or vectored_6dof.")] = "vectored",
+    commissioned: Annotated[bool, typer.Option("--commissioned", help="The shipped model for fitted twins.")] = False,
 ) -> None:
     """What a normative model was made for (state vector, frame, twin mode, re-anchoring) and how."""
     import math
@@ -74,7 +78,7 @@ def show_model(
     from aura.services.detector.model import ModelError, default_model, load_model
 
     try:
-        m = load_model(file) if file else default_model(frame)
+        m = load_model(file) if file else default_model(frame, commissioned)
     except ModelError as exc:
         typer.echo(f"aura detector model: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -65,6 +65,16 @@ def test_calibration_is_repeatable_from_its_seed() -> None:
     np.linalg.cholesky(a.sigma)
 
 
+@pytest.mark.slow
+def test_a_commissioned_calibration_fits_each_runs_twin_first() -> None:
+    plain = build_model(runs=1, seed=3, duration=20.0, jobs=1)
+    fitted = build_model(runs=1, seed=3, duration=20.0, jobs=1, commission_s=10.0)
+    assert "--commissioned" in fitted.provenance.command and "--commissioned" not in plain.provenance.command
+    assert "fitted to 10 s per profile" in fitted.provenance.vehicles
+    assert fitted.provenance.samples == plain.provenance.samples  # the same run, against another twin
+    assert fitted.mean != plain.mean
+
+
 def test_calibrate_command_writes_a_model(tmp_path: Path) -> None:
     import typer
 
