@@ -1,7 +1,7 @@
 """`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
 
-Each benchmark is a function `run(quick: bool, seed: int) -> dict` (a module's `run`, or the one
-named after a colon); this module only finds it, runs it and prints what it measured.
+Each benchmark is a module with `run(quick: bool, seed: int) -> dict` (those in COMMISSIONED also take
+`commissioned=True`); this module only finds it, runs it and prints what it measured.
 """
 
 import importlib
@@ -17,39 +17,45 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "telemetry": ("aura.sim.bench",),
     "twin": ("aura.services.twin.bench",),
     "detect": ("aura.bench_detect",),
-    "detect-commissioned": ("aura.bench_detect:run_commissioned",),
     "memory": ("aura.bench_memory",),
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
 }
 
-Runner = Callable[[bool, int], dict[str, Any]]
+# The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
+COMMISSIONED = ("detect", "paper")
+
+Runner = Callable[..., dict[str, Any]]
 
 
 def runners(name: str) -> list[Runner]:
     if name not in BENCHES:
         raise typer.BadParameter(f"unknown benchmark {name!r}; choose one of: {', '.join(BENCHES)}")
     found: list[Runner] = []
-    for entry in BENCHES[name]:
-        module_name, _, function = entry.partition(":")
-        found.append(getattr(importlib.import_module(module_name), function or "run"))
+    for module_name in BENCHES[name]:
+        module = importlib.import_module(module_name)
+        found.append(module.run)
     return found
 
 
-def measure(name: str, quick: bool, seed: int) -> dict[str, Any]:
+def measure(name: str, quick: bool, seed: int, commissioned: bool = False) -> dict[str, Any]:
+    if commissioned and name not in COMMISSIONED:
+        raise typer.BadParameter(f"--commissioned belongs to {' and '.join(COMMISSIONED)}")
     result: dict[str, Any] = {"bench": name, "quick": quick, "seed": seed}
     for run in runners(name):
-        result.update(run(quick, seed))
+        result.update(run(quick, seed, commissioned=True) if commissioned else run(quick, seed))
     return result
 
 
-def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None) -> dict[str, Any]:
+def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None, *,
+                      commissioned: bool = False) -> dict[str, Any]:
     from aura.bench_paper import LLMChoice, run
 
     if llm not in ("rules", "ollama"):
         raise typer.BadParameter(f"--llm must be rules or ollama, not {llm!r}")
     choice = LLMChoice(backend="ollama" if llm == "ollama" else "rules", host=ollama_host)
-    return {"bench": "paper", "quick": quick, "seed": seed, **run(quick, seed, scenarios, choice)}
+    return {"bench": "paper", "quick": quick, "seed": seed,
+            **run(quick, seed, scenarios, choice, commissioned=commissioned)}
 
 
 def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
@@ -80,11 +86,15 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     ollama_host: Annotated[
         str | None, typer.Option("--ollama-host", envvar="OLLAMA_HOST", help="paper: the Ollama server.")
     ] = None,
+    commissioned: Annotated[bool, typer.Option(
+        "--commissioned", help="detect, paper: on vehicles commissioned first (each twin fitted to ten minutes of "
+        "its vehicle's nominal running, the detector on the model for fitted twins).")] = False,
 ) -> None:
     """Run a benchmark and print what it measured."""
     if name != "paper" and (scenarios or llm != "rules"):
         raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
-    result = measure_paper(quick, seed, scenarios, llm, ollama_host) if name == "paper" else measure(name, quick, seed)
+    result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned) if name == "paper"
+              else measure(name, quick, seed, commissioned))
     if as_json:
         typer.echo(json.dumps(result, default=str))
         return

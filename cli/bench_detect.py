@@ -10,7 +10,14 @@ separate nominal runs to the chi-squared detector's per-sample alarm fraction th
 
 A fault counts as detected when the first event at or after its onset comes within `HORIZON_S`.
 
-`aura bench detect-commissioned` runs the same cases as a team that has commissioned its vehicle:
+An oracle says which faults the telemetry shows at all: it flies each fault case again without the
+fault (the same vehicle and the same sensor noise, so the two differ by the fault's effect alone) and
+calls the fault observable once some channel departs from that run by more than OBSERVABLE_SIGMAS of
+its sensor noise on OBSERVABLE_SAMPLES samples in a row. A dead horizontal thruster in a hover, say,
+changes nothing until it is asked to push; no detector can see it, and the detection rate over the
+observable faults says how much of the gap is the detector's.
+
+`aura bench detect --commissioned` runs the same cases as a team that has commissioned its vehicle:
 a pool of vehicles, each flown through every profile in operator-vouched nominal running first and its
 twin fitted to those logs (`pipeline.commission`), and every case then run on one of the pool's vehicles
 against its fitted twin, with the shipped model made for fitted twins (`aura calibrate --commissioned`).
@@ -33,6 +40,9 @@ DETECTORS = ("chi2", "fixed_threshold", "cusum")
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
 COMMISSION_VEHICLES = 30  # the commissioned pool
+OBSERVABLE_SIGMAS = 3.0
+OBSERVABLE_SAMPLES = 3
+SERVO_SIGMA_US = 5.0  # the outputs' jitter from sensor noise in a hover, for the oracle's scale
 
 
 @dataclass(frozen=True)
@@ -62,6 +72,7 @@ class Outcome:
     false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DETECTORS, 0))
     delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys(DETECTORS))
     detector_s: float = 0.0  # wall time spent in the online detector
+    observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
 
 
 def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
@@ -227,7 +238,10 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
     onset = case.onset
     last_t: float | None = None
     spent = 0.0
+    after_onset: dict[float, Any] = {}
     for real, twin in pairs(case.scenario()):
+        if case.spec and real.t >= onset:
+            after_onset[real.t] = real
         t0 = time.perf_counter()
         step = det.step(real, twin)
         spent += time.perf_counter() - t0
@@ -243,7 +257,41 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
             trig = b.update(t, step.residual if step.gated is None else None)
             _score(out, name, t, onset, trig is not None)
     out.detector_s = spent
+    if case.spec:
+        out.observable = oracle_delay(case, after_onset, model.channels)
     return out
+
+
+def _noise_sigmas(channels: list[str]) -> dict[str, float]:
+    from aura.common.vehicle import Noise
+
+    noise = Noise()
+    by_kind = {"roll": noise.attitude, "pitch": noise.attitude, "yaw": noise.heading, "depth": noise.depth,
+               "climb": noise.climb, "vn": noise.velocity, "ve": noise.velocity, "vd": noise.velocity}
+    return {c: by_kind.get(c, noise.rate if c.endswith("_rate") else SERVO_SIGMA_US) for c in channels}
+
+
+def oracle_delay(case: Case, faulty: dict[float, Any], channels: list[str]) -> float | None:
+    """When the fault first shows (s after onset) against the same run without it, or None."""
+    from aura.common.channels import wrap_angle
+    from aura.pipeline import real_samples
+
+    sigmas = _noise_sigmas(channels)
+    run = 0
+    for clean in real_samples(case.scenario().with_(faults=())):
+        real = faulty.get(clean.t)
+        if real is None:
+            continue
+        departs = False
+        for name, sigma in sigmas.items():
+            a, b = real.values.get(name), clean.values.get(name)
+            if a is not None and b is not None:
+                d = a.value - b.value
+                departs |= abs(wrap_angle(d) if name in ("roll", "pitch", "yaw") else d) > OBSERVABLE_SIGMAS * sigma
+        run = run + 1 if departs else 0
+        if run >= OBSERVABLE_SAMPLES:
+            return clean.t - case.onset
+    return None
 
 
 def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> None:
@@ -303,10 +351,6 @@ def run(quick: bool, seed: int, *, commissioned: bool = False) -> dict[str, Any]
         return _run(quick, seed, folder if commissioned else None)
 
 
-def run_commissioned(quick: bool, seed: int) -> dict[str, Any]:
-    return run(quick, seed, commissioned=True)
-
-
 def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any]:
     from aura.services.detector.baselines import statistics as baseline_stats
     from aura.services.detector.baselines import tune
@@ -349,13 +393,15 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     }
     if commissioning is not None:
         result["commissioning"] = commissioning
+    result["oracle"] = _oracle(fault_out)
     for name in DETECTORS:
         result[name] = _figures(name, fault_out, outcomes, hours)
     det_time = sum(o.detector_s for o in outcomes)
     result["chi2"]["samples_per_s"] = round(throughput(model, 60.0 if quick else 300.0))
     result["chi2"]["samples_per_s_in_runs"] = round(samples / det_time) if det_time > 0 else None
     # Top-level figures are the chi-squared detector's, as the issue names them.
-    for key in ("detection_rate", "median_delay_s", "false_alarms_per_hour", "samples_per_s"):
+    for key in ("detection_rate", "detection_rate_observable", "median_delay_s", "false_alarms_per_hour",
+                "samples_per_s"):
         result[key] = result["chi2"][key]
     result["dead_thruster_manoeuvre_median_delay_s"] = result["chi2"]["dead_thruster_manoeuvre_median_delay_s"]
     return result
@@ -375,12 +421,15 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
         for scale in sorted({o.case.scale for o in fault_out if o.case.label == label}):
             os = [o for o in fault_out if o.case.label == label and o.case.scale == scale]
             curve[label][f"{scale:g}x"] = round(sum(o.delay[name] is not None for o in os) / len(os), 3)
+    seen = [o for o in at_min if o.observable is not None]
     manoeuvre = [o.delay[name] for o in fault_out if o.case.label == "thruster_failure" and o.case.manoeuvre]
     snag = [o.delay[name] for o in at_min if o.case.label == "tether_snag"]
     count = sum(o.false_alarms[name] for o in outcomes)
     return {
         "detection_rate": round(len(detected) / len(at_min), 3) if at_min else None,
         "detection_rate_by_label": rates,
+        # over the faults at the smallest magnitudes that the oracle sees
+        "detection_rate_observable": _share([o.delay[name] is not None for o in seen]),
         "median_delay_s": delays,
         "dead_thruster_manoeuvre_median_delay_s": _median(manoeuvre),
         "tether_snag_median_delay_s": _median(snag),
@@ -389,6 +438,25 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
         "false_alarms_per_hour": round(count / hours, 4) if hours > 0 else None,
         "false_alarms_per_hour_95_upper": round(_poisson_upper(count) / hours, 4) if hours > 0 else None,
     }
+
+
+def _oracle(fault_out: list[Outcome]) -> dict[str, Any]:
+    """What the oracle sees of the faults at the smallest magnitudes."""
+    by_label: dict[str, list[Outcome]] = {}
+    for o in fault_out:
+        if o.case.scale == 1.0:
+            by_label.setdefault(o.case.label, []).append(o)
+    return {
+        "observable_share": _share([o.observable is not None for os in by_label.values() for o in os]),
+        "observable_share_by_label": {label: _share([o.observable is not None for o in os])
+                                      for label, os in by_label.items()},
+        "median_delay_s": {label: _median([o.observable for o in os]) for label, os in by_label.items()},
+        "sigmas": OBSERVABLE_SIGMAS, "samples": OBSERVABLE_SAMPLES,
+    }
+
+
+def _share(flags: list[bool]) -> float | None:
+    return round(sum(flags) / len(flags), 3) if flags else None
 
 
 def _median(values: list[float | None]) -> float | None:

@@ -200,15 +200,29 @@ class Outcome:
                 "cases": self.cases, "agent_b_lead": self.agent_b_lead}
 
 
-def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored") -> Anomaly | None:
+@dataclass(frozen=True)
+class Vehicle:
+    """A commissioned run's one vehicle: every scenario flies it, against a twin fitted to it."""
+
+    seed: int
+    twin_params: str  # the fitted parameter file
+
+
+# The commissioned run's vehicle: a seed clear of calibration's and the detector bench's.
+COMMISSIONED_VEHICLE = 2_000_000
+
+
+def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored",
+           vehicle: Vehicle | None = None) -> Anomaly | None:
     """Fly the scenario until the detector raises its first anomaly (or give up)."""
     from aura.pipeline import Scenario, pairs
     from aura.services.detector.detector import Detector
     from aura.services.detector.model import default_model
 
     scenario = Scenario(pilot=spec.profile, faults=(spec.fault,), fault_at=FAULT_AT, seed=spec.seed,
-                        duration=FAULT_AT + DETECT_WITHIN)
-    detector = Detector(default_model(frame))
+                        duration=FAULT_AT + DETECT_WITHIN, vehicle_seed=vehicle.seed if vehicle else None,
+                        twin={"params": vehicle.twin_params} if vehicle else {})
+    detector = Detector(default_model(frame, commissioned=vehicle is not None))
     for real, twin in pairs(scenario):
         recorder.put("aura/telemetry/real", real)
         recorder.put("aura/telemetry/twin", twin)
@@ -292,10 +306,11 @@ class Parts:
         return ack
 
 
-def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], parts: Parts) -> Outcome:
+def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], parts: Parts,
+                 vehicle: Vehicle | None = None) -> Outcome:
     started = time.perf_counter()
     outcome = Outcome(spec, phase)
-    anomaly = detect(spec, parts.recorder)
+    anomaly = detect(spec, parts.recorder, vehicle=vehicle)
     if anomaly is not None:
         outcome.detected = True
         characterisation = parts.characterise(anomaly)
@@ -344,13 +359,13 @@ class Store:
 
 
 def run_protocol(scenarios: Scenarios, workdir: Path, llm: LLMChoice = LLMChoice(),
-                 progress: Callable[[], None] | None = None) -> list[Outcome]:
+                 progress: Callable[[], None] | None = None, vehicle: Vehicle | None = None) -> list[Outcome]:
     taxonomy = load_taxonomy()
     outcomes: list[Outcome] = []
     agent_a_chat, agent_b_chat = llm.chat(llm.agent_a_model), llm.chat(llm.agent_b_model)
 
     def step(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], memory: Any) -> Outcome:
-        outcome = run_scenario(spec, phase, Parts(memory, taxonomy, Recorder(), agent_a_chat, agent_b_chat))
+        outcome = run_scenario(spec, phase, Parts(memory, taxonomy, Recorder(), agent_a_chat, agent_b_chat), vehicle)
         if progress is not None:
             progress()
         return outcome
@@ -440,12 +455,13 @@ def print_table(rows: dict[str, Any]) -> None:
     Console(stderr=True).print(out)
 
 
-def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progress: bool = True) -> dict[str, Any]:
+def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progress: bool = True,
+             vehicle: Vehicle | None = None) -> dict[str, Any]:
     taxonomy = load_taxonomy()
     total = len(scenarios.priming) + 2 * len(scenarios.validation)
     with tempfile.TemporaryDirectory(prefix="aura-bench-paper-") as tmp, _Progress(total, show_progress) as advance:
         started = time.perf_counter()
-        outcomes = run_protocol(scenarios, Path(tmp), llm, advance)
+        outcomes = run_protocol(scenarios, Path(tmp), llm, advance, vehicle)
         seconds = time.perf_counter() - started
     rows = table(outcomes, taxonomy)
     leaks = sorted({leak for o in outcomes for leak in o.leaks})
@@ -505,10 +521,22 @@ def quick_scenarios(scenarios: Scenarios) -> Scenarios:
     return Scenarios(priming=scenarios.priming, validation=list(seen.values()))
 
 
-def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoice = LLMChoice()) -> dict[str, Any]:
-    """The bench entry point: the default scenarios (or a file), the full protocol (or one per class)."""
+def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoice = LLMChoice(), *,
+        commissioned: bool = False) -> dict[str, Any]:
+    """The bench entry point: the default scenarios (or a file), the full protocol (or one per class);
+    `commissioned`: every scenario on one vehicle whose twin was fitted to its nominal running first."""
     del seed  # the scenarios carry their own seeds, so that anyone reproduces the same runs
-    scenarios = load_scenarios(scenarios_file)
-    return evaluate(quick_scenarios(scenarios) if quick else scenarios, llm=llm)
+    scenarios = quick_scenarios(load_scenarios(scenarios_file)) if quick else load_scenarios(scenarios_file)
+    if not commissioned:
+        return evaluate(scenarios, llm=llm)
+    from aura.pipeline import COMMISSION_S, commission
+
+    with tempfile.TemporaryDirectory(prefix="aura-commission-") as folder:
+        report = commission(COMMISSIONED_VEHICLE, COMMISSIONED_VEHICLE + 10, 30.0 if quick else COMMISSION_S)
+        fitted = Path(folder) / "vehicle.toml"
+        report.params.save(fitted)
+        result = evaluate(scenarios, llm=llm, vehicle=Vehicle(COMMISSIONED_VEHICLE, str(fitted)))
+    result["vehicle"] = {"seed": COMMISSIONED_VEHICLE, "fitted": {k: round(v, 3) for k, v in report.knobs.items()}}
+    return result
 
 

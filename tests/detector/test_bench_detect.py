@@ -63,3 +63,28 @@ def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_pat
     scenario = faults2[0].scenario()
     assert scenario.twin == {"params": faults2[0].twin_params}
     assert scenario.vehicle_seed == faults2[0].vehicle_seed
+
+
+def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> None:
+    from aura.bench_detect import Case, oracle_delay
+    from aura.pipeline import real_samples
+    from aura.services.detector.model import default_model
+
+    channels = default_model("vectored").channels
+
+    def seen(spec: str, pilot: str) -> float | None:
+        case = Case(spec.split(":")[0], spec, 1.0, pilot, 4242, 5.0, False, 15.0)
+        faulty = {r.t: r for r in real_samples(case.scenario()) if r.t >= case.onset}
+        return oracle_delay(case, faulty, channels)
+
+    listing = seen("payload_shift:roll=10", "hover")
+    assert listing is not None and listing < 1.0
+    # A dead horizontal thruster changes nothing while the vehicle hovers: nothing to see.
+    assert seen("thruster_failure:thruster=1", "hover") is None
+    # Until the fault the two runs are the same run: the same vehicle, the same sensor noise.
+    clean = list(real_samples(Case("nominal", "", 0.0, "hover", 4242, 6.0, False, 8.0).scenario()))
+    faulty = list(real_samples(Case("payload_shift", "payload_shift:roll=10", 1.0, "hover", 4242, 6.0, False,
+                                    8.0).scenario()))
+    assert [r.t for r in clean] == [r.t for r in faulty]
+    assert all(a.values == b.values for a, b in zip(clean, faulty, strict=True) if a.t < 6.0)
+    assert any(a.values["roll"] != b.values["roll"] for a, b in zip(clean, faulty, strict=True) if a.t > 7.0)
