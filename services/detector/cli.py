@@ -75,7 +75,7 @@ def show_model(
     """What a normative model was made for (state vector, frame, twin mode, re-anchoring) and how."""
     import math
 
-    from aura.services.detector.model import ModelError, default_model, load_model
+    from aura.services.detector.model import ModelError, default_model, default_model_path, load_model
 
     try:
         m = load_model(file) if file else default_model(frame, commissioned)
@@ -83,6 +83,7 @@ def show_model(
         typer.echo(f"aura detector model: {exc}", err=True)
         raise typer.Exit(2) from None
     p = m.provenance
+    typer.echo(f"file {file or default_model_path(frame, commissioned)}")
     typer.echo(f"frame {m.frame}; twin {m.twin_mode}; re-anchoring {m.reanchor}; shrinkage {m.shrinkage:g}")
     typer.echo(f"made from {p.source}: {p.runs} runs x {p.seconds_per_run:g} s, seed {p.seed}, {p.samples} samples, "
                f"{p.rate_hz:g} Hz, {p.created}" + (f"; logs {', '.join(p.logs)}" if p.logs else ""))

@@ -73,7 +73,7 @@ def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> No
     channels = default_model("vectored").channels
 
     def seen(spec: str, pilot: str) -> float | None:
-        case = Case(spec.split(":")[0], spec, 1.0, pilot, 4242, 5.0, False, 15.0)
+        case = Case(spec.partition(":")[0], spec, 1.0, pilot, 4242, 5.0, False, 15.0)
         faulty = {r.t: r for r in real_samples(case.scenario()) if r.t >= case.onset}
         return oracle_delay(case, faulty, channels)
 
@@ -88,3 +88,13 @@ def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> No
     assert [r.t for r in clean] == [r.t for r in faulty]
     assert all(a.values == b.values for a, b in zip(clean, faulty, strict=True) if a.t < 6.0)
     assert any(a.values["roll"] != b.values["roll"] for a, b in zip(clean, faulty, strict=True) if a.t > 7.0)
+
+
+def test_only_the_benches_that_fly_vehicles_take_commissioned() -> None:
+    import typer
+
+    from aura.bench import COMMISSIONED, measure
+
+    assert set(COMMISSIONED) == {"detect", "paper"}
+    with pytest.raises(typer.BadParameter, match="detect and paper"):
+        measure("memory", True, 1, commissioned=True)

@@ -42,5 +42,6 @@ def test_the_model_for_fitted_twins_is_shipped_and_tighter_where_the_damping_was
     assert (ratio[speeds] < 0.6).all()  # a fitted twin's speed at a held command is far closer
     shown = CliRunner().invoke(app, ["model", "--commissioned"])
     assert shown.exit_code == 0 and "seed 1" in shown.output
+    assert "normative_vectored_commissioned.json" in shown.output
     missing = CliRunner().invoke(app, ["model", "--frame", "vectored_6dof", "--commissioned"])
     assert missing.exit_code == 2 and "aura calibrate --commissioned" in missing.output
