@@ -42,7 +42,7 @@ MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
 COMMISSION_VEHICLES = 30  # the commissioned pool
 OBSERVABLE_SIGMAS = 3.0
 OBSERVABLE_SAMPLES = 3
-SERVO_SIGMA_US = 5.0  # the outputs' jitter from sensor noise in a hover, for the oracle's scale
+SERVO_SIGMA_US = 5.0  # the oracle's scale for the outputs: their sample-to-sample jitter in a hover is 2-6 µs
 
 
 @dataclass(frozen=True)
