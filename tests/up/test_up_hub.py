@@ -20,7 +20,7 @@ DEADLINE = 10.0
 
 @pytest.mark.integration
 def test_services_meet_at_the_hub_and_find_each_other_again_after_it_restarts(
-    free_port: Any, supervisor: Any, wait_for: Any,
+    free_port: Any, supervisor: Any, wait_for: Any, longest_stop_s: float,
 ) -> None:
     wait_for = functools.partial(wait_for, deadline=DEADLINE)
     hub = f"tcp/127.0.0.1:{free_port()}"
@@ -41,7 +41,7 @@ def test_services_meet_at_the_hub_and_find_each_other_again_after_it_restarts(
     with open_bus(BusConfig(connect=[hub]), "agent_a") as late:
         wait_for(lambda: {"twin", "detector", "agent_a"} <= late.alive(timeout=0.5), "tokens via the new hub")
     up.send_signal(signal.SIGINT)
-    assert up.wait(timeout=DEADLINE + 5) == 0
+    assert up.wait(timeout=longest_stop_s + 5) == 0
     log = log_path.read_text()
     assert "router stopped" in log
     assert "twin stopped (code 0)" in log
