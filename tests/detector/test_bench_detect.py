@@ -98,3 +98,15 @@ def test_only_the_benches_that_fly_vehicles_take_commissioned() -> None:
     assert set(COMMISSIONED) == {"detect", "paper"}
     with pytest.raises(typer.BadParameter, match="detect and paper"):
         measure("memory", True, 1, commissioned=True)
+
+
+@pytest.mark.slow
+def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_for_them() -> None:
+    from aura.bench_detect import run
+
+    result = run(True, 1, commissioned=True)
+    assert "--commissioned" in result["model"]["command"]
+    assert result["commissioning"]["vehicles"] == 1
+    assert 0.0 <= result["detection_rate"] <= 1.0
+    assert 0.0 < result["oracle"]["observable_share"] <= 1.0
+    assert result["detection_rate_observable"] >= result["detection_rate"]
