@@ -48,7 +48,7 @@ def measure(name: str, quick: bool, seed: int, commissioned: bool = False) -> di
 
 
 def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None, *,
-                      commissioned: bool = False) -> dict[str, Any]:
+                  commissioned: bool = False) -> dict[str, Any]:
     from aura.bench_paper import LLMChoice, run
 
     if llm not in ("rules", "ollama"):

@@ -59,9 +59,11 @@ class Case:
     twin_params: str | None = None  # the twin's parameter file fitted to that vehicle
 
     def scenario(self) -> Scenario:
-        return Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
-                        seed=self.seed, vehicle_seed=self.vehicle_seed, duration=self.duration,
-                        twin={"params": self.twin_params} if self.twin_params else {})
+        run = Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
+                       seed=self.seed, duration=self.duration)
+        if self.vehicle_seed is None or self.twin_params is None:
+            return run
+        return run.on_commissioned(self.vehicle_seed, self.twin_params)
 
 
 @dataclass
@@ -151,35 +153,30 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
     return faults, nominal, tune
 
 
-def _commission_job(job: tuple[int, int, float]) -> tuple[int, str, dict[str, float], float]:
-    """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted TOML, knobs, held-out gain)."""
+def _commission_job(job: tuple[int, int, str, float]) -> tuple[int, str, dict[str, float], float]:
+    """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted file, knobs, held-out gain)."""
     _quiet()
     from aura.pipeline import commission
 
-    vehicle_seed, log_seed, seconds = job
-    report = commission(vehicle_seed, log_seed, seconds)
+    vehicle_seed, log_seed, folder, seconds = job
+    report, fitted = commission(vehicle_seed, log_seed, folder, seconds)
     gain = report.cost_before / report.cost_after if report.cost_after > 0 else math.inf
-    return vehicle_seed, report.params.to_toml(), report.knobs, gain
+    return vehicle_seed, fitted, report.knobs, gain
 
 
 def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
                       folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     from dataclasses import replace
-    from pathlib import Path
 
     from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
 
     base = BENCH_SEED_BASE + seed * 100_000
     n_vehicles = 1 if quick else COMMISSION_VEHICLES
     seconds = 30.0 if quick else COMMISSION_S
-    jobs = [(base + 90_000 + v, base + 95_000 + 10 * v, seconds) for v in range(n_vehicles)]
+    jobs = [(base + 90_000 + v, base + 95_000 + 10 * v, folder, seconds) for v in range(n_vehicles)]
     fitted = list(_pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
-    files: list[tuple[int, str]] = []
-    for vehicle_seed, toml, _, _ in fitted:
-        path = Path(folder) / f"vehicle_{vehicle_seed}.toml"
-        path.write_text(toml, encoding="utf-8")
-        files.append((vehicle_seed, str(path)))
+    files = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
 
     def assign(group: list[Case]) -> list[Case]:
         return [replace(c, vehicle_seed=files[i % len(files)][0], twin_params=files[i % len(files)][1])
@@ -345,10 +342,12 @@ def throughput(model: Any, seconds: float = 120.0) -> float:
 
 def run(quick: bool, seed: int, *, commissioned: bool = False) -> dict[str, Any]:
     """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first."""
+    import contextlib
     import tempfile
 
-    with tempfile.TemporaryDirectory(prefix="aura-commission-") as folder:
-        return _run(quick, seed, folder if commissioned else None)
+    folder = tempfile.TemporaryDirectory(prefix="aura-commission-") if commissioned else contextlib.nullcontext()
+    with folder as commission_folder:
+        return _run(quick, seed, commission_folder)
 
 
 def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any]:

@@ -220,8 +220,9 @@ def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored",
     from aura.services.detector.model import default_model
 
     scenario = Scenario(pilot=spec.profile, faults=(spec.fault,), fault_at=FAULT_AT, seed=spec.seed,
-                        duration=FAULT_AT + DETECT_WITHIN, vehicle_seed=vehicle.seed if vehicle else None,
-                        twin={"params": vehicle.twin_params} if vehicle else {})
+                        duration=FAULT_AT + DETECT_WITHIN)
+    if vehicle is not None:
+        scenario = scenario.on_commissioned(vehicle.seed, vehicle.twin_params)
     detector = Detector(default_model(frame, commissioned=vehicle is not None))
     for real, twin in pairs(scenario):
         recorder.put("aura/telemetry/real", real)
@@ -532,10 +533,9 @@ def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoi
     from aura.pipeline import COMMISSION_S, commission
 
     with tempfile.TemporaryDirectory(prefix="aura-commission-") as folder:
-        report = commission(COMMISSIONED_VEHICLE, COMMISSIONED_VEHICLE + 10, 30.0 if quick else COMMISSION_S)
-        fitted = Path(folder) / "vehicle.toml"
-        report.params.save(fitted)
-        result = evaluate(scenarios, llm=llm, vehicle=Vehicle(COMMISSIONED_VEHICLE, str(fitted)))
+        report, fitted = commission(COMMISSIONED_VEHICLE, COMMISSIONED_VEHICLE + 10, folder,
+                                    30.0 if quick else COMMISSION_S)
+        result = evaluate(scenarios, llm=llm, vehicle=Vehicle(COMMISSIONED_VEHICLE, fitted))
     result["vehicle"] = {"seed": COMMISSIONED_VEHICLE, "fitted": {k: round(v, 3) for k, v in report.knobs.items()}}
     return result
 

@@ -99,16 +99,13 @@ def _run_sums(job: tuple[Scenario, tuple[str, ...], float | None]) -> RunSums:
 def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...], seconds: float) -> RunSums:
     """A run against a twin first fitted to `seconds` per profile of the same vehicle's nominal running."""
     import tempfile
-    from pathlib import Path
 
     from aura.pipeline import commission
 
-    report = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, seconds, params=scenario.params)
     with tempfile.TemporaryDirectory(prefix="aura-calibrate-") as folder:
-        fitted = Path(folder) / "fitted.toml"
-        report.params.save(fitted)
-        run = scenario.with_(vehicle_seed=scenario.seed, twin={**scenario.twin, "params": str(fitted)})
-        return _run_sums((run, channels, None))
+        _, fitted = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, folder, seconds,
+                               params=scenario.params)
+        return _run_sums((scenario.on_commissioned(scenario.seed, fitted), channels, None))
 
 
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,

@@ -15,6 +15,7 @@ The scenario knows the truth (`Scenario.onset`); a detector fed from here never 
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Literal
 
 from aura.common.schemas import Telemetry
@@ -50,6 +51,10 @@ class Scenario:
 
     def with_(self, **changes: Any) -> "Scenario":
         return replace(self, **changes)
+
+    def on_commissioned(self, vehicle_seed: int, twin_params: str) -> "Scenario":
+        """This run on the vehicle `vehicle_seed` draws, against a twin with the parameter file fitted to it."""
+        return replace(self, vehicle_seed=vehicle_seed, twin={**self.twin, "params": twin_params})
 
 
 def twin_settings(scenario: Scenario) -> Any:
@@ -160,8 +165,10 @@ COMMISSION_KNOBS = ("damping_surge", "damping_sway", "damping_heave", "damping_y
 COMMISSION_EVALUATIONS = 60
 
 
-def commission(vehicle_seed: int, log_seed: int, seconds: float = COMMISSION_S, params: str = "bluerov2") -> Any:
-    """The twin fitted to a simulated vehicle's nominal running, one run of each pilot profile (a FitReport).
+def commission(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float = COMMISSION_S,
+               params: str = "bluerov2") -> tuple[Any, str]:
+    """The twin fitted to a simulated vehicle's nominal running, one run of each pilot profile: the FitReport,
+    and the fitted set saved as `folder`/vehicle_<vehicle_seed>.toml (for `Scenario.on_commissioned`).
 
     Run j flies seed `log_seed + j` on the vehicle `vehicle_seed` draws."""
     from aura.common.vehicle import PROFILES, load_params
@@ -170,7 +177,10 @@ def commission(vehicle_seed: int, log_seed: int, seconds: float = COMMISSION_S, 
     logs = [list(real_samples(Scenario(params=params, pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed,
                                        duration=seconds)))
             for j, pilot in enumerate(PROFILES)]
-    return fit(logs, load_params(params), knobs=COMMISSION_KNOBS, max_evaluations=COMMISSION_EVALUATIONS)
+    report = fit(logs, load_params(params), knobs=COMMISSION_KNOBS, max_evaluations=COMMISSION_EVALUATIONS)
+    path = Path(folder) / f"vehicle_{vehicle_seed}.toml"
+    report.params.save(path)
+    return report, str(path)
 
 
 def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None = None,
