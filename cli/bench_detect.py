@@ -75,6 +75,10 @@ class Outcome:
     delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys(DETECTORS))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
+    hold_md2: float = 0.0  # the hold test's MD² summed over the evaluated samples before onset
+    hold_samples: int = 0
+    samples_pre_onset: int = 0
+    raised_by: str | None = None  # the test that raised the chi-squared detector's first event after onset
 
 
 def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
@@ -247,7 +251,14 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
         if step.md2 is not None and t < onset and last_t is not None:
             out.seconds_pre_onset += t - last_t
         last_t = t
+        if step.md2 is not None and t < onset:
+            out.samples_pre_onset += 1
+            if step.hold_md2 is not None:
+                out.hold_md2 += step.hold_md2
+                out.hold_samples += 1
         _score(out, "chi2", t, onset, step.anomaly is not None)
+        if step.anomaly is not None and out.raised_by is None and out.delay["chi2"] is not None:
+            out.raised_by = step.anomaly.test
         for name, b in baselines.items():
             if step.skipped:
                 continue
@@ -393,6 +404,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     if commissioning is not None:
         result["commissioning"] = commissioning
     result["oracle"] = _oracle(fault_out)
+    result["hold"] = _hold(settings.hold_sigma, outcomes, fault_out)
     for name in DETECTORS:
         result[name] = _figures(name, fault_out, outcomes, hours)
     det_time = sum(o.detector_s for o in outcomes)
@@ -436,6 +448,24 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
         "false_alarms": count,
         "false_alarms_per_hour": round(count / hours, 4) if hours > 0 else None,
         "false_alarms_per_hour_95_upper": round(_poisson_upper(count) / hours, 4) if hours > 0 else None,
+    }
+
+
+def _hold(sigma: float, outcomes: list[Outcome], fault_out: list[Outcome]) -> dict[str, Any]:
+    """The hold test: its spread in nominal running (what `hold_sigma` should be: MD² averages 2 when it is
+    right), how much of the running it watches, and which faults it raised first."""
+    n = sum(o.hold_samples for o in outcomes)
+    mean = sum(o.hold_md2 for o in outcomes) / n if n else None
+    evaluated = sum(o.samples_pre_onset for o in outcomes)
+    raised: dict[str, list[bool]] = {}
+    for o in fault_out:
+        if o.raised_by is not None:
+            raised.setdefault(o.case.label, []).append(o.raised_by == "hold")
+    return {
+        "sigma": sigma,
+        "nominal_sigma": round(sigma * math.sqrt(mean / 2.0), 4) if mean is not None else None,
+        "watched_share": round(n / evaluated, 3) if evaluated else None,  # of the evaluated nominal samples
+        "raised_share_by_label": {label: _share(flags) for label, flags in sorted(raised.items())},
     }
 
 

@@ -24,7 +24,15 @@ from typing import Any
 import msgspec
 
 from aura.common.channels import CHANNELS
-from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, RetrievedCase, SearchHit, SignatureEntry
+from aura.common.schemas import (
+    Anomaly,
+    CheckAnswer,
+    HeldVelocity,
+    Hypothesis,
+    RetrievedCase,
+    SearchHit,
+    SignatureEntry,
+)
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
 
 HORIZONTAL = ("servo1", "servo2", "servo3", "servo4")
@@ -47,7 +55,7 @@ CUE_TEXT: dict[str, str] = {
     "shallower": "the reported depth is shallower than the twin's",
     "vertical_rate": "the vertical speed deviates from the twin's",
     "horizontal_velocity": "the horizontal velocity deviates from the twin's",
-    "slower": "the vehicle is slower than the twin for the same outputs",
+    "slower": "the vehicle is slower for the same outputs (than the twin, or than it was under the same sticks)",
     "servo_horizontal": "the horizontal thruster outputs part from the twin's",
     "servo_vertical": "the vertical thruster outputs part from the twin's",
     "servo_single": "one thruster output stands out from the others",
@@ -203,10 +211,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     shallower = _clamp(-_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
     v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
     top = ranked[0] if ranked else 0.0
-    gs = entries.get("groundspeed")
-    slower = 0.0
-    if gs is not None and gs.expected > 0.1 and significant(gs):
-        slower = _clamp((gs.expected - gs.observed) / gs.expected)
+    slower = _held_slower(anomaly.held) if anomaly.held is not None else _twin_slower(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     return {
         "heading": heading,
@@ -228,6 +233,24 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
     }
+
+
+def _twin_slower(gs: SignatureEntry | None) -> float:
+    """How much slower than the twin the vehicle moves: the shortfall of its ground speed."""
+    if gs is None or gs.expected <= 0.1 or not significant(gs):
+        return 0.0
+    return _clamp((gs.expected - gs.observed) / gs.expected)
+
+
+def _held_slower(held: HeldVelocity) -> float:
+    """How much of a held-stick change is a slowdown along the way the vehicle was going (1: all of it), as
+    drag or lost thrust gives; a push from aside or behind (current, tether) is not."""
+    before = math.hypot(held.surge_before, held.sway_before)
+    du, dv = held.surge_now - held.surge_before, held.sway_now - held.sway_before
+    change = math.hypot(du, dv)
+    if before <= 0.1 or change <= 0.0:
+        return 0.0
+    return _clamp(-(du * held.surge_before + dv * held.sway_before) / (before * change))
 
 
 # --- cases -------------------------------------------------------------------------------------------

@@ -86,6 +86,15 @@ class SignatureEntry(msgspec.Struct, kw_only=True):
     deviation: float  # observed - expected, in `unit`, angle-aware
 
 
+class HeldVelocity(msgspec.Struct, kw_only=True):
+    """What the hold test saw: the vehicle's own settled velocity under unchanged sticks, before and now (m/s)."""
+
+    surge_before: float
+    sway_before: float
+    surge_now: float
+    sway_now: float
+
+
 class Gate(msgspec.Struct, kw_only=True):
     """A stretch during which detection was held off, and why."""
 
@@ -113,6 +122,10 @@ class Anomaly(Envelope, kw_only=True):
     mode: str | None = None
     frame: str | None = None
     gated: list[Gate] = []
+    # Which test raised it: the twin residual's MD², or the hold test (the settled velocity changed under
+    # unchanged sticks; md2, threshold and dof are then the hold test's, and `held` says what changed).
+    test: Literal["residual", "hold"] = "residual"
+    held: HeldVelocity | None = None
     trace: list[TracePoint] = []  # MD² around onset, for plots
     window_real: list[Telemetry] = []
     window_twin: list[Telemetry] = []

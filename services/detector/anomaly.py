@@ -4,7 +4,7 @@ import math
 from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS, SERVO_CHANNELS, Channel
-from aura.common.schemas import Anomaly, Gate, SignatureEntry, Telemetry, TracePoint
+from aura.common.schemas import Anomaly, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
 
 # The paper's signature always names every thruster output, VFR_HUD's heading and speed and
 # GLOBAL_POSITION_INT's relative altitude; other channels join when they carry part of MD².
@@ -68,6 +68,7 @@ def build_anomaly(
     window: Sequence[tuple[Telemetry, Telemetry]],
     max_window: int,
     share: float,
+    held: HeldVelocity | None = None,
 ) -> Anomaly:
     kept = _decimate(window, max_window)
     return Anomaly(
@@ -75,6 +76,7 @@ def build_anomaly(
         md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
         contributions=contributions, signature=signature(real, twin, contributions, share),
         mode=real.mode, frame=frame or real.frame, gated=gated,
+        test="hold" if held is not None else "residual", held=held,
         trace=[TracePoint(t, m) for t, m in trace],
         window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],
     )  # fmt: skip

@@ -23,6 +23,11 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # k of the last n samples must exceed the threshold before an event is raised.
     persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
     persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5
+    # The hold test (services/detector/hold.py): an event when the vehicle's own settled velocity changes
+    # under unchanged sticks. hold_sigma (m/s) is that change's spread in nominal running, which
+    # `aura bench detect` reports as hold.nominal_sigma; raise it for a noisier velocity source.
+    hold: bool = True
+    hold_sigma: Positive = 0.018
     # After an event, MD² must stay below the threshold this long (vehicle time) to re-arm.
     rearm_s: NonNegative = 5.0
     # No detection this long after arming or a mode change.

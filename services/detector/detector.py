@@ -24,10 +24,11 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from aura.common.schemas import Anomaly, Control, Gate, Telemetry
+from aura.common.schemas import Anomaly, Control, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.gating import Gatekeeper
+from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
 from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise
 from aura.services.detector.persistence import Persistence
 from aura.services.detector.regimes import RegimeTracker
@@ -66,6 +67,7 @@ class StepResult:
     anomaly: Anomaly | None = None
     ended: str | None = None  # the id of an event that re-armed on this sample
     skipped: bool = False  # a re-anchoring twin sample: not evaluated
+    hold_md2: float | None = None  # the hold test's statistic, when the sticks have been held long enough
 
 
 class EventRecord(msgspec.Struct, kw_only=True):
@@ -200,6 +202,8 @@ class Detector:
         self.dim = len(self.channels)
         self.threshold = self.threshold_for(self.dim)
         self.persistence = Persistence(s.persistence_k, s.persistence_n, s.rearm_s)
+        self.hold = HoldTest(HoldSettings(sigma=s.hold_sigma), s.max_age_s) if s.hold else None
+        self.hold_threshold = self.threshold_for(HOLD_DOF)
         self.nominal = False
         self.updates = 0
         self._pending: deque[tuple[float, str, np.ndarray]] = deque()
@@ -296,7 +300,10 @@ class Detector:
             regime = POOLED
         self.regime = regime
         if reason is not None:
+            if self.hold is not None:
+                self.hold.reset()
             return StepResult(t, None, gated=reason)
+        held = self.hold.update(real, self.regimes.held_since) if self.hold is not None else None
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
             return StepResult(t, None, skipped=True)
@@ -305,12 +312,14 @@ class Detector:
             return StepResult(t, r)
         th = self._thresholds.get(dof) or self.threshold_for(dof)
         exceed = m2 > th
+        held_exceeds = held is not None and held.md2 > self.hold_threshold
         self._trace.append((t, m2))
-        result = StepResult(t, r, m2, th, dof, exceed)
+        result = StepResult(t, r, m2, th, dof, exceed or held_exceeds, hold_md2=held.md2 if held else None)
         was_active = self.persistence.active
-        trigger = self.persistence.update(t, exceed)
+        trigger = self.persistence.update(t, exceed or held_exceeds)
         if trigger is not None:
-            result.anomaly = self._raise(trigger.onset_t, t, real, twin, r=r, m2=m2, th=th, dof=dof)
+            by_hold = held if held_exceeds and not exceed else None
+            result.anomaly = self._raise(trigger.onset_t, t, real, twin, r=r, m2=m2, th=th, dof=dof, held=by_hold)
         elif was_active and not self.persistence.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -333,6 +342,8 @@ class Detector:
         self._window.clear()
         self.gatekeeper.restart()
         self.regimes.restart()
+        if self.hold is not None:
+            self.hold.reset()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t
@@ -348,7 +359,8 @@ class Detector:
             self._trace.popleft()
 
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
-               m2: float, th: float, dof: int) -> Anomaly:
+               m2: float, th: float, dof: int, held: HoldChange | None = None) -> Anomaly:
+        """The event's payload: the residual test's statistic, or the hold test's when it alone raised it."""
         s = self.settings
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
@@ -363,11 +375,17 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
+        contributions = self.contributions(r, self.regime)
+        payload = None
+        if held is not None:
+            m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
+            payload = HeldVelocity(surge_before=held.before[0], sway_before=held.before[1],
+                                   surge_now=held.now[0], sway_now=held.now[1])
         return build_anomaly(
             event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
-            md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=self.contributions(r, self.regime),
+            md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
-            trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share,
+            trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:

@@ -45,10 +45,17 @@ class RegimeTracker:
         self._last: tuple[float, ...] | None = None
         self._changed = -math.inf
         self._anchor = -math.inf
+        self._known = False
+
+    @property
+    def held_since(self) -> float | None:
+        """When the sticks last moved (vehicle time; -inf: not since the start), None when they are not known."""
+        return self._changed if self._known else None
 
     def regime(self, real: Telemetry, twin: Telemetry | None = None) -> str | None:
         """The regime of this sample, or None when the pilot's commands are not known."""
         stick = self._stick(real)
+        self._known = stick is not None
         if not self.phase_edges or stick is None:
             return stick
         if twin is not None and twin.reanchored:
@@ -79,6 +86,7 @@ class RegimeTracker:
         return "manoeuvre" if any(abs(x) > self.deadband_us for x in offsets) else "steady"
 
     def restart(self) -> None:
+        self._known = False
         self._last = None
         self._changed = -math.inf
         self._anchor = -math.inf

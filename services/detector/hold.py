@@ -1,0 +1,118 @@
+"""The hold test: under a held command, the vehicle's own settled velocity must not change.
+
+The twin residual carries each vehicle's own mismatch with the twin's model (a vehicle with twice the
+twin's drag is slower in every transit), so the normative covariance, made over many vehicles, is
+wide on the velocities, and a small steady fault (line caught on the frame, a weak thruster, a
+current) hides inside it. A fault is a change, though: with the sticks held, the vehicle settles to a
+velocity and stays there until something changes it. The hold test compares the vehicle's body-frame
+horizontal velocity over the last `short_s` with its mean over a baseline `gap_s` before, both inside
+one stretch of unchanged sticks that has lasted `settle_s` before the baseline starts. The difference,
+in units of `sigma` (its spread in nominal running, which `aura bench detect` reports), gives
+MD² = |d / sigma|² on two degrees of freedom, against the same chi-squared threshold as the residual.
+
+It needs no twin, so the vehicle's own mismatch with the twin does not enter; it is silent while the
+pilot moves the sticks, which is where the residual test does its work.
+"""
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from aura.common.schemas import Telemetry
+
+CHANNELS: tuple[str, str] = ("vn", "ve")  # the change is stated on these, in the payload's frame
+HOLD_DOF = 2  # surge and sway
+
+
+@dataclass(frozen=True)
+class HoldSettings:
+    sigma: float = 0.018  # m/s: the spread of the difference in nominal running
+    short_s: float = 1.0
+    gap_s: float = 0.5
+    baseline_s: float = 5.0
+    settle_s: float = 2.0
+    min_samples: int = 20  # in the baseline
+
+
+@dataclass(frozen=True)
+class HoldChange:
+    """The change of the settled velocity: body frame (surge, sway) and north/east, m/s."""
+
+    md2: float
+    before: tuple[float, float]  # surge, sway over the baseline
+    now: tuple[float, float]  # surge, sway over the last short_s
+    change_ne: tuple[float, float]  # the change rotated to north, east at the present heading
+
+    def contributions(self) -> dict[str, float]:
+        """The change's share of MD² on vn and ve."""
+        n2, e2 = self.change_ne[0] ** 2, self.change_ne[1] ** 2
+        total = n2 + e2
+        return {CHANNELS[0]: n2 / total, CHANNELS[1]: e2 / total} if total > 0.0 else {}
+
+
+def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float] | None:
+    """(surge, sway) from the real sample's north/east velocity and yaw, or None if any is missing."""
+    values = []
+    for name in ("vn", "ve", "yaw"):
+        reading = real.values.get(name)
+        if reading is None or reading.age > max_age_s or not math.isfinite(reading.value):
+            return None
+        values.append(reading.value)
+    vn, ve, yaw = values
+    c, s = math.cos(yaw), math.sin(yaw)
+    return c * vn + s * ve, -s * vn + c * ve
+
+
+class HoldTest:
+    def __init__(self, settings: HoldSettings = HoldSettings(), max_age_s: float = 1.0) -> None:
+        self.settings = settings
+        self.max_age_s = max_age_s
+        self._samples: deque[tuple[float, float, float]] = deque()
+        self._since = math.inf  # when the present stretch of unchanged sticks began
+        self._start: float | None = None  # the first sample kept since the last reset
+
+    def reset(self) -> None:
+        """Forget the stretch (a gate, a stick change, a clock jump)."""
+        self._samples.clear()
+        self._since = math.inf
+        self._start = None
+
+    def update(self, real: Telemetry, held_since: float | None) -> HoldChange | None:
+        """This sample's change, or None while the sticks have not been held long enough.
+
+        `held_since`: when the sticks last changed (vehicle time), or None when they are not known.
+        """
+        s = self.settings
+        if held_since is None:
+            self.reset()
+            return None
+        if held_since != self._since:
+            self.reset()
+            self._since = held_since
+        velocity = body_velocity(real, self.max_age_s)
+        if velocity is None:
+            return None
+        t = real.t
+        if self._start is None:
+            self._start = t
+        self._samples.append((t, *velocity))
+        baseline_start = t - s.short_s - s.gap_s - s.baseline_s
+        while self._samples and self._samples[0][0] < baseline_start:
+            self._samples.popleft()
+        if baseline_start < max(held_since, self._start) + s.settle_s:
+            return None
+        before = [(u, v) for ts, u, v in self._samples if ts < t - s.short_s - s.gap_s]
+        now = [(u, v) for ts, u, v in self._samples if ts > t - s.short_s]
+        if len(before) < s.min_samples or not now:
+            return None
+        b = _mean(before)
+        n = _mean(now)
+        du, dv = n[0] - b[0], n[1] - b[1]
+        yaw = real.values["yaw"].value
+        c, sn = math.cos(yaw), math.sin(yaw)
+        md2 = (du * du + dv * dv) / (s.sigma * s.sigma)
+        return HoldChange(md2=md2, before=b, now=n, change_ne=(c * du - sn * dv, sn * du + c * dv))
+
+
+def _mean(rows: list[tuple[float, float]]) -> tuple[float, float]:
+    return sum(r[0] for r in rows) / len(rows), sum(r[1] for r in rows) / len(rows)
