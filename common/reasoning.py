@@ -163,11 +163,18 @@ def ordered_signature(anomaly: Anomaly) -> list[SignatureEntry]:
     return sorted(entries, key=weight, reverse=True)
 
 
+def held_fact(held: HeldVelocity) -> str:
+    """What the hold test saw, in plain words."""
+    return (f"With the sticks unchanged, the vehicle's own speed changed: surge from {held.surge_before:.2f} to "
+            f"{held.surge_now:.2f} m/s, sway from {held.sway_before:.2f} to {held.sway_now:.2f} m/s.")
+
+
 def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
     entries = ordered_signature(anomaly)
     if any(e.channel == "heading" for e in entries):
         entries = [e for e in entries if e.channel != "yaw"]  # the same angle twice says nothing new
-    return [fact(e) for e in entries[:limit]]
+    first = [held_fact(anomaly.held)] if anomaly.held is not None else []
+    return [*first, *(fact(e) for e in entries)][:limit]
 
 
 # --- cues --------------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ import pytest
 from aura.common.channels import CHANNELS, PILOT_CHANNELS
 from aura.common.reasoning import cues
 from aura.common.schemas import HeldVelocity, Reading
+from aura.common.taxonomy import load_taxonomy
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector, chi2_threshold
 from aura.services.detector.hold import HoldSettings, HoldTest
@@ -104,6 +105,18 @@ def test_the_detector_raises_a_hold_event_that_says_what_changed(model, hold: bo
     assert event.held is not None and event.held.surge_before == pytest.approx(0.7, abs=0.02)
     assert event.held.surge_now < 0.65
     assert cues(event)["slower"] > 0.9  # a slowdown straight along the way it was going
+
+    # the agents read what changed: in the rules' text, and in the LLM's data
+    import json
+
+    from aura.services.agent_a.characterise import characterise, llm_input
+    from aura.services.agent_a.config import AgentASettings
+
+    text = characterise(event, [], None).text
+    assert "With the sticks unchanged, the vehicle's own speed changed: surge from 0.70 to" in text
+    data = json.loads(llm_input(event, [], AgentASettings(), load_taxonomy()).split("<data>", 1)[1]
+                      .rsplit("</data>", 1)[0])
+    assert data["anomaly"]["test"] == "hold" and data["anomaly"]["held"]["surge_before"] == pytest.approx(0.7, abs=0.02)
 
 
 def test_slower_reads_the_direction_of_a_held_change(model, make_pair) -> None:
