@@ -63,17 +63,44 @@ def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float] | No
     return c * vn + s * ve, -s * vn + c * ve
 
 
+class _Window:
+    """Samples (t, surge, sway) with their running sums: a stage of the hold test's pipeline."""
+
+    def __init__(self) -> None:
+        self.rows: deque[tuple[float, float, float]] = deque()
+        self.u = 0.0
+        self.v = 0.0
+
+    def push(self, row: tuple[float, float, float]) -> None:
+        self.rows.append(row)
+        self.u += row[1]
+        self.v += row[2]
+
+    def pop(self) -> tuple[float, float, float]:
+        row = self.rows.popleft()
+        self.u -= row[1]
+        self.v -= row[2]
+        return row
+
+    def older_than(self, t: float) -> bool:
+        return bool(self.rows) and self.rows[0][0] < t
+
+    def mean(self) -> tuple[float, float]:
+        return self.u / len(self.rows), self.v / len(self.rows)
+
+
 class HoldTest:
     def __init__(self, settings: HoldSettings = HoldSettings(), max_age_s: float = 1.0) -> None:
         self.settings = settings
         self.max_age_s = max_age_s
-        self._samples: deque[tuple[float, float, float]] = deque()
+        # the last short_s, the gap, the baseline: each sample passes from one to the next as it ages
+        self._now, self._gap, self._before = _Window(), _Window(), _Window()
         self._since = math.inf  # when the present stretch of unchanged sticks began
         self._start: float | None = None  # the first sample kept since the last reset
 
     def reset(self) -> None:
         """Forget the stretch (a gate, a stick change, a clock jump)."""
-        self._samples.clear()
+        self._now, self._gap, self._before = _Window(), _Window(), _Window()
         self._since = math.inf
         self._start = None
 
@@ -95,24 +122,19 @@ class HoldTest:
         t = real.t
         if self._start is None:
             self._start = t
-        self._samples.append((t, *velocity))
+        self._now.push((t, *velocity))
+        while self._now.older_than(t - s.short_s + 1e-9):
+            self._gap.push(self._now.pop())
+        while self._gap.older_than(t - s.short_s - s.gap_s):
+            self._before.push(self._gap.pop())
         baseline_start = t - s.short_s - s.gap_s - s.baseline_s
-        while self._samples and self._samples[0][0] < baseline_start:
-            self._samples.popleft()
-        if baseline_start < max(held_since, self._start) + s.settle_s:
+        while self._before.older_than(baseline_start):
+            self._before.pop()
+        if baseline_start < max(held_since, self._start) + s.settle_s or len(self._before.rows) < s.min_samples:
             return None
-        before = [(u, v) for ts, u, v in self._samples if ts < t - s.short_s - s.gap_s]
-        now = [(u, v) for ts, u, v in self._samples if ts > t - s.short_s]
-        if len(before) < s.min_samples or not now:
-            return None
-        b = _mean(before)
-        n = _mean(now)
+        b, n = self._before.mean(), self._now.mean()
         du, dv = n[0] - b[0], n[1] - b[1]
         yaw = real.values["yaw"].value
         c, sn = math.cos(yaw), math.sin(yaw)
         md2 = (du * du + dv * dv) / (s.sigma * s.sigma)
         return HoldChange(md2=md2, before=b, now=n, change_ne=(c * du - sn * dv, sn * du + c * dv))
-
-
-def _mean(rows: list[tuple[float, float]]) -> tuple[float, float]:
-    return sum(r[0] for r in rows) / len(rows), sum(r[1] for r in rows) / len(rows)
