@@ -36,6 +36,8 @@ class Handler:
         self.stats: Counter[str] = Counter()
         self._warn = Throttled(log)
         self._next_status = time.monotonic() + STATUS_EVERY
+        self._hold_md2 = 0.0  # the hold test's statistic summed, for the status line
+        self._hold_samples = 0
 
     def __call__(self, message: Message) -> None:
         if message.tag == "control":
@@ -66,12 +68,16 @@ class Handler:
         for real, twin in result.pairs:
             self.stats["pairs"] += 1
             step = self.detector.step(real, twin)
+            if step.hold_md2 is not None:
+                self._hold_md2 += step.hold_md2
+                self._hold_samples += 1
             if step.gated:
                 self.stats[f"gated:{step.gated}"] += 1
             if step.anomaly is not None:
                 self.stats["events"] += 1
-                log.warning("anomaly %s: MD² %.1f > %.1f (%d dof) from t=%.2f s, detected t=%.2f s; top: %s",
-                            step.anomaly.id, step.anomaly.md2, step.anomaly.threshold, step.anomaly.dof,
+                log.warning("anomaly %s (%s test): MD² %.1f > %.1f (%d dof) from t=%.2f s, detected t=%.2f s; top: %s",
+                            step.anomaly.id, step.anomaly.test, step.anomaly.md2, step.anomaly.threshold,
+                            step.anomaly.dof,
                             step.anomaly.onset_t, step.anomaly.detected_t, _top(step.anomaly))
                 self.publish(step.anomaly)
             if step.ended:
@@ -97,6 +103,10 @@ class Handler:
         stats = ", ".join(f"{k} {v}" for k, v in sorted(self.stats.items()))
         log.info("detector: %s; nominal marking %s, %d adapted updates", stats or "no samples yet",
                  "on" if self.detector.nominal else "off", self.detector.updates)
+        if self._hold_samples:
+            # about 2 when [detector] hold_sigma fits the vehicle's velocity source (deploy/README.md)
+            log.info("hold test: mean MD² %.2f over %d samples with the sticks held",
+                     self._hold_md2 / self._hold_samples, self._hold_samples)
 
 
 def _top(anomaly: Anomaly, n: int = 3) -> str:
