@@ -44,6 +44,11 @@ def test_quick_bench_reports_every_figure() -> None:
         assert all(0.0 <= v <= 1.0 for curve in figures["detection_rate_vs_magnitude"].values()
                    for v in curve.values())
     assert result["detection_rate"] == result["chi2"]["detection_rate"]
+    # the hold test watched some of the nominal running, and its measured spread is of the order it assumes
+    hold = result["hold"]
+    assert 0.0 < hold["watched_share"] < 1.0
+    assert 0.5 * hold["sigma"] < hold["nominal_sigma"] < 2.0 * hold["sigma"]
+    assert all(0.0 <= v <= 1.0 for v in hold["raised_share_by_label"].values())
 
 
 @pytest.mark.slow
