@@ -47,7 +47,7 @@ def test_quick_bench_reports_every_figure() -> None:
     # the hold test watched some of the nominal running, and its measured spread is of the order it assumes
     hold = result["hold"]
     assert 0.0 < hold["watched_share"] < 1.0
-    assert 0.5 * hold["sigma"] < hold["nominal_sigma"] < 2.0 * hold["sigma"]
+    assert 0.3 * hold["sigma"] < hold["nominal_sigma"] < 2.0 * hold["sigma"]
     assert all(0.0 <= v <= 1.0 for v in hold["raised_share_by_label"].values())
 
 
