@@ -29,8 +29,8 @@ class HoldSettings:
     sigma: float = 0.018  # m/s: the spread of the difference in nominal running
     short_s: float = 1.0
     gap_s: float = 0.5
-    baseline_s: float = 5.0
-    settle_s: float = 2.0
+    baseline_s: float = 3.0
+    settle_s: float = 1.0
     min_samples: int = 20  # in the baseline
 
 

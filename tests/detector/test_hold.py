@@ -42,7 +42,7 @@ def _fly(test: HoldTest, speeds: list[float], *, t0: float = 0.0, held_since: fl
 def test_a_steady_hold_stays_below_the_threshold_and_a_slowdown_crosses_it() -> None:
     test = HoldTest(HoldSettings(sigma=0.018))
     steady = _fly(test, [0.7] * 600)  # a minute of transit at one speed, 2 cm/s of sensor noise
-    assert steady[:80] == [None] * 80  # not before settle + baseline + gap + short (8.5 s)
+    assert steady[:50] == [None] * 50  # not before settle + baseline + gap + short (5.5 s)
     md2 = [c.md2 for c in steady if c is not None]  # type: ignore[attr-defined]
     assert len(md2) > 400 and max(md2) < THRESHOLD
     slowed = _fly(test, [0.6] * 20, t0=60.0, seed=4)  # the same sticks, 0.1 m/s slower (line on the frame)
@@ -62,11 +62,11 @@ def test_a_stick_change_a_reset_and_missing_input_start_the_stretch_afresh() -> 
     test = HoldTest()
     assert _fly(test, [0.7] * 100)[-1] is not None
     # the sticks moved at t = 10 s: nothing until the new stretch has settled and filled its baseline
-    after = _fly(test, [0.3] * 84, t0=10.0, held_since=10.0)
-    assert after == [None] * 84
-    assert _fly(test, [0.3] * 3, t0=18.5, held_since=10.0)[-1] is not None
+    after = _fly(test, [0.3] * 54, t0=10.0, held_since=10.0)
+    assert after == [None] * 54
+    assert _fly(test, [0.3] * 3, t0=15.5, held_since=10.0)[-1] is not None
     test.reset()  # a gate
-    assert _fly(test, [0.3] * 80, t0=19.0, held_since=10.0) == [None] * 80
+    assert _fly(test, [0.3] * 50, t0=19.0, held_since=10.0) == [None] * 50
     unknown = test.update(_sample(30.0, 0.3), None)  # type: ignore[arg-type]
     assert unknown is None
     broken = _sample(30.1, 0.3)
