@@ -248,14 +248,14 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
         spent += time.perf_counter() - t0
         out.samples += 1
         t = step.t
-        if step.md2 is not None and t < onset and last_t is not None:
-            out.seconds_pre_onset += t - last_t
-        last_t = t
         if step.md2 is not None and t < onset:
+            if last_t is not None:
+                out.seconds_pre_onset += t - last_t
             out.samples_pre_onset += 1
             if step.hold_md2 is not None:
                 out.hold_md2 += step.hold_md2
                 out.hold_samples += 1
+        last_t = t
         _score(out, "chi2", t, onset, step.anomaly is not None)
         if step.anomaly is not None and out.raised_by is None and out.delay["chi2"] is not None:
             out.raised_by = step.anomaly.test

@@ -314,9 +314,10 @@ class Detector:
         exceed = m2 > th
         held_exceeds = held is not None and held.md2 > self.hold_threshold
         self._trace.append((t, m2))
-        result = StepResult(t, r, m2, th, dof, exceed or held_exceeds, hold_md2=held.md2 if held else None)
+        alarm = exceed or held_exceeds
+        result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None)
         was_active = self.persistence.active
-        trigger = self.persistence.update(t, exceed or held_exceeds)
+        trigger = self.persistence.update(t, alarm)
         if trigger is not None:
             by_hold = held if held_exceeds and not exceed else None
             result.anomaly = self._raise(trigger.onset_t, t, real, twin, r=r, m2=m2, th=th, dof=dof, held=by_hold)
@@ -375,9 +376,9 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
-        contributions = self.contributions(r, self.regime)
-        payload = None
-        if held is not None:
+        if held is None:
+            contributions, payload = self.contributions(r, self.regime), None
+        else:
             m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
             payload = HeldVelocity(surge_before=held.before[0], sway_before=held.before[1],
                                    surge_now=held.now[0], sway_now=held.now[1])

@@ -36,12 +36,19 @@ class HoldSettings:
 
 @dataclass(frozen=True)
 class HoldChange:
-    """The change of the settled velocity: body frame (surge, sway) and north/east, m/s."""
+    """The change of the settled velocity: body frame (surge, sway), m/s, and the heading it was seen at."""
 
     md2: float
     before: tuple[float, float]  # surge, sway over the baseline
     now: tuple[float, float]  # surge, sway over the last short_s
-    change_ne: tuple[float, float]  # the change rotated to north, east at the present heading
+    yaw: float  # rad, of the sample the change was reckoned at
+
+    @property
+    def change_ne(self) -> tuple[float, float]:
+        """The change rotated to north, east at that heading."""
+        du, dv = self.now[0] - self.before[0], self.now[1] - self.before[1]
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return c * du - s * dv, s * du + c * dv
 
     def contributions(self) -> dict[str, float]:
         """The change's share of MD² on vn and ve."""
@@ -50,8 +57,8 @@ class HoldChange:
         return {CHANNELS[0]: n2 / total, CHANNELS[1]: e2 / total} if total > 0.0 else {}
 
 
-def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float] | None:
-    """(surge, sway) from the real sample's north/east velocity and yaw, or None if any is missing."""
+def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float, float] | None:
+    """(surge, sway, yaw) from the real sample's north/east velocity and yaw, or None if any is missing."""
     values = []
     for name in ("vn", "ve", "yaw"):
         reading = real.values.get(name)
@@ -60,7 +67,7 @@ def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float] | No
         values.append(reading.value)
     vn, ve, yaw = values
     c, s = math.cos(yaw), math.sin(yaw)
-    return c * vn + s * ve, -s * vn + c * ve
+    return c * vn + s * ve, -s * vn + c * ve, yaw
 
 
 class _Window:
@@ -116,13 +123,14 @@ class HoldTest:
         if held_since != self._since:
             self.reset()
             self._since = held_since
-        velocity = body_velocity(real, self.max_age_s)
-        if velocity is None:
+        reading = body_velocity(real, self.max_age_s)
+        if reading is None:
             return None
+        surge, sway, yaw = reading
         t = real.t
         if self._start is None:
             self._start = t
-        self._now.push((t, *velocity))
+        self._now.push((t, surge, sway))
         while self._now.older_than(t - s.short_s + 1e-9):
             self._gap.push(self._now.pop())
         while self._gap.older_than(t - s.short_s - s.gap_s):
@@ -134,7 +142,4 @@ class HoldTest:
             return None
         b, n = self._before.mean(), self._now.mean()
         du, dv = n[0] - b[0], n[1] - b[1]
-        yaw = real.values["yaw"].value
-        c, sn = math.cos(yaw), math.sin(yaw)
-        md2 = (du * du + dv * dv) / (s.sigma * s.sigma)
-        return HoldChange(md2=md2, before=b, now=n, change_ne=(c * du - sn * dv, sn * du + c * dv))
+        return HoldChange(md2=(du * du + dv * dv) / (s.sigma * s.sigma), before=b, now=n, yaw=yaw)

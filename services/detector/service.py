@@ -75,10 +75,9 @@ class Handler:
                 self.stats[f"gated:{step.gated}"] += 1
             if step.anomaly is not None:
                 self.stats["events"] += 1
+                a = step.anomaly
                 log.warning("anomaly %s (%s test): MD² %.1f > %.1f (%d dof) from t=%.2f s, detected t=%.2f s; top: %s",
-                            step.anomaly.id, step.anomaly.test, step.anomaly.md2, step.anomaly.threshold,
-                            step.anomaly.dof,
-                            step.anomaly.onset_t, step.anomaly.detected_t, _top(step.anomaly))
+                            a.id, a.test, a.md2, a.threshold, a.dof, a.onset_t, a.detected_t, _top(a))
                 self.publish(step.anomaly)
             if step.ended:
                 log.info("event %s is over: re-armed at t=%.2f s", step.ended, step.t)
