@@ -58,6 +58,10 @@ _CHANNELS: tuple[Channel, ...] = (
 
 CHANNELS: dict[str, Channel] = {c.name: c for c in _CHANNELS}
 SERVO_CHANNELS: tuple[str, ...] = tuple(f"servo{n}" for n in range(1, 9))
+# The thrusters that push in the horizontal plane (and turn the vehicle) and those that push up or down, in both
+# ArduSub frames AURA models.
+HORIZONTAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[:4]
+VERTICAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[4:]
 PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
 
 

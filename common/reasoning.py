@@ -23,7 +23,7 @@ from typing import Any
 
 import msgspec
 
-from aura.common.channels import CHANNELS
+from aura.common.channels import CHANNELS, HORIZONTAL_SERVOS, VERTICAL_SERVOS
 from aura.common.schemas import (
     Anomaly,
     CheckAnswer,
@@ -35,8 +35,8 @@ from aura.common.schemas import (
 )
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
 
-HORIZONTAL = ("servo1", "servo2", "servo3", "servo4")
-VERTICAL = ("servo5", "servo6", "servo7", "servo8")
+HORIZONTAL = HORIZONTAL_SERVOS
+VERTICAL = VERTICAL_SERVOS
 
 # What counts as a deviation worth stating, per MAVLink unit of a signature entry.
 FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,
@@ -63,11 +63,17 @@ CUE_TEXT: dict[str, str] = {
     "servo_moderate": "a thruster output is moderately off the twin's (a weak thruster's size)",
     "servo_vertical_uneven": "the vertical outputs are uneven, one side against the other",
     "servo_vertical_even": "the vertical outputs are all pushed the same way",
+    "yaw_within_thrust": "the yaw kick is no more than losing one of the hard-working thrusters would give",
+    "held_outputs": "under unchanged sticks the horizontal outputs changed (holding against a turning moment)",
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext"})
+
+
+CONFIDENT = 0.9  # the paper's confirmation level: a cause held this sure is one the operator is asked to confirm
+VERIFY_GAIN_SHARE = 0.5  # a confident cause's own check is asked if it tells at least this share of the best one's
 
 
 class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -165,8 +171,13 @@ def ordered_signature(anomaly: Anomaly) -> list[SignatureEntry]:
 
 def held_fact(held: HeldVelocity) -> str:
     """What the hold test saw, in plain words."""
-    return (f"With the sticks unchanged, the vehicle's own speed changed: surge from {held.surge_before:.2f} to "
-            f"{held.surge_now:.2f} m/s, sway from {held.sway_before:.2f} to {held.sway_now:.2f} m/s.")
+    text = (f"With the sticks unchanged, the vehicle's own speed changed: surge from {held.surge_before:.2f} to "
+            f"{held.surge_now:.2f} m/s, sway from {held.sway_before:.2f} to {held.sway_now:.2f} m/s")
+    moved = {n: held.outputs_now[n] - held.outputs_before[n] for n in held.outputs_now if n in held.outputs_before}
+    if moved and _held_outputs(held) > 0.0:
+        steps = ", ".join(f"{n} {d:+.0f} µs" for n, d in moved.items())
+        return f"{text}; the horizontal thruster outputs moved meanwhile ({steps})."
+    return f"{text}, with the horizontal thruster outputs steady." if moved else f"{text}."
 
 
 def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
@@ -218,6 +229,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     shallower = _clamp(-_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
     v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
     top = ranked[0] if ranked else 0.0
+    within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL if n in entries])
     slower = _held_slower(anomaly.held) if anomaly.held is not None else _twin_slower(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     return {
@@ -238,8 +250,30 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "servo_moderate": _clamp(min((top - 30.0) / 50.0, (220.0 - top) / 60.0)) * _clamp(single),
         "servo_vertical_uneven": _clamp(1.0 - v_even) * v_weight if len(vertical) >= 2 else 0.0,
         "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
+        "yaw_within_thrust": within * _clamp(yaw_rate / 0.2),
+        "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
     }
+
+
+# A dead horizontal thruster takes away at most its own share of the yaw authority: on the simulated
+# BlueROV2 its loss shows, when the detector raises the anomaly, as a yaw-rate kick of up to about 0.6 rad/s
+# per unit of the thruster's commanded output (measured over the pilot profiles); a pull from outside
+# (a tether) has no such bound.
+YAW_KICK_PER_OUTPUT = (0.6, 1.0)  # rad/s per unit output: within below the first, beyond above the second
+BUSY_OUTPUT = (0.15, 0.3)  # commanded output below which a thruster's loss is too small to see
+
+
+def _yaw_within_thrust(yaw_rate: SignatureEntry | None, horizontal: Sequence[SignatureEntry]) -> float:
+    """How well the yaw kick fits the loss of one thruster at its commanded output (1: within reach, 0: beyond
+    it, or no thruster worked hard enough for its loss to show)."""
+    if yaw_rate is None or not horizontal or not significant(yaw_rate):
+        return 0.0
+    output = max(abs(e.expected - 1500.0) / 400.0 for e in horizontal)
+    busy = _clamp((output - BUSY_OUTPUT[0]) / (BUSY_OUTPUT[1] - BUSY_OUTPUT[0]))
+    low, high = YAW_KICK_PER_OUTPUT
+    per_output = abs(_si(yaw_rate)) / max(output, 1e-3)
+    return busy * _clamp((high - per_output) / (high - low))
 
 
 def _twin_slower(gs: SignatureEntry | None) -> float:
@@ -258,6 +292,21 @@ def _held_slower(held: HeldVelocity) -> float:
     if before <= 0.1 or change <= 0.0:
         return 0.0
     return _clamp(-(du * held.surge_before + dv * held.sway_before) / (before * change))
+
+
+# Under held sticks the horizontal outputs of a healthy vehicle wander by a few µs (their 1 s mean by about
+# 2 µs); the heading controller answering a new turning moment moves them by tens.
+HELD_OUTPUTS_US = (5.0, 10.0)  # RMS change at which the cue starts and saturates
+
+
+def _held_outputs(held: HeldVelocity) -> float:
+    """How much the horizontal outputs changed while the sticks were held (the RMS over the thrusters)."""
+    common = [n for n in held.outputs_now if n in held.outputs_before]
+    if not common:
+        return 0.0
+    rms = math.sqrt(sum((held.outputs_now[n] - held.outputs_before[n]) ** 2 for n in common) / len(common))
+    low, high = HELD_OUTPUTS_US
+    return _clamp((rms - low) / (high - low))
 
 
 # --- cases -------------------------------------------------------------------------------------------
@@ -371,7 +420,9 @@ def information_gain(belief: Mapping[str, float], check: Check, noise: float = 0
 
 def best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable[str] = (),
                noise: float = 0.1) -> tuple[str | None, float]:
-    """The check not asked yet that best separates the causes in ``belief``, and its expected gain.
+    """The check not asked yet that best separates the causes in ``belief``, and its expected gain; but for a
+    cause already held CONFIDENT, the check that would verify it (the operator is asked to confirm it, and
+    this is what they would look at), while one of its confirming checks is left that tells anything.
 
     Ties go to a check that confirms the leading cause, then to the catalogue's order. The gain is
     reckoned first over the causes the catalogue speaks for (see :func:`indifferent`), since any check
@@ -391,17 +442,20 @@ def _best_check(belief: Mapping[str, float], taxonomy: Taxonomy, asked: Iterable
     done = set(asked)
     leader = max(belief, key=lambda k: belief[k]) if belief else UNKNOWN
     confirming = set(taxonomy.faults[leader].confirm) if leader in taxonomy.faults else set()
-    best: tuple[float, int, int] | None = None
-    best_id: str | None = None
-    for order, check in enumerate(taxonomy.checks.values()):
-        if check.id in done:
-            continue
-        key = (round(information_gain(belief, check, noise, taxonomy), 9), int(check.id in confirming), -order)
-        if best is None or key > best:
-            best, best_id = key, check.id
-    if best is None or best[0] < 1e-4:
+    order = {c: i for i, c in enumerate(taxonomy.checks)}
+    gains = {c.id: round(information_gain(belief, c, noise, taxonomy), 9)
+             for c in taxonomy.checks.values() if c.id not in done}
+    best_id = max(gains, key=lambda c: (gains[c], int(c in confirming), -order[c]), default=None)
+    if best_id is None or gains[best_id] < 1e-4:
         return None, 0.0
-    return best_id, best[0]
+    if belief[leader] >= CONFIDENT:  # a cause the operator is asked to confirm: the check that would verify it,
+        # unless it tells much less than another (the belief may be wrong, and then that one finds out sooner)
+        verifying = [c for c in confirming if c in gains and taxonomy.checks[c].expected_answer(leader)
+                     != taxonomy.checks[c].normal]
+        verify = max(verifying, key=lambda c: (gains[c], -order[c]), default=None)
+        if verify is not None and gains[verify] >= VERIFY_GAIN_SHARE * gains[best_id]:
+            return verify, gains[verify]
+    return best_id, gains[best_id]
 
 
 def confirming_check(label: str, taxonomy: Taxonomy, asked: Iterable[str] = ()) -> str | None:

@@ -87,12 +87,15 @@ class SignatureEntry(msgspec.Struct, kw_only=True):
 
 
 class HeldVelocity(msgspec.Struct, kw_only=True):
-    """What the hold test saw: the vehicle's own settled velocity under unchanged sticks, before and now (m/s)."""
+    """What the hold test saw: the vehicle's own settled velocity under unchanged sticks, before and now (m/s),
+    and the horizontal thruster outputs over the same spans (µs; empty when the vehicle did not report them)."""
 
     surge_before: float
     sway_before: float
     surge_now: float
     sway_now: float
+    outputs_before: dict[str, float] = {}
+    outputs_now: dict[str, float] = {}
 
 
 class Gate(msgspec.Struct, kw_only=True):

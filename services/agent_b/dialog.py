@@ -43,7 +43,6 @@ MAX_HYPOTHESES = 5
 MAX_EVIDENCE = 6
 LESSON_QUOTE = 200  # characters of the operator's own words kept in a lesson
 RECENT_CONCLUDED = 20  # concluded sessions a client starting up is shown (one session: always all of it)
-CONFIDENT = 0.9  # the paper's confirmation level: past it, the agent invites the operator to confirm
 Searcher = Callable[[str, int], list[SearchHit]]
 
 
@@ -468,7 +467,7 @@ class Dialogs:
             others = ", ".join(f"{h.label} {h.probability:.0%}" for h in hyps[1:4] if h.probability >= 0.005)
             if others:
                 parts.append(f"Alternatives: {others}.")
-            if lead.probability >= CONFIDENT and lead.label != UNKNOWN:
+            if lead.probability >= reasoning.CONFIDENT and lead.label != UNKNOWN:
                 parts.append(f"If this matches what you see, confirm {lead.label}.")
             if lead.label == UNKNOWN:
                 parts.append("None of the known causes fits well: if you found the cause, confirm it as a new "

@@ -49,10 +49,9 @@ def update(belief: Mapping[str, float], check: Check, answer: str, noise: float,
 def best_check(
     belief: Mapping[str, float], taxonomy: Taxonomy, noise: float, asked: Iterable[str] = ()
 ) -> tuple[str | None, float]:
-    """The catalogue check, not asked yet, that best separates the causes still in play, and its gain.
-
-    Ties go to a check that confirms the leading cause, then to the catalogue's order, so the choice is
-    deterministic. None when no check would tell the remaining causes apart.
+    """The catalogue check, not asked yet, that brings the belief soonest to a cause the operator can confirm,
+    and its gain (see :func:`aura.common.reasoning.best_check`). None when no check would tell the remaining
+    causes apart.
     """
     return reasoning.best_check(belief, taxonomy, asked, noise)
 

@@ -381,7 +381,8 @@ class Detector:
         else:
             m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
             payload = HeldVelocity(surge_before=held.before[0], sway_before=held.before[1],
-                                   surge_now=held.now[0], sway_now=held.now[1])
+                                   surge_now=held.now[0], sway_now=held.now[1],
+                                   outputs_before=held.outputs_before, outputs_now=held.outputs_now)
         return build_anomaly(
             event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,

@@ -12,12 +12,17 @@ MD² = |d / sigma|² on two degrees of freedom, against the same chi-squared thr
 
 It needs no twin, so the vehicle's own mismatch with the twin does not enter; it is silent while the
 pilot moves the sticks, which is where the residual test does its work.
+
+The horizontal thruster outputs are kept over the same spans and go with the change: under held sticks
+only the heading controller moves them, so outputs that moved say a turning moment came with the change
+(a weak thruster, an off-centre pull), and outputs that held say it did not (a current, symmetric drag).
 """
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Telemetry
 
 CHANNELS: tuple[str, str] = ("vn", "ve")  # the change is stated on these, in the payload's frame
@@ -36,12 +41,15 @@ class HoldSettings:
 
 @dataclass(frozen=True)
 class HoldChange:
-    """The change of the settled velocity: body frame (surge, sway), m/s, and the heading it was seen at."""
+    """The change of the settled velocity: body frame (surge, sway), m/s, and the heading it was seen at; and the
+    horizontal thruster outputs over the same spans (empty when the vehicle does not report them)."""
 
     md2: float
     before: tuple[float, float]  # surge, sway over the baseline
     now: tuple[float, float]  # surge, sway over the last short_s
     yaw: float  # rad, of the sample the change was reckoned at
+    outputs_before: dict[str, float] = field(default_factory=dict)
+    outputs_now: dict[str, float] = field(default_factory=dict)
 
     @property
     def change_ne(self) -> tuple[float, float]:
@@ -59,41 +67,49 @@ class HoldChange:
 
 def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float, float] | None:
     """(surge, sway, yaw) from the real sample's north/east velocity and yaw, or None if any is missing."""
-    values = []
-    for name in ("vn", "ve", "yaw"):
-        reading = real.values.get(name)
-        if reading is None or reading.age > max_age_s or not math.isfinite(reading.value):
-            return None
-        values.append(reading.value)
+    values = _fresh(real, ("vn", "ve", "yaw"), max_age_s)
+    if values is None:
+        return None
     vn, ve, yaw = values
     c, s = math.cos(yaw), math.sin(yaw)
     return c * vn + s * ve, -s * vn + c * ve, yaw
 
 
+def _fresh(real: Telemetry, names: tuple[str, ...], max_age_s: float) -> list[float] | None:
+    values = []
+    for name in names:
+        reading = real.values.get(name)
+        if reading is None or reading.age > max_age_s or not math.isfinite(reading.value):
+            return None
+        values.append(reading.value)
+    return values
+
+
 class _Window:
-    """Samples (t, surge, sway) with their running sums: a stage of the hold test's pipeline."""
+    """Samples (t, values) with the running sum of the values: a stage of the hold test's pipeline."""
 
     def __init__(self) -> None:
-        self.rows: deque[tuple[float, float, float]] = deque()
-        self.u = 0.0
-        self.v = 0.0
+        self.rows: deque[tuple[float, tuple[float, ...]]] = deque()
+        self.sums: list[float] = []
 
-    def push(self, row: tuple[float, float, float]) -> None:
+    def push(self, row: tuple[float, tuple[float, ...]]) -> None:
         self.rows.append(row)
-        self.u += row[1]
-        self.v += row[2]
+        if not self.sums:
+            self.sums = [0.0] * len(row[1])
+        for i, v in enumerate(row[1]):
+            self.sums[i] += v
 
-    def pop(self) -> tuple[float, float, float]:
+    def pop(self) -> tuple[float, tuple[float, ...]]:
         row = self.rows.popleft()
-        self.u -= row[1]
-        self.v -= row[2]
+        for i, v in enumerate(row[1]):
+            self.sums[i] -= v
         return row
 
     def older_than(self, t: float) -> bool:
         return bool(self.rows) and self.rows[0][0] < t
 
-    def mean(self) -> tuple[float, float]:
-        return self.u / len(self.rows), self.v / len(self.rows)
+    def mean(self) -> list[float]:
+        return [total / len(self.rows) for total in self.sums]
 
 
 class HoldTest:
@@ -104,12 +120,14 @@ class HoldTest:
         self._now, self._gap, self._before = _Window(), _Window(), _Window()
         self._since = math.inf  # when the present stretch of unchanged sticks began
         self._start: float | None = None  # the first sample kept since the last reset
+        self._outputs = True  # every sample of the stretch so far reported the horizontal outputs
 
     def reset(self) -> None:
         """Forget the stretch (a gate, a stick change, a clock jump)."""
         self._now, self._gap, self._before = _Window(), _Window(), _Window()
         self._since = math.inf
         self._start = None
+        self._outputs = True
 
     def update(self, real: Telemetry, held_since: float | None) -> HoldChange | None:
         """This sample's change, or None while the sticks have not been held long enough.
@@ -127,10 +145,12 @@ class HoldTest:
         if reading is None:
             return None
         surge, sway, yaw = reading
+        outputs = _fresh(real, HORIZONTAL_SERVOS, self.max_age_s) if self._outputs else None
+        self._outputs = outputs is not None
         t = real.t
         if self._start is None:
             self._start = t
-        self._now.push((t, surge, sway))
+        self._now.push((t, (surge, sway, *(outputs or [0.0] * len(HORIZONTAL_SERVOS)))))
         while self._now.older_than(t - s.short_s + 1e-9):
             self._gap.push(self._now.pop())
         while self._gap.older_than(t - s.short_s - s.gap_s):
@@ -142,4 +162,7 @@ class HoldTest:
             return None
         b, n = self._before.mean(), self._now.mean()
         du, dv = n[0] - b[0], n[1] - b[1]
-        return HoldChange(md2=(du * du + dv * dv) / (s.sigma * s.sigma), before=b, now=n, yaw=yaw)
+        names = HORIZONTAL_SERVOS if self._outputs else ()
+        return HoldChange(md2=(du * du + dv * dv) / (s.sigma * s.sigma), before=(b[0], b[1]), now=(n[0], n[1]),
+                          yaw=yaw, outputs_before=dict(zip(names, b[2:], strict=False)),
+                          outputs_now=dict(zip(names, n[2:], strict=False)))

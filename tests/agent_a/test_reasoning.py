@@ -7,7 +7,7 @@ import msgspec
 import pytest
 
 from aura.common import reasoning
-from aura.common.schemas import Anomaly, CheckAnswer, RetrievedCase, SearchHit
+from aura.common.schemas import Anomaly, CheckAnswer, HeldVelocity, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
 from aura.services.agent_a.samples import DEG, TYPICAL, build
 
@@ -223,3 +223,65 @@ def test_a_strong_pull_keeps_the_hand_set_weights() -> None:
             assert fitted[label][cue] == pytest.approx(w, abs=0.11)
     with pytest.raises(ValueError, match="no example"):
         reasoning.fit_cue_weights([("gremlins", examples[0][1])], TAXONOMY)
+
+
+
+def _yaw_kick(kick: float, outputs: tuple[float, float, float, float]) -> Anomaly:
+    """A yaw-rate kick, with the heading controller's answer on the horizontal outputs."""
+    answer = (-40.0, 40.0, 40.0, -40.0)
+    servos = [(f"servo{i}", out, out + d, 0.05) for i, (out, d) in enumerate(zip(outputs, answer, strict=True), 1)]
+    return build([("yaw_rate", 0.0, kick, 0.7), ("heading", 0.0, 4 * DEG, 0.1), *servos])
+
+
+TRANSIT = (1300.0, 1300.0, 1700.0, 1700.0)
+
+
+@pytest.mark.parametrize(("kick", "outputs", "cue"), [
+    (0.2, TRANSIT, 1.0),  # losing one of four thrusters at half output gives about this
+    (0.8, TRANSIT, 0.0),  # more than any one thruster's share could take away
+    (0.2, (1500.0,) * 4, 0.0),  # hovering: a dead thruster would take nothing away
+])
+def test_a_yaw_kick_within_a_busy_thrusters_reach_points_at_the_thruster(
+        kick: float, outputs: tuple[float, float, float, float], cue: float) -> None:
+    anomaly = _yaw_kick(kick, outputs)
+    assert reasoning.cues(anomaly)["yaw_within_thrust"] == pytest.approx(cue)
+    p = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY))
+    assert (p["thruster_failure"] > p["tether_snag"]) == (cue > 0.5)
+
+
+def _held(outputs_step: float, *, reported: bool = True) -> Anomaly:
+    """A hold event: a transit whose speed changed under unchanged sticks, the outputs moving by `outputs_step`."""
+    before = {"servo1": 1300.0, "servo2": 1300.0, "servo3": 1700.0, "servo4": 1700.0}
+    now = {n: v + outputs_step * sign for (n, v), sign in zip(before.items(), (-1, 1, 1, -1), strict=True)}
+    held = HeldVelocity(surge_before=1.2, sway_before=0.0, surge_now=1.15, sway_now=0.15,
+                        outputs_before=before if reported else {}, outputs_now=now if reported else {})
+    return msgspec.structs.replace(build([("vn", 1.2, 1.15, 0.6), ("ve", 0.0, 0.15, 0.4)]), test="hold", held=held)
+
+
+def test_outputs_that_move_under_held_sticks_point_at_a_thruster_not_a_current() -> None:
+    moved, steady, unreported = _held(15.0), _held(1.0), _held(15.0, reported=False)
+    assert reasoning.cues(moved)["held_outputs"] == 1.0
+    assert reasoning.cues(steady)["held_outputs"] == 0.0 == reasoning.cues(unreported)["held_outputs"]
+    assert reasoning.rank(moved, TAXONOMY)[0].label in ("thruster_degradation", "thruster_failure")
+    assert reasoning.rank(steady, TAXONOMY)[0].label == "water_current"
+    # and the rules say so in words
+    assert moved.held and steady.held and unreported.held
+    assert "; the horizontal thruster outputs moved meanwhile (servo1 -15 µs, servo2 +15 µs" in reasoning.held_fact(
+        moved.held)
+    assert reasoning.held_fact(steady.held).endswith(", with the horizontal thruster outputs steady.")
+    assert reasoning.held_fact(unreported.held).endswith("sway from 0.00 to 0.15 m/s.")
+
+
+def test_a_confident_cause_is_verified_unless_its_check_tells_too_little() -> None:
+    sure = {"entanglement_drag": 0.93, "water_current": 0.04, "tether_snag": 0.03}
+    # held CONFIDENT: the operator is asked to confirm it, with the check that would show it (frame fouled),
+    # although the tether check would tell a little more
+    assert reasoning.best_check(sure, TAXONOMY)[0] == "frame_inspection"
+    gains = {c: reasoning.information_gain(sure, TAXONOMY.checks[c], 0.1, TAXONOMY) for c in TAXONOMY.checks}
+    assert max(gains, key=lambda c: gains[c]) == "tether_tension"
+    # the same for a current, whose own check (drifting) tells little when a tether is the other contender
+    current = {"water_current": 0.92, "tether_snag": 0.07, "entanglement_drag": 0.01}
+    assert reasoning.best_check(current, TAXONOMY)[0] == "tether_tension"
+    # below CONFIDENT the most telling check, as ever
+    unsure = {"entanglement_drag": 0.6, "water_current": 0.3, "tether_snag": 0.1}
+    assert reasoning.best_check(unsure, TAXONOMY)[0] == "tether_tension"

@@ -152,3 +152,47 @@ def test_line_on_the_frame_in_a_transit_is_seen_by_the_hold_test_only() -> None:
     (event,) = found[True]
     assert event.test == "hold" and 30.0 <= event.onset_t <= event.detected_t <= 32.0
     assert cues(event)["slower"] > 0.8
+
+
+def test_the_hold_test_keeps_the_horizontal_outputs_over_the_same_spans() -> None:
+    test = HoldTest()
+    rng = np.random.default_rng(8)
+    changes = []
+    for i in range(120):
+        t = i * DT
+        real = _sample(t, 0.7 if t < 8.0 else 0.6, noise=0.01, rng=rng)
+        step = 0.0 if t < 8.0 else 20.0  # the heading controller takes up a turning moment at t = 8 s
+        for n, (out, sign) in enumerate(zip((1300.0, 1300.0, 1700.0, 1700.0), (-1, 1, 1, -1), strict=True), 1):
+            real.values[f"servo{n}"] = Reading(value=out + sign * step, msg="SERVO_OUTPUT_RAW",  # type: ignore[attr-defined]
+                                               field=f"servo{n}_raw", unit="us")
+        changes.append(test.update(real, 0.0))  # type: ignore[arg-type]
+    early, after = changes[79], changes[92]  # t = 7.9 s, before the change; 9.2 s, its baseline wholly before
+    assert early is not None and after is not None
+    assert early.outputs_now == pytest.approx(early.outputs_before)
+    assert early.outputs_now["servo1"] == pytest.approx(1300.0)
+    moved = {n: after.outputs_now[n] - after.outputs_before[n] for n in after.outputs_now}
+    assert moved == pytest.approx({"servo1": -20.0, "servo2": 20.0, "servo3": 20.0, "servo4": -20.0})
+    # a vehicle that does not report its outputs: the change is stated without them
+    plain = HoldTest()
+    assert all(c is None or c.outputs_now == {} for c in _fly(plain, [0.7] * 80))
+
+
+@pytest.mark.parametrize(("fault", "seed", "moved"), [
+    ("thruster_degradation:thruster=1,efficiency=0.5", 7, True),
+    ("thruster_degradation:thruster=3,efficiency=0.5", 8, True),
+    ("water_current:speed=0.3,direction=90", 7, False),
+    ("water_current:speed=0.3,direction=180", 9, False),
+])
+def test_a_weak_thruster_moves_the_held_outputs_and_a_current_does_not(fault: str, seed: int, moved: bool) -> None:
+    """In a held transit both change the vehicle's speed; only a thruster makes the autopilot hold a heading
+    against a new turning moment, which the hold event carries and the rules read."""
+    from aura.pipeline import Scenario, pairs
+    from aura.services.detector.model import default_model
+
+    scenario = Scenario(pilot="transit", faults=(fault,), fault_at=30.0, seed=seed, duration=36.0, link="model")
+    det = Detector(default_model("vectored"))
+    events = [a for real, twin in pairs(scenario)
+              if (a := det.step(real, twin).anomaly) is not None and a.onset_t >= 29.0]
+    assert events and events[0].test == "hold" and events[0].held is not None
+    assert set(events[0].held.outputs_now) == {"servo1", "servo2", "servo3", "servo4"}
+    assert (cues(events[0])["held_outputs"] > 0.9) if moved else (cues(events[0])["held_outputs"] == 0.0)
