@@ -64,6 +64,7 @@ CUE_TEXT: dict[str, str] = {
     "servo_vertical_uneven": "the vertical outputs are uneven, one side against the other",
     "servo_vertical_even": "the vertical outputs are all pushed the same way",
     "yaw_within_thrust": "the yaw kick is no more than losing one of the hard-working thrusters would give",
+    "moved": "the vehicle's ground velocity parts from the twin's by a fair fraction of a metre per second",
     "held_outputs": "under unchanged sticks the horizontal outputs changed (holding against a turning moment)",
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
 }
@@ -252,6 +253,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
         "yaw_within_thrust": within * _clamp(yaw_rate / 0.2),
         "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
+        "moved": _clamp((_velocity_departure(entries) - MOVED_MS[0]) / (MOVED_MS[1] - MOVED_MS[0])),
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
     }
 
@@ -292,6 +294,20 @@ def _held_slower(held: HeldVelocity) -> float:
     if before <= 0.1 or change <= 0.0:
         return 0.0
     return _clamp(-(du * held.surge_before + dv * held.sway_before) / (before * change))
+
+
+MOVED_MS = (0.2, 0.5)  # m/s of ground velocity off the twin's at which the `moved` cue starts and saturates
+
+
+def _velocity_departure(entries: Mapping[str, SignatureEntry]) -> float:
+    """How far (m/s) the vehicle's ground velocity is from the twin's: the north/east difference where the
+    signature has it, and at least the ground speed's."""
+    gs = entries.get("groundspeed")
+    speed = abs(_si(gs)) if gs is not None and significant(gs) else 0.0
+    vn, ve = entries.get("vn"), entries.get("ve")
+    north = _si(vn) if vn is not None else 0.0
+    east = _si(ve) if ve is not None else 0.0
+    return max(speed, math.hypot(north, east))
 
 
 # Under held sticks the horizontal outputs of a healthy vehicle wander by a few µs (their 1 s mean by about

@@ -20,7 +20,7 @@ only the heading controller moves them, so outputs that moved say a turning mome
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Telemetry
@@ -41,15 +41,12 @@ class HoldSettings:
 
 @dataclass(frozen=True)
 class HoldChange:
-    """The change of the settled velocity: body frame (surge, sway), m/s, and the heading it was seen at; and the
-    horizontal thruster outputs over the same spans (empty when the vehicle does not report them)."""
+    """The change of the settled velocity: body frame (surge, sway), m/s, and the heading it was seen at."""
 
     md2: float
     before: tuple[float, float]  # surge, sway over the baseline
     now: tuple[float, float]  # surge, sway over the last short_s
     yaw: float  # rad, of the sample the change was reckoned at
-    outputs_before: dict[str, float] = field(default_factory=dict)
-    outputs_now: dict[str, float] = field(default_factory=dict)
 
     @property
     def change_ne(self) -> tuple[float, float]:
@@ -85,31 +82,39 @@ def _fresh(real: Telemetry, names: tuple[str, ...], max_age_s: float) -> list[fl
     return values
 
 
+Row = tuple[float, float, float, tuple[float, ...]]  # t, surge, sway, the horizontal outputs (empty if unknown)
+
+
 class _Window:
-    """Samples (t, values) with the running sum of the values: a stage of the hold test's pipeline."""
+    """Samples with the running sums of their velocities: a stage of the hold test's pipeline."""
 
     def __init__(self) -> None:
-        self.rows: deque[tuple[float, tuple[float, ...]]] = deque()
-        self.sums: list[float] = []
+        self.rows: deque[Row] = deque()
+        self.u = 0.0
+        self.v = 0.0
 
-    def push(self, row: tuple[float, tuple[float, ...]]) -> None:
+    def push(self, row: Row) -> None:
         self.rows.append(row)
-        if not self.sums:
-            self.sums = [0.0] * len(row[1])
-        for i, v in enumerate(row[1]):
-            self.sums[i] += v
+        self.u += row[1]
+        self.v += row[2]
 
-    def pop(self) -> tuple[float, tuple[float, ...]]:
+    def pop(self) -> Row:
         row = self.rows.popleft()
-        for i, v in enumerate(row[1]):
-            self.sums[i] -= v
+        self.u -= row[1]
+        self.v -= row[2]
         return row
 
     def older_than(self, t: float) -> bool:
         return bool(self.rows) and self.rows[0][0] < t
 
-    def mean(self) -> list[float]:
-        return [total / len(self.rows) for total in self.sums]
+    def mean(self) -> tuple[float, float]:
+        return self.u / len(self.rows), self.v / len(self.rows)
+
+    def mean_outputs(self) -> dict[str, float]:
+        """The horizontal outputs' means (reckoned only when an event asks: most samples never need them)."""
+        if not self.rows:
+            return {}
+        return {name: sum(row[3][i] for row in self.rows) / len(self.rows) for i, name in enumerate(HORIZONTAL_SERVOS)}
 
 
 class HoldTest:
@@ -150,7 +155,7 @@ class HoldTest:
         t = real.t
         if self._start is None:
             self._start = t
-        self._now.push((t, (surge, sway, *(outputs or [0.0] * len(HORIZONTAL_SERVOS)))))
+        self._now.push((t, surge, sway, tuple(outputs or ())))
         while self._now.older_than(t - s.short_s + 1e-9):
             self._gap.push(self._now.pop())
         while self._gap.older_than(t - s.short_s - s.gap_s):
@@ -162,7 +167,11 @@ class HoldTest:
             return None
         b, n = self._before.mean(), self._now.mean()
         du, dv = n[0] - b[0], n[1] - b[1]
-        names = HORIZONTAL_SERVOS if self._outputs else ()
-        return HoldChange(md2=(du * du + dv * dv) / (s.sigma * s.sigma), before=(b[0], b[1]), now=(n[0], n[1]),
-                          yaw=yaw, outputs_before=dict(zip(names, b[2:], strict=False)),
-                          outputs_now=dict(zip(names, n[2:], strict=False)))
+        return HoldChange(md2=(du * du + dv * dv) / (s.sigma * s.sigma), before=b, now=n, yaw=yaw)
+
+    def outputs(self) -> tuple[dict[str, float], dict[str, float]]:
+        """The horizontal outputs' means over the baseline and over the last short_s, as the last change was
+        reckoned; empty when a sample of the stretch did not report them."""
+        if not self._outputs:
+            return {}, {}
+        return self._before.mean_outputs(), self._now.mean_outputs()

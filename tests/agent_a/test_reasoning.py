@@ -285,3 +285,13 @@ def test_a_confident_cause_is_verified_unless_its_check_tells_too_little() -> No
     # below CONFIDENT the most telling check, as ever
     unsure = {"entanglement_drag": 0.6, "water_current": 0.3, "tether_snag": 0.1}
     assert reasoning.best_check(unsure, TAXONOMY)[0] == "tether_tension"
+
+
+@pytest.mark.parametrize(("speed", "leader"), [(0.55, "tether_snag"), (0.05, "payload_shift")])
+def test_a_pitch_kick_that_also_moves_the_vehicle_is_a_pull_not_a_shifted_weight(speed: float, leader: str) -> None:
+    """A tether pulling up and back at the rear pitches the vehicle and drags it off; a shifted weight only tilts it.
+    The shares of MD² sit on the pitch either way (the twin's velocities are loose, its attitude tight)."""
+    anomaly = build([("pitch_rate", 0.0, -0.7, 0.8), ("pitch", 0.0, -0.2, 0.19),
+                     ("groundspeed", 0.01, 0.01 + speed, 0.01)])
+    assert reasoning.cues(anomaly)["moved"] == pytest.approx(1.0 if speed > 0.3 else 0.0)
+    assert reasoning.rank(anomaly, TAXONOMY)[0].label == leader

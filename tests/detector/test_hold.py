@@ -165,16 +165,15 @@ def test_the_hold_test_keeps_the_horizontal_outputs_over_the_same_spans() -> Non
         for n, (out, sign) in enumerate(zip((1300.0, 1300.0, 1700.0, 1700.0), (-1, 1, 1, -1), strict=True), 1):
             real.values[f"servo{n}"] = Reading(value=out + sign * step, msg="SERVO_OUTPUT_RAW",  # type: ignore[attr-defined]
                                                field=f"servo{n}_raw", unit="us")
-        changes.append(test.update(real, 0.0))  # type: ignore[arg-type]
-    early, after = changes[79], changes[92]  # t = 7.9 s, before the change; 9.2 s, its baseline wholly before
-    assert early is not None and after is not None
-    assert early.outputs_now == pytest.approx(early.outputs_before)
-    assert early.outputs_now["servo1"] == pytest.approx(1300.0)
-    moved = {n: after.outputs_now[n] - after.outputs_before[n] for n in after.outputs_now}
+        changes.append((test.update(real, 0.0), test.outputs()))  # type: ignore[arg-type]
+    (early, (early_before, early_now)), (after, (before, now)) = changes[79], changes[92]
+    assert early is not None and after is not None  # t = 7.9 s, before the change; 9.2 s, its baseline wholly before
+    assert early_now == pytest.approx(early_before) and early_now["servo1"] == pytest.approx(1300.0)
+    moved = {n: now[n] - before[n] for n in now}
     assert moved == pytest.approx({"servo1": -20.0, "servo2": 20.0, "servo3": 20.0, "servo4": -20.0})
     # a vehicle that does not report its outputs: the change is stated without them
     plain = HoldTest()
-    assert all(c is None or c.outputs_now == {} for c in _fly(plain, [0.7] * 80))
+    assert _fly(plain, [0.7] * 80)[-1] is not None and plain.outputs() == ({}, {})
 
 
 @pytest.mark.parametrize(("fault", "seed", "moved"), [
