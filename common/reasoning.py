@@ -65,6 +65,8 @@ CUE_TEXT: dict[str, str] = {
     "servo_vertical_even": "the vertical outputs are all pushed the same way",
     "yaw_within_thrust": "the yaw kick is no more than losing one of the hard-working thrusters would give",
     "moved": "the vehicle's ground velocity parts from the twin's by a fair fraction of a metre per second",
+    "sinking": "the vehicle sinks against the twin (climb below the twin's)",
+    "rising": "the vehicle rises against the twin (climb above the twin's)",
     "held_outputs": "under unchanged sticks the horizontal outputs changed (holding against a turning moment)",
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
 }
@@ -230,6 +232,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     shallower = _clamp(-_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
     v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
     top = ranked[0] if ranked else 0.0
+    climb = _climb_departure(entries)
     within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL if n in entries])
     slower = _held_slower(anomaly.held) if anomaly.held is not None else _twin_slower(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
@@ -254,6 +257,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "yaw_within_thrust": within * _clamp(yaw_rate / 0.2),
         "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
         "moved": _clamp((_velocity_departure(entries) - MOVED_MS[0]) / (MOVED_MS[1] - MOVED_MS[0])),
+        "sinking": _clamp((-climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
+        "rising": _clamp((climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
     }
 
@@ -308,6 +313,18 @@ def _velocity_departure(entries: Mapping[str, SignatureEntry]) -> float:
     north = _si(vn) if vn is not None else 0.0
     east = _si(ve) if ve is not None else 0.0
     return max(speed, math.hypot(north, east))
+
+
+CLIMB_MS = (0.02, 0.08)  # m/s of climb off the twin's at which `sinking` and `rising` start and saturate
+
+
+def _climb_departure(entries: Mapping[str, SignatureEntry]) -> float:
+    """The vehicle's climb rate less the twin's (m/s, up positive): VFR_HUD's, else GLOBAL_POSITION_INT's."""
+    climb = entries.get("climb")
+    if climb is not None:
+        return _si(climb)
+    vd = entries.get("vd")
+    return -_si(vd) if vd is not None else 0.0
 
 
 # Under held sticks the horizontal outputs of a healthy vehicle wander by a few µs (their 1 s mean by about

@@ -295,3 +295,15 @@ def test_a_pitch_kick_that_also_moves_the_vehicle_is_a_pull_not_a_shifted_weight
                      ("groundspeed", 0.01, 0.01 + speed, 0.01)])
     assert reasoning.cues(anomaly)["moved"] == pytest.approx(1.0 if speed > 0.3 else 0.0)
     assert reasoning.rank(anomaly, TAXONOMY)[0].label == leader
+
+
+@pytest.mark.parametrize(("climb", "leader"), [(-0.12, "buoyancy_loss"), (0.1, "depth_sensor_drift")])
+def test_depth_hold_pushing_up_means_a_leak_if_the_vehicle_sinks_and_a_bad_reading_if_it_rises(
+        climb: float, leader: str) -> None:
+    """Both read deeper than the twin with the vertical outputs pushed up alike; a heavier vehicle sinks while they
+    push, one chasing a drifting depth reading rises with them."""
+    anomaly = build([("depth", 14.0, 14.15, 0.35), ("servo5", 1530.0, 1462.0, 0.3), ("servo6", 1530.0, 1462.0, 0.1),
+                     ("climb", 0.0, climb, 0.25)])
+    found = reasoning.cues(anomaly)
+    assert (found["sinking"], found["rising"]) == ((1.0, 0.0) if climb < 0 else (0.0, 1.0))
+    assert reasoning.rank(anomaly, TAXONOMY)[0].label == leader
