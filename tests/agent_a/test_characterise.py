@@ -39,7 +39,7 @@ def chat_for(server: OllamaServer, timeout_s: float = 2.0) -> StructuredChat:
 # --- rules ---
 
 
-PITCH = [("pitch", 0.0, 0.2, 1.0)]  # a pitch offset alone: a shifted payload or a tether's pull
+PITCH = [("pitch", 0.0, 0.2, 0.8), ("vn", 0.0, 0.3, 0.2)]  # pitched and drifting: a shifted payload or a tether
 BATTERY = [("battery_voltage", 16.0, 15.2, 1.0)]  # a deviation no fault's pattern speaks of
 
 

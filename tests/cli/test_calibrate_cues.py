@@ -18,6 +18,7 @@ from aura.calibrate_cues import (
     spread_runs,
     typical_examples,
     weights_in,
+    with_cues,
 )
 from aura.common.taxonomy import load_taxonomy
 
@@ -70,6 +71,8 @@ def test_on_a_tiny_spread_the_fit_raises_the_check_seeds_top1() -> None:
     fitted_on = simulate(spread_runs(11, labels, per_fault=2), 1, "seed 11")
     checked_on = simulate(spread_runs(12, labels, per_fault=2), 1, "seed 12")
     assert fitted_on and checked_on and {label for label, _ in fitted_on} <= set(labels)
-    result = fit(TAXONOMY, fitted_on, checked_on, typical_examples(labels))
-    assert result.after > result.before  # 0 of 3 -> 2 of 3 when written
+    # a taxonomy that has not learnt these two yet: their patterns weigh nothing
+    unlearnt = with_cues(TAXONOMY, {label: {} for label in labels})
+    result = fit(unlearnt, fitted_on, checked_on, typical_examples(labels))
+    assert result.before == 0.0 and result.after > 0.5
     assert result.samples_first == (4, 4)
