@@ -56,6 +56,7 @@ CUE_TEXT: dict[str, str] = {
     "vertical_rate": "the vertical speed deviates from the twin's",
     "horizontal_velocity": "the horizontal velocity deviates from the twin's",
     "slower": "the vehicle is slower for the same outputs (than the twin, or than it was under the same sticks)",
+    "faster": "the vehicle is faster for the same outputs (than the twin, or than it was under the same sticks)",
     "servo_horizontal": "the horizontal thruster outputs part from the twin's",
     "servo_vertical": "the vertical thruster outputs part from the twin's",
     "servo_single": "one thruster output stands out from the others",
@@ -234,7 +235,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     top = ranked[0] if ranked else 0.0
     climb = _climb_departure(entries)
     within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL if n in entries])
-    slower = _held_slower(anomaly.held) if anomaly.held is not None else _twin_slower(entries.get("groundspeed"))
+    speedup = _held_speedup(anomaly.held) if anomaly.held is not None else _twin_speedup(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     return {
         "heading": heading,
@@ -246,7 +247,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "shallower": shallower,
         "vertical_rate": s("climb", "vd"),
         "horizontal_velocity": s("vn", "ve", "groundspeed"),
-        "slower": slower,
+        "slower": _clamp(-speedup),
+        "faster": _clamp(speedup),
         "servo_horizontal": s(*HORIZONTAL),
         "servo_vertical": s(*VERTICAL),
         "servo_single": _clamp(single) if len(ranked) >= 1 and s(*HORIZONTAL, *VERTICAL) > 0.05 else 0.0,
@@ -283,22 +285,22 @@ def _yaw_within_thrust(yaw_rate: SignatureEntry | None, horizontal: Sequence[Sig
     return busy * _clamp((high - per_output) / (high - low))
 
 
-def _twin_slower(gs: SignatureEntry | None) -> float:
-    """How much slower than the twin the vehicle moves: the shortfall of its ground speed."""
+def _twin_speedup(gs: SignatureEntry | None) -> float:
+    """The vehicle's ground speed against the twin's, as a share of the twin's (negative: slower)."""
     if gs is None or gs.expected <= 0.1 or not significant(gs):
         return 0.0
-    return _clamp((gs.expected - gs.observed) / gs.expected)
+    return (gs.observed - gs.expected) / gs.expected
 
 
-def _held_slower(held: HeldVelocity) -> float:
-    """How much of a held-stick change is a slowdown along the way the vehicle was going (1: all of it), as
-    drag or lost thrust gives; a push from aside or behind (current, tether) is not."""
+def _held_speedup(held: HeldVelocity) -> float:
+    """How much of a held-stick change lies along the way the vehicle was going: -1 all of it a slowdown, as drag
+    or lost thrust gives; 1 all of it a speed-up, which only a push from behind (a current, a tether) gives."""
     before = math.hypot(held.surge_before, held.sway_before)
     du, dv = held.surge_now - held.surge_before, held.sway_now - held.sway_before
     change = math.hypot(du, dv)
     if before <= 0.1 or change <= 0.0:
         return 0.0
-    return _clamp(-(du * held.surge_before + dv * held.sway_before) / (before * change))
+    return (du * held.surge_before + dv * held.sway_before) / (before * change)
 
 
 MOVED_MS = (0.2, 0.5)  # m/s of ground velocity off the twin's at which the `moved` cue starts and saturates

@@ -307,3 +307,15 @@ def test_depth_hold_pushing_up_means_a_leak_if_the_vehicle_sinks_and_a_bad_readi
     found = reasoning.cues(anomaly)
     assert (found["sinking"], found["rising"]) == ((1.0, 0.0) if climb < 0 else (0.0, 1.0))
     assert reasoning.rank(anomaly, TAXONOMY)[0].label == leader
+
+
+def test_a_vehicle_sped_up_under_held_sticks_was_pushed_not_fouled() -> None:
+    held = HeldVelocity(surge_before=0.8, sway_before=0.0, surge_now=1.05, sway_now=0.02)
+    sped = msgspec.structs.replace(build([("vn", 0.8, 1.05, 0.9), ("ve", 0.0, 0.02, 0.1)]), test="hold", held=held)
+    p = reasoning.belief_of(reasoning.rank(sped, TAXONOMY))
+    assert reasoning.cues(sped)["faster"] > 0.99
+    assert p["water_current"] > p["entanglement_drag"] and p["entanglement_drag"] < 0.05
+    # the same change the other way is the slowdown that line on the frame gives
+    slowed = msgspec.structs.replace(sped, held=HeldVelocity(surge_before=0.8, sway_before=0.0, surge_now=0.55,
+                                                             sway_now=0.02))
+    assert reasoning.rank(slowed, TAXONOMY)[0].label == "entanglement_drag"

@@ -128,9 +128,14 @@ def test_slower_reads_the_direction_of_a_held_change(model, make_pair) -> None:
     standing = HeldVelocity(surge_before=0.02, sway_before=0.0, surge_now=0.2, sway_now=0.0)
     import msgspec
 
+    speedup = HeldVelocity(surge_before=0.8, sway_before=0.0, surge_now=1.0, sway_now=0.01)
     assert cues(msgspec.structs.replace(base, held=slowdown))["slower"] > 0.95
     assert cues(msgspec.structs.replace(base, held=pushed))["slower"] == 0.0
     assert cues(msgspec.structs.replace(base, held=standing))["slower"] == 0.0  # no way it was going
+    # faster along the way: a push from behind, which line on the frame or a weak thruster never gives
+    assert cues(msgspec.structs.replace(base, held=speedup))["faster"] > 0.95
+    assert cues(msgspec.structs.replace(base, held=slowdown))["faster"] == 0.0
+    assert cues(msgspec.structs.replace(base, held=pushed))["faster"] == 0.0
 
 
 def test_line_on_the_frame_in_a_transit_is_seen_by_the_hold_test_only() -> None:
