@@ -2,9 +2,9 @@
 
 No socket and no bus: calibration, `aura bench detect`, the demo and the paper's bench all drive the
 same parts the services run. The real side is either real MAVLink (the simulator's messages through
-the telemetry service's Assembler, `link="mavlink"`) or the vehicle model's link model
-(`link="model"`: the same messages at ArduSub's rates, without encoding them), both at the
-telemetry's publish rate.
+the telemetry service's Assembler, `link="mavlink"`) or the vehicle model's link model (`link="model"`: the
+same messages at the rates the telemetry service asks for, without encoding them), both at the telemetry's
+publish rate.
 
     for real, twin in pairs(Scenario(pilot="yaw", faults=("thruster_failure:thruster=1",), fault_at=30)):
         ...
@@ -95,9 +95,16 @@ def _simulation(scenario: Scenario) -> Any:
 
 
 def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
-    from aura.common.vehicle.link import LinkModel
+    """The same messages as the MAVLink path carries (at the rates the telemetry service asks for on joining),
+    without encoding them."""
+    import msgspec
 
-    link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, publish_hz=scenario.publish_hz)
+    from aura.common.vehicle.link import LinkModel, requested_rates
+    from aura.services.telemetry.config import TelemetrySettings
+
+    settings = msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
+    link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, rates=requested_rates(settings.stream_rate),
+                     publish_hz=scenario.publish_hz)
     for _ in range(round(scenario.duration / sim.dt)):
         out = link(sim.step())
         if out is not None:

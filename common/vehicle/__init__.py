@@ -26,7 +26,7 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
 
 from aura.common.vehicle.controller import MODE_NUMBERS, MODES, NEUTRAL_RC, Controller, Gains, Measured
 from aura.common.vehicle.faults import FAULT_PARAMETERS, Effects, Fault, FaultSet, parse_fault
-from aura.common.vehicle.link import ARDUSUB_RATES, FAST_RATES, LinkModel, sample_values
+from aura.common.vehicle.link import ARDUSUB_RATES, FAST_RATES, LinkModel, requested_rates, sample_values
 from aura.common.vehicle.mixer import FRAMES, Mixer, output_to_pwm
 from aura.common.vehicle.model import Plant, TrueState, build_mjcf
 from aura.common.vehicle.params import BUILTIN_SETS, GRAVITY, VehicleParams, load_params
@@ -71,5 +71,6 @@ __all__ = [
     "output_to_pwm",
     "parse_fault",
     "profile",
+    "requested_rates",
     "sample_values",
 ]

@@ -1,10 +1,11 @@
 """What `aura telemetry` would publish for a simulated vehicle, without MAVLink in between.
 
 `LinkModel(frame=...)` turns the Simulation's Samples into `aura.telemetry/1` payloads the way the real
-link delivers them: each MAVLink message arrives at its own rate (ArduSub's defaults as a ground
-station records them: ATTITUDE 20 Hz, SERVO_OUTPUT_RAW and RC_CHANNELS only 2 Hz), and each published
-sample carries the latest value of every channel with its age. The twin, its benchmark and the
-detector's calibration use it to feed simulated "real" telemetry without a bus or a socket.
+link delivers them: each MAVLink message arrives at its own rate (by default ArduSub's as a ground
+station that asks for nothing records them: ATTITUDE 20 Hz, SERVO_OUTPUT_RAW and RC_CHANNELS only 2 Hz;
+`requested_rates` gives them once `aura telemetry` has asked, as it does), and each published sample
+carries the latest value of every channel with its age. The twin's tests and benchmark and the in-process
+pipeline use it to feed simulated "real" telemetry without a bus or a socket.
 """
 
 import math
@@ -27,6 +28,12 @@ ARDUSUB_RATES: Mapping[str, float] = {
 }
 # Every message at 50 Hz: for tests that want the twin fed as fast as it steps.
 FAST_RATES: Mapping[str, float] = dict.fromkeys(ARDUSUB_RATES, 50.0)
+
+
+def requested_rates(hz: float = 10.0) -> dict[str, float]:
+    """The rates once `aura telemetry` has asked for its messages at `hz` (its stream_rate), as it does on
+    joining the link; the heartbeat keeps its own 1 Hz."""
+    return {msg: 1.0 if msg == "HEARTBEAT" else hz for msg in ARDUSUB_RATES}
 
 
 def sample_values(sample: Sample) -> dict[str, float]:

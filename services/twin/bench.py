@@ -35,14 +35,12 @@ from rich.progress import Progress
 from aura.common.bus import Message
 from aura.common.channels import CHANNELS, wrap_angle
 from aura.common.schemas import Telemetry, encode
-from aura.common.vehicle import LinkModel, Simulation, VehicleParams, load_params
+from aura.common.vehicle import LinkModel, Simulation, VehicleParams, load_params, requested_rates
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
 from aura.services.twin.fit import fit
 from aura.services.twin.service import Handler
 
-REQUESTED_RATES = {"HEARTBEAT": 1.0, "ATTITUDE": 10.0, "VFR_HUD": 10.0, "GLOBAL_POSITION_INT": 10.0,
-                   "SERVO_OUTPUT_RAW": 10.0, "RC_CHANNELS": 10.0, "SYS_STATUS": 10.0}
 REPORTED = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd",
             "servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
 
@@ -50,7 +48,7 @@ REPORTED = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "dept
 def _stream(params: VehicleParams, seconds: float, seed: int, faults: tuple[str, ...] = (),
             fault_at: float = 0.0) -> Iterator[Telemetry]:
     sim = Simulation(params, pilot="mission", seed=seed, faults=faults, fault_at=fault_at)
-    link = LinkModel(frame=params.frame, rates=REQUESTED_RATES, publish_hz=10.0)
+    link = LinkModel(frame=params.frame, rates=requested_rates(10.0), publish_hz=10.0)
     for sample in sim.run(seconds):
         tel = link(sample)
         if tel is not None:
