@@ -34,8 +34,8 @@ class AgentASettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     min_case_score: Annotated[float, msgspec.Meta(ge=0.0)] = 0.6
     # With no relevant case the rules name the taxonomy cause whose residual pattern fits only when it is
     # clearly ahead: a belief of at least pattern_min_probability and pattern_lead times the runner-up's.
-    # (On simulated faults at development seeds the leaders this lets through between 0.4 and 0.5 were right
-    # half the time: a right cause with its check spares the pilot more than a wrong one costs, one answer.)
+    # (On the simulated faults `aura calibrate-cues` flies at seeds 11 and 12, leaders held at 0.4 to 0.5 were
+    # right 7 times in 10: a right cause with its check spares the pilot more than a wrong one costs, one answer.)
     # False gives the paper's Agent A, which only transcribes until an operator has confirmed a case.
     name_cause_from_patterns: bool = True
     pattern_min_probability: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.4
