@@ -61,6 +61,9 @@ SERVO_CHANNELS: tuple[str, ...] = tuple(f"servo{n}" for n in range(1, 9))
 # The thrusters that push in the horizontal plane (and turn the vehicle) and those that push up or down, in both
 # ArduSub frames AURA models.
 HORIZONTAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[:4]
+# How each of those turns the vehicle (AP_Motors6DOF's yaw factors, MOT_n_DIRECTION normal): +1 pushes the nose right
+# for a positive output.
+HORIZONTAL_YAW: tuple[float, ...] = (1.0, -1.0, -1.0, 1.0)
 VERTICAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[4:]
 PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
 

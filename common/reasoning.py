@@ -23,7 +23,7 @@ from typing import Any
 
 import msgspec
 
-from aura.common.channels import CHANNELS, HORIZONTAL_SERVOS, VERTICAL_SERVOS
+from aura.common.channels import CHANNELS, HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_SERVOS
 from aura.common.schemas import (
     Anomaly,
     CheckAnswer,
@@ -68,6 +68,8 @@ CUE_TEXT: dict[str, str] = {
     "moved": "the vehicle's ground velocity parts from the twin's by a fair fraction of a metre per second",
     "sinking": "the vehicle sinks against the twin (climb below the twin's)",
     "rising": "the vehicle rises against the twin (climb above the twin's)",
+    "yaw_resisted": "the heading controller pushes against the yaw (a turning moment from outside or a lost thrust)",
+    "yaw_driven": "the heading controller drives the yaw itself (it chases a heading it reads wrong)",
     "held_outputs": "under unchanged sticks the horizontal outputs changed (holding against a turning moment)",
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
 }
@@ -234,6 +236,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
     top = ranked[0] if ranked else 0.0
     climb = _climb_departure(entries)
+    answer = _yaw_answer(entries)
     within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL if n in entries])
     speedup = _held_speedup(anomaly.held) if anomaly.held is not None else _twin_speedup(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
@@ -258,6 +261,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
         "yaw_within_thrust": within * _clamp(yaw_rate / 0.2),
         "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
+        "yaw_resisted": _clamp(-answer),
+        "yaw_driven": _clamp(answer),
         "moved": _clamp((_velocity_departure(entries) - MOVED_MS[0]) / (MOVED_MS[1] - MOVED_MS[0])),
         "sinking": _clamp((-climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
         "rising": _clamp((climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
@@ -301,6 +306,26 @@ def _held_speedup(held: HeldVelocity) -> float:
     if before <= 0.1 or change <= 0.0:
         return 0.0
     return (du * held.surge_before + dv * held.sway_before) / (before * change)
+
+
+YAW_ANSWER_US = 30.0  # the controller's yaw demand off the twin's, per thruster, at which the answer counts fully
+
+
+def _yaw_answer(entries: Mapping[str, SignatureEntry]) -> float:
+    """Whether the heading controller's answer goes with the yaw (+1: it drives it, as when it chases a heading the
+    compass reads wrong) or against it (-1: it resists a moment from outside, or a thruster's lost thrust); 0 when
+    the horizontal outputs do not form the frame's yaw pattern (as with motors set to reverse) or barely moved."""
+    rate = entries.get("yaw_rate")
+    if rate is None or not significant(rate) or rate.deviation == 0.0:
+        return 0.0
+    moved = [entries[n].deviation if n in entries else 0.0 for n in HORIZONTAL_SERVOS]
+    total = sum(abs(d) for d in moved)
+    if total <= 0.0:
+        return 0.0
+    demand = sum(y * d for y, d in zip(HORIZONTAL_YAW, moved, strict=True))
+    pattern = demand / total  # +-1 when every output moved as a pure yaw demand
+    consistent = _clamp((abs(pattern) - 0.6) / 0.3)
+    return math.copysign(1.0, rate.deviation * demand) * consistent * _clamp(abs(demand) / len(moved) / YAW_ANSWER_US)
 
 
 MOVED_MS = (0.2, 0.5)  # m/s of ground velocity off the twin's at which the `moved` cue starts and saturates

@@ -319,3 +319,29 @@ def test_a_vehicle_sped_up_under_held_sticks_was_pushed_not_fouled() -> None:
     slowed = msgspec.structs.replace(sped, held=HeldVelocity(surge_before=0.8, sway_before=0.0, surge_now=0.55,
                                                              sway_now=0.02))
     assert reasoning.rank(slowed, TAXONOMY)[0].label == "entanglement_drag"
+
+
+def _kick_with_answer(kick: float, answer: tuple[float, float, float, float]) -> Anomaly:
+    servos = [(f"servo{i}", 1500.0, 1500.0 + d, 0.05) for i, d in enumerate(answer, 1)]
+    return build([("yaw_rate", 0.0, kick, 0.7), ("heading", 0.0, 4 * DEG, 0.1), *servos])
+
+
+def test_the_heading_controllers_answer_tells_an_outside_moment_from_a_compass_error() -> None:
+    nose_right = (60.0, -60.0, -60.0, 60.0)  # the frame's yaw pattern: the controller turns the nose right
+    resisted = reasoning.cues(_kick_with_answer(-0.3, nose_right))  # yawing left, the controller pushing right
+    driven = reasoning.cues(_kick_with_answer(0.3, nose_right))  # yawing right because the controller turns it
+    assert (resisted["yaw_resisted"], resisted["yaw_driven"]) == (1.0, 0.0)
+    assert (driven["yaw_resisted"], driven["yaw_driven"]) == (0.0, 1.0)
+    assert reasoning.rank(_kick_with_answer(0.3, nose_right), TAXONOMY)[0].label == "magnetic_interference"
+    assert reasoning.rank(_kick_with_answer(-0.3, nose_right), TAXONOMY)[0].label != "magnetic_interference"
+    # one motor set to reverse (MOT_n_DIRECTION): the outputs no longer form the yaw pattern, and nothing is read
+    reversed_one = reasoning.cues(_kick_with_answer(-0.3, (-60.0, -60.0, -60.0, 60.0)))
+    assert reversed_one["yaw_resisted"] == 0.0 == reversed_one["yaw_driven"]
+
+
+def test_the_yaw_signs_are_the_mixers() -> None:
+    from aura.common.channels import HORIZONTAL_YAW
+    from aura.common.vehicle.mixer import FRAMES
+
+    for factors in FRAMES.values():
+        assert tuple(f[2] for f in factors[:4]) == HORIZONTAL_YAW
