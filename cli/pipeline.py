@@ -42,7 +42,7 @@ class Scenario:
     publish_hz: float = 10.0
     vehicle: str = "rov1"
     twin: dict[str, Any] = field(default_factory=dict)  # TwinSettings overrides
-    telemetry: dict[str, Any] = field(default_factory=dict)  # TelemetrySettings overrides (mavlink link)
+    telemetry: dict[str, Any] = field(default_factory=dict)  # TelemetrySettings overrides (either link)
 
     @property
     def onset(self) -> float | None:
@@ -94,15 +94,21 @@ def _simulation(scenario: Scenario) -> Any:
     )  # fmt: skip
 
 
+def _telemetry_settings(scenario: Scenario) -> Any:
+    """The telemetry service's settings this scenario's link runs with (its publish rate, its overrides)."""
+    import msgspec
+
+    from aura.services.telemetry.config import TelemetrySettings
+
+    return msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
+
+
 def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
     """The same messages as the MAVLink path carries (at the rates the telemetry service asks for on joining),
     without encoding them."""
-    import msgspec
-
     from aura.common.vehicle.link import LinkModel, requested_rates
-    from aura.services.telemetry.config import TelemetrySettings
 
-    settings = msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
+    settings = _telemetry_settings(scenario)
     link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, rates=requested_rates(settings.stream_rate),
                      publish_hz=scenario.publish_hz)
     for _ in range(round(scenario.duration / sim.dt)):
@@ -117,15 +123,13 @@ def _real_mavlink(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
     AURA joins the link as the telemetry service does (its stream-rate requests first), and the
     Assembler publishes on its own ticks of vehicle time. The simulation clock stands in for wall time.
     """
-    import msgspec
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     from aura.services.telemetry.assembler import Assembler
-    from aura.services.telemetry.config import TelemetrySettings
     from aura.services.telemetry.joining import stream_requests
     from aura.sim.vehicle_link import VehicleLink
 
-    settings = msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
+    settings = _telemetry_settings(scenario)
     vlink = VehicleLink(sim)
     for request in stream_requests(settings, vlink.system_id, vlink.component_id):
         vlink.handle(request)

@@ -35,9 +35,6 @@ from aura.common.schemas import (
 )
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
 
-HORIZONTAL = HORIZONTAL_SERVOS
-VERTICAL = VERTICAL_SERVOS
-
 # What counts as a deviation worth stating, per MAVLink unit of a signature entry.
 FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,
                             "rad/s": 0.05, "mV": 300.0}
@@ -179,7 +176,7 @@ def held_fact(held: HeldVelocity) -> str:
     """What the hold test saw, in plain words."""
     text = (f"With the sticks unchanged, the vehicle's own speed changed: surge from {held.surge_before:.2f} to "
             f"{held.surge_now:.2f} m/s, sway from {held.sway_before:.2f} to {held.sway_now:.2f} m/s")
-    moved = {n: held.outputs_now[n] - held.outputs_before[n] for n in held.outputs_now if n in held.outputs_before}
+    moved = _output_steps(held)
     if moved and _held_outputs(held) > 0.0:
         steps = ", ".join(f"{n} {d:+.0f} µs" for n, d in moved.items())
         return f"{text}; the horizontal thruster outputs moved meanwhile ({steps})."
@@ -223,21 +220,21 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
 
     heading = max(s("heading"), s("yaw"))
     yaw_rate = s("yaw_rate")
-    servo_dev = {n: abs(entries[n].deviation) for n in (*HORIZONTAL, *VERTICAL)
+    servo_dev = {n: abs(entries[n].deviation) for n in (*HORIZONTAL_SERVOS, *VERTICAL_SERVOS)
                  if n in entries and abs(entries[n].deviation) >= FLOORS["us"]}
     ranked = sorted(servo_dev.values(), reverse=True)
     single = (ranked[0] - (ranked[1] if len(ranked) > 1 else 0.0)) / sum(ranked) if ranked else 0.0
-    vertical = [entries[n].deviation for n in VERTICAL if n in servo_dev]
+    vertical = [entries[n].deviation for n in VERTICAL_SERVOS if n in servo_dev]
     v_abs = sum(abs(d) for d in vertical)
     v_even = abs(sum(vertical)) / v_abs if v_abs > 0.0 else 0.0
     depth = entries.get("depth")
     deeper = _clamp(_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
     shallower = _clamp(-_si(depth) / 0.3) if depth is not None and significant(depth) else 0.0
-    v_weight = _clamp(s(*VERTICAL) / 0.2)  # how much the vertical outputs matter at all
+    v_weight = _clamp(s(*VERTICAL_SERVOS) / 0.2)  # how much the vertical outputs matter at all
     top = ranked[0] if ranked else 0.0
     climb = _climb_departure(entries)
     answer = _yaw_answer(entries)
-    within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL if n in entries])
+    within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL_SERVOS if n in entries])
     speedup = _held_speedup(anomaly.held) if anomaly.held is not None else _twin_speedup(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     return {
@@ -252,9 +249,9 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "horizontal_velocity": s("vn", "ve", "groundspeed"),
         "slower": _clamp(-speedup),
         "faster": _clamp(speedup),
-        "servo_horizontal": s(*HORIZONTAL),
-        "servo_vertical": s(*VERTICAL),
-        "servo_single": _clamp(single) if len(ranked) >= 1 and s(*HORIZONTAL, *VERTICAL) > 0.05 else 0.0,
+        "servo_horizontal": s(*HORIZONTAL_SERVOS),
+        "servo_vertical": s(*VERTICAL_SERVOS),
+        "servo_single": _clamp(single) if len(ranked) >= 1 and s(*HORIZONTAL_SERVOS, *VERTICAL_SERVOS) > 0.05 else 0.0,
         "servo_large": _clamp((top - 120.0) / 180.0),
         "servo_moderate": _clamp(min((top - 30.0) / 50.0, (220.0 - top) / 60.0)) * _clamp(single),
         "servo_vertical_uneven": _clamp(1.0 - v_even) * v_weight if len(vertical) >= 2 else 0.0,
@@ -359,12 +356,17 @@ def _climb_departure(entries: Mapping[str, SignatureEntry]) -> float:
 HELD_OUTPUTS_US = (5.0, 10.0)  # RMS change at which the cue starts and saturates
 
 
+def _output_steps(held: HeldVelocity) -> dict[str, float]:
+    """Each horizontal output's change (µs) while the sticks were held, for the outputs reported both times."""
+    return {n: held.outputs_now[n] - held.outputs_before[n] for n in held.outputs_now if n in held.outputs_before}
+
+
 def _held_outputs(held: HeldVelocity) -> float:
     """How much the horizontal outputs changed while the sticks were held (the RMS over the thrusters)."""
-    common = [n for n in held.outputs_now if n in held.outputs_before]
-    if not common:
+    steps = _output_steps(held)
+    if not steps:
         return 0.0
-    rms = math.sqrt(sum((held.outputs_now[n] - held.outputs_before[n]) ** 2 for n in common) / len(common))
+    rms = math.sqrt(sum(d * d for d in steps.values()) / len(steps))
     low, high = HELD_OUTPUTS_US
     return _clamp((rms - low) / (high - low))
 

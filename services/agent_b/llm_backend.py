@@ -91,7 +91,7 @@ def characterisation_view(c: Characterisation) -> dict[str, Any]:
     return {
         "anomaly_id": c.anomaly.id, "mode": c.anomaly.mode, "md2": round(c.anomaly.md2, 3),
         "threshold": round(c.anomaly.threshold, 3), "test": c.anomaly.test,
-        "held": msgspec.to_builtins(c.anomaly.held) if c.anomaly.held is not None else None,
+        "held": msgspec.to_builtins(c.anomaly.held),
         "signature": [{"channel": e.channel, "mavlink": f"{e.mavlink_msg}.{e.field}", "unit": e.unit,
                        "expected": e.expected, "observed": e.observed, "deviation": e.deviation,
                        "share_of_md2": round(c.anomaly.contributions.get(e.channel, 0.0), 4)}
