@@ -46,9 +46,12 @@ def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any
 TRANSIENT_S = 2.0
 DEADBAND_US = 25.0
 PHASE_EDGES = (0.0, 3.0, 6.0)
+# The heading residual of new models (services/detector/residuals.py).
+HEADING = "rate_corrected"
 
 
-def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None) -> tuple[Any, list[str]]:
+def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None,
+                  heading: str = HEADING) -> tuple[Any, list[str]]:
     import numpy as np
 
     from aura.services.detector.config import DetectorSettings
@@ -59,7 +62,7 @@ def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any 
 
     s = settings or DetectorSettings()
     gate = Gatekeeper(s)
-    builder = ResidualBuilder(channels, s.max_age_s)
+    builder = ResidualBuilder(channels, s.max_age_s, heading=heading)
     tracker = RegimeTracker(transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, max_age_s=s.max_age_s,
                             phase_edges=PHASE_EDGES)
     rows, regimes = [], []
@@ -187,7 +190,7 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     )  # fmt: skip
     return fit(pooled, channels, frame=model_frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage,
                provenance=prov, regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US,
-               phase_edges=PHASE_EDGES)
+               phase_edges=PHASE_EDGES, heading=HEADING)
 
 
 def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, shrinkage: float = 0.01,
@@ -202,12 +205,14 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, sh
     frame, twin_mode, policy = twin_setup(Scenario(params=params, twin=dict(twin or {})))
     channels = default_channels(frame, twin_mode)
     accs: dict[str, Accumulator] = {}
+    heading = HEADING
     if refine is not None:
         refine.check(channels=channels, frame=frame, twin_mode=twin_mode, reanchor=policy)
         accs = Accumulator.from_model(refine)
+        heading = refine.heading  # the logs' residuals are added to the refined model's: built alike
     acc = accs.setdefault(POOLED, Accumulator(len(channels)))
     for path in logs:
-        rows, regimes = residual_rows(replay(str(path), params=params, twin=twin), channels)
+        rows, regimes = residual_rows(replay(str(path), params=params, twin=twin), channels, heading=heading)
         used = acc.add(rows)
         labels = np.asarray(regimes)
         for name in set(regimes) - {POOLED}:
@@ -223,7 +228,8 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, sh
         prov.seconds_per_run, prov.profiles = refine.provenance.seconds_per_run, refine.provenance.profiles
     accs.pop(POOLED)
     return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov,
-               regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES)
+               regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES,
+               heading=heading)
 
 
 def _params_for(frame: str) -> str:

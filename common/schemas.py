@@ -65,6 +65,9 @@ class Telemetry(Envelope, kw_only=True):
     values: dict[str, Reading] = {}
     statustext: list[StatusText] = []
     reanchored: bool = False  # twin only: this sample re-anchored to the real state
+    # Twin only: state channels it took from the real sample on this sample without re-anchoring (the
+    # heading or depth of a stick just released, whose target the real autopilot captured).
+    adopted: list[str] = []
 
     def get(self, name: str) -> float | None:
         reading = self.values.get(name)

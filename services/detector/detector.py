@@ -189,7 +189,7 @@ class Detector:
         self.model = model
         self.vehicle = vehicle
         self.channels = tuple(model.channels)
-        self.builder = ResidualBuilder(self.channels, s.max_age_s)
+        self.builder = ResidualBuilder(self.channels, s.max_age_s, heading=model.heading)
         self._floors = min_std_of(self.channels)
         self._new_id = new_id or _random_id(vehicle)
         self.stats: dict[str, Stats] = {POOLED: Stats(model.mu, model.sigma, self._floors)}

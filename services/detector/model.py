@@ -16,6 +16,7 @@ import msgspec
 import numpy as np
 
 from aura.services.detector.regimes import regime_names
+from aura.services.detector.residuals import HEADING_RESIDUALS
 
 FORMAT = "aura.normative/1"
 
@@ -126,6 +127,8 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     regimes: dict[str, RegimeStats] = {}
     transient_s: Annotated[float, msgspec.Meta(ge=0.0)] = 2.0
     phase_edges: list[float] = []  # bins of time since the twin's last re-anchor (s); empty: no phases
+    # How the heading residual was built (services/detector/residuals.py); files before it took it as it is.
+    heading: str = "integrated"
     deadband_us: Annotated[float, msgspec.Meta(gt=0.0)] = 25.0
     shrinkage: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     min_std: dict[str, float] = {}
@@ -138,6 +141,8 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
         if n == 0 or len(set(self.channels)) != n:
             raise ValueError("channels must be a non-empty list without repeats")
         _validate("pooled", n, self.mean, self.covariance)
+        if self.heading not in HEADING_RESIDUALS:
+            raise ValueError(f"unknown heading residual {self.heading!r}; known: {', '.join(HEADING_RESIDUALS)}")
         known = regime_names(self.phase_edges)
         if self.phase_edges and (self.phase_edges[0] != 0.0 or sorted(self.phase_edges) != self.phase_edges):
             raise ValueError("phase_edges must start at 0 and increase")
@@ -218,7 +223,7 @@ MIN_REGIME_SAMPLES_PER_CHANNEL = 50
 def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str, reanchor: str,
         shrinkage: float = 0.01, provenance: Provenance | None = None,
         regimes: Mapping[str, Accumulator] | None = None, transient_s: float = 2.0,
-        deadband_us: float = 25.0, phase_edges: Sequence[float] = ()) -> NormativeModel:
+        deadband_us: float = 25.0, phase_edges: Sequence[float] = (), heading: str = "integrated") -> NormativeModel:
     """The normative model from accumulated nominal residuals: pooled, and per regime where enough."""
     mean, cov = acc.moments()
     floors = min_std_of(channels)
@@ -236,7 +241,7 @@ def fit(acc: Accumulator, channels: Sequence[str], *, frame: str, twin_mode: str
     return NormativeModel(
         channels=list(channels), frame=frame, twin_mode=twin_mode, reanchor=reanchor,
         mean=mean.tolist(), covariance=reg.tolist(), regimes=by_regime, transient_s=transient_s,
-        phase_edges=list(phase_edges),
+        phase_edges=list(phase_edges), heading=heading,
         deadband_us=deadband_us, shrinkage=shrinkage,
         min_std=dict(zip(channels, floors.tolist(), strict=True)), provenance=prov,
     )  # fmt: skip

@@ -3,20 +3,29 @@
 Angles are compared with a wrapped difference (a heading of 359° against 1° is 2° apart). A value that
 is absent on either side, not finite, or older than the configured age is missing: NaN in the vector,
 never a made-up number; the detector then works on the channels that are present.
+
+The heading residual, taken as it is (`integrated`), sums every yaw-rate error since the twin last took
+the real heading: a vehicle that turns 5 % faster than its twin is 0.2 rad off after an 8 s turn, on a
+vehicle that is fine. The yaw-rate residual already says that the two turn differently, and says it as
+it happens. So by default (`rate_corrected`) the heading residual has the part the rate residuals
+explain taken out: the heading-rate residual (from the body rates and attitude of each side), integrated
+since the twin last took the real heading (a re-anchor, or a heading adopted on a stick release). What
+is left is what the compass says and the gyros do not: a magnetic disturbance, a compass re-alignment.
 """
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from aura.common.channels import SERVO_CHANNELS, channel
-from aura.common.schemas import Telemetry
+from aura.common.channels import SERVO_CHANNELS, channel, wrap_angle
+from aura.common.schemas import Reading, Telemetry
 
 _BASE = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd")
 _SERVOS = {"vectored": 6, "vectored_6dof": 8}
+HEADING_RESIDUALS = ("integrated", "rate_corrected")
 
 
 def default_channels(frame: str, twin_mode: str = "pilot") -> tuple[str, ...]:
@@ -42,14 +51,19 @@ class ResidualBuilder:
     manoeuvre does not show as a residual just because a message is slow.
     """
 
-    def __init__(self, channels: Sequence[str], max_age_s: float = 1.0, align_tolerance_s: float = 0.06) -> None:
+    def __init__(self, channels: Sequence[str], max_age_s: float = 1.0, align_tolerance_s: float = 0.06,
+                 heading: str = "integrated") -> None:
         for name in channels:
             channel(name)  # unknown names fail here, once
+        if heading not in HEADING_RESIDUALS:
+            raise ValueError(f"unknown heading residual {heading!r}; known: {', '.join(HEADING_RESIDUALS)}")
         self.channels = tuple(channels)
         self._angle = tuple(channel(name).angle for name in self.channels)
         self.max_age_s = max_age_s
         self.align_tolerance_s = align_tolerance_s
         self._history: deque[Telemetry] = deque()
+        corrected = heading == "rate_corrected" and "yaw" in self.channels
+        self._heading = _HeadingDrift(self.channels.index("yaw"), max_age_s) if corrected else None
 
     def _twin_at(self, t: float) -> Telemetry | None:
         best, gap = None, self.align_tolerance_s
@@ -91,8 +105,62 @@ class ResidualBuilder:
             if self._angle[i]:
                 d = (d + math.pi) % two_pi - math.pi
             out[i] = d  # inf - inf and NaN stay NaN; an infinite residual is caught below
+        if self._heading is not None:
+            rate = rv.get("yaw_rate")
+            # The twin's rates at the time the real ones were measured, as the loop found them.
+            then = aligned.get(rate.age, twin) if rate is not None and rate.age > tol / 2.0 else twin
+            self._heading.correct(out, real, twin, then)
         out[~np.isfinite(out)] = math.nan
         return out
+
+
+def heading_rate(values: Mapping[str, Reading]) -> float | None:
+    """How fast the heading turns (rad/s) from the body rates and attitude; the yaw rate alone where roll,
+    pitch or the pitch rate are missing (they change it by a percent or two at a few degrees of tilt)."""
+    r = values.get("yaw_rate")
+    if r is None:
+        return None
+    parts = [values.get(name) for name in ("roll", "pitch", "pitch_rate")]
+    if any(p is None for p in parts):
+        return r.value
+    roll, pitch, q = (p.value for p in parts if p is not None)
+    if abs(math.cos(pitch)) < 0.2:
+        return r.value  # near gimbal lock the Euler rates mean nothing
+    return (q * math.sin(roll) + r.value * math.cos(roll)) / math.cos(pitch)
+
+
+class _HeadingDrift:
+    """The heading-rate residual integrated since the twin last took the real heading (the `rate_corrected`
+    heading residual subtracts it)."""
+
+    def __init__(self, index: int, max_gap_s: float) -> None:
+        self.index = index
+        self.max_gap_s = max_gap_s
+        self.drift = 0.0
+        self._last: tuple[float, float] | None = None  # (measured at, heading-rate residual)
+
+    def correct(self, out: np.ndarray, real: Telemetry, twin: Telemetry, twin_then: Telemetry) -> None:
+        rate = real.values.get("yaw_rate")
+        if rate is not None and rate.age > self.max_gap_s:
+            rate = None
+        mine, theirs = heading_rate(real.values), heading_rate(twin_then.values)
+        d = mine - theirs if rate is not None and mine is not None and theirs is not None else math.nan
+        if twin.reanchored or "yaw" in twin.adopted:
+            # The heading residual restarts from the sensor noise here; after a re-anchor the rates do too.
+            self.drift = 0.0
+            self._last = None if rate is None else (real.t - rate.age, 0.0 if twin.reanchored else d)
+        elif rate is not None and math.isfinite(d):
+            t = real.t - rate.age
+            last = self._last
+            if last is not None and t - last[0] > self.max_gap_s:
+                self._last = None  # a gap too long to integrate over: no heading until the twin takes it again
+            elif last is not None and t > last[0]:
+                self.drift += 0.5 * (last[1] + d) * (t - last[0])
+                self._last = (t, d)
+        if self._last is None or real.t - self._last[0] > self.max_gap_s:
+            out[self.index] = math.nan
+        else:
+            out[self.index] = wrap_angle(out[self.index] - self.drift)
 
 
 @dataclass

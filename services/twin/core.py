@@ -42,7 +42,7 @@ Re-anchoring policy (what keeps the nominal residual bounded and stationary with
   next anchor. So on a release the twin adopts the real heading (depth) alone, its target moving with
   it, and captures the real vehicle's target. Like a mode change this is an event of the pilot's
   commands, never of the residual, and it touches no integrator; it is not a re-anchor (the sample is
-  evaluated, the schedule runs on).
+  evaluated, the schedule runs on, and its `adopted` names what was taken).
 - A re-anchoring sample (`reanchored=True`) carries the state the twin adopted (the real one where it
   was fresh): its state residual is zero by construction, and a detector should leave it out.
 
@@ -186,13 +186,14 @@ class Twin:
                 reason = "complete"
         self.last_t = t
         self._resync = False
+        adopted: tuple[str, ...] = ()
         if reason is not None:
             self._reanchor(real, reason)
         else:
-            self._retarget(real, self._released(inputs))
+            adopted = self._retarget(real, self._released(inputs))
         self.inputs = inputs
         servo = self._control_now()
-        return self._telemetry(real, servo, reanchored=reason is not None)
+        return self._telemetry(real, servo, reanchored=reason is not None, adopted=adopted)
 
     # --- inputs ---------------------------------------------------------------------------------------
 
@@ -307,17 +308,18 @@ class Twin:
         if c.depth_target is not None:
             c.depth_target += depth_shift
 
-    def _retarget(self, real: Telemetry, released: tuple[str, ...]) -> None:
+    def _retarget(self, real: Telemetry, released: tuple[str, ...]) -> tuple[str, ...]:
         """Adopt the real heading (depth) where the pilot just released its stick, the controller's target
         moving with it: the twin then captures the target the real vehicle captured. Only that state is
-        adopted (the velocities of a vehicle changing sticks are the worst moment to take stale readings)."""
+        adopted (the velocities of a vehicle changing sticks are the worst moment to take stale readings).
+        Returns the state channels adopted."""
         if not released:
-            return
+            return ()
         s = self.plant.state()
         yaw = self._fresh(real, "yaw") if "yaw" in released else None
         depth = self._fresh(real, "depth") if "depth" in released else None
         if yaw is None and depth is None:
-            return
+            return ()
         self._move_targets(0.0 if yaw is None else wrap_angle(yaw - s.yaw), 0.0 if depth is None else depth - s.depth)
         self.plant.set_state(
             north=s.north, east=s.east, depth=s.depth if depth is None else depth, roll=s.roll, pitch=s.pitch,
@@ -325,10 +327,12 @@ class Twin:
         )  # fmt: skip
         self._pending = self._before_pending = None
         self.stats["retarget:" + "+".join(released)] += 1
+        return tuple(name for name, v in (("yaw", yaw), ("depth", depth)) if v is not None)
 
     # --- output ---------------------------------------------------------------------------------------
 
-    def _telemetry(self, real: Telemetry, servo: list[float], *, reanchored: bool) -> Telemetry:
+    def _telemetry(self, real: Telemetry, servo: list[float], *, reanchored: bool,
+                   adopted: tuple[str, ...]) -> Telemetry:
         s = self.plant.state()
         values = {
             "roll": s.roll, "pitch": s.pitch, "yaw": s.yaw,
@@ -353,4 +357,5 @@ class Twin:
             frame=self.params.frame,
             values=readings,
             reanchored=reanchored,
+            adopted=list(adopted),
         )

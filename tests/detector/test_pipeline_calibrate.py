@@ -3,6 +3,7 @@
 import struct
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -62,6 +63,7 @@ def test_calibration_is_repeatable_from_its_seed() -> None:
     assert a.mean == b.mean and a.covariance == b.covariance
     assert a.mean != c.mean
     assert a.provenance.seed == 3 and a.provenance.runs == 2 and a.provenance.samples > 100
+    assert a.heading == "rate_corrected"
     np.linalg.cholesky(a.sigma)
 
 
@@ -127,12 +129,14 @@ def test_calibration_from_a_log_and_refining_a_model(tmp_path: Path) -> None:
     from_logs = load_model(out)
     assert from_logs.provenance.source == "logs" and from_logs.provenance.logs == [str(log)]
     base = tmp_path / "base.json"
-    build_model(runs=1, seed=2, duration=12.0, jobs=1).save(base)
+    older = msgspec.structs.replace(build_model(runs=1, seed=2, duration=12.0, jobs=1), heading="integrated")
+    older.save(base)
     refined = tmp_path / "refined.json"
     result = CliRunner().invoke(app, ["--from-log", str(log), "--refine", str(base), "--out", str(refined)])
     assert result.exit_code == 0, result.output
     r = load_model(refined)
     assert r.provenance.source == "simulation+logs"
+    assert r.heading == "integrated"  # the logs' residuals were built as the refined model's were
     assert r.provenance.samples == load_model(base).provenance.samples + from_logs.provenance.samples
     # a truncated log is survived: what was read counts, the rest is dropped
     cut = tmp_path / "cut.tlog"

@@ -262,13 +262,17 @@ def test_releasing_the_yaw_stick_makes_the_twin_capture_the_real_heading() -> No
     for on_release in (True, False):
         twin = Twin(BASE, TwinSettings(reanchor_period=0.0, retarget_on_release=on_release))
         held[on_release] = []
+        adopted = []
         for real in real_stream(27.0, params=weak, pilot="yaw", fast=True, quiet=True):
             pred = twin.predict(real)
+            if pred is not None and pred.adopted:
+                adopted.append((pred.adopted, round(real.t)))
             observed = real.get("yaw")
             if pred is not None and observed is not None and real.t >= 20.0:  # heading hold after the turn
                 held[on_release].append(abs(wrap_angle(pred.values["yaw"].value - observed)))
         assert twin.stats["retarget:yaw"] == (1 if on_release else 0)  # one release, at 18 s
         assert twin.reanchors == 1  # only the start: a release is not a re-anchor
+        assert adopted == ([(["yaw"], 18)] if on_release else [])  # the sample says so, for the detector
     assert max(held[False]) > math.radians(3.0)  # its own heading, where the turn left it
     assert max(held[True]) < math.radians(1.0)
     assert "release" in Twin(BASE, TwinSettings(retarget_on_release=True)).policy
