@@ -13,6 +13,13 @@ toward the present weights. The same spread at a held-out seed tells top-1 accur
 Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
 `--write` rewrites only the `cues = {...}` lines of faults.toml, and only when the check seed's top-1 is
 no worse than with the present weights.
+
+`--scale-only` keeps the weights' shape and fits one factor for all of them: how confident the rules
+backend should be. The fit above leaves `unknown` (and the hand-set cues) out of its softmax, so the
+ranking it gives can be right more often than its probabilities say, and a belief of 0.9 is what lets
+Agent A name a cause outright and Agent B ask for the confirmation. The factor minimises the log loss of
+the true label at the fitted seed (SCALES); it is written when the check seed's log loss is lower and its
+top-1 no worse.
 """
 
 import contextlib
@@ -53,6 +60,7 @@ SPREAD: dict[str, tuple[str, ...]] = {
 SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each
 ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
 SEEDS_PER_RUN_SEED = 1000  # run i of seed S flies scenario seed S * 1000 + i
+SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(26))  # --scale-only tries these factors, 0.5 to 3.0
 
 
 @dataclass(frozen=True)
@@ -166,6 +174,48 @@ def fit(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequenc
                samples_first=(sum(right(distinct, fitted)), len(distinct)), per_fault=per_fault)
 
 
+def scaled(weights: Mapping[str, Mapping[str, float]], factor: float) -> dict[str, dict[str, float]]:
+    return {label: {c: round(w * factor, 1) for c, w in cues.items()} for label, cues in weights.items()}
+
+
+def log_loss(examples: Sequence[tuple[str, Any]], taxonomy: Any) -> float:
+    """The mean -log of the belief the rules backend gives each example's true label."""
+    import math
+
+    from aura.common import reasoning
+
+    if not examples:
+        raise ValueError("no anomaly to score")
+    total = 0.0
+    for truth, anomaly in examples:
+        belief = reasoning.belief_of(reasoning.rank(anomaly, taxonomy))
+        total -= math.log(max(1e-12, belief.get(truth, 0.0)))
+    return total / len(examples)
+
+
+@dataclass(frozen=True)
+class Scale:
+    factor: float
+    weights: dict[str, dict[str, float]]
+    loss_before: float  # the check seed's log loss with the present weights
+    loss_after: float
+    top1_before: float
+    top1_after: float
+
+
+def fit_scale(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]]) -> Scale:
+    """One factor for every cue weight, by the log loss at the fitted seed; scored at the check seed."""
+    present = {label: dict(f.cues) for label, f in taxonomy.faults.items()}
+    factor = min(SCALES, key=lambda k: log_loss(fitted_on, with_cues(taxonomy, scaled(present, k))))
+    weights = scaled(present, factor)
+    after = with_cues(taxonomy, weights)
+    if not checked_on:
+        raise ValueError("the check seed gave no anomaly to check on")
+    return Scale(factor=factor, weights=weights, loss_before=log_loss(checked_on, taxonomy),
+                 loss_after=log_loss(checked_on, after), top1_before=sum(right(checked_on, taxonomy)) / len(checked_on),
+                 top1_after=sum(right(checked_on, after)) / len(checked_on))
+
+
 # --- faults.toml -------------------------------------------------------------------------------------
 
 
@@ -244,6 +294,9 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     per_fault: Annotated[int | None, typer.Option("--per-fault", min=1, help="Only the first N parameters of "
                                                   "each fault's spread.")] = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
+    scale_only: Annotated[bool, typer.Option("--scale-only", help="Keep the weights' shape: fit one factor for "
+                                             "all of them by the log loss (written when the check seed's is "
+                                             "lower).")] = False,
 ) -> None:
     """Fit the taxonomy's cue weights to the detector's anomalies on simulated faults."""
     from aura.common.taxonomy import load_taxonomy
@@ -265,6 +318,9 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
         raise typer.BadParameter(str(exc), param_hint="--seed") from None
     fitted_on = simulate(runs[0], jobs, f"seed {seed}")
     checked_on = simulate(runs[1], jobs, f"check seed {check_seed}")
+    if scale_only:
+        _write_scale(taxonomy, fitted_on, checked_on, text, path, out=out, write=write)
+        return
     try:
         result = fit(taxonomy, fitted_on, checked_on, typical_examples(fault))
     except ValueError as exc:
@@ -287,5 +343,28 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     if updated == text:
         typer.echo(f"{path}: the weights are unchanged")
         return
+    path.write_text(updated, encoding="utf-8")
+    typer.echo(f"wrote {path}")
+
+
+def _write_scale(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
+                 text: str, path: Path, *, out: Path | None, write: bool) -> None:
+    try:
+        result = fit_scale(taxonomy, fitted_on, checked_on)
+    except ValueError as exc:
+        typer.echo(f"calibration failed: {exc}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(f"every cue weight x {result.factor:g} (log loss at the fitted seed); at the check seed: log loss "
+               f"{result.loss_before:.3f} -> {result.loss_after:.3f}, top-1 {result.top1_before:.0%} -> "
+               f"{result.top1_after:.0%}")
+    updated = rewrite_cues(text, result.weights)
+    if out is not None:
+        out.write_text(updated, encoding="utf-8")
+        typer.echo(f"wrote {out} (faults.toml with the scaled weights)")
+    if not write:
+        return
+    if result.loss_after >= result.loss_before or result.top1_after < result.top1_before:
+        typer.echo("not written: the check seed's log loss is not lower, or its top-1 fell", err=True)
+        raise typer.Exit(1)
     path.write_text(updated, encoding="utf-8")
     typer.echo(f"wrote {path}")

@@ -120,13 +120,13 @@ def heading_rate(values: Mapping[str, Reading]) -> float | None:
     r = values.get("yaw_rate")
     if r is None:
         return None
-    parts = [values.get(name) for name in ("roll", "pitch", "pitch_rate")]
-    if any(p is None for p in parts):
+    roll, pitch, q = values.get("roll"), values.get("pitch"), values.get("pitch_rate")
+    if roll is None or pitch is None or q is None:
         return r.value
-    roll, pitch, q = (p.value for p in parts if p is not None)
-    if abs(math.cos(pitch)) < 0.2:
+    cos_pitch = math.cos(pitch.value)
+    if abs(cos_pitch) < 0.2:
         return r.value  # near gimbal lock the Euler rates mean nothing
-    return (q * math.sin(roll) + r.value * math.cos(roll)) / math.cos(pitch)
+    return (q.value * math.sin(roll.value) + r.value * math.cos(roll.value)) / cos_pitch
 
 
 class _HeadingDrift:

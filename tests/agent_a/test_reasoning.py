@@ -98,8 +98,9 @@ def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() ->
     assert ranked[0].label == "camera_tube_flooded" and ranked[0].probability > 0.9
     # just past the relevance floor it is weighed, but it does not inherit the pattern
     marginal = reasoning.rank(anomaly, TAXONOMY, [msgspec.structs.replace(twin, score=0.62)])
-    assert marginal[0].label == "buoyancy_loss"
-    assert "camera_tube_flooded" in [s.label for s in marginal[:3]]
+    flooded = next(s for s in marginal if s.label == "camera_tube_flooded")
+    assert marginal[0].label == "buoyancy_loss" and flooded.score < 0.5 * marginal[0].score
+    assert flooded in marginal[:5]  # ahead of the taxonomy's causes that nothing here supports
 
 
 def test_a_cause_the_catalogue_cannot_speak_for_answers_like_an_average_cause() -> None:

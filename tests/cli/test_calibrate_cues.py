@@ -13,6 +13,8 @@ from aura.calibrate_cues import (
     SPREAD,
     faults_file,
     fit,
+    fit_scale,
+    log_loss,
     rewrite_cues,
     simulate,
     spread_runs,
@@ -63,6 +65,32 @@ def test_write_rewrites_the_file_when_the_check_seed_is_no_worse(monkeypatch: py
     assert "top-1" in result.output and f"wrote {target}" in result.output
     samples = typical_examples()
     assert weights_in(target.read_text(encoding="utf-8")) == fit(TAXONOMY, samples, samples, samples).weights
+
+
+def test_the_scale_makes_a_too_timid_taxonomy_as_confident_as_it_is_right() -> None:
+    samples = typical_examples()
+    present = {label: dict(f.cues) for label, f in TAXONOMY.faults.items()}
+    shrunk = calibrate_cues.scaled(present, 0.3)
+    timid = with_cues(TAXONOMY, shrunk)  # the same ranking, much less belief in it
+    result = fit_scale(timid, samples, samples)
+    assert result.factor > 1.0 and result.weights == calibrate_cues.scaled(shrunk, result.factor)
+    assert result.loss_after < result.loss_before == pytest.approx(log_loss(samples, timid))
+    assert result.top1_after == result.top1_before  # one factor for all reorders nothing but `unknown`
+
+
+def test_scale_only_writes_only_when_the_check_seed_gains(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    target = tmp_path / "faults.toml"
+    original = faults_file().read_text(encoding="utf-8")
+    target.write_text(original, encoding="utf-8")
+    monkeypatch.setattr(calibrate_cues, "faults_file", lambda: target)
+    monkeypatch.setattr(calibrate_cues, "simulate", lambda runs, jobs, label: typical_examples())
+    samples = typical_examples()
+    expected = fit_scale(TAXONOMY, samples, samples)
+    result = CliRunner().invoke(app, ["calibrate-cues", "--scale-only", "--write", "--jobs", "1"])
+    assert f"every cue weight x {expected.factor:g}" in result.output
+    gains = expected.loss_after < expected.loss_before and expected.top1_after >= expected.top1_before
+    assert result.exit_code == (0 if gains else 1), result.output
+    assert weights_in(target.read_text(encoding="utf-8")) == (expected.weights if gains else weights_in(original))
 
 
 @pytest.mark.slow

@@ -53,7 +53,8 @@ def test_a_late_client_sees_the_whole_session_and_confirms(
 
         shown = operator("show", first.session)  # this client starts after the session opened
         assert shown.returncode == 0, shown.stderr
-        assert "payload_shift" in shown.stdout and first.check is not None and first.check in shown.stdout
+        # what the agent asked: a check, or (confident from the start) the confirmation itself
+        assert "payload_shift" in shown.stdout and (first.check or "confirm payload_shift") in shown.stdout
 
         listed = operator("sessions")
         assert first.session in listed.stdout and "open" in listed.stdout
