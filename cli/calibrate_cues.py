@@ -330,15 +330,22 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     present = result.before if base is None else sum(right(checked_on, load_taxonomy())) / result.checked
     if base is not None:
         typer.echo(f"faults.toml's own weights: top-1 {present:.0%} on the check seed")
-    updated = rewrite_cues(text, result.weights)
+    refused = (f"top-1 {result.after:.0%} is below faults.toml's own {present:.0%} on the check seed"
+               if result.after < present else None)
+    _save(text, result.weights, path, out=out, write=write, refused=refused, what="fitted")
+
+
+def _save(text: str, weights: Mapping[str, Mapping[str, float]], path: Path, *, out: Path | None, write: bool,
+          refused: str | None, what: str) -> None:
+    """faults.toml with these weights: to `out` whatever the check said, to itself when `write` and not refused."""
+    updated = rewrite_cues(text, weights)
     if out is not None:
         out.write_text(updated, encoding="utf-8")
-        typer.echo(f"wrote {out} (faults.toml with the fitted weights)")
+        typer.echo(f"wrote {out} (faults.toml with the {what} weights)")
     if not write:
         return
-    if result.after < present:
-        typer.echo(f"not written: top-1 {result.after:.0%} is below faults.toml's own {present:.0%} on the "
-                   "check seed", err=True)
+    if refused is not None:
+        typer.echo(f"not written: {refused}", err=True)
         raise typer.Exit(1)
     if updated == text:
         typer.echo(f"{path}: the weights are unchanged")
@@ -357,14 +364,6 @@ def _write_scale(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on
     typer.echo(f"every cue weight x {result.factor:g} (log loss at the fitted seed); at the check seed: log loss "
                f"{result.loss_before:.3f} -> {result.loss_after:.3f}, top-1 {result.top1_before:.0%} -> "
                f"{result.top1_after:.0%}")
-    updated = rewrite_cues(text, result.weights)
-    if out is not None:
-        out.write_text(updated, encoding="utf-8")
-        typer.echo(f"wrote {out} (faults.toml with the scaled weights)")
-    if not write:
-        return
-    if result.loss_after >= result.loss_before or result.top1_after < result.top1_before:
-        typer.echo("not written: the check seed's log loss is not lower, or its top-1 fell", err=True)
-        raise typer.Exit(1)
-    path.write_text(updated, encoding="utf-8")
-    typer.echo(f"wrote {path}")
+    gains = result.loss_after < result.loss_before and result.top1_after >= result.top1_before
+    _save(text, result.weights, path, out=out, write=write, what="scaled",
+          refused=None if gains else "the check seed's log loss is not lower, or its top-1 fell")
