@@ -205,12 +205,12 @@ class Scale:
 
 def fit_scale(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]]) -> Scale:
     """One factor for every cue weight, by the log loss at the fitted seed; scored at the check seed."""
+    if not checked_on:
+        raise ValueError("the check seed gave no anomaly to check on")
     present = {label: dict(f.cues) for label, f in taxonomy.faults.items()}
     factor = min(SCALES, key=lambda k: log_loss(fitted_on, with_cues(taxonomy, scaled(present, k))))
     weights = scaled(present, factor)
     after = with_cues(taxonomy, weights)
-    if not checked_on:
-        raise ValueError("the check seed gave no anomaly to check on")
     return Scale(factor=factor, weights=weights, loss_before=log_loss(checked_on, taxonomy),
                  loss_after=log_loss(checked_on, after), top1_before=sum(right(checked_on, taxonomy)) / len(checked_on),
                  top1_after=sum(right(checked_on, after)) / len(checked_on))

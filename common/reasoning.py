@@ -210,6 +210,11 @@ def _clamp(x: float) -> float:
     return 0.0 if not math.isfinite(x) else min(1.0, max(0.0, x))
 
 
+def _ramp(x: float, bounds: tuple[float, float]) -> float:
+    """0 up to bounds[0], rising linearly to 1 at bounds[1] (falling, where bounds[1] is the smaller)."""
+    return _clamp((x - bounds[0]) / (bounds[1] - bounds[0]))
+
+
 def cues(anomaly: Anomaly) -> dict[str, float]:
     """The signature read as the cues the taxonomy's patterns speak of, each in [0, 1]."""
     share = shares(anomaly)
@@ -260,9 +265,9 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
         "yaw_resisted": _clamp(-answer),
         "yaw_driven": _clamp(answer),
-        "moved": _clamp((_velocity_departure(entries) - MOVED_MS[0]) / (MOVED_MS[1] - MOVED_MS[0])),
-        "sinking": _clamp((-climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
-        "rising": _clamp((climb - CLIMB_MS[0]) / (CLIMB_MS[1] - CLIMB_MS[0])),
+        "moved": _ramp(_velocity_departure(entries), MOVED_MS),
+        "sinking": _ramp(-climb, CLIMB_MS),
+        "rising": _ramp(climb, CLIMB_MS),
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
     }
 
@@ -281,10 +286,10 @@ def _yaw_within_thrust(yaw_rate: SignatureEntry | None, horizontal: Sequence[Sig
     if yaw_rate is None or not horizontal or not significant(yaw_rate):
         return 0.0
     output = max(abs(e.expected - 1500.0) / 400.0 for e in horizontal)
-    busy = _clamp((output - BUSY_OUTPUT[0]) / (BUSY_OUTPUT[1] - BUSY_OUTPUT[0]))
+    busy = _ramp(output, BUSY_OUTPUT)
     low, high = YAW_KICK_PER_OUTPUT
     per_output = abs(_si(yaw_rate)) / max(output, 1e-3)
-    return busy * _clamp((high - per_output) / (high - low))
+    return busy * _ramp(per_output, (high, low))
 
 
 def _twin_speedup(gs: SignatureEntry | None) -> float:
@@ -367,8 +372,7 @@ def _held_outputs(held: HeldVelocity) -> float:
     if not steps:
         return 0.0
     rms = math.sqrt(sum(d * d for d in steps.values()) / len(steps))
-    low, high = HELD_OUTPUTS_US
-    return _clamp((rms - low) / (high - low))
+    return _ramp(rms, HELD_OUTPUTS_US)
 
 
 # --- cases -------------------------------------------------------------------------------------------

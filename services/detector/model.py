@@ -16,7 +16,7 @@ import msgspec
 import numpy as np
 
 from aura.services.detector.regimes import regime_names
-from aura.services.detector.residuals import HEADING_RESIDUALS
+from aura.services.detector.residuals import check_heading
 
 FORMAT = "aura.normative/1"
 
@@ -141,8 +141,7 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
         if n == 0 or len(set(self.channels)) != n:
             raise ValueError("channels must be a non-empty list without repeats")
         _validate("pooled", n, self.mean, self.covariance)
-        if self.heading not in HEADING_RESIDUALS:
-            raise ValueError(f"unknown heading residual {self.heading!r}; known: {', '.join(HEADING_RESIDUALS)}")
+        check_heading(self.heading)
         known = regime_names(self.phase_edges)
         if self.phase_edges and (self.phase_edges[0] != 0.0 or sorted(self.phase_edges) != self.phase_edges):
             raise ValueError("phase_edges must start at 0 and increase")

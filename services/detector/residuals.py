@@ -28,6 +28,12 @@ _SERVOS = {"vectored": 6, "vectored_6dof": 8}
 HEADING_RESIDUALS = ("integrated", "rate_corrected")
 
 
+def check_heading(heading: str) -> None:
+    """Raise ValueError unless `heading` names a way of building the heading residual."""
+    if heading not in HEADING_RESIDUALS:
+        raise ValueError(f"unknown heading residual {heading!r}; known: {', '.join(HEADING_RESIDUALS)}")
+
+
 def default_channels(frame: str, twin_mode: str = "pilot") -> tuple[str, ...]:
     """The state vector for a frame: attitude, body rates, depth, climb, NED velocity, every servo output
     (in the twin's `servo` mode the servo outputs drive the twin instead of being predicted: left out).
@@ -55,8 +61,7 @@ class ResidualBuilder:
                  heading: str = "integrated") -> None:
         for name in channels:
             channel(name)  # unknown names fail here, once
-        if heading not in HEADING_RESIDUALS:
-            raise ValueError(f"unknown heading residual {heading!r}; known: {', '.join(HEADING_RESIDUALS)}")
+        check_heading(heading)
         self.channels = tuple(channels)
         self._angle = tuple(channel(name).angle for name in self.channels)
         self.max_age_s = max_age_s
