@@ -168,10 +168,10 @@ class Console:
         else:
             self.rich.print(f"[bold yellow]operator[/] ({turn.kind}) {turn.text}")
 
-    def learned(self, diagnosis: Diagnosis | None, ack: DiagnosisAck) -> None:
-        label = diagnosis.root_cause.label if diagnosis and diagnosis.root_cause else "?"
+    def learned(self, diagnosis: Diagnosis, ack: DiagnosisAck) -> None:
+        label = diagnosis.root_cause.label if diagnosis.root_cause else "?"
         self.rich.print(f"[bold magenta]memory[/] stored case {ack.case_id} ({label}); lesson: "
-                        f"{diagnosis.corrected_characterisation if diagnosis else ''}")
+                        f"{diagnosis.corrected_characterisation}")
 
 
 def interactive_answer(console: Console, session: str) -> Answer:
@@ -222,7 +222,7 @@ def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_po
         wait_alive(bus, EDGE, timeout=60.0)
         with run_once(sim, log_file):
             deadline = time.monotonic() + timeout
-            while result.ack is None and time.monotonic() < deadline:
+            while (result.ack is None or result.diagnosis is None) and time.monotonic() < deadline:
                 message = inbox.get(timeout=0.5)
                 if message is None:
                     continue
@@ -257,14 +257,21 @@ class Follower:
             self.dialog(decode(payload, DialogTurn))
         elif tag == "diagnosis":
             diagnosis = decode(payload, Diagnosis)
-            if diagnosis.session in self.answerers:
+            if diagnosis.session in self.answerers and result.diagnosis is None:
                 result.diagnosis = diagnosis
+                self._learned()
         elif tag == "ack":
             ack = decode(payload, DiagnosisAck)
             # Only this dive's sessions: agent_b may still be resending an earlier dive's diagnosis.
             if ack.stored and result.ack is None and ack.session in self.answerers:
                 result.ack = ack
-                console.learned(result.diagnosis, ack)
+                self._learned()
+
+    def _learned(self) -> None:
+        """Say what was stored once both the diagnosis and memory's ack are in: they come from two services, and
+        memory's ack may overtake agent_b's diagnosis on the way here."""
+        if self.result.diagnosis is not None and self.result.ack is not None:
+            self.console.learned(self.result.diagnosis, self.result.ack)
 
     def dialog(self, turn: DialogTurn) -> None:
         if turn.who != "agent":
