@@ -1,7 +1,8 @@
 """`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
 
 Each benchmark is a module with `run(quick: bool, seed: int) -> dict` (those in COMMISSIONED also take
-`commissioned=True`); this module only finds it, runs it and prints what it measured.
+`commissioned=True`, those in ADAPTED `adapted=True`); this module only finds it, runs it and prints what it
+measured.
 """
 
 import importlib
@@ -24,6 +25,8 @@ BENCHES: dict[str, tuple[str, ...]] = {
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
 COMMISSIONED = ("detect", "paper")
+# The benches that can run on vehicles whose detector adapted in a marked-nominal dive first.
+ADAPTED = ("detect",)
 
 Runner = Callable[..., dict[str, Any]]
 
@@ -38,12 +41,15 @@ def runners(name: str) -> list[Runner]:
     return found
 
 
-def measure(name: str, quick: bool, seed: int, commissioned: bool = False) -> dict[str, Any]:
+def measure(name: str, quick: bool, seed: int, commissioned: bool = False, adapted: bool = False) -> dict[str, Any]:
     if commissioned and name not in COMMISSIONED:
         raise typer.BadParameter(f"--commissioned belongs to {' and '.join(COMMISSIONED)}")
-    result: dict[str, Any] = {"bench": name, "quick": quick, "seed": seed}
+    if adapted and name not in ADAPTED:
+        raise typer.BadParameter(f"--adapted belongs to {' and '.join(ADAPTED)}")
+    options = {k: True for k, on in (("commissioned", commissioned), ("adapted", adapted)) if on}
+    result: dict[str, Any] = {"bench": name, "quick": quick, "seed": seed, **options}
     for run in runners(name):
-        result.update(run(quick, seed, commissioned=True) if commissioned else run(quick, seed))
+        result.update(run(quick, seed, **options))
     return result
 
 
@@ -89,12 +95,15 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     commissioned: Annotated[bool, typer.Option(
         "--commissioned", help="detect, paper: on vehicles commissioned first (each twin fitted to ten minutes of "
         "its vehicle's nominal running, the detector on the model for fitted twins).")] = False,
+    adapted: Annotated[bool, typer.Option(
+        "--adapted", help="detect: on vehicles whose detector adapted first in a dive the operator marked nominal "
+        "(every profile for two minutes, each event marked a false alarm).")] = False,
 ) -> None:
     """Run a benchmark and print what it measured."""
     if name != "paper" and (scenarios or llm != "rules"):
         raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
     result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned) if name == "paper"
-              else measure(name, quick, seed, commissioned))
+              else measure(name, quick, seed, commissioned, adapted))
     if as_json:
         typer.echo(json.dumps(result, default=str))
         return

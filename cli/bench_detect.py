@@ -21,6 +21,12 @@ observable faults says how much of the gap is the detector's.
 a pool of vehicles, each flown through every profile in operator-vouched nominal running first and its
 twin fitted to those logs (`pipeline.commission`), and every case then run on one of the pool's vehicles
 against its fitted twin, with the shipped model made for fitted twins (`aura calibrate --commissioned`).
+
+`aura bench detect --adapted` runs them as a team that has dived its vehicle once with the operator watching
+(the paper's adaptation): a pool of vehicles, each flown through every profile with running marked nominal
+and every event it raises marked a false alarm, the detector adapting as the service does; every case then
+runs on one of the pool's vehicles, starting from that vehicle's adapted state with nominal running off.
+With `--commissioned` too, the pool is the commissioned one and adapts against its fitted twins.
 """
 
 import math
@@ -37,9 +43,11 @@ from aura.pipeline import Scenario
 HORIZON_S = 30.0
 SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
 DETECTORS = ("chi2", "fixed_threshold", "cusum")
+UNADAPTED = "chi2_unadapted"  # with --adapted: the chi-squared detector on the same runs from the model alone
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
-COMMISSION_VEHICLES = 30  # the commissioned pool
+POOL_VEHICLES = 30  # the commissioned or adapted pool
+ADAPT_S = 120.0  # each profile's marked-nominal flight in a pool vehicle's adaptation dive
 OBSERVABLE_SIGMAS = 3.0
 OBSERVABLE_SAMPLES = 3
 SERVO_SIGMA_US = 5.0  # the oracle's scale for the outputs: their sample-to-sample jitter in a hover is 2-6 µs
@@ -55,12 +63,12 @@ class Case:
     onset: float
     manoeuvre: bool
     duration: float
-    vehicle_seed: int | None = None  # a commissioned pool's vehicle; None: the case's own
-    twin_params: str | None = None  # the twin's parameter file fitted to that vehicle
+    vehicle_seed: int | None = None  # a pool's vehicle; None: the case's own
+    twin_params: str | None = None  # the twin's parameter file fitted to that vehicle (commissioned)
 
     def scenario(self) -> Scenario:
         run = Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
-                       seed=self.seed, duration=self.duration)
+                       seed=self.seed, duration=self.duration, vehicle_seed=self.vehicle_seed)
         if self.vehicle_seed is None or self.twin_params is None:
             return run
         return run.on_commissioned(self.vehicle_seed, self.twin_params)
@@ -71,8 +79,8 @@ class Outcome:
     case: Case
     samples: int = 0
     seconds_pre_onset: float = 0.0  # evaluated (ungated) nominal time before onset
-    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DETECTORS, 0))
-    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys(DETECTORS))
+    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED), 0))
+    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED)))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
     hold_md2: float = 0.0  # the hold test's MD² summed over the evaluated samples before onset
@@ -168,44 +176,113 @@ def _commission_job(job: tuple[int, int, str, float]) -> tuple[int, str, dict[st
     return vehicle_seed, fitted, report.knobs, gain
 
 
+Pool = list[tuple[int, str | None]]  # each pool vehicle's seed, and its fitted twin's parameter file if any
+
+
+def pool_vehicles(quick: bool, seed: int) -> list[int]:
+    base = BENCH_SEED_BASE + seed * 100_000
+    return [base + 90_000 + v for v in range(1 if quick else POOL_VEHICLES)]
+
+
+def on_pool(pool: Pool, *groups: list[Case]) -> list[list[Case]]:
+    """Each group's cases spread over the pool's vehicles in turn."""
+    from dataclasses import replace
+
+    return [[replace(c, vehicle_seed=pool[i % len(pool)][0], twin_params=pool[i % len(pool)][1])
+             for i, c in enumerate(group)] for group in groups]
+
+
 def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
                       folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
-    from dataclasses import replace
-
     from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
 
     base = BENCH_SEED_BASE + seed * 100_000
-    n_vehicles = 1 if quick else COMMISSION_VEHICLES
     seconds = 30.0 if quick else COMMISSION_S
-    jobs = [(base + 90_000 + v, base + 95_000 + 10 * v, folder, seconds) for v in range(n_vehicles)]
+    jobs = [(v, base + 95_000 + 10 * i, folder, seconds) for i, v in enumerate(pool_vehicles(quick, seed))]
     fitted = list(_pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
-    files = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
-
-    def assign(group: list[Case]) -> list[Case]:
-        return [replace(c, vehicle_seed=files[i % len(files)][0], twin_params=files[i % len(files)][1])
-                for i, c in enumerate(group)]
-
+    pool: Pool = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
+    faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
+    n_vehicles = len(pool)
     gains = sorted(g for _, _, _, g in fitted)
     summary = {
         "vehicles": n_vehicles, "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
         "held_out_cost_ratio_median": round(statistics.median(gains), 3),  # before / after the fit
         "fitted": {str(v): {k: round(x, 3) for k, x in knobs.items()} for v, _, knobs, _ in fitted},
     }
-    return assign(faults), assign(nominal), assign(tuning), summary
+    return faults, nominal, tuning, summary
 
 
-def _tuning_job(job: tuple[Case, Any]) -> tuple[Any, int, int]:
+def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, int]:
+    """One pool vehicle's adaptation dive: (vehicle seed, the detector's adapted state, events marked false alarms).
+
+    Every profile is flown with running marked nominal, one flight after another as one detector would see
+    them across restarts, and the operator marks every event a false alarm (the vehicle is healthy)."""
+    _quiet()
+    import msgspec
+
+    from aura.common.schemas import Control
+    from aura.common.vehicle import PROFILES
+    from aura.services.detector.detector import Detector
+
+    vehicle_seed, twin_params, flight_seed, model, seconds = job
+    state = None
+    marked = 0
+    for i, pilot in enumerate(PROFILES):
+        det = Detector(model)
+        if state is not None:
+            det.restore(state)
+        det.control(Control(command="nominal", nominal=True, by="bench"))
+        flight = Case("adaptation", "", 0.0, pilot, flight_seed + i, math.inf, False, seconds,
+                      vehicle_seed=vehicle_seed, twin_params=twin_params)
+        for real, twin in _pairs(flight):
+            step = det.step(real, twin)
+            if step.anomaly is not None:
+                det.control(Control(command="false_alarm", anomaly_id=step.anomaly.id, by="bench"))
+                marked += 1
+        det.control(Control(command="nominal", nominal=False, by="bench"))
+        state = msgspec.structs.replace(det.state(), events=[])
+    return vehicle_seed, state, marked
+
+
+def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: int) -> tuple[dict[int, Any],
+                                                                                             dict[str, Any]]:
+    """Each pool vehicle's adapted detector state after its adaptation dive, and a summary of the dives."""
+    base = BENCH_SEED_BASE + seed * 100_000
+    seconds = 30.0 if quick else ADAPT_S
+    jobs = [(v, params, base + 97_000 + 10 * i, model, seconds) for i, (v, params) in enumerate(pool)]
+    done = list(_pool_map(_adapt_job, jobs, workers, "adaptation: each vehicle's marked-nominal dive"))
+    states = {v: state for v, state, _ in done}
+    summary = {"vehicles": len(pool), "seconds_per_profile": seconds,
+               "updates_median": statistics.median(state.updates for _, state, _ in done),
+               "false_alarms_marked": sum(m for _, _, m in done)}
+    return states, summary
+
+
+def _pairs(case: Case) -> Iterator[Any]:
+    from aura.pipeline import pairs
+
+    return pairs(case.scenario())
+
+
+def _detector(model: Any, state: Any) -> Any:
+    """The detector a case runs: the model's, or a pool vehicle's adapted one."""
+    from aura.services.detector.detector import Detector
+
+    det = Detector(model)
+    if state is not None:
+        det.restore(state)
+    return det
+
+
+def _tuning_job(job: tuple[Case, Any, Any]) -> tuple[Any, int, int]:
     """Residuals of one tuning run, and how many samples the chi-squared detector saw exceed."""
     import numpy as np
 
-    from aura.pipeline import pairs
-    from aura.services.detector.detector import Detector
-
-    case, model = job
-    det = Detector(model)
+    case, model, state = job
+    det = _detector(model, state)
     rows, exceed = [], 0
-    for real, twin in pairs(case.scenario()):
+    for real, twin in _pairs(case):
         step = det.step(real, twin)
         if step.md2 is not None and step.residual is not None:
             rows.append(step.residual)
@@ -220,14 +297,13 @@ def _quiet() -> None:
     logging.getLogger("aura.telemetry").setLevel(logging.ERROR)
 
 
-def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
+def _run_job(job: tuple[Case, Any, dict[str, float], Any]) -> Outcome:
     _quiet()
-    from aura.pipeline import pairs
     from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold
-    from aura.services.detector.detector import Detector
 
-    case, model, thresholds = job
-    det = Detector(model)
+    case, model, thresholds, state = job
+    det = _detector(model, state)
+    unadapted = _detector(model, None) if state is not None else None
     s = det.settings
     k, n, rearm = s.persistence_k, s.persistence_n, s.rearm_s
     baselines: dict[str, Baseline] = {
@@ -240,7 +316,7 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
     last_t: float | None = None
     spent = 0.0
     after_onset: dict[float, Any] = {}
-    for real, twin in pairs(case.scenario()):
+    for real, twin in _pairs(case):
         if case.spec and real.t >= onset:
             after_onset[real.t] = real
         t0 = time.perf_counter()
@@ -259,6 +335,8 @@ def _run_job(job: tuple[Case, Any, dict[str, float]]) -> Outcome:
         _score(out, "chi2", t, onset, step.anomaly is not None)
         if step.anomaly is not None and out.raised_by is None and out.delay["chi2"] is not None:
             out.raised_by = step.anomaly.test
+        if unadapted is not None:
+            _score(out, UNADAPTED, t, onset, unadapted.step(real, twin).anomaly is not None)
         for name, b in baselines.items():
             if step.skipped:
                 continue
@@ -351,17 +429,18 @@ def throughput(model: Any, seconds: float = 120.0) -> float:
     return len(stream) / (time.perf_counter() - start)
 
 
-def run(quick: bool, seed: int, *, commissioned: bool = False) -> dict[str, Any]:
-    """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first."""
+def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = False) -> dict[str, Any]:
+    """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first; with `adapted`,
+    on a pool of vehicles whose detector adapted in a marked-nominal dive first."""
     import contextlib
     import tempfile
 
     folder = tempfile.TemporaryDirectory(prefix="aura-commission-") if commissioned else contextlib.nullcontext()
     with folder as commission_folder:
-        return _run(quick, seed, commission_folder)
+        return _run(quick, seed, commission_folder, adapted)
 
 
-def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any]:
+def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = False) -> dict[str, Any]:
     from aura.services.detector.baselines import statistics as baseline_stats
     from aura.services.detector.baselines import tune
     from aura.services.detector.config import DetectorSettings
@@ -375,9 +454,22 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     if commission_folder is not None:
         faults, nominal, tuning, commissioning = commissioned_pool(faults, nominal, tuning, quick=quick, seed=seed,
                                                             folder=commission_folder, workers=workers)
+    states: dict[int, Any] = {}
+    adaptation: dict[str, Any] | None = None
+    if adapted:
+        # the commissioned pool if there is one, else a pool of vehicles against the shipped twin
+        pool: Pool = sorted({(v, c.twin_params) for c in faults if (v := c.vehicle_seed) is not None},
+                            key=lambda vehicle: vehicle[0])
+        if not pool:
+            pool = [(v, None) for v in pool_vehicles(quick, seed)]
+            faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
+        states, adaptation = adapted_states(pool, model, quick=quick, seed=seed, workers=workers)
+
+    def state(case: Case) -> Any:
+        return states.get(case.vehicle_seed) if case.vehicle_seed is not None else None
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
-    tuned = list(_pool_map(_tuning_job, [(c, model) for c in tuning], workers, "tuning baselines"))
+    tuned = list(_pool_map(_tuning_job, [(c, model, state(c)) for c in tuning], workers, "tuning baselines"))
     runs = [r for r, _, _ in tuned]
     n_tune = sum(n for _, n, _ in tuned)
     exceed = sum(e for _, _, e in tuned)
@@ -385,7 +477,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     thresholds = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
                   for name in DETECTORS[1:]}
 
-    outcomes = list(_pool_map(_run_job, [(c, model, thresholds) for c in [*faults, *nominal]], workers,
+    outcomes = list(_pool_map(_run_job, [(c, model, thresholds, state(c)) for c in [*faults, *nominal]], workers,
                               "fault and nominal runs"))
     fault_out = [o for o in outcomes if o.case.label not in ("nominal",)]
     hours = sum(o.seconds_pre_onset for o in outcomes) / 3600.0
@@ -403,9 +495,11 @@ def _run(quick: bool, seed: int, commission_folder: str | None) -> dict[str, Any
     }
     if commissioning is not None:
         result["commissioning"] = commissioning
+    if adaptation is not None:
+        result["adaptation"] = adaptation
     result["oracle"] = _oracle(fault_out)
     result["hold"] = _hold(settings.hold_sigma, outcomes, fault_out)
-    for name in DETECTORS:
+    for name in (*DETECTORS, UNADAPTED) if adapted else DETECTORS:
         result[name] = _figures(name, fault_out, outcomes, hours)
     det_time = sum(o.detector_s for o in outcomes)
     result["chi2"]["samples_per_s"] = round(throughput(model, 60.0 if quick else 300.0))

@@ -40,8 +40,11 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     pair_tolerance_s: Positive = 0.005
     # A real sample with no twin partner after this much vehicle time is dropped (gate no_partner).
     partner_timeout_s: Positive = 0.5
-    # Exponentially weighted adaptation rate under operator-verified nominal running.
-    alpha: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.002
+    # Exponentially weighted adaptation rate under operator-verified nominal running, per sample of a regime:
+    # a time constant of 2,000 samples (200 s at 10 Hz). At 0.002 (500 samples) a regime forgot the model
+    # within minutes and learnt whatever it saw last: after a ten-minute adaptation dive, 12 false alarms on
+    # development seeds in 15 nominal hours where the unadapted detector raised none (0 at 0.0005).
+    alpha: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.0005
     # Where the adapted mean and covariance survive a restart; None keeps them in memory only.
     state_file: str | None = None
     # Save the adapted state at most this often (vehicle time, s).

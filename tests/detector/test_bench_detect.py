@@ -115,3 +115,46 @@ def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_
     assert 0.0 <= result["detection_rate"] <= 1.0
     assert 0.0 < result["oracle"]["observable_share"] <= 1.0
     assert result["detection_rate_observable"] >= result["detection_rate"]
+
+
+def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off() -> None:
+    import numpy as np
+
+    from aura.bench_detect import _adapt_job, _detector
+    from aura.services.detector.model import default_model
+
+    model = default_model("vectored")
+    vehicle, state, _marked = _adapt_job((4242, None, 4300, model, 20.0))
+    assert vehicle == 4242
+    assert state.updates > 100 and not state.nominal and state.events == []
+    # it learnt this vehicle's residuals in the regimes it flew
+    learnt = {k for k, rs in state.regimes.items() if not np.allclose(rs.mean, model.regimes[k].mean)}
+    assert learnt
+    det = _detector(model, state)
+    assert det.updates == state.updates and not det.nominal
+    assert all(np.allclose(det.stats[k].mu, state.regimes[k].mean) for k in learnt)
+    fresh = _detector(model, None)
+    assert fresh.updates == 0 and all(np.allclose(fresh.stats[k].mu, model.regimes[k].mean) for k in learnt)
+
+
+@pytest.mark.slow
+def test_the_quick_adapted_bench_measures_the_unadapted_detector_on_the_same_runs() -> None:
+    from aura.bench import measure
+
+    result = measure("detect", True, 1, adapted=True)
+    assert result["adapted"] is True
+    assert result["adaptation"]["vehicles"] == 1 and result["adaptation"]["updates_median"] > 0
+    for name in ("chi2", "chi2_unadapted"):
+        assert 0.0 <= result[name]["detection_rate"] <= 1.0
+        assert result[name]["false_alarms"] >= 0
+    assert result["detection_rate"] == result["chi2"]["detection_rate"]
+
+
+def test_adapted_belongs_to_the_detector_bench_only() -> None:
+    import typer
+
+    from aura.bench import ADAPTED, measure
+
+    assert ADAPTED == ("detect",)
+    with pytest.raises(typer.BadParameter, match="--adapted belongs to detect"):
+        measure("memory", True, 1, adapted=True)
