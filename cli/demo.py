@@ -57,9 +57,11 @@ class Dive:
         return self.fault.split(":", 1)[0]
 
 
+# Flights on which the first snag is one the taxonomy's patterns cannot name alone (the pilot's answers
+# find it in two or three turns) and the second, from the other side, is recognised from the first's case (one turn).
 DIVES = (
-    Dive("first dive: the tether snags and pulls to starboard", "tether_snag:force=40,azimuth=90", seed=31),
-    Dive("second dive: a similar snag, milder and pulling to port", "tether_snag:force=25,azimuth=270", seed=32),
+    Dive("first dive: the tether snags and pulls to starboard", "tether_snag:force=40,azimuth=90", seed=36),
+    Dive("second dive: a similar snag, milder and pulling to port", "tether_snag:force=25,azimuth=270", seed=37),
 )
 
 
