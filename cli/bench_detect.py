@@ -223,15 +223,12 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
 
     from aura.common.schemas import Control
     from aura.common.vehicle import PROFILES
-    from aura.services.detector.detector import Detector
 
     vehicle_seed, twin_params, flight_seed, model, seconds = job
     state = None
     marked = 0
     for i, pilot in enumerate(PROFILES):
-        det = Detector(model)
-        if state is not None:
-            det.restore(state)
+        det = _detector(model, state)
         det.control(Control(command="nominal", nominal=True, by="bench"))
         flight = Case("adaptation", "", 0.0, pilot, flight_seed + i, math.inf, False, seconds,
                       vehicle_seed=vehicle_seed, twin_params=twin_params)
