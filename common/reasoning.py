@@ -10,8 +10,9 @@ a lesson or a document that tries to give orders changes nothing here.
 2. Each fault in ``faults.toml`` weighs those cues (its ``cues`` table); the weighted sum is a score and
    ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``;
    and since the operator confirmed that label for an anomaly this alike, the label is credited with the
-   best-fitting pattern's score in proportion to how close the case is, so that a learned cause (or one the
-   patterns miss) is not outweighed by the pattern the operator already overruled.
+   best-fitting pattern's score in proportion to how close the case is (and how much closer than any case
+   of another cause), so that a learned cause (or one the patterns miss) is not outweighed by the pattern
+   the operator already overruled.
 3. An answer to a catalogue check updates the belief with Bayes' rule, the catalogue's ``expect`` table
    being the likelihood. The next check is the one expected to shrink the belief's entropy the most.
 """
@@ -553,7 +554,11 @@ def rank(
     scores[UNKNOWN] = weights.unknown_score
     evidence[UNKNOWN] = []
     cited: dict[str, list[str]] = {}
-    for case in relevant(cases, weights):
+    near = relevant(cases, weights)
+    nearest: dict[str, float] = {}
+    for case in near:
+        nearest.setdefault(case.label, case.score)
+    for case in near:
         if case.label == "false_alarm":
             continue
         scores.setdefault(case.label, 0.0)
@@ -561,8 +566,11 @@ def rank(
         # the best case counts fully, further ones with the same label a little less each
         n = len(cited.setdefault(case.label, []))
         if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
-            # fully for a twin of this anomaly, not at all for one just past the relevance floor
-            closeness = _clamp((case.score - weights.min_case_score) / max(1e-9, 1.0 - weights.min_case_score))
+            # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
+            # than the nearest case of another cause
+            # past a case of another cause as near, the cases cannot tell the two apart: the patterns must
+            floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
+            closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
             scores[case.label] = max(scores[case.label], closeness * best_pattern)
         scores[case.label] += weights.case_weight * case.score / (1 + n)
         cited[case.label].append(case.case_id)

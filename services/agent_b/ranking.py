@@ -46,14 +46,25 @@ def update(belief: Mapping[str, float], check: Check, answer: str, noise: float,
     return normalise({k: max(v, FLOOR) if belief[k] > 0.0 else 0.0 for k, v in posterior.items()})
 
 
+# A check expected to remove less than this share of the belief's entropy is not worth the pilot's time:
+# with none better left, the leading cause is put to the operator to confirm or reject. (Without it, a
+# dialog whose last two causes no check separates went on asking checks that could not move them, to the
+# turn limit.) A cause held CONFIDENT keeps the check that would verify it, however little it tells.
+MIN_GAIN_SHARE = 0.2
+
+
 def best_check(
     belief: Mapping[str, float], taxonomy: Taxonomy, noise: float, asked: Iterable[str] = ()
 ) -> tuple[str | None, float]:
     """The catalogue check, not asked yet, that brings the belief soonest to a cause the operator can confirm,
     and its gain (see :func:`aura.common.reasoning.best_check`). None when no check would tell the remaining
-    causes apart.
+    causes apart (by MIN_GAIN_SHARE of what is still uncertain).
     """
-    return reasoning.best_check(belief, taxonomy, asked, noise)
+    check, gain = reasoning.best_check(belief, taxonomy, asked, noise)
+    sure = max(belief.values(), default=0.0) >= reasoning.CONFIDENT  # its check is the one that would verify it
+    if check is not None and not sure and gain < MIN_GAIN_SHARE * entropy(belief):
+        return None, gain
+    return check, gain
 
 
 # --- the operator's free text (rules backend) ---------------------------------------------------------

@@ -103,6 +103,18 @@ def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() ->
     assert flooded in marginal[:5]  # ahead of the taxonomy's causes that nothing here supports
 
 
+def test_cases_of_two_causes_as_near_leave_the_choice_to_the_patterns() -> None:
+    anomaly = build(TYPICAL["thruster_failure"])
+    own = RetrievedCase(case_id="case-11", label="thruster_failure", score=0.96)
+    other = RetrievedCase(case_id="case-12", label="tether_snag", score=0.93)
+    alone = reasoning.rank(anomaly, TAXONOMY, [other])
+    both = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [own, other]))
+    # alone, the near tether case takes over the pattern; beside the as-near case of the pattern's own
+    # cause it cannot tell the two apart, so the pattern's lead stands
+    assert alone[0].label == "tether_snag"
+    assert both["thruster_failure"] > 0.9 > 0.05 > both["tether_snag"]
+
+
 def test_a_cause_the_catalogue_cannot_speak_for_answers_like_an_average_cause() -> None:
     check = TAXONOMY.check("tether_tension")
     unknown = {a: reasoning.likelihood(check, UNKNOWN, a, 0.1, TAXONOMY) for a in check.answers}

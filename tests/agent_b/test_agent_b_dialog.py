@@ -54,6 +54,17 @@ def test_information_gain_prefers_the_check_that_splits_the_leaders() -> None:
     assert gain > ranking.information_gain(belief, TAX.check("drift_neutral_sticks"), 0.1)
 
 
+def test_with_no_check_left_that_separates_the_leaders_the_leader_is_put_to_the_operator() -> None:
+    belief = ranking.normalise({"entanglement_drag": 0.8, "buoyancy_loss": 0.19, UNKNOWN: 0.01})
+    telling = ["thrust_response", "frame_inspection", "leak_check", "vertical_idle_pwm"]
+    assert ranking.best_check(belief, TAX, 0.1)[0] in telling
+    check, gain = ranking.best_check(belief, TAX, 0.1, asked=telling)
+    assert check is None and 0.0 <= gain < 0.2 * ranking.entropy(belief)
+    # a confident cause keeps the check that would verify it, though it can tell little in bits
+    sure = ranking.normalise({"entanglement_drag": 0.97, "water_current": 0.02, UNKNOWN: 0.01})
+    assert ranking.best_check(sure, TAX, 0.1)[0] == "frame_inspection"
+
+
 def test_an_answer_moves_belief_towards_the_cause_that_expects_it() -> None:
     belief = ranking.normalise({"tether_snag": 0.5, "water_current": 0.5, UNKNOWN: 0.1})
     after = ranking.update(belief, TAX.check("tether_tension"), "taut_streaming", 0.1)
