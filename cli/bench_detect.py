@@ -130,6 +130,11 @@ def _onset(pilot: str, rng: Any, manoeuvre: bool) -> float:
     raise ValueError(f"profile {pilot} has no manoeuvre between 30 and 90 s")
 
 
+def seed_base(seed: int) -> int:
+    """The first seed of the bench at `--seed`: every run, vehicle and dive of it draws from a block of its own."""
+    return BENCH_SEED_BASE + seed * 100_000
+
+
 def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
     """(fault cases, nominal false-alarm runs, nominal tuning runs), all on seeds from BENCH_SEED_BASE."""
     import numpy as np
@@ -141,7 +146,7 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
     repeats = 1 if quick else 3
     profiles = ("yaw",) if quick else PROFILES
     scales = (1.0,) if quick else SCALES
-    base = BENCH_SEED_BASE + seed * 100_000
+    base = seed_base(seed)
     rng = np.random.default_rng(base)
     faults: list[Case] = []
     i = 0
@@ -180,7 +185,7 @@ Pool = list[tuple[int, str | None]]  # each pool vehicle's seed, and its fitted 
 
 
 def pool_vehicles(quick: bool, seed: int) -> list[int]:
-    base = BENCH_SEED_BASE + seed * 100_000
+    base = seed_base(seed)
     return [base + 90_000 + v for v in range(1 if quick else POOL_VEHICLES)]
 
 
@@ -197,16 +202,15 @@ def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
 
-    base = BENCH_SEED_BASE + seed * 100_000
+    base = seed_base(seed)
     seconds = 30.0 if quick else COMMISSION_S
     jobs = [(v, base + 95_000 + 10 * i, folder, seconds) for i, v in enumerate(pool_vehicles(quick, seed))]
     fitted = list(_pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
     pool: Pool = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
     faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
-    n_vehicles = len(pool)
     gains = sorted(g for _, _, _, g in fitted)
     summary = {
-        "vehicles": n_vehicles, "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
+        "vehicles": len(pool), "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
         "held_out_cost_ratio_median": round(statistics.median(gains), 3),  # before / after the fit
         "fitted": {str(v): {k: round(x, 3) for k, x in knobs.items()} for v, _, knobs, _ in fitted},
     }
@@ -245,7 +249,7 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
 def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: int) -> tuple[dict[int, Any],
                                                                                              dict[str, Any]]:
     """Each pool vehicle's adapted detector state after its adaptation dive, and a summary of the dives."""
-    base = BENCH_SEED_BASE + seed * 100_000
+    base = seed_base(seed)
     seconds = 30.0 if quick else ADAPT_S
     jobs = [(v, params, base + 97_000 + 10 * i, model, seconds) for i, (v, params) in enumerate(pool)]
     done = list(_pool_map(_adapt_job, jobs, workers, "adaptation: each vehicle's marked-nominal dive"))
@@ -486,7 +490,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
                      "persistence": f"{settings.persistence_k} of {settings.persistence_n}",
                      "rearm_s": settings.rearm_s, "settling_s": settings.settling_s},
         "runs": {"fault": len(fault_out), "nominal": len(nominal), "tuning": len(tuning),
-                 "profiles": sorted({c.pilot for c in faults}), "seed_base": BENCH_SEED_BASE + seed * 100_000},
+                 "profiles": sorted({c.pilot for c in faults}), "seed_base": seed_base(seed)},
         "nominal_hours": round(hours, 2),
         "baseline_tuning": {"alarm_fraction": fraction, "tuning_samples": n_tune, **thresholds},
     }

@@ -567,8 +567,7 @@ def rank(
         n = len(cited.setdefault(case.label, []))
         if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
             # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
-            # than the nearest case of another cause
-            # past a case of another cause as near, the cases cannot tell the two apart: the patterns must
+            # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
             closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
             scores[case.label] = max(scores[case.label], closeness * best_pattern)
