@@ -14,7 +14,8 @@ a lesson or a document that tries to give orders changes nothing here.
    of another cause), so that a learned cause (or one the patterns miss) is not outweighed by the pattern
    the operator already overruled.
 3. An answer to a catalogue check updates the belief with Bayes' rule, the catalogue's ``expect`` table
-   being the likelihood. The next check is the one expected to shrink the belief's entropy the most.
+   being the likelihood (an operator misses a sign more often than they report one that is not there).
+   The next check is the one expected to shrink the belief's entropy the most.
 """
 
 import contextlib
@@ -86,7 +87,7 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
     case_weight: float = 4.0  # a past case's log-weight per unit of similarity
     min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
-    noise: float = 0.1  # an operator's chance of misreading a check
+    noise: float = 0.1  # an operator's chance of missing what a check shows (see `likelihood`)
 
 
 DEFAULT_WEIGHTS = Weights()
@@ -451,12 +452,19 @@ def indifferent(label: str, taxonomy: Taxonomy | None) -> bool:
     return taxonomy is not None and (fault is None or fault.learned)
 
 
-def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Taxonomy | None = None) -> float:
-    """P(answer | label is the cause): the catalogue's expected answer, misread with ``noise``.
+# An operator overlooks a sign that is there more often than they report one that is not (a snagged tether
+# felt slack is likelier than a free one felt caught): a finding that is not there is this share as likely.
+FALSE_FINDING_SHARE = 0.2
 
-    A cause the catalogue cannot speak for (see :func:`indifferent`) answers as a cause drawn at random
-    from the taxonomy would: mostly the normal answer, and the one a catalogued cause predicts about as
-    rarely as that cause is one of many. Without the taxonomy, every answer alike.
+
+def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Taxonomy | None = None) -> float:
+    """P(answer | label is the cause): the catalogue's expected answer, misread.
+
+    ``noise`` is the chance of missing what the check shows under this cause (the normal answer comes
+    back); reporting a finding that is not there, ``FALSE_FINDING_SHARE`` of that, is shared among the
+    other abnormal answers. A cause the catalogue cannot speak for (see :func:`indifferent`) answers as a
+    cause drawn at random from the taxonomy would: mostly the normal answer, and the one a catalogued cause
+    predicts about as rarely as that cause is one of many. Without the taxonomy, every answer alike.
     """
     n = len(check.answers)
     if n < 2:
@@ -466,7 +474,16 @@ def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Ta
         if not described:
             return 1.0 / n
         return sum(likelihood(check, k, answer, noise) for k in described) / len(described)
-    return 1.0 - noise if answer == check.expected_answer(label) else noise / (n - 1)
+    expected = check.expected_answer(label)
+    false_finding = FALSE_FINDING_SHARE * noise
+    if expected == check.normal:
+        return 1.0 - false_finding if answer == expected else false_finding / (n - 1)
+    if answer == check.normal:
+        return noise
+    others = n - 2  # the abnormal answers besides the expected one
+    if answer == expected:
+        return 1.0 - noise - (false_finding if others else 0.0)
+    return false_finding / others
 
 
 def entropy(belief: Mapping[str, float]) -> float:

@@ -20,4 +20,4 @@ class AgentBSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     search_timeout: Positive = 2.0  # seconds to wait for the knowledge queryable
     resend_initial: Positive = 1.0  # first wait before a diagnosis is sent again (s, wall clock)
     resend_max: Positive = 30.0  # the backoff's ceiling
-    answer_noise: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 0.1  # chance an operator's answer misleads
+    answer_noise: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 0.1  # chance an operator misses a sign

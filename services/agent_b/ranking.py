@@ -2,8 +2,9 @@
 
 The belief is a probability per taxonomy label, plus ``unknown`` for a cause the taxonomy does not know.
 An answer to a catalogue check updates it with Bayes' rule, using the catalogue's ``expect`` table as
-the likelihood: a cause gives its expected answer with probability ``1 - noise`` (operators misread
-things), every other answer sharing ``noise``; ``unknown`` is indifferent to every check. The check asked
+the likelihood: a cause gives its expected answer but for ``noise``, the chance that the operator misses
+it (and answers the normal one); a finding that is not there is a fifth as likely (see
+:func:`aura.common.reasoning.likelihood`); ``unknown`` is indifferent to every check. The check asked
 next is the one whose answer is expected to shrink the belief's entropy the most. The likelihood and
 the information gain are :mod:`aura.common.reasoning`'s, shared with Agent A.
 """

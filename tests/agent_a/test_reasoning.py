@@ -126,6 +126,25 @@ def test_a_cause_the_catalogue_cannot_speak_for_answers_like_an_average_cause() 
     assert reasoning.likelihood(check, UNKNOWN, "slack", 0.1) == pytest.approx(1 / 3)  # no taxonomy: all alike
 
 
+def test_a_sign_found_weighs_more_than_one_not_found() -> None:
+    tension, camera = TAXONOMY.check("tether_tension"), TAXONOMY.check("tether_camera")
+    for check in (tension, camera):  # three answers and two
+        for label in ("tether_snag", "water_current", "thruster_failure"):
+            total = sum(reasoning.likelihood(check, label, a, 0.1, TAXONOMY) for a in check.answers)
+            assert total == pytest.approx(1.0)
+
+    def odds(answer: str, cause: str, other: str) -> float:
+        return (reasoning.likelihood(tension, cause, answer, 0.1, TAXONOMY)
+                / reasoning.likelihood(tension, other, answer, 0.1, TAXONOMY))
+
+    # a tether found caught and pulling is hard to mistake; one felt slack may still be snagged further down
+    found = odds("caught_pulling", "tether_snag", "thruster_failure")
+    assert found > 5 * odds("slack", "thruster_failure", "tether_snag")
+    # two findings, each the sign of another cause, weigh alike
+    assert odds("caught_pulling", "tether_snag", "water_current") == pytest.approx(
+        odds("taut_streaming", "water_current", "tether_snag"))
+
+
 def test_best_check_asks_about_the_catalogued_contenders_before_a_learned_leader() -> None:
     learned = TAXONOMY.with_label("camera_tube_flooded", "water in the camera tube")
     belief = {"camera_tube_flooded": 0.8, "buoyancy_loss": 0.1, "depth_sensor_drift": 0.1}
