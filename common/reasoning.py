@@ -583,16 +583,15 @@ def rank(
         evidence.setdefault(case.label, [])
         # the best case counts fully, further ones with the same label a little less each
         n = len(cited.setdefault(case.label, []))
+        span = max(1e-9, 1.0 - weights.min_case_score)
         if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
             # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
-            closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
-            scores[case.label] = max(scores[case.label], closeness * best_pattern)
-        # its weight grows from nothing at the relevance floor, so that a case just past it is not worth as
-        # much as a twin (a wrong case of another cause there outweighed a sure pattern)
-        past_floor = _clamp((case.score - weights.min_case_score) / max(1e-9, 1.0 - weights.min_case_score))
-        scores[case.label] += weights.case_weight * past_floor / (1 + n)
+            scores[case.label] = max(scores[case.label], _clamp((case.score - floor) / span) * best_pattern)
+        # its own weight grows from nothing at the relevance floor, so that a case just past it is not worth
+        # as much as a twin (a wrong case of another cause there outweighed a sure pattern)
+        scores[case.label] += weights.case_weight * _clamp((case.score - weights.min_case_score) / span) / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
     belief = _softmax(scores)
