@@ -8,8 +8,7 @@ a lesson or a document that tries to give orders changes nothing here.
 1. :func:`cues` reads the signature into a few numbers in [0, 1]: how much of MD² sits on the heading,
    whether the heading moved without a yaw rate, whether one thruster output stands out, and so on.
 2. Each fault in ``faults.toml`` weighs those cues (its ``cues`` table); the weighted sum is a score and
-   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * c)``, c
-   growing from 0 at the relevance floor to 1 for a twin of this anomaly;
+   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``;
    and since the operator confirmed that label for an anomaly this alike, the label is credited with the
    best-fitting pattern's score in proportion to how close the case is (and how much closer than any case
    of another cause), so that a learned cause (or one the patterns miss) is not outweighed by the pattern
@@ -86,7 +85,7 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     """How the evidence is weighed; an agent's settings may carry their own."""
 
     unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
-    case_weight: float = 4.0  # a twin case's log-weight (none at min_case_score, linear in between)
+    case_weight: float = 4.0  # a past case's log-weight per unit of similarity
     min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
     noise: float = 0.1  # an operator's chance of missing what a check shows (see `likelihood`)
 
@@ -583,15 +582,13 @@ def rank(
         evidence.setdefault(case.label, [])
         # the best case counts fully, further ones with the same label a little less each
         n = len(cited.setdefault(case.label, []))
-        span = max(1e-9, 1.0 - weights.min_case_score)
         if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
             # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
-            scores[case.label] = max(scores[case.label], _clamp((case.score - floor) / span) * best_pattern)
-        # its own weight grows from nothing at the relevance floor, so that a case just past it is not worth
-        # as much as a twin (a wrong case of another cause there outweighed a sure pattern)
-        scores[case.label] += weights.case_weight * _clamp((case.score - weights.min_case_score) / span) / (1 + n)
+            closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
+            scores[case.label] = max(scores[case.label], closeness * best_pattern)
+        scores[case.label] += weights.case_weight * case.score / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
     belief = _softmax(scores)

@@ -84,19 +84,6 @@ def test_an_irrelevant_case_changes_nothing() -> None:
         reasoning.rank(anomaly, TAXONOMY))
 
 
-def test_a_case_weighs_nothing_at_the_relevance_floor_and_more_as_it_nears_a_twin() -> None:
-    anomaly = build(TYPICAL["water_current"])
-    floor = reasoning.DEFAULT_WEIGHTS.min_case_score
-
-    def tether_score(score: float) -> float:
-        case = RetrievedCase(case_id="case-8", label="tether_snag", score=score)
-        return next(s.score for s in reasoning.rank(anomaly, TAXONOMY, [case]) if s.label == "tether_snag")
-
-    plain = tether_score(floor - 0.001)  # below the floor: not relevant
-    assert tether_score(floor + 0.001) - plain < 0.1  # no jump where a case becomes relevant
-    assert plain < tether_score(0.75) < tether_score(0.9) < tether_score(0.99)
-
-
 def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
     case = RetrievedCase(case_id="case-9", label="camera_tilt_servo", score=0.95)
     ranked = reasoning.rank(build([("pitch", 0.0, 0.05, 1.0)]), TAXONOMY, [case])
