@@ -15,7 +15,9 @@ fault (the same vehicle and the same sensor noise, so the two differ by the faul
 calls the fault observable once some channel departs from that run by more than OBSERVABLE_SIGMAS of
 its sensor noise on OBSERVABLE_SAMPLES samples in a row. A dead horizontal thruster in a hover, say,
 changes nothing until it is asked to push; no detector can see it, and the detection rate over the
-observable faults says how much of the gap is the detector's.
+observable faults says how much of the gap is the detector's. Where every channel after onset is the
+fault-free run's to the last bit, the fault left no trace at all: the share of faults that did leave one
+is the detection rate that no detector, however good its reference, can exceed (`oracle.ceiling`).
 
 `aura bench detect --commissioned` runs the same cases as a team that has commissioned its vehicle:
 a pool of vehicles, each flown through every profile in operator-vouched nominal running first and its
@@ -83,6 +85,7 @@ class Outcome:
     delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED)))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
+    trace_sigmas: float = 0.0  # the fault's largest effect on any channel, in sensor-noise sigmas
     hold_md2: float = 0.0  # the hold test's MD² summed over the evaluated samples before onset
     hold_samples: int = 0
     samples_pre_onset: int = 0
@@ -345,7 +348,7 @@ def _run_job(job: tuple[Case, Any, dict[str, float], Any]) -> Outcome:
             _score(out, name, t, onset, trig is not None)
     out.detector_s = spent
     if case.spec:
-        out.observable = oracle_delay(case, after_onset, model.channels)
+        out.observable, out.trace_sigmas = oracle_view(case, after_onset, model.channels)
     return out
 
 
@@ -358,13 +361,16 @@ def _noise_sigmas(channels: list[str]) -> dict[str, float]:
     return {c: by_kind.get(c, noise.rate if c.endswith("_rate") else SERVO_SIGMA_US) for c in channels}
 
 
-def oracle_delay(case: Case, faulty: dict[float, Any], channels: list[str]) -> float | None:
-    """When the fault first shows (s after onset) against the same run without it, or None."""
+def oracle_view(case: Case, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, float]:
+    """When the fault first shows (s after onset) against the same run without it, or None; and the largest
+    departure from that run, in sensor-noise sigmas, on any channel at any sample after onset."""
     from aura.common.channels import wrap_angle
     from aura.pipeline import real_samples
 
     sigmas = _noise_sigmas(channels)
     run = 0
+    seen: float | None = None
+    peak = 0.0
     for clean in real_samples(case.scenario().with_(faults=())):
         real = faulty.get(clean.t)
         if real is None:
@@ -374,11 +380,13 @@ def oracle_delay(case: Case, faulty: dict[float, Any], channels: list[str]) -> f
             a, b = real.values.get(name), clean.values.get(name)
             if a is not None and b is not None:
                 d = a.value - b.value
-                departs |= abs(wrap_angle(d) if name in ("roll", "pitch", "yaw") else d) > OBSERVABLE_SIGMAS * sigma
+                z = abs(wrap_angle(d) if name in ("roll", "pitch", "yaw") else d) / sigma
+                peak = max(peak, z)
+                departs |= z > OBSERVABLE_SIGMAS
         run = run + 1 if departs else 0
-        if run >= OBSERVABLE_SAMPLES:
-            return clean.t - case.onset
-    return None
+        if seen is None and run >= OBSERVABLE_SAMPLES:
+            seen = clean.t - case.onset
+    return seen, peak
 
 
 def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> None:
@@ -576,6 +584,8 @@ def _oracle(fault_out: list[Outcome]) -> dict[str, Any]:
                                       for label, os in by_label.items()},
         "median_delay_s": {label: _median([o.observable for o in os]) for label, os in by_label.items()},
         "sigmas": OBSERVABLE_SIGMAS, "samples": OBSERVABLE_SAMPLES,
+        "ceiling": _share([o.trace_sigmas > 0.0 for os in by_label.values() for o in os]),
+        "traceless_by_label": {label: sum(o.trace_sigmas == 0.0 for o in os) for label, os in by_label.items()},
     }
 
 
