@@ -85,7 +85,7 @@ class Outcome:
     delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED)))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
-    trace_sigmas: float = 0.0  # the fault's largest effect on any channel, in sensor-noise sigmas
+    leaves_trace: bool = False  # some channel after onset differs from the same run without the fault
     hold_md2: float = 0.0  # the hold test's MD² summed over the evaluated samples before onset
     hold_samples: int = 0
     samples_pre_onset: int = 0
@@ -348,7 +348,7 @@ def _run_job(job: tuple[Case, Any, dict[str, float], Any]) -> Outcome:
             _score(out, name, t, onset, trig is not None)
     out.detector_s = spent
     if case.spec:
-        out.observable, out.trace_sigmas = oracle_view(case, after_onset, model.channels)
+        out.observable, out.leaves_trace = oracle_view(case, after_onset, model.channels)
     return out
 
 
@@ -361,16 +361,15 @@ def _noise_sigmas(channels: list[str]) -> dict[str, float]:
     return {c: by_kind.get(c, noise.rate if c.endswith("_rate") else SERVO_SIGMA_US) for c in channels}
 
 
-def oracle_view(case: Case, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, float]:
-    """When the fault first shows (s after onset) against the same run without it, or None; and the largest
-    departure from that run, in sensor-noise sigmas, on any channel at any sample after onset."""
+def oracle_view(case: Case, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, bool]:
+    """When the fault first shows (s after onset) against the same run without it, or None; and whether
+    any channel after onset differs from that run at all."""
     from aura.common.channels import wrap_angle
     from aura.pipeline import real_samples
 
     sigmas = _noise_sigmas(channels)
     run = 0
-    seen: float | None = None
-    peak = 0.0
+    traced = False
     for clean in real_samples(case.scenario().with_(faults=())):
         real = faulty.get(clean.t)
         if real is None:
@@ -380,13 +379,13 @@ def oracle_view(case: Case, faulty: dict[float, Any], channels: list[str]) -> tu
             a, b = real.values.get(name), clean.values.get(name)
             if a is not None and b is not None:
                 d = a.value - b.value
-                z = abs(wrap_angle(d) if name in ("roll", "pitch", "yaw") else d) / sigma
-                peak = max(peak, z)
-                departs |= z > OBSERVABLE_SIGMAS
+                d = wrap_angle(d) if name in ("roll", "pitch", "yaw") else d
+                traced |= d != 0.0
+                departs |= abs(d) > OBSERVABLE_SIGMAS * sigma
         run = run + 1 if departs else 0
-        if seen is None and run >= OBSERVABLE_SAMPLES:
-            seen = clean.t - case.onset
-    return seen, peak
+        if run >= OBSERVABLE_SAMPLES:
+            return clean.t - case.onset, True
+    return None, traced
 
 
 def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> None:
@@ -584,8 +583,8 @@ def _oracle(fault_out: list[Outcome]) -> dict[str, Any]:
                                       for label, os in by_label.items()},
         "median_delay_s": {label: _median([o.observable for o in os]) for label, os in by_label.items()},
         "sigmas": OBSERVABLE_SIGMAS, "samples": OBSERVABLE_SAMPLES,
-        "ceiling": _share([o.trace_sigmas > 0.0 for os in by_label.values() for o in os]),
-        "traceless_by_label": {label: sum(o.trace_sigmas == 0.0 for o in os) for label, os in by_label.items()},
+        "ceiling": _share([o.leaves_trace for os in by_label.values() for o in os]),
+        "traceless_by_label": {label: sum(not o.leaves_trace for o in os) for label, os in by_label.items()},
     }
 
 
