@@ -21,6 +21,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "memory": ("aura.bench_memory",),
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
+    "demo": ("aura.bench_demo",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).

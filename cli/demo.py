@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import IO, Annotated
 
 import typer
 
@@ -138,10 +138,10 @@ Answer = Callable[[DialogTurn], DialogTurn | None]
 class Console:
     """What the pilot sees: the payloads as they arrive, in a few lines each."""
 
-    def __init__(self) -> None:
+    def __init__(self, file: IO[str] | None = None) -> None:
         from rich.console import Console as RichConsole
 
-        self.rich = RichConsole(highlight=False)
+        self.rich = RichConsole(highlight=False, file=file)
 
     def rule(self, text: str) -> None:
         self.rich.rule(text)
