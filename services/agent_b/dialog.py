@@ -142,8 +142,8 @@ def session_id(vehicle: str, anomaly_id: str) -> str:
 
 
 def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, float]:
-    """The belief now: the ranking with every operator event replayed over it."""
-    belief = dict(session.ranking.belief)
+    """The belief now: the ranking, its leader held to ranking.MAX_PRIOR, with every operator event replayed over it."""
+    belief = ranking.held_below(session.ranking.belief)
     for event in session.events:
         if isinstance(event, AnswerEvent):
             check = taxonomy.checks.get(event.check)

@@ -1,12 +1,13 @@
 """The arithmetic of Agent B's reasoning: a belief over causes, updated by evidence, and the check to ask.
 
-The belief is a probability per taxonomy label, plus ``unknown`` for a cause the taxonomy does not know.
-An answer to a catalogue check updates it with Bayes' rule, using the catalogue's ``expect`` table as
-the likelihood: a cause gives its expected answer but for ``noise``, the chance that the operator misses
-it (and answers the normal one); a finding that is not there is a fifth as likely (see
-:func:`aura.common.reasoning.likelihood`); ``unknown`` is indifferent to every check. The check asked
-next is the one whose answer is expected to shrink the belief's entropy the most. The likelihood and
-the information gain are :mod:`aura.common.reasoning`'s, shared with Agent A.
+The belief is a probability per taxonomy label, plus ``unknown`` for a cause the taxonomy does not know;
+a dialog starts from the ranking's, no cause held above ``MAX_PRIOR``. An answer to a catalogue check
+updates it with Bayes' rule, using the catalogue's ``expect`` table as the likelihood: a cause gives its
+expected answer but for ``noise``, the chance that the operator misses it (and answers the normal one);
+a finding that is not there is a fifth as likely (see :func:`aura.common.reasoning.likelihood`);
+``unknown`` is indifferent to every check. The check asked next is the one whose answer is expected to
+shrink the belief's entropy the most. The likelihood and the information gain are
+:mod:`aura.common.reasoning`'s, shared with Agent A.
 """
 
 import math
@@ -22,8 +23,8 @@ from aura.common import reasoning
 from aura.common.reasoning import confirming_check, entropy, information_gain, likelihood
 from aura.common.taxonomy import Check, Taxonomy
 
-__all__ = ["best_check", "confirming_check", "cue_factor", "cue_matches", "entropy", "information_gain",
-           "likelihood", "normalise", "update"]
+__all__ = ["MAX_PRIOR", "best_check", "confirming_check", "cue_factor", "cue_matches", "entropy", "held_below",
+           "information_gain", "likelihood", "normalise", "update"]
 
 FLOOR = 1e-6  # no cause is ever certain to be absent, except one the operator rejected
 
@@ -35,6 +36,28 @@ def normalise(weights: Mapping[str, float]) -> dict[str, float]:
     if total <= 0.0:
         return {k: 1.0 / len(clean) for k in clean} if clean else {}
     return {k: v / total for k, v in clean.items()}
+
+
+# The most a dialog starts out believing of one cause. On the six development scenario files (runs of both
+# phases), the rules backend's initial leaders held above 0.95 were right 117 times in 132 (89%), those held
+# at 0.999 or more 59 in 61: sure beyond what an onset signature tells, and a cause held at 0.9999 outlasted
+# three contrary answers from the operator. At or above reasoning.CONFIDENT, so that a leader can still be
+# put to the operator at once. (Development post-distillation turns 1.591 -> 1.522; 0.92 and 0.9: 1.511.)
+MAX_PRIOR = 0.95
+
+
+def held_below(belief: Mapping[str, float], ceiling: float = MAX_PRIOR) -> dict[str, float]:
+    """The belief with its leader held to ``ceiling``, the excess shared by the other causes in proportion
+    to what they held (spread evenly, it would lift causes the evidence had all but ruled out)."""
+    out = dict(belief)
+    if not out:
+        return out
+    leader = max(out, key=lambda k: out[k])
+    rest = sum(p for k, p in out.items() if k != leader)
+    if out[leader] <= ceiling or rest <= 0.0:
+        return out
+    scale = (1.0 - ceiling) / rest
+    return {k: ceiling if k == leader else p * scale for k, p in out.items()}
 
 
 def update(belief: Mapping[str, float], check: Check, answer: str, noise: float,

@@ -6,6 +6,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from aura.common.reasoning import CONFIDENT
 from aura.common.schemas import (
     CheckAnswer,
     Confirmation,
@@ -72,6 +73,35 @@ def test_an_answer_moves_belief_towards_the_cause_that_expects_it() -> None:
     assert math.isclose(sum(after.values()), 1.0)
     with pytest.raises(ValueError, match="answers"):
         ranking.update(belief, TAX.check("tether_tension"), "maybe", 0.1)
+
+
+def test_a_leader_is_held_to_the_ceiling_and_the_others_keep_their_proportions() -> None:
+    sure = {"buoyancy_loss": 0.9999, "entanglement_drag": 0.00006, "depth_sensor_drift": 0.00003, UNKNOWN: 0.00001}
+    held = ranking.held_below(sure, 0.95)
+    assert held["buoyancy_loss"] == 0.95
+    assert math.isclose(sum(held.values()), 1.0)
+    assert math.isclose(held["entanglement_drag"] / held["depth_sensor_drift"], 2.0)
+    assert math.isclose(held["entanglement_drag"] / held[UNKNOWN], 6.0)
+    unsure = {"tether_snag": 0.6, "thruster_failure": 0.4}
+    assert ranking.held_below(unsure, 0.95) == unsure
+    assert ranking.held_below({"tether_snag": 1.0}, 0.95) == {"tether_snag": 1.0}  # nothing to share it with
+
+
+def test_a_cause_the_ranking_is_all_but_sure_of_gives_way_to_one_contrary_answer() -> None:
+    dialogs = make()
+    c = characterisation_for("buoyancy_loss", TAX, primed=True)
+    [opening] = dialogs.on_characterisation(c).turns
+    session = dialogs.sessions[opening.session]
+    assert max(session.ranking.belief.values()) > 0.9999  # what the ranking said
+    lead = opening.hypotheses[0]
+    assert lead.label == "buoyancy_loss" and lead.probability == ranking.MAX_PRIOR
+    assert opening.check is not None and TAX.check(opening.check).expected_answer("buoyancy_loss") != (
+        TAX.check(opening.check).normal)  # the check that would verify it
+
+    [reply] = dialogs.on_operator(answer_turn(opening.session, opening.check, TAX.check(opening.check).normal)).turns
+
+    # held at 0.9999 it would still be put to the operator; at the ceiling one normal answer takes it below
+    assert reply.hypotheses[0].label != "buoyancy_loss" or reply.hypotheses[0].probability < CONFIDENT
 
 
 def test_a_session_opens_with_ranked_hypotheses_and_a_catalogue_check() -> None:
