@@ -33,7 +33,7 @@ from aura.common.schemas import (
     PayloadError,
     decode,
 )
-from aura.common.service import stop_process_group
+from aura.common.service import interrupt_on_signals, stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.evaluation import ScriptedOperator
 
@@ -115,7 +115,8 @@ def supervised(commands: dict[str, list[str]], log_file: Path | None = None) -> 
     thread = threading.Thread(target=supervisor.run, args=(stop,), name="supervisor", daemon=True)
     thread.start()
     try:
-        yield
+        with interrupt_on_signals():  # SIGTERM or a closed terminal: stop the services, not only ourselves
+            yield
     finally:
         stop.set()
         thread.join(timeout=15.0)

@@ -7,7 +7,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
 
@@ -28,6 +28,26 @@ def shutdown_on_signals() -> Iterator[threading.Event]:
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
     try:
         yield stop
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+@contextmanager
+def interrupt_on_signals(signums: Sequence[int] = (signal.SIGTERM, signal.SIGHUP)) -> Iterator[None]:
+    """Within the block, ``signums`` interrupt the main thread as Ctrl-C does (KeyboardInterrupt).
+
+    For a command that starts processes of its own (`aura demo`, `aura replay`): killed or hung up, it would
+    otherwise die at once and leave them running, in process groups of their own; interrupted, its `with`
+    blocks unwind and stop them. The previous handlers come back afterwards.
+    """
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, handler) for s in signums} if in_main else {}
+    try:
+        yield
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
