@@ -94,6 +94,7 @@ def dive_figures(results: Sequence[DiveResult]) -> list[dict[str, Any]]:
 
 def run(quick: bool, seed: int) -> dict[str, Any]:
     del seed  # the demo's dives carry their own seeds
+    print("bench demo: running aura demo, both dives", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="aura-bench-demo-") as tmp:
         started = time.perf_counter()
         results = run_demo(Path(tmp), console=Console(file=io.StringIO()))
