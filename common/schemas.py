@@ -104,7 +104,7 @@ class HeldVelocity(msgspec.Struct, kw_only=True):
 class Gate(msgspec.Struct, kw_only=True):
     """A stretch during which detection was held off, and why."""
 
-    reason: Literal["disarmed", "motor_detect", "settling", "surface", "link_silent", "no_partner"]
+    reason: Literal["disarmed", "motor_detect", "settling", "surface", "link_silent", "no_partner", "sticks_unseen"]
     since: NonNegative
     until: NonNegative | None = None
 

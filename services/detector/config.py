@@ -32,6 +32,12 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     rearm_s: NonNegative = 5.0
     # No detection this long after arming or a mode change.
     settling_s: NonNegative = 3.0
+    # The pilot's sticks reach the twin in RC_CHANNELS. AURA's own link asks for it at 10 Hz, and the shipped
+    # models were calibrated so; a ground station's log often has it at 2 Hz, and the twin then flies on the
+    # old sticks for up to half a second after the pilot moved them. A stick change that shows only this long
+    # (s) after the reading before it holds detection off for unseen_sticks_s (gate sticks_unseen).
+    max_stick_gap_s: Positive = 0.25
+    unseen_sticks_s: NonNegative = 2.0
     # Shallower than this (m, depth positive down) the vehicle may breach: no detection.
     surface_depth: NonNegative = 0.3
     # A reading older than this (s) counts as missing.

@@ -101,6 +101,20 @@ class DetectorState(msgspec.Struct, kw_only=True):
 
 
 @dataclass
+class _Deferred:
+    """A triggered event held back until the pilot's channels as of its onset are known."""
+
+    onset: float
+    real: Telemetry
+    twin: Telemetry
+    r: np.ndarray
+    m2: float
+    th: float
+    dof: int
+    held: HoldChange | None
+
+
+@dataclass
 class _Gating:
     reason: GateReason | None = None
     since: float = 0.0
@@ -196,7 +210,8 @@ class Detector:
         for name, rs in model.regimes.items():
             self.stats[name] = Stats(np.asarray(rs.mean), np.asarray(rs.covariance), self._floors)
         self.regimes = RegimeTracker(transient_s=model.transient_s, deadband_us=model.deadband_us,
-                                     max_age_s=s.max_age_s, phase_edges=model.phase_edges)
+                                     max_age_s=s.max_age_s, phase_edges=model.phase_edges,
+                                     max_stick_gap_s=s.max_stick_gap_s, unseen_sticks_s=s.unseen_sticks_s)
         self.regime = POOLED
         self._thresholds: dict[int, float] = {}
         self.dim = len(self.channels)
@@ -213,6 +228,9 @@ class Detector:
         self._window: deque[tuple[Telemetry, Telemetry]] = deque()
         self.events: dict[str, EventRecord] = {}
         self.active: EventRecord | None = None
+        # An event whose onset came after the last pilot's channels seen: raised once they show the sticks
+        # did not move meanwhile (a stick the twin had not seen yet gates it instead).
+        self._deferred: _Deferred | None = None
         self._seq = 0
         self._last_t = -math.inf
         self._last_saved_t = -math.inf
@@ -264,6 +282,9 @@ class Detector:
             # An event never straddles a gate, and nothing inside one is learnt.
             self.persistence.clear()
             self._pending.clear()
+            if self._deferred is not None:
+                self._deferred = None
+                self.persistence.end()
 
     def gates_since(self, t0: float) -> list[Gate]:
         g = self._gating
@@ -291,11 +312,13 @@ class Detector:
         if t < self._last_t - 5.0:
             self._restart_clock(t)
         self._last_t = t
+        regime = self.regimes.regime(real, twin) or POOLED
         reason = self.gatekeeper.reason(real)
+        if reason is None and self.regimes.sticks_unseen(t):
+            reason = "sticks_unseen"
         self._set_gate(reason, t)
         self._remember(t, real, twin)
         r = self.builder.build(real, twin)  # also keeps the twin's history for age alignment
-        regime = self.regimes.regime(real, twin) or POOLED
         if regime not in self.stats:
             regime = POOLED
         self.regime = regime
@@ -320,8 +343,11 @@ class Detector:
         trigger = self.persistence.update(t, alarm)
         if trigger is not None:
             by_hold = held if held_exceeds and not exceed else None
-            result.anomaly = self._raise(trigger.onset_t, t, real, twin, r=r, m2=m2, th=th, dof=dof, held=by_hold)
-        elif was_active and not self.persistence.active and self.active is not None:
+            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by_hold)
+        if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
+            d, self._deferred = self._deferred, None
+            result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held)
+        elif trigger is None and was_active and not self.persistence.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
             self.active = None

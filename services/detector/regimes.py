@@ -36,16 +36,33 @@ def regime_names(phase_edges: Sequence[float]) -> tuple[str, ...]:
 
 
 class RegimeTracker:
+    """The regime of each real sample; also when the pilot's channels came, and whether a stick change came
+    so late after the reading before it that the twin, which flies on them, is still catching up."""
+
     def __init__(self, *, transient_s: float = 2.0, deadband_us: float = 25.0, max_age_s: float = 1.0,
-                 phase_edges: Sequence[float] = ()) -> None:
+                 phase_edges: Sequence[float] = (), max_stick_gap_s: float = math.inf,
+                 unseen_sticks_s: float = 0.0) -> None:
         self.transient_s = transient_s
         self.deadband_us = deadband_us
         self.max_age_s = max_age_s
         self.phase_edges = tuple(phase_edges)
+        self.max_stick_gap_s = max_stick_gap_s
+        self.unseen_sticks_s = unseen_sticks_s
         self._last: tuple[float, ...] | None = None
         self._changed = -math.inf
         self._anchor = -math.inf
         self._known = False
+        self._sent = -math.inf  # when the vehicle sent the pilot's channels last seen
+        self._unseen_until = -math.inf
+
+    def sticks_unseen(self, t: float) -> bool:
+        """Whether the twin is still catching up with a stick change it learnt of late."""
+        return t < self._unseen_until
+
+    def sticks_pending(self, since: float) -> bool:
+        """Whether the pilot's channels as of ``since`` are still to come: they are reported, but the last came
+        from the vehicle before it (a ground station's log has them at 2 Hz)."""
+        return self._known and self._sent < since
 
     @property
     def held_since(self) -> float | None:
@@ -77,10 +94,14 @@ class RegimeTracker:
             offsets.append(reading.value - NEUTRAL_US)
         # Quantised to twice the deadband: a stick's jitter is not a command change.
         now = tuple(float(round(x / (2.0 * self.deadband_us))) for x in offsets)
+        sent = real.t - values[PILOT_CHANNELS[0]].age  # the pilot's channels all come in one RC_CHANNELS
         if now != self._last:
             if self._last is not None:
                 self._changed = real.t
+                if sent - self._sent > self.max_stick_gap_s:
+                    self._unseen_until = sent + self.unseen_sticks_s
             self._last = now
+        self._sent = sent
         if real.t - self._changed < self.transient_s:
             return "transient"
         return "manoeuvre" if any(abs(x) > self.deadband_us for x in offsets) else "steady"
@@ -90,3 +111,5 @@ class RegimeTracker:
         self._last = None
         self._changed = -math.inf
         self._anchor = -math.inf
+        self._sent = -math.inf
+        self._unseen_until = -math.inf
