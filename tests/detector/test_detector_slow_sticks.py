@@ -2,7 +2,6 @@
 change up to half a second late, and that is not an anomaly of the vehicle."""
 
 import math
-import struct
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,7 @@ from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector
 from aura.services.detector.model import default_model
 from aura.services.detector.regimes import RegimeTracker
+from aura.sim.run import TlogWriter
 from aura.sim.vehicle_link import VehicleLink
 
 
@@ -24,11 +24,14 @@ def _ground_station_log(path: Path, seconds: float, pilot: str, seed: int, fault
     and SERVO_OUTPUT_RAW come at ArduSub's defaults."""
     sim = Simulation("bluerov2", pilot=pilot, seed=seed, faults=faults, fault_at=fault_at)
     link = VehicleLink(sim)
-    with path.open("wb") as f:
+    recorder = TlogWriter(path, epoch=1.7e9)
+    try:
         for _ in range(round(seconds / sim.dt)):
             t = sim.t
             for msg in link.step():
-                f.write(struct.pack(">Q", int((1.7e9 + t) * 1e6)) + link.encode(msg))
+                recorder.write(t, link.encode(msg))
+    finally:
+        recorder.close()
 
 
 def _onsets(path: Path, settings: DetectorSettings) -> list[float]:
