@@ -16,6 +16,19 @@ from aura.common.schemas import PayloadError
 
 
 @contextmanager
+def _handling(signums: Sequence[int], handler: Callable[[int, FrameType | None], None]) -> Iterator[None]:
+    """``handler`` for ``signums`` within the block (in the main thread only: Python allows no other); the
+    previous handlers come back afterwards."""
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, handler) for s in signums} if in_main else {}
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+@contextmanager
 def shutdown_on_signals() -> Iterator[threading.Event]:
     """An event set by SIGINT or SIGTERM; the previous handlers come back afterwards."""
     stop = threading.Event()
@@ -24,13 +37,8 @@ def shutdown_on_signals() -> Iterator[threading.Event]:
         logging.getLogger("aura").info("received %s, stopping", signal.Signals(signum).name)
         stop.set()
 
-    in_main = threading.current_thread() is threading.main_thread()
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
-    try:
+    with _handling((signal.SIGINT, signal.SIGTERM), handler):
         yield stop
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
 
 
 @contextmanager
@@ -44,13 +52,8 @@ def interrupt_on_signals(signums: Sequence[int] = (signal.SIGTERM, signal.SIGHUP
     def handler(signum: int, _frame: FrameType | None) -> None:
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    in_main = threading.current_thread() is threading.main_thread()
-    previous = {s: signal.signal(s, handler) for s in signums} if in_main else {}
-    try:
+    with _handling(signums, handler):
         yield
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
 
 
 def run_loop(
