@@ -52,12 +52,15 @@ _CHANNELS: tuple[Channel, ...] = (
     Channel("ve", "m/s", "GLOBAL_POSITION_INT", "vy", "cm/s", 100.0),
     Channel("vd", "m/s", "GLOBAL_POSITION_INT", "vz", "cm/s", 100.0),
     Channel("battery_voltage", "V", "SYS_STATUS", "voltage_battery", "mV", 1000.0),
+    Channel("battery_current", "A", "SYS_STATUS", "current_battery", "cA", 100.0),
     *(_servo(n) for n in range(1, 9)),
     *(_pilot(n, axis) for n, axis in enumerate(PILOT_AXES, start=1)),
 )
 
 CHANNELS: dict[str, Channel] = {c.name: c for c in _CHANNELS}
 SERVO_CHANNELS: tuple[str, ...] = tuple(f"servo{n}" for n in range(1, 9))
+# How many of those outputs drive a thruster in each ArduSub frame AURA models.
+FRAME_THRUSTERS: dict[str, int] = {"vectored": 6, "vectored_6dof": 8}
 # The thrusters that push in the horizontal plane (and turn the vehicle) and those that push up or down, in both
 # ArduSub frames AURA models.
 HORIZONTAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[:4]

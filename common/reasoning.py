@@ -36,13 +36,14 @@ from aura.common.schemas import (
     SignatureEntry,
 )
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
+from aura.common.vehicle.thruster import table as t200
 
 # What counts as a deviation worth stating, per MAVLink unit of a signature entry.
 FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,
-                            "rad/s": 0.05, "mV": 300.0}
+                            "rad/s": 0.05, "mV": 300.0, "cA": 30.0}
 # A deviation of this size in each unit weighs one when the payload carries no shares of MD².
 SCALES: dict[str, float] = {"deg": 10.0, "us": 100.0, "mm": 300.0, "cm/s": 20.0, "m/s": 0.2, "rad": 0.1,
-                            "rad/s": 0.1, "mV": 500.0}
+                            "rad/s": 0.1, "mV": 500.0, "cA": 100.0}
 
 CUE_TEXT: dict[str, str] = {
     "heading": "the heading deviates from the twin's",
@@ -71,10 +72,17 @@ CUE_TEXT: dict[str, str] = {
     "yaw_driven": "the heading controller drives the yaw itself (it chases a heading it reads wrong)",
     "held_outputs": "under unchanged sticks the horizontal outputs changed (holding against a turning moment)",
     "mag_statustext": "the autopilot reported a compass (mag) anomaly",
+    "draw_lost": "the battery current lacks about one busy thruster's draw (it gives no thrust and draws nothing)",
+    "draw_reduced": "the battery current lacks part of one busy thruster's draw (a weak or fouled thruster)",
+    "draw_normal": "every horizontal thruster is busy and draws what its output asks (the cause is outside them)",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext"})
+# Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
+# ranking causes, but no part of how alike two anomalies are.
+CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
+SIMILARITY_CUES: tuple[str, ...] = tuple(k for k in CUES if k not in CONDITION_CUES)
 
 
 CONFIDENT = 0.9  # the paper's confirmation level: a cause held this sure is one the operator is asked to confirm
@@ -128,7 +136,7 @@ _NAMES: dict[str, str] = {"heading": "vehicle heading", "groundspeed": "ground s
                           "depth": "depth", "yaw": "yaw", "roll": "roll", "pitch": "pitch",
                           "yaw_rate": "yaw rate", "roll_rate": "roll rate", "pitch_rate": "pitch rate",
                           "vn": "north velocity", "ve": "east velocity", "vd": "down velocity",
-                          "battery_voltage": "battery voltage"}
+                          "battery_voltage": "battery voltage", "battery_current": "battery current"}
 
 
 def _quantity(entry: SignatureEntry, value: float) -> str:
@@ -146,6 +154,8 @@ def _quantity(entry: SignatureEntry, value: float) -> str:
         return f"{value / 100.0:.2f} m/s"
     if entry.unit == "mV":
         return f"{value / 1000.0:.2f} V"
+    if entry.unit == "cA":
+        return f"{value / 100.0:.2f} A"
     return f"{value:.2f} {entry.unit}"
 
 
@@ -203,7 +213,7 @@ def shares(anomaly: Anomaly) -> dict[str, float]:
     if total > 0.0:
         return {k: v / total for k, v in finite.items()}
     raw = {e.channel: (e.deviation / SCALES.get(e.unit, 1.0)) ** 2 for e in anomaly.signature
-           if math.isfinite(e.deviation) and significant(e)}
+           if math.isfinite(e.deviation) and significant(e) and e.channel != DRAW_CHANNEL}
     total = sum(raw.values())
     return {k: v / total for k, v in raw.items()} if total > 0.0 else {}
 
@@ -244,6 +254,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     within = _yaw_within_thrust(entries.get("yaw_rate"), [entries[n] for n in HORIZONTAL_SERVOS if n in entries])
     speedup = _held_speedup(anomaly.held) if anomaly.held is not None else _twin_speedup(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
+    lost, reduced, normal = _draw(entries)
     return {
         "heading": heading,
         "heading_no_rate": _clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,
@@ -271,7 +282,49 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "sinking": _ramp(-climb, CLIMB_MS),
         "rising": _ramp(climb, CLIMB_MS),
         "mag_statustext": 1.0 if "mag" in said and ("anomaly" in said or "inconsistent" in said) else 0.0,
+        "draw_lost": lost,
+        "draw_reduced": reduced,
+        "draw_normal": normal,
     }
+
+
+DRAW_CHANNEL = "battery_current"  # the detector's entry: the current since onset against the T200 table's
+# The missing current as a share of the busiest thruster's draw: about all of it is a dead thruster (or a
+# less busy one), about half a weak one; more than all of it is no single thruster.
+DRAW_LOST = (0.45, 0.7)
+DRAW_REDUCED = ((0.15, 0.3), (0.7, 0.5))
+DRAW_BEYOND = (1.6, 1.25)
+# The missing current's spread: the sensor's noise and readings taken out of step with the outputs, and
+# each unit's sensor reading up to a tenth off the table's current, in A.
+DRAW_NOISE_A = 0.1
+DRAW_GAIN = 0.05
+DRAW_SIGNIFICANT = (2.0, 4.0)  # spreads of missing current at which a deficit starts to count and counts fully
+DRAW_BUSY_A = (0.5, 1.2)  # the least busy horizontal thruster's draw at which a normal draw starts to clear them all
+
+
+def _draw(entries: Mapping[str, SignatureEntry]) -> tuple[float, float, float]:
+    """(lost, reduced, normal): what the battery current says of the thrusters, each in [0, 1].
+
+    Normal speaks only for the horizontal thrusters, and only when each of them works: an idle thruster
+    draws nothing dead or alive.
+    """
+    entry = entries.get(DRAW_CHANNEL)
+    drawn = {e.channel: t200().current(e.observed) for e in entries.values() if e.channel.startswith("servo")}
+    if entry is None or not drawn:
+        return 0.0, 0.0, 0.0
+    busiest, total = max(drawn.values()), sum(drawn.values())
+    missing = (entry.expected - entry.observed) / 100.0
+    share = missing / max(busiest, 0.05)
+    sure = _ramp(missing / (DRAW_NOISE_A + DRAW_GAIN * total), DRAW_SIGNIFICANT) * _ramp(share, DRAW_BEYOND)
+    reduced = _ramp(share, DRAW_REDUCED[0]) * _ramp(share, DRAW_REDUCED[1])
+    idlest = min(drawn.get(name, 0.0) for name in HORIZONTAL_SERVOS)
+    normal = _ramp(idlest, DRAW_BUSY_A) * _ramp(abs(missing) / max(idlest, 0.05), (0.3, 0.15))
+    # ... and only where the outputs that part from the twin's are horizontal ones: a dead vertical
+    # thruster idling near neutral leaves the horizontal thrusters drawing as they should.
+    apart = {name: abs(e.deviation) for name, e in entries.items() if name in drawn}
+    horizontal = sum(apart.get(name, 0.0) for name in HORIZONTAL_SERVOS)
+    normal *= _ramp(horizontal / max(sum(apart.values()), 1e-9), (0.5, 0.8))
+    return _ramp(share, DRAW_LOST) * sure, reduced * sure, normal
 
 
 # A dead horizontal thruster takes away at most its own share of the yaw authority: on the simulated
@@ -395,7 +448,8 @@ def similarity(a: Anomaly, b: Anomaly) -> float:
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
     # a stored case has lost its window: compare only the cues both can show
-    keys = CUES if a.window_real and b.window_real else tuple(k for k in CUES if k not in WINDOW_CUES)
+    keys = SIMILARITY_CUES if a.window_real and b.window_real else tuple(
+        k for k in SIMILARITY_CUES if k not in WINDOW_CUES)
     return (0.5 * _cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names])
             + 0.5 * _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
 

@@ -383,7 +383,7 @@ class VehicleLink:
             remaining = _int((m.voltage - 13.2) / (16.8 - 13.2) * 100.0, 0, 100)
             return [mavlink.MAVLink_sys_status_message(
                 sensors, sensors, sensors, 250, _int(m.voltage * 1000.0, 0, 65534),
-                _int(s.current * 100.0, -1, 32767), remaining, 0, 0, 0, 0, 0, 0)]
+                _int(m.current * 100.0, -1, 32767), remaining, 0, 0, 0, 0, 0, 0)]
         if msg_id == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
             return [mavlink.MAVLink_named_value_float_message(ms, b"CamTilt", 0.0),
                     mavlink.MAVLink_named_value_float_message(ms, b"PilotGain", self.autopilot.joystick.gain),

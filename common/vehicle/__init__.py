@@ -13,8 +13,8 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
   hydrodynamic wrench 50 Hz, damping exact at steady state); `.run(duration, every)` yields Samples.
   A Sample holds `t`, `mode`, `armed`, `rc` (RC 1-6), `servo` (SERVO_OUTPUT_RAW), `measured`
   (Measurement: roll, pitch, yaw, p, q, r, depth, climb, heading, pressure_depth, vn, ve, vd,
-  voltage), `true` (TrueState), `voltage`, `current`, `faults`. With `pilot=None`, drive it with
-  `.command(mode, rc, armed)`.
+  voltage, current), `true` (TrueState), `voltage`, `current` (the thrusters' true draw), `faults`.
+  With `pilot=None`, drive it with `.command(mode, rc, armed)`.
 - `LinkModel(frame=..., rates=ARDUSUB_RATES, publish_hz=10)(sample) -> Telemetry | None`: what
   `aura telemetry` would publish for a Sample (each message at its own rate, values with their age),
   for feeding the twin and calibrating the detector without MAVLink; `sample_values(sample)`.

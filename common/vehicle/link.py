@@ -54,6 +54,7 @@ def sample_values(sample: Sample) -> dict[str, float]:
         "ve": m.ve,
         "vd": m.vd,
         "battery_voltage": m.voltage,
+        "battery_current": m.current,
     }
     values.update(zip(SERVO_CHANNELS, sample.servo, strict=False))
     values.update(zip(PILOT_CHANNELS, sample.rc, strict=False))

@@ -22,9 +22,14 @@ class Noise:
     climb: float = 0.01
     velocity: float = 0.03  # EKF NED velocity: dead reckoning on a vehicle with no DVL
     voltage: float = 0.02
+    current: float = 0.05  # the power sense module's battery current, A
+    # Each unit's reading is off by up to this fraction of the draw (shunt tolerance, an AMP_PERVLT
+    # never calibrated): a detector may not trust the T200 table's current to better than that.
+    current_gain: float = 0.1
+    electronics: float = 0.4  # A drawn besides the thrusters (autopilot, computer, camera): what the real log idles at
 
 
-QUIET = Noise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+QUIET = Noise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, current=0.0, current_gain=0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,19 +42,24 @@ class Measurement(Measured):
     ve: float
     vd: float
     voltage: float
+    current: float  # battery current, A
 
 
 class Sensors:
     def __init__(self, rng: np.random.Generator, noise: Noise = Noise()) -> None:
         self.rng = rng
         self.noise = noise
+        # The current sensor draws from a stream of its own, so that the other sensors' noise is the
+        # same sequence whether or not the current is measured.
+        self._power_rng = rng.spawn(1)[0]
+        self._current_gain = 1.0 + float(self._power_rng.uniform(-noise.current_gain, noise.current_gain))
         self._sigma = (
             noise.attitude, noise.attitude, noise.heading, noise.rate, noise.rate, noise.rate,
             noise.depth, noise.pressure_depth, noise.climb, noise.velocity, noise.velocity, noise.velocity,
             noise.voltage,
         )  # fmt: skip
 
-    def measure(self, s: TrueState, t: float, voltage: float, e: Effects) -> Measurement:
+    def measure(self, s: TrueState, t: float, voltage: float, e: Effects, current: float = 0.0) -> Measurement:
         n = self.rng.standard_normal(13).tolist()
         sg = self._sigma
         drift = e.depth_drift_rate * max(0.0, t - e.depth_drift_since)
@@ -69,4 +79,6 @@ class Sensors:
             ve=s.ve + sg[10] * n[10],
             vd=s.vd + sg[11] * n[11],
             voltage=voltage + sg[12] * n[12],
+            current=max(0.0, self.noise.electronics + self._current_gain * current
+                        + self.noise.current * float(self._power_rng.standard_normal())),
         )

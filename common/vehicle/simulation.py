@@ -25,7 +25,7 @@ class Sample:
     measured: Measurement
     true: TrueState
     voltage: float  # true battery voltage, V
-    current: float  # battery current, A
+    current: float  # true battery current of the thrusters, A (measured.current is what the vehicle reports)
     faults: tuple[str, ...]  # the active faults
 
 
@@ -98,7 +98,7 @@ class Simulation:
         true = self.plant.state()
         effects = self.faults.effects(self.t, true.yaw)
         voltage = self.battery.at(self.t, self.plant.current_draw)
-        measured = self.sensors.measure(true, self.t, voltage, effects)
+        measured = self.sensors.measure(true, self.t, voltage, effects, self.plant.current_draw)
         servo = self.controller.update(self.mode, self.armed, self.rc, measured, self.dt)
         self.servo = tuple(servo)
         sample = Sample(

@@ -3,6 +3,7 @@
 import csv
 import itertools
 import math
+from collections.abc import Iterable
 from functools import lru_cache
 from importlib.resources import files
 
@@ -49,6 +50,17 @@ class T200:
         i, w = self._locate(pwm)
         c = self.current_a
         return (c[i] + w * (c[i + 1] - c[i])) * voltage_scale(voltage)
+
+
+@lru_cache(maxsize=1)
+def table() -> T200:
+    return T200()
+
+
+def draw(outputs: Iterable[float], voltage: float = TABLE_VOLTAGE) -> float:
+    """The battery current (A) the thrusters draw at these outputs (µs), by the table."""
+    t200 = table()
+    return sum(t200.current(pwm, voltage) for pwm in outputs)
 
 
 def voltage_scale(voltage: float) -> float:

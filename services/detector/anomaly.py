@@ -1,10 +1,20 @@
 """The `aura.anomaly/1` payload: MD², threshold, shares, and the signature in the vehicle's own terms."""
 
 import math
+import statistics
 from collections.abc import Sequence
 
-from aura.common.channels import CHANNELS, SERVO_CHANNELS, Channel
+from aura.common.channels import CHANNELS, FRAME_THRUSTERS, SERVO_CHANNELS, Channel
 from aura.common.schemas import Anomaly, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
+from aura.common.vehicle.thruster import draw
+
+DRAW = CHANNELS["battery_current"]
+# The readings this long before onset and earlier are the vehicle's own draw against the table: the
+# onset is the detector's estimate, and a fault that began a little before it must not enter the offset.
+DRAW_BASELINE_GAP_S = 1.0
+# Older readings are out of step with the rest: a ground station's log has SYS_STATUS at 1 Hz, and a current
+# read before the outputs changed would pass for a draw missing from them.
+DRAW_MAX_AGE_S = 0.25
 
 # The paper's signature always names every thruster output, VFR_HUD's heading and speed and
 # GLOBAL_POSITION_INT's relative altitude; other channels join when they carry part of MD².
@@ -40,6 +50,45 @@ def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float],
     return entries
 
 
+def draw_entry(
+    window: Sequence[tuple[Telemetry, Telemetry]], onset_t: float, frame: str | None
+) -> SignatureEntry | None:
+    """The battery current since onset against what the thruster outputs ask of it by the T200 table.
+
+    A thruster that gives no thrust (an ESC failed open, a cut cable) draws nothing while its output is
+    still commanded; a pull from outside leaves every thruster drawing what its output asks. The table
+    knows neither the electronics' own draw nor how far off the vehicle's current sensor reads, so the
+    expected value carries the offset the vehicle showed before onset. None without the readings.
+    """
+    n = FRAME_THRUSTERS.get(frame or "")
+    if n is None:
+        return None
+    outputs = SERVO_CHANNELS[:n]
+    before: list[float] = []
+    after: list[tuple[float, float]] = []  # (the table's draw, the reading)
+    for real, _ in window:
+        fresh = [r.value for name in (DRAW.name, "battery_voltage", *outputs)
+                 if (r := real.values.get(name)) is not None and r.age <= DRAW_MAX_AGE_S and math.isfinite(r.value)]
+        if len(fresh) < n + 2:
+            continue
+        current, voltage, *pwm = fresh
+        table = draw(pwm, voltage)
+        if real.t < onset_t - DRAW_BASELINE_GAP_S:
+            before.append(current - table)
+        elif real.t >= onset_t:
+            after.append((table, current))
+    if not before or not after:
+        return None
+    # Medians: the current and the outputs come in messages of their own, and a reading taken out of step
+    # with an output that jumped must not count as a missing (or extra) draw.
+    offset = statistics.median(before)
+    missing = statistics.median(table + offset - current for table, current in after)
+    observed = DRAW.as_mavlink(statistics.median(current for _, current in after))
+    expected = observed + DRAW.as_mavlink(missing)
+    return SignatureEntry(channel=DRAW.name, mavlink_msg=DRAW.mavlink_msg, field=DRAW.field, unit=DRAW.mavlink_unit,
+                          expected=expected, observed=observed, deviation=observed - expected)
+
+
 def _decimate(items: Sequence[tuple[Telemetry, Telemetry]], limit: int) -> list[tuple[Telemetry, Telemetry]]:
     if len(items) <= limit:
         return list(items)
@@ -71,10 +120,14 @@ def build_anomaly(
     held: HeldVelocity | None = None,
 ) -> Anomaly:
     kept = _decimate(window, max_window)
+    entries = signature(real, twin, contributions, share)
+    drawn = draw_entry(window, onset_t, frame or real.frame)
+    if drawn is not None:
+        entries.append(drawn)
     return Anomaly(
         vehicle=vehicle, t=detected_t, seq=seq, id=event_id, onset_t=onset_t, detected_t=detected_t,
         md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
-        contributions=contributions, signature=signature(real, twin, contributions, share),
+        contributions=contributions, signature=entries,
         mode=real.mode, frame=frame or real.frame, gated=gated,
         test="hold" if held is not None else "residual", held=held,
         trace=[TracePoint(t, m) for t, m in trace],

@@ -20,11 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aura.common.channels import SERVO_CHANNELS, channel, wrap_angle
+from aura.common.channels import FRAME_THRUSTERS, SERVO_CHANNELS, channel, wrap_angle
 from aura.common.schemas import Reading, Telemetry
 
 _BASE = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd")
-_SERVOS = {"vectored": 6, "vectored_6dof": 8}
 HEADING_RESIDUALS = ("integrated", "rate_corrected")
 
 
@@ -42,9 +41,9 @@ def default_channels(frame: str, twin_mode: str = "pilot") -> tuple[str, ...]:
     would be singular); the signature still reports them in the vehicle's terms.
     """
     try:
-        n = _SERVOS[frame]
+        n = FRAME_THRUSTERS[frame]
     except KeyError:
-        raise ValueError(f"unknown frame {frame!r}; known: {', '.join(_SERVOS)}") from None
+        raise ValueError(f"unknown frame {frame!r}; known: {', '.join(FRAME_THRUSTERS)}") from None
     return _BASE if twin_mode == "servo" else (*_BASE, *SERVO_CHANNELS[:n])
 
 

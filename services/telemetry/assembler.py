@@ -54,13 +54,15 @@ class _Value:
 
 
 def _absent(channel: str, raw: float) -> bool:
-    """The vehicle's way of saying 'no value': no pulse on a servo, an unused RC channel, unknown voltage."""
+    """The vehicle's way of saying 'no value': no pulse on a servo, an unused RC channel, unknown voltage or current."""
     if channel.startswith("servo"):
         return raw == 0
     if channel.startswith("pilot_"):
         return raw in (0, UINT16_UNUSED)
     if channel == "battery_voltage":
         return raw in (0, UINT16_UNUSED)
+    if channel == "battery_current":
+        return raw == -1  # no current sensor
     return False
 
 

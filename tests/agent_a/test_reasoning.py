@@ -9,7 +9,8 @@ import pytest
 from aura.common import reasoning
 from aura.common.schemas import Anomaly, CheckAnswer, HeldVelocity, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
-from aura.services.agent_a.samples import DEG, TYPICAL, build
+from aura.common.vehicle.thruster import draw
+from aura.services.agent_a.samples import DEG, TYPICAL, build, entry
 
 MakeAnomaly = Callable[..., Anomaly]
 
@@ -279,6 +280,41 @@ def test_a_yaw_kick_within_a_busy_thrusters_reach_points_at_the_thruster(
     assert reasoning.cues(anomaly)["yaw_within_thrust"] == pytest.approx(cue)
     p = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY))
     assert (p["thruster_failure"] > p["tether_snag"]) == (cue > 0.5)
+
+
+def _drawing(anomaly: Anomaly, missing: float) -> Anomaly:
+    """The anomaly with the detector's battery-current entry: `missing` A short of what the outputs ask."""
+    asked = draw(e.observed for e in anomaly.signature if e.channel.startswith("servo")) + 0.4
+    return msgspec.structs.replace(anomaly, signature=[*anomaly.signature, entry("battery_current", asked,
+                                                                                 asked - missing)])
+
+
+def test_the_battery_current_tells_a_dead_thruster_from_a_pull_with_the_same_yaw_kick() -> None:
+    kick = _yaw_kick(0.2, TRANSIT)
+    one_thruster = draw([kick.signature[2].observed])  # what one of the busy thrusters draws at its output
+    assert one_thruster > 2.0
+    dead, pulled = _drawing(kick, one_thruster), _drawing(kick, 0.0)
+    assert reasoning.cues(dead)["draw_lost"] == 1.0 and reasoning.cues(dead)["draw_normal"] == 0.0
+    assert reasoning.cues(pulled)["draw_lost"] == 0.0 and reasoning.cues(pulled)["draw_normal"] == 1.0
+    assert reasoning.rank(dead, TAXONOMY)[0].label == "thruster_failure"
+    p = reasoning.belief_of(reasoning.rank(pulled, TAXONOMY))
+    assert p["tether_snag"] > p["thruster_failure"]
+    assert "Observed battery current (SYS_STATUS.current_battery) is" in " ".join(reasoning.facts(dead, limit=20))
+    # More missing than any one thruster draws is no dead thruster; half of one is a weak one.
+    assert reasoning.cues(_drawing(kick, 3.0 * one_thruster))["draw_lost"] == 0.0
+    weak = reasoning.cues(_drawing(kick, 0.5 * one_thruster))
+    assert weak["draw_reduced"] > 0.5 > weak["draw_lost"]
+    # Idle thrusters draw nothing, dead or alive: a normal draw then clears none of them.
+    assert reasoning.cues(_drawing(_yaw_kick(0.2, (1500.0,) * 4), 0.0))["draw_normal"] == 0.0
+
+
+def test_a_normal_draw_clears_the_horizontal_thrusters_only_where_their_outputs_part() -> None:
+    vertical = build([("climb", 0.0, -0.1, 0.5), ("servo5", 1530.0, 1560.0, 0.3), ("servo6", 1530.0, 1555.0, 0.2),
+                      *((f"servo{i}", out, out, 0.0) for i, out in enumerate(TRANSIT, 1))])
+    assert reasoning.cues(_drawing(vertical, 0.0))["draw_normal"] == 0.0
+    # and a normal draw is no part of how alike two anomalies are: it needs busy thrusters, not a fault
+    kick = _yaw_kick(0.2, TRANSIT)
+    assert reasoning.similarity(_drawing(kick, 0.0), kick) == pytest.approx(1.0)
 
 
 def _held(outputs_step: float, *, reported: bool = True) -> Anomaly:

@@ -88,6 +88,26 @@ def test_values_never_seen_are_absent() -> None:
     assert "servo7" not in later.values and "servo8" not in later.values  # 6 thrusters: no pulse on 7, 8
 
 
+def test_battery_current_in_amps_and_absent_without_a_current_sensor() -> None:
+    feed = Feed(pilot=None)
+    feed.link.sim.command(rc=(1500, 1500, 1500, 1500, 1800, 1500))  # full ahead
+    sample = feed.run(3.0)[-1]
+    current = sample.values["battery_current"]
+    assert (current.msg, current.field, current.unit) == ("SYS_STATUS", "current_battery", "A")
+    last = feed.link.last
+    assert last is not None and last.current > 1.0  # the thrusters are working
+    assert current.value == pytest.approx(last.measured.current, abs=0.6)  # one SYS_STATUS period old at most
+    # A vehicle without a power sense module sends -1: no current, the voltage still.
+    bare = Feed()
+    bare.link.intervals[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = None
+    bare.run(1.0)
+    no_sensor = mavlink.MAVLink_sys_status_message(0, 0, 0, 250, 15800, -1, -1, 0, 0, 0, 0, 0, 0)
+    bare.inject(no_sensor, system=1, component=1)
+    later = bare.run(0.5)[-1]
+    assert later.values["battery_voltage"].value == pytest.approx(15.8)
+    assert "battery_current" not in later.values
+
+
 def test_pilot_commands_from_manual_control_when_fresh_else_rc_channels() -> None:
     feed = Feed(pilot=None)
     feed.run(1.0)

@@ -11,12 +11,14 @@ from aura.common.vehicle import (
     GRAVITY,
     QUIET,
     FaultSet,
+    Noise,
     Sensors,
     Simulation,
     load_params,
     parse_fault,
 )
 from aura.common.vehicle.model import TrueState
+from aura.common.vehicle.thruster import draw
 
 PARAMS = load_params("bluerov2")
 LEVEL = TrueState(0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -105,6 +107,32 @@ def test_a_dead_thruster_turns_a_manual_vehicle_and_unbalances_a_stabilised_one(
     assert abs(held[-1].true.yaw) < math.radians(15.0)
     s = held[-1].servo
     assert abs(s[0] - s[1]) > 20 or abs(s[2] - s[3]) > 20  # the controller compensates
+
+
+def test_the_battery_current_lacks_a_dead_thrusters_draw_and_reads_through_the_sensor() -> None:
+    healthy = run_with("", "MANUAL", FORWARD, 4.0)[-1]
+    dead = run_with("thruster_failure:thruster=1", "MANUAL", FORWARD, 4.0)[-1]
+    weak = run_with("thruster_degradation:thruster=1,efficiency=0.5", "MANUAL", FORWARD, 4.0)[-1]
+    assert healthy.current == pytest.approx(draw(healthy.servo, healthy.voltage), rel=1e-6)
+    for sample, share in ((dead, 1.0), (weak, 0.5)):
+        own = draw(sample.servo[:1], sample.voltage)  # thruster 1's draw at its output, by the table
+        assert own > 2.0
+        assert sample.current == pytest.approx(draw(sample.servo, sample.voltage) - share * own, rel=1e-6)
+    # QUIET: the sensor reads the electronics' draw on top of the thrusters' and nothing else.
+    assert healthy.measured.current == pytest.approx(QUIET.electronics + healthy.current)
+
+
+def test_the_current_sensor_has_a_noise_stream_of_its_own() -> None:
+    noisy = Sensors(np.random.default_rng(3))
+    plain = Sensors(np.random.default_rng(3))
+    e = effects()
+    a = [noisy.measure(LEVEL, 1.0, 15.8, e, current=10.0) for _ in range(200)]
+    b = [plain.measure(LEVEL, 1.0, 15.8, e) for _ in range(200)]
+    assert [m.roll for m in a] == [m.roll for m in b]  # measuring the current moves no other sensor's noise
+    readings = np.array([m.current for m in a])
+    gain = (readings.mean() - Noise().electronics) / 10.0
+    assert abs(gain - 1.0) <= Noise().current_gain + 0.01  # the unit's calibration, within its tolerance
+    assert readings.std() == pytest.approx(Noise().current, rel=0.2)
 
 
 def test_lost_buoyancy_holds_the_verticals_off_neutral_in_alt_hold() -> None:

@@ -1,0 +1,64 @@
+"""The anomaly's battery-current entry: the current since onset against what the outputs ask by the T200 table."""
+
+import numpy as np
+import pytest
+
+from aura.common.schemas import Telemetry
+from aura.common.vehicle.thruster import draw
+from aura.services.detector.anomaly import draw_entry
+
+from .conftest import telemetry
+
+ONSET = 10.0
+TRANSIT = (1300.0, 1300.0, 1700.0, 1700.0, 1500.0, 1500.0)
+VOLTAGE = 15.6
+ELECTRONICS = 0.45  # A, unknown to the table: the entry must take it from before onset
+
+
+def _window(*, dead: int | None, spike_at: float | None = None, start: float = 5.0, end: float = 10.4,
+            current_age: float = 0.0) -> list[tuple[Telemetry, Telemetry]]:
+    """A transit at 10 Hz; from onset on thruster `dead` draws nothing (its output still commanded)."""
+    rng = np.random.default_rng(4)
+    window = []
+    for t in np.arange(start, end, 0.1):
+        outputs = list(TRANSIT)
+        current = ELECTRONICS + draw(outputs, VOLTAGE) + rng.normal(0.0, 0.05)
+        if dead is not None and t >= ONSET:
+            current -= draw([outputs[dead - 1]], VOLTAGE)
+        if spike_at is not None and abs(t - spike_at) < 0.05:
+            outputs[0] = 1100.0  # an output read out of step with the current
+        values = {"battery_current": current, "battery_voltage": VOLTAGE,
+                  **{f"servo{n}": pwm for n, pwm in enumerate(outputs, 1)}}
+        ages = {"battery_current": current_age} if t >= ONSET else {}
+        window.append((telemetry(float(t), values, ages=ages), telemetry(float(t), {}, source="twin")))
+    return window
+
+
+def _missing(entry: object) -> float:
+    assert entry is not None
+    return (entry.expected - entry.observed) / 100.0  # type: ignore[attr-defined]
+
+
+def test_a_dead_thruster_shows_as_its_own_draw_missing_and_a_sound_vehicle_as_none() -> None:
+    one = draw([TRANSIT[0]], VOLTAGE)
+    dead = draw_entry(_window(dead=1), ONSET, "vectored")
+    assert dead is not None
+    assert (dead.channel, dead.mavlink_msg, dead.field, dead.unit) == (
+        "battery_current", "SYS_STATUS", "current_battery", "cA")
+    assert _missing(dead) == pytest.approx(one, abs=0.1)
+    assert dead.deviation == pytest.approx(dead.observed - dead.expected)
+    assert abs(_missing(draw_entry(_window(dead=None), ONSET, "vectored"))) < 0.1
+
+
+def test_an_output_read_out_of_step_is_not_a_missing_draw() -> None:
+    spiked = draw_entry(_window(dead=None, spike_at=10.1), ONSET, "vectored")
+    assert abs(_missing(spiked)) < 0.1  # the table says 20 A more at that sample
+    # A current read long before the outputs (SYS_STATUS at 1 Hz in a ground station's log) says nothing.
+    assert draw_entry(_window(dead=1, current_age=0.6), ONSET, "vectored") is None
+
+
+@pytest.mark.parametrize(("start", "end", "frame"), [(9.5, 10.4, "vectored"), (5.0, 9.9, "vectored"),
+                                                     (5.0, 10.4, None), (5.0, 10.4, "quad")])
+def test_no_entry_without_a_baseline_readings_since_onset_or_a_known_frame(start: float, end: float,
+                                                                          frame: str | None) -> None:
+    assert draw_entry(_window(dead=1, start=start, end=end), ONSET, frame) is None
