@@ -294,10 +294,10 @@ DRAW_CHANNEL = "battery_current"  # the detector's entry: the current since onse
 DRAW_LOST = (0.45, 0.7)
 DRAW_REDUCED = ((0.15, 0.3), (0.7, 0.5))
 DRAW_BEYOND = (1.6, 1.25)
-# The missing current's spread: the sensor's noise and readings taken out of step with the outputs, and
-# each unit's sensor reading up to a tenth off the table's current, in A.
+# The missing current's spread: the sensor's noise and readings taken out of step with the outputs (A), and a
+# share of the draw for the table against each unit (the entry already leaves out the sensor's gain error).
 DRAW_NOISE_A = 0.1
-DRAW_GAIN = 0.05
+DRAW_GAIN = 0.02
 DRAW_SIGNIFICANT = (2.0, 4.0)  # spreads of missing current at which a deficit starts to count and counts fully
 DRAW_BUSY_A = (0.5, 1.2)  # the least busy horizontal thruster's draw at which a normal draw starts to clear them all
 

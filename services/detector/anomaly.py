@@ -15,6 +15,10 @@ DRAW_BASELINE_GAP_S = 1.0
 # Older readings are out of step with the rest: a ground station's log has SYS_STATUS at 1 Hz, and a current
 # read before the outputs changed would pass for a draw missing from them.
 DRAW_MAX_AGE_S = 0.25
+# A current sensor's reading may be this far off as a share of the draw (its shunt, an AMP_PERVLT never
+# calibrated): of a difference that came with a change of the table's draw, this share of the change is
+# no evidence. The offset from before onset takes care of the rest.
+DRAW_SENSOR_GAIN = 0.1
 
 # The paper's signature always names every thruster output, VFR_HUD's heading and speed and
 # GLOBAL_POSITION_INT's relative altitude; other channels join when they carry part of MD².
@@ -58,13 +62,14 @@ def draw_entry(
     A thruster that gives no thrust (an ESC failed open, a cut cable) draws nothing while its output is
     still commanded; a pull from outside leaves every thruster drawing what its output asks. The table
     knows neither the electronics' own draw nor how far off the vehicle's current sensor reads, so the
-    expected value carries the offset the vehicle showed before onset. None without the readings.
+    expected value carries the offset the vehicle showed before onset, and leaves out what the sensor's gain
+    error could make of a change of the draw since. None without the readings.
     """
     n = FRAME_THRUSTERS.get(frame or "")
     if n is None:
         return None
     outputs = SERVO_CHANNELS[:n]
-    before: list[float] = []
+    before: list[tuple[float, float]] = []  # (the reading less the table's draw, the table's draw)
     after: list[tuple[float, float]] = []  # (the table's draw, the reading)
     for real, _ in window:
         fresh = [r.value for name in (DRAW.name, "battery_voltage", *outputs)
@@ -74,15 +79,17 @@ def draw_entry(
         current, voltage, *pwm = fresh
         table = draw(pwm, voltage)
         if real.t < onset_t - DRAW_BASELINE_GAP_S:
-            before.append(current - table)
+            before.append((current - table, table))
         elif real.t >= onset_t:
             after.append((table, current))
     if not before or not after:
         return None
     # Medians: the current and the outputs come in messages of their own, and a reading taken out of step
     # with an output that jumped must not count as a missing (or extra) draw.
-    offset = statistics.median(before)
+    offset, table_before = (statistics.median(column) for column in zip(*before, strict=True))
     missing = statistics.median(table + offset - current for table, current in after)
+    change = statistics.median(table for table, _ in after) - table_before
+    missing = math.copysign(max(0.0, abs(missing) - DRAW_SENSOR_GAIN * abs(change)), missing)
     observed = DRAW.as_mavlink(statistics.median(current for _, current in after))
     expected = observed + DRAW.as_mavlink(missing)
     return SignatureEntry(channel=DRAW.name, mavlink_msg=DRAW.mavlink_msg, field=DRAW.field, unit=DRAW.mavlink_unit,

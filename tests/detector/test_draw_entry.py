@@ -15,14 +15,18 @@ VOLTAGE = 15.6
 ELECTRONICS = 0.45  # A, unknown to the table: the entry must take it from before onset
 
 
+Pairs = list[tuple[Telemetry, Telemetry]]
+
+
 def _window(*, dead: int | None, spike_at: float | None = None, start: float = 5.0, end: float = 10.4,
-            current_age: float = 0.0) -> list[tuple[Telemetry, Telemetry]]:
-    """A transit at 10 Hz; from onset on thruster `dead` draws nothing (its output still commanded)."""
+            current_age: float = 0.0, gain: float = 1.0, hover_before: bool = False) -> Pairs:
+    """A transit at 10 Hz (a hover before onset with `hover_before`), read by a sensor `gain` x the table's draw;
+    from onset on thruster `dead` draws nothing (its output still commanded)."""
     rng = np.random.default_rng(4)
     window = []
     for t in np.arange(start, end, 0.1):
-        outputs = list(TRANSIT)
-        current = ELECTRONICS + draw(outputs, VOLTAGE) + rng.normal(0.0, 0.05)
+        outputs = [1500.0] * 6 if hover_before and t < ONSET else list(TRANSIT)
+        current = ELECTRONICS + gain * draw(outputs, VOLTAGE) + rng.normal(0.0, 0.05)
         if dead is not None and t >= ONSET:
             current -= draw([outputs[dead - 1]], VOLTAGE)
         if spike_at is not None and abs(t - spike_at) < 0.05:
@@ -48,6 +52,14 @@ def test_a_dead_thruster_shows_as_its_own_draw_missing_and_a_sound_vehicle_as_no
     assert _missing(dead) == pytest.approx(one, abs=0.1)
     assert dead.deviation == pytest.approx(dead.observed - dead.expected)
     assert abs(_missing(draw_entry(_window(dead=None), ONSET, "vectored"))) < 0.1
+
+
+def test_a_sensor_reading_a_tenth_high_is_no_missing_draw_when_the_outputs_change_at_onset() -> None:
+    # hover before onset, transit after: the table's draw rises by 18 A, the reading by 19.8 A
+    assert abs(_missing(draw_entry(_window(dead=None, gain=1.1, hover_before=True), ONSET, "vectored"))) < 0.1
+    # while a dead thruster still shows, less what the sensor's error could explain
+    one = draw([TRANSIT[0]], VOLTAGE)
+    assert _missing(draw_entry(_window(dead=1, gain=1.0, hover_before=True), ONSET, "vectored")) > one - 2.0
 
 
 def test_an_output_read_out_of_step_is_not_a_missing_draw() -> None:
