@@ -57,11 +57,14 @@ class Dive:
         return self.fault.split(":", 1)[0]
 
 
-# Flights on which the first snag is one the taxonomy's patterns cannot name alone (the pilot's answers
-# find it in two or three turns) and the second, from the other side, is recognised from the first's case (one turn).
+# Flights on which the first snag is one the taxonomy's patterns cannot name alone (the pilot's answers find it
+# in two turns) and the second, milder and from the other quarter, is recognised from the first's case (one
+# turn). A snag pulling sideways no longer serves: the battery current tells it from a dead thruster at once.
 DIVES = (
-    Dive("first dive: the tether snags and pulls to starboard", "tether_snag:force=40,azimuth=90", seed=36),
-    Dive("second dive: a similar snag, milder and pulling to port", "tether_snag:force=25,azimuth=270", seed=37),
+    Dive("first dive: the tether snags astern and pulls back, a little to starboard",
+         "tether_snag:force=40,azimuth=160", seed=36),
+    Dive("second dive: a milder snag astern, pulling back a little to port", "tether_snag:force=30,azimuth=200",
+         seed=37),
 )
 
 
