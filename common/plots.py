@@ -17,6 +17,12 @@ def top_channels(anomaly: Anomaly, limit: int = MAX_CHANNELS) -> list[str]:
     return [name for name, _ in ranked[:limit]]
 
 
+def trace_threshold(anomaly: Anomaly) -> float | None:
+    """The threshold the MD² trace (always the residual test's) is drawn against: the event's own when the
+    residual raised it; none when the hold test did, whose MD² and threshold are on another scale."""
+    return anomaly.threshold if anomaly.test == "residual" else None
+
+
 def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
     """Write the anomaly's residual picture to ``path`` (PNG) and return it."""
     import matplotlib
@@ -42,7 +48,12 @@ def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
     md2_axis = axes[-1, 0]
     if anomaly.trace:
         md2_axis.semilogy([p.t for p in anomaly.trace], [max(p.md2, 1e-3) for p in anomaly.trace], label="MD²")
-    md2_axis.axhline(anomaly.threshold, color="red", linewidth=1.0, label="threshold")
+    threshold = trace_threshold(anomaly)
+    if threshold is not None:
+        md2_axis.axhline(threshold, color="red", linewidth=1.0, label="threshold")
+    else:
+        raised = f"raised by the {anomaly.test} test: its MD² {anomaly.md2:.0f} over {anomaly.threshold:.0f}"
+        md2_axis.set_title(f"{raised}; the residual's MD² below", fontsize=9, loc="left")
     md2_axis.axvline(anomaly.onset_t, color="grey", linewidth=0.8, label="onset")
     md2_axis.set_xlabel("vehicle time [s]")
     md2_axis.set_ylabel("MD²")

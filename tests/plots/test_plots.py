@@ -2,7 +2,9 @@
 
 from pathlib import Path
 
-from aura.common.plots import render_anomaly, top_channels
+import msgspec
+
+from aura.common.plots import render_anomaly, top_channels, trace_threshold
 from aura.common.schemas import Anomaly, Reading, Telemetry, TracePoint
 
 
@@ -33,3 +35,10 @@ def test_render_writes_a_png(tmp_path: Path) -> None:
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(data) > 5000  # panels were drawn, not an empty canvas
     assert not list(tmp_path.rglob("*.partial"))
+
+
+def test_a_hold_event_is_not_drawn_against_a_threshold_of_another_scale(tmp_path: Path) -> None:
+    held = msgspec.structs.replace(anomaly(), test="hold", md2=40.0, threshold=36.8, dof=2)
+    assert trace_threshold(anomaly()) == 30.0
+    assert trace_threshold(held) is None  # the trace is the residual's MD²; 36.8 is the hold test's
+    assert render_anomaly(held, tmp_path / "held.png").read_bytes()[:4] == b"\x89PNG"
