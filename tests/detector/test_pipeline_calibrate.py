@@ -1,6 +1,5 @@
 """The in-process pipeline (sim MAVLink → Assembler → twin), calibration from runs and from a .tlog."""
 
-import struct
 from pathlib import Path
 
 import msgspec
@@ -99,18 +98,21 @@ def _write_tlog(path: Path, seconds: float) -> None:
     from aura.common.vehicle import Simulation
     from aura.services.telemetry.config import TelemetrySettings
     from aura.services.telemetry.joining import stream_requests
+    from aura.sim.run import TlogWriter
     from aura.sim.vehicle_link import VehicleLink
 
     sim = Simulation("bluerov2", pilot="mission", seed=9)
     link = VehicleLink(sim)
     for request in stream_requests(msgspec.convert({}, TelemetrySettings), link.system_id, link.component_id):
         link.handle(request)
-    base = 1.7e9
-    with path.open("wb") as f:
+    log = TlogWriter(path, epoch=1.7e9)
+    try:
         for _ in range(round(seconds / sim.dt)):
             t = sim.t
             for msg in link.step():
-                f.write(struct.pack(">Q", int((base + t) * 1e6)) + link.encode(msg))
+                log.write(t, link.encode(msg))
+    finally:
+        log.close()
 
 
 def test_calibration_from_a_log_and_refining_a_model(tmp_path: Path) -> None:
