@@ -74,3 +74,25 @@ def test_an_output_read_out_of_step_is_not_a_missing_draw() -> None:
 def test_no_entry_without_a_baseline_readings_since_onset_or_a_known_frame(start: float, end: float,
                                                                           frame: str | None) -> None:
     assert draw_entry(_window(dead=1, start=start, end=end), ONSET, frame) is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("fault", "lost"), [("thruster_failure:thruster=2", True),
+                                             ("tether_snag:force=40,azimuth=90", False)])
+def test_a_simulated_dead_thruster_lacks_its_draw_and_a_sideways_pull_does_not(fault: str, lost: bool) -> None:
+    """Through the MAVLink link, the telemetry service and the detector: the entry and the rules' reading."""
+    from aura.common.reasoning import cues
+    from aura.pipeline import Scenario, pairs
+    from aura.services.detector.detector import Detector
+    from aura.services.detector.model import default_model
+
+    detector = Detector(default_model("vectored"))
+    scenario = Scenario(pilot="transit", faults=(fault,), fault_at=30.0, seed=211, duration=34.0)
+    anomaly = next(a for real, twin in pairs(scenario)
+                   if (a := detector.step(real, twin).anomaly) is not None and a.onset_t >= 29.0)
+    entry = next(e for e in anomaly.signature if e.channel == "battery_current")
+    read = cues(anomaly)
+    if lost:
+        assert _missing(entry) > 2.0 and read["draw_lost"] > 0.9
+    else:
+        assert abs(_missing(entry)) < 0.3 and read["draw_lost"] == 0.0
