@@ -47,6 +47,18 @@ class TlogWriter:
         self._out.close()
 
 
+def record(link: VehicleLink, path: Path, seconds: float, epoch: float | None = None) -> None:
+    """Fly the link's vehicle for `seconds` at full speed, writing all it sends as a ground station's .tlog."""
+    recorder = TlogWriter(path, epoch)
+    try:
+        for _ in range(round(seconds / link.sim.dt)):
+            t = link.sim.t
+            for msg in link.step():
+                recorder.write(t, link.encode(msg))
+    finally:
+        recorder.close()
+
+
 @dataclass
 class Built:
     link: VehicleLink

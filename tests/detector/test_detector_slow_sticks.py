@@ -14,7 +14,7 @@ from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector
 from aura.services.detector.model import default_model
 from aura.services.detector.regimes import RegimeTracker
-from aura.sim.run import TlogWriter
+from aura.sim.run import record
 from aura.sim.vehicle_link import VehicleLink
 
 
@@ -23,15 +23,7 @@ def _ground_station_log(path: Path, seconds: float, pilot: str, seed: int, fault
     """The simulator's link as a ground station records it: nobody asked for AURA's rates, so RC_CHANNELS
     and SERVO_OUTPUT_RAW come at ArduSub's defaults."""
     sim = Simulation("bluerov2", pilot=pilot, seed=seed, faults=faults, fault_at=fault_at)
-    link = VehicleLink(sim)
-    recorder = TlogWriter(path, epoch=1.7e9)
-    try:
-        for _ in range(round(seconds / sim.dt)):
-            t = sim.t
-            for msg in link.step():
-                recorder.write(t, link.encode(msg))
-    finally:
-        recorder.close()
+    record(VehicleLink(sim), path, seconds, epoch=1.7e9)
 
 
 def _onsets(path: Path, settings: DetectorSettings) -> list[float]:

@@ -98,21 +98,14 @@ def _write_tlog(path: Path, seconds: float) -> None:
     from aura.common.vehicle import Simulation
     from aura.services.telemetry.config import TelemetrySettings
     from aura.services.telemetry.joining import stream_requests
-    from aura.sim.run import TlogWriter
+    from aura.sim.run import record
     from aura.sim.vehicle_link import VehicleLink
 
     sim = Simulation("bluerov2", pilot="mission", seed=9)
     link = VehicleLink(sim)
     for request in stream_requests(msgspec.convert({}, TelemetrySettings), link.system_id, link.component_id):
         link.handle(request)
-    log = TlogWriter(path, epoch=1.7e9)
-    try:
-        for _ in range(round(seconds / sim.dt)):
-            t = sim.t
-            for msg in link.step():
-                log.write(t, link.encode(msg))
-    finally:
-        log.close()
+    record(link, path, seconds, epoch=1.7e9)
 
 
 def test_calibration_from_a_log_and_refining_a_model(tmp_path: Path) -> None:

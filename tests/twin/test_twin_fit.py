@@ -49,7 +49,7 @@ def write_tlog(path: Path, sim: Simulation, seconds: float, stream_rate: int | N
     then the MAVLink bytes. `stream_rate` asks for every stream at that rate, as `aura telemetry` does."""
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-    from aura.sim.run import TlogWriter
+    from aura.sim.run import record
     from aura.sim.vehicle_link import VehicleLink
 
     link = VehicleLink(sim)
@@ -57,13 +57,7 @@ def write_tlog(path: Path, sim: Simulation, seconds: float, stream_rate: int | N
         request = mavlink.MAVLink_request_data_stream_message(1, 1, 0, stream_rate, 1)
         request.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=191))
         link.handle(request)
-    log = TlogWriter(path, epoch=1.7e9)
-    try:
-        for _ in range(round(seconds / sim.dt)):
-            for msg in link.step():
-                log.write(sim.t, link.encode(msg))
-    finally:
-        log.close()
+    record(link, path, seconds, epoch=1.7e9)
 
 
 def test_known_parameters_come_back_from_a_simulated_log() -> None:
