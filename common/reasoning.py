@@ -36,7 +36,7 @@ from aura.common.schemas import (
     SignatureEntry,
 )
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
-from aura.common.vehicle.thruster import table as t200
+from aura.common.thruster import table as t200
 
 # What counts as a deviation worth stating, per MAVLink unit of a signature entry.
 FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,

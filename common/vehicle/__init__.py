@@ -24,6 +24,7 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
   `profile(name)` and `PROFILES` (hover, descend, yaw, transit, mission), `MODE_NUMBERS`.
 """
 
+from aura.common.thruster import T200
 from aura.common.vehicle.controller import MODE_NUMBERS, MODES, NEUTRAL_RC, Controller, Gains, Measured
 from aura.common.vehicle.faults import FAULT_PARAMETERS, Effects, Fault, FaultSet, parse_fault
 from aura.common.vehicle.link import ARDUSUB_RATES, FAST_RATES, LinkModel, requested_rates, sample_values
@@ -33,7 +34,6 @@ from aura.common.vehicle.params import BUILTIN_SETS, GRAVITY, VehicleParams, loa
 from aura.common.vehicle.pilot import PROFILES, Pilot, profile
 from aura.common.vehicle.sensors import QUIET, Measurement, Noise, Sensors
 from aura.common.vehicle.simulation import Battery, Sample, Simulation
-from aura.common.vehicle.thruster import T200
 
 __all__ = [
     "ARDUSUB_RATES",

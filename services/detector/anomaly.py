@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS, FRAME_THRUSTERS, SERVO_CHANNELS, Channel
 from aura.common.schemas import Anomaly, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
-from aura.common.vehicle.thruster import draw
+from aura.common.thruster import draw
 
 DRAW = CHANNELS["battery_current"]
 # The readings this long before onset and earlier are the vehicle's own draw against the table: the

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aura.common.schemas import Telemetry
-from aura.common.vehicle.thruster import draw
+from aura.common.thruster import draw
 from aura.services.detector.anomaly import draw_entry
 
 from .conftest import telemetry

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from aura.common.taxonomy import load_taxonomy
+from aura.common.thruster import draw
 from aura.common.vehicle import (
     FAULT_PARAMETERS,
     GRAVITY,
@@ -18,7 +19,6 @@ from aura.common.vehicle import (
     parse_fault,
 )
 from aura.common.vehicle.model import TrueState
-from aura.common.vehicle.thruster import draw
 
 PARAMS = load_params("bluerov2")
 LEVEL = TrueState(0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)

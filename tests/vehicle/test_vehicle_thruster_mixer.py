@@ -6,8 +6,8 @@ from importlib.resources import files
 
 import pytest
 
+from aura.common.thruster import KGF
 from aura.common.vehicle import FRAMES, T200, Mixer, load_params, output_to_pwm
-from aura.common.vehicle.thruster import KGF
 
 # ArduSub's factors (roll, pitch, yaw, throttle, forward, lateral), from AP_Motors6DOF::setup_motors.
 ARDUSUB_FACTORS = {
