@@ -2,10 +2,11 @@
 the detector raises on the simulator.
 
 Every fault of the taxonomy is flown over a spread of its parameters (`SPREAD`: both signs of a drift, bias
-or tilt; tethers and currents from eight directions; every thruster), each run by the next pilot profile on a
-vehicle randomised away from the twin's model, the fault starting at a random time. The detector (its shipped
-normative model) raises the anomaly exactly as the service does, and the first one the fault causes is kept
-(as `aura bench memory` keeps it: an event the same run without the fault raises too is skipped). The rules
+or tilt; tethers and currents from eight directions, the stronger ones from four; every thruster), each run
+by the next pilot profile on a vehicle randomised away from the twin's model, the fault starting at a random
+time. The detector (its shipped normative model) raises the anomaly exactly as the service does, and the first
+one the fault causes is kept (as `aura bench memory` keeps it: an event the same run without the fault raises
+too is skipped). The rules
 backend's cues of those anomalies (aura.common.reasoning.cues), plus Agent A's typical samples (with and
 without shares of MD², counted `SAMPLE_REPEATS` times), are fitted by reasoning.fit_cue_weights, pulled
 toward the present weights. The same spread at a held-out seed tells top-1 accuracy before and after.
@@ -42,8 +43,10 @@ SPREAD: dict[str, tuple[str, ...]] = {
     "thruster_failure": tuple(f"thruster_failure:thruster={t}" for t in (1, 2, 3, 4, 5, 6, 1, 2, 3, 4)),
     "thruster_degradation": tuple(f"thruster_degradation:thruster={t},efficiency={e:g}"
                                   for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]),
-    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a}"
-                         for f, a in [(20, a) for a in range(0, 360, 45)] + [(40, 90), (40, 270)]),
+    # The stronger pulls and currents come from four sides: one along the vehicle's way in transit is a speed-up or
+    # a slowdown with the outputs held, which the other cause gives too, so the fit must see both.
+    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a}" for f, a in
+                         [(20, a) for a in range(0, 360, 45)] + [(40, 90), (40, 270), (40, 180), (40, 0)]),
     "payload_shift": tuple(f"payload_shift:{axis}={v:g}" for axis, v in [
         ("roll", 10), ("roll", -10), ("pitch", 10), ("pitch", -10), ("roll", 20),
         ("roll", -20), ("pitch", 20), ("pitch", -20), ("roll", 15), ("pitch", -15)]),
@@ -54,8 +57,8 @@ SPREAD: dict[str, tuple[str, ...]] = {
                                 for s in (1, -1)),
     "entanglement_drag": tuple(f"entanglement_drag:factor={f:g}"
                                for f in (1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0)),
-    "water_current": tuple(f"water_current:speed={v:g},direction={d}"
-                           for v, d in [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225)]),
+    "water_current": tuple(f"water_current:speed={v:g},direction={d}" for v, d in
+                           [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225), (0.4, 180), (0.4, 0)]),
 }
 SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each
 ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
