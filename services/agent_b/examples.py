@@ -26,8 +26,8 @@ ROWS: dict[str, list[tuple[str, float, float, float]]] = {
     "payload_shift": [("roll", 0.0, 11 * DEG, 5.0), ("servo5", 1500, 75, 2.0), ("servo6", 1500, -70, 2.0)],
     "magnetic_interference": [("heading", 10 * DEG, 30 * DEG, 6.0), ("yaw", 10 * DEG, 30 * DEG, 3.0),
                               ("yaw_rate", 0.0, 0.01, 0.1), ("servo1", 1500, 30, 0.4)],
-    "buoyancy_loss": [("depth", 5.0, 0.5, 4.0), ("climb", 0.0, -0.2, 2.0), ("servo5", 1500, 85, 1.5),
-                      ("servo6", 1500, 82, 1.5)],
+    "buoyancy_loss": [("depth", 5.0, 0.5, 4.0), ("climb", 0.0, -0.2, 2.0), ("servo5", 1530, -85, 1.5),
+                      ("servo6", 1530, -82, 1.5)],  # below neutral: the verticals push down above it
     "depth_sensor_drift": [("depth", 5.0, -0.6, 6.0), ("climb", 0.0, 0.15, 3.0), ("servo5", 1500, 30, 0.5),
                            ("servo6", 1500, 32, 0.5)],
     "entanglement_drag": [("groundspeed", 1.0, -0.45, 6.0), ("vn", 1.0, -0.45, 3.0), ("yaw_rate", 0.2, -0.08, 1.0)],
