@@ -68,6 +68,9 @@ HORIZONTAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[:4]
 # for a positive output.
 HORIZONTAL_YAW: tuple[float, ...] = (1.0, -1.0, -1.0, 1.0)
 VERTICAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[4:]
+# How each of those lifts the vehicle: AP_Motors6DOF's throttle factor is -1 for every vertical motor of both frames
+# (MOT_n_DIRECTION normal), so an output above neutral pushes the vehicle down.
+VERTICAL_LIFT = -1.0
 PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
 
 

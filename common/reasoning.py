@@ -25,7 +25,7 @@ from typing import Any
 
 import msgspec
 
-from aura.common.channels import CHANNELS, HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_SERVOS
+from aura.common.channels import CHANNELS, HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_LIFT, VERTICAL_SERVOS
 from aura.common.schemas import (
     Anomaly,
     CheckAnswer,
@@ -64,6 +64,8 @@ CUE_TEXT: dict[str, str] = {
     "servo_moderate": "a thruster output is moderately off the twin's (a weak thruster's size)",
     "servo_vertical_uneven": "the vertical outputs are uneven, one side against the other",
     "servo_vertical_even": "the vertical outputs are all pushed the same way",
+    "lift_up": "the vertical outputs push up harder than the twin's (the vehicle is heavier than trimmed)",
+    "lift_down": "the vertical outputs push down harder than the twin's (the vehicle is lighter than trimmed)",
     "yaw_within_thrust": "the yaw kick is no more than losing one of the hard-working thrusters would give",
     "moved": "the vehicle's ground velocity parts from the twin's by a fair fraction of a metre per second",
     "sinking": "the vehicle sinks against the twin (climb below the twin's)",
@@ -255,6 +257,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     speedup = _held_speedup(anomaly.held) if anomaly.held is not None else _twin_speedup(entries.get("groundspeed"))
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     lost, reduced, normal = _draw(entries)
+    lift = _lift_departure(entries) * _clamp(v_even) if len(vertical) >= 2 else 0.0
     return {
         "heading": heading,
         "heading_no_rate": _clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,
@@ -274,6 +277,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "servo_moderate": _clamp(min((top - 30.0) / 50.0, (220.0 - top) / 60.0)) * _clamp(single),
         "servo_vertical_uneven": _clamp(1.0 - v_even) * v_weight if len(vertical) >= 2 else 0.0,
         "servo_vertical_even": _clamp(v_even) * v_weight if len(vertical) >= 2 else 0.0,
+        "lift_up": _ramp(lift, LIFT_US),
+        "lift_down": _ramp(-lift, LIFT_US),
         "yaw_within_thrust": within * _clamp(yaw_rate / 0.2),
         "held_outputs": _held_outputs(anomaly.held) if anomaly.held is not None else 0.0,
         "yaw_resisted": _clamp(-answer),
@@ -400,6 +405,17 @@ def _velocity_departure(entries: Mapping[str, SignatureEntry]) -> float:
 
 
 CLIMB_MS = (0.02, 0.08)  # m/s of climb off the twin's at which `sinking` and `rising` start and saturate
+
+
+# The vertical outputs' mean lift off the twin's at which a weight change starts to count and counts fully (µs): a
+# vehicle 0.3 kg heavier than trimmed holds its depth some 30 µs off the twin's.
+LIFT_US = (10.0, 30.0)
+
+
+def _lift_departure(entries: Mapping[str, SignatureEntry]) -> float:
+    """How much harder than the twin's the vertical outputs push the vehicle up (µs; negative: down)."""
+    moved = [entries[n].deviation for n in VERTICAL_SERVOS if n in entries]
+    return VERTICAL_LIFT * sum(moved) / len(moved) if moved else 0.0
 
 
 def _climb_departure(entries: Mapping[str, SignatureEntry]) -> float:

@@ -413,3 +413,18 @@ def test_the_yaw_signs_are_the_mixers() -> None:
 
     for factors in FRAMES.values():
         assert tuple(f[2] for f in factors[:4]) == HORIZONTAL_YAW
+
+
+@pytest.mark.parametrize(("outputs", "up", "down"), [
+    ((1470.0, 1468.0), 1.0, 0.0),  # both below neutral against the twin's: more lift, a heavier vehicle
+    ((1532.0, 1530.0), 0.0, 1.0),  # both above: pushed down, a lighter one
+    ((1470.0, 1530.0), 0.0, 0.0),  # one against the other: a roll held against, no weight change
+])
+def test_the_vertical_outputs_tell_a_heavier_vehicle_from_a_lighter_one(
+        outputs: tuple[float, float], up: float, down: float) -> None:
+    anomaly = build([("servo5", 1500.0, outputs[0], 0.3), ("servo6", 1500.0, outputs[1], 0.3),
+                     ("climb", 0.0, 0.0, 0.1)])
+    found = reasoning.cues(anomaly)
+    assert (found["lift_up"], found["lift_down"]) == (up, down)
+    p = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY))
+    assert (max(p, key=lambda k: p[k]) == "buoyancy_loss") == (up == 1.0)
