@@ -61,6 +61,8 @@ class ScenarioSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, ren
     seed: int = 0
     truth: str | None = None  # the cause the operator finds; by default the fault's own label
     description: str | None = None  # the operator's words for a cause the taxonomy does not know
+    # check id -> what the pilot finds, for a cause the catalogue cannot speak for (the catalogue's answers only)
+    findings: dict[str, str] = {}
     paper_class: str | None = None
 
     @property
@@ -71,6 +73,8 @@ class ScenarioSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True, ren
         return self.truth or self.label
 
     def class_in(self, taxonomy: Taxonomy) -> str:
+        if self.paper_class is None and self.label not in taxonomy.faults:
+            raise ValueError(f"scenario {self.fault}: the taxonomy has no class for it; give one as class = ...")
         return self.paper_class or taxonomy.fault(self.label).paper_class
 
     def secrets(self) -> tuple[list[str], list[str]]:
@@ -103,6 +107,9 @@ def load_scenarios(path: Path | None = None) -> Scenarios:
         parse_fault(spec.fault)  # a clear error for a fault `aura sim` would not take
         if spec.class_in(taxonomy) not in PAPER_CLASSES:
             raise ValueError(f"scenario {spec.fault}: class must be one of {', '.join(PAPER_CLASSES)}")
+        for check, answer in spec.findings.items():
+            if check not in taxonomy.checks or answer not in taxonomy.check(check).answers:
+                raise ValueError(f"scenario {spec.fault}: finding {check} = {answer!r} is no catalogue check's answer")
     return scenarios
 
 
@@ -322,7 +329,7 @@ def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"],
         outcome.check = characterisation.check
         outcome.cases = [(c.label, round(c.score, 3)) for c in characterisation.retrieved]
         outcome.backends.append(characterisation.backend)
-        operator = ScriptedOperator(truth, parts.taxonomy, description=spec.description or "")
+        operator = ScriptedOperator(truth, parts.taxonomy, description=spec.description or "", findings=spec.findings)
         first, diagnosis, backends = parts.dialog(characterisation, operator)
         outcome.backends += backends
         if first is not None and first.hypotheses:

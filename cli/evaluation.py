@@ -5,6 +5,7 @@ place that knows the injected fault; it answers the agent's checks truthfully wi
 never names a label before it confirms the agent's correct hypothesis, and gives up after a turn limit.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from aura.common.schemas import CheckAnswer, Confirmation, DialogKind, DialogTurn, SuspectedCause
@@ -28,6 +29,9 @@ class ScriptedOperator:
     taxonomy: Taxonomy
     vehicle: str = "rov1"
     description: str = ""  # the operator's own words for a cause the taxonomy does not know
+    # What the pilot finds on the checks where the catalogue cannot say (a cause it does not know); on the
+    # rest, the catalogue's expected answer under the truth.
+    findings: Mapping[str, str] = field(default_factory=dict)
     turns: int = 0
     answered: list[str] = field(default_factory=list)
     _session: str = ""
@@ -56,7 +60,8 @@ class ScriptedOperator:
             return self._turn(t, "confirm", f"Found it: {text}.",
                               confirm=Confirmation(label=self.truth, description=text, new=True))
         if agent_turn.check and agent_turn.check in self.taxonomy.checks:
-            value = self.taxonomy.check(agent_turn.check).expected_answer(self.truth)
+            value = self.findings.get(agent_turn.check) or self.taxonomy.check(agent_turn.check).expected_answer(
+                self.truth)
             self.answered.append(agent_turn.check)
             return self._turn(t, "answer", f"{agent_turn.check}: {value}",
                               answer=CheckAnswer(check=agent_turn.check, value=value))

@@ -67,11 +67,12 @@ def sim(
 @app.command("faults")
 def faults() -> None:
     """The faults `--fault` can inject, with their parameters and defaults."""
-    from aura.common.vehicle import FAULT_PARAMETERS
+    from aura.common.vehicle import FAULT_PARAMETERS, OUTSIDE_TAXONOMY
 
     for name, parameters in FAULT_PARAMETERS.items():
         args = ",".join(f"{k}={'<required>' if v is None else v}" for k, v in parameters.items())
-        typer.echo(f"{name}:{args}")
+        outside = "  (not in the taxonomy: a cause for the operator to name)" if name in OUTSIDE_TAXONOMY else ""
+        typer.echo(f"{name}:{args}{outside}")
 
 
 @app.command("profiles")

@@ -20,13 +20,13 @@ Conventions: NED world, FRD body, SI units (rad, m, m/s, N), depth positive down
   for feeding the twin and calibrating the detector without MAVLink; `sample_values(sample)`.
 - Parts: `Plant` (MuJoCo physics; `advance(pwm, voltage, effects)`, `state()`, `set_state(...)`),
   `Controller(frame, direction=...).update(mode, armed, rc, measured, dt) -> pwm`, `Mixer(frame)`, `T200`,
-  `Sensors`/`Noise`/`QUIET`, `parse_fault(spec, onset)`, `FaultSet`, `FAULT_PARAMETERS`,
+  `Sensors`/`Noise`/`QUIET`, `parse_fault(spec, onset)`, `FaultSet`, `FAULT_PARAMETERS` (`OUTSIDE_TAXONOMY`),
   `profile(name)` and `PROFILES` (hover, descend, yaw, transit, mission), `MODE_NUMBERS`.
 """
 
 from aura.common.thruster import T200
 from aura.common.vehicle.controller import MODE_NUMBERS, MODES, NEUTRAL_RC, Controller, Gains, Measured
-from aura.common.vehicle.faults import FAULT_PARAMETERS, Effects, Fault, FaultSet, parse_fault
+from aura.common.vehicle.faults import FAULT_PARAMETERS, OUTSIDE_TAXONOMY, Effects, Fault, FaultSet, parse_fault
 from aura.common.vehicle.link import ARDUSUB_RATES, FAST_RATES, LinkModel, requested_rates, sample_values
 from aura.common.vehicle.mixer import FRAMES, Mixer, output_to_pwm
 from aura.common.vehicle.model import Plant, TrueState, build_mjcf
@@ -45,6 +45,7 @@ __all__ = [
     "MODES",
     "MODE_NUMBERS",
     "NEUTRAL_RC",
+    "OUTSIDE_TAXONOMY",
     "PROFILES",
     "QUIET",
     "T200",

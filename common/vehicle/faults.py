@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 from aura.common.vehicle.params import GRAVITY, VehicleParams
 
-# name → {parameter: default}; None marks a required parameter. Names match common/data/faults.toml.
+# name → {parameter: default}; None marks a required parameter. Names match common/data/faults.toml, but for
+# OUTSIDE_TAXONOMY's.
 FAULT_PARAMETERS: dict[str, dict[str, float | str | None]] = {
     "thruster_failure": {"thruster": None},
     "thruster_degradation": {"thruster": None, "efficiency": 0.5},
@@ -22,7 +23,12 @@ FAULT_PARAMETERS: dict[str, dict[str, float | str | None]] = {
     "depth_sensor_drift": {"rate": 0.05},
     "entanglement_drag": {"factor": 1.5},
     "water_current": {"speed": 0.2, "direction": 90.0},
+    "ballast_lost": {"mass": 0.5},
 }
+# Faults the simulator flies that the taxonomy does not describe, so that learning a cause the operator names
+# can be tried on physics of its own: a trim weight come off the frame leaves the vehicle lighter than trimmed
+# (the taxonomy knows only the heavier vehicle of a leak or lost foam).
+OUTSIDE_TAXONOMY: frozenset[str] = frozenset({"ballast_lost"})
 _STRING_CHOICES = {"reference": ("body", "world")}
 
 
@@ -103,7 +109,7 @@ def _validate(f: Fault, n_thrusters: int) -> None:
         raise ValueError("fault tether_snag: force and stiffness must be non-negative")
     if f.name == "entanglement_drag" and f.num("factor") < 0:
         raise ValueError("fault entanglement_drag: factor must be non-negative")
-    magnitude = {"water_current": "speed", "buoyancy_loss": "mass"}.get(f.name)
+    magnitude = {"water_current": "speed", "buoyancy_loss": "mass", "ballast_lost": "mass"}.get(f.name)
     if magnitude is not None and f.num(magnitude) < 0:
         raise ValueError(f"fault {f.name}: {magnitude} must be non-negative")
 
@@ -185,6 +191,8 @@ class FaultSet:
                 e.drag_factor *= f.num("factor")
             elif f.name == "buoyancy_loss":
                 e.buoyancy_delta -= f.num("mass") * GRAVITY
+            elif f.name == "ballast_lost":
+                e.buoyancy_delta += f.num("mass") * GRAVITY
             elif f.name == "payload_shift":
                 # Weight W at CoG + d balances buoyancy B acting |h| above: W d = B |h| tan(angle).
                 arm = p.buoyancy * abs(h) / (p.mass * GRAVITY)

@@ -70,3 +70,12 @@ def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) 
     path.write_text('[[priming]]\nfault = "gremlins:count=3"\n[[validation]]\nfault = "buoyancy_loss"\n')
     with pytest.raises(ValueError, match="gremlins"):
         load_scenarios(path)
+    # a fault outside the taxonomy needs a class, and findings must be the catalogue's answers
+    path.write_text('[[priming]]\nfault = "ballast_lost"\ntruth = "weight_lost"\n'
+                    '[[validation]]\nfault = "buoyancy_loss"\n')
+    with pytest.raises(ValueError, match="give one as class"):
+        load_scenarios(path)
+    path.write_text('[[priming]]\nfault = "buoyancy_loss"\nfindings = { leak_check = "damp" }\n'
+                    '[[validation]]\nfault = "buoyancy_loss"\n')
+    with pytest.raises(ValueError, match="leak_check = 'damp'"):
+        load_scenarios(path)

@@ -43,6 +43,16 @@ def test_operator_names_a_cause_the_taxonomy_does_not_know() -> None:
     assert last.confirm.new and last.confirm.description == "the camera tilt servo is loose"
 
 
+def test_operator_reports_what_it_finds_where_the_catalogue_cannot_say() -> None:
+    findings = {"vertical_idle_pwm": "holding_down"}
+    operator = ScriptedOperator("ballast_weight_lost", TAXONOMY, description="a trim weight came off",
+                                findings=findings)
+    found = operator.respond(agent("question", "buoyancy_loss", 0.6, "vertical_idle_pwm"))
+    assert found is not None and found.answer is not None and found.answer.value == "holding_down"
+    elsewhere = operator.respond(agent("question", "buoyancy_loss", 0.6, "leak_check"))
+    assert elsewhere is not None and elsewhere.answer is not None and elsewhere.answer.value == "dry"
+
+
 @pytest.mark.parametrize(
     ("suspected", "check", "expected"),
     [

@@ -119,6 +119,7 @@ def test_cli_lists_faults_and_profiles() -> None:
     runner = CliRunner()
     result = runner.invoke(app, ["faults"])
     assert result.exit_code == 0 and "thruster_failure:thruster=<required>" in result.output
+    assert "ballast_lost:mass=0.5  (not in the taxonomy" in result.output
     result = runner.invoke(app, ["profiles"])
     assert result.exit_code == 0 and "mission" in result.output.split()
 

@@ -10,6 +10,7 @@ from aura.common.thruster import draw
 from aura.common.vehicle import (
     FAULT_PARAMETERS,
     GRAVITY,
+    OUTSIDE_TAXONOMY,
     QUIET,
     FaultSet,
     Noise,
@@ -28,9 +29,10 @@ def effects(*specs: str, t: float = 100.0, yaw: float = 0.0):  # type: ignore[no
     return FaultSet.parse(specs, PARAMS, onset=10.0).effects(t, yaw)
 
 
-def test_every_fault_is_in_the_taxonomy() -> None:
+def test_every_fault_is_in_the_taxonomy_but_those_left_for_the_operator_to_name() -> None:
     labels = set(load_taxonomy().faults)
-    assert set(FAULT_PARAMETERS) <= labels
+    assert set(FAULT_PARAMETERS) - OUTSIDE_TAXONOMY <= labels
+    assert set(FAULT_PARAMETERS) >= OUTSIDE_TAXONOMY and not OUTSIDE_TAXONOMY & labels
 
 
 def test_parse_defaults_onset_and_errors() -> None:
@@ -63,6 +65,7 @@ def test_effects_of_each_fault() -> None:
     assert effects("thruster_degradation:thruster=1,efficiency=0.5").thruster_gain[0] == 0.5
     assert effects("entanglement_drag:factor=1.5").drag_factor == 1.5
     assert effects("buoyancy_loss:mass=0.3").buoyancy_delta == pytest.approx(-0.3 * GRAVITY)
+    assert effects("ballast_lost:mass=0.4").buoyancy_delta == pytest.approx(0.4 * GRAVITY)
     assert effects("magnetic_interference:bias=20").heading_bias == pytest.approx(math.radians(20))
     cn, ce, cd = effects("water_current:speed=0.2,direction=90").current
     assert (cn, ce, cd) == pytest.approx((0.0, 0.2, 0.0))
@@ -140,6 +143,15 @@ def test_lost_buoyancy_holds_the_verticals_off_neutral_in_alt_hold() -> None:
     heavy = run_with("buoyancy_loss:mass=0.3", "ALT_HOLD", (1500.0,) * 6, 30.0)[-1]
     assert heavy.servo[4] < nominal.servo[4] - 20  # more upward thrust: outputs below neutral
     assert abs(heavy.true.depth - 5.0) < 0.2
+
+
+def test_a_lost_ballast_weight_holds_the_verticals_the_other_way() -> None:
+    nominal = run_with("", "ALT_HOLD", (1500.0,) * 6, 30.0)[-1]
+    light = run_with("ballast_lost:mass=0.3", "ALT_HOLD", (1500.0,) * 6, 30.0)[-1]
+    assert light.servo[4] > nominal.servo[4] + 20  # thrust downward now: outputs above neutral
+    assert abs(light.true.depth - 5.0) < 0.2
+    with pytest.raises(ValueError, match="non-negative"):
+        parse_fault("ballast_lost:mass=-1")
 
 
 def test_current_tether_and_drag_change_the_motion() -> None:
