@@ -58,8 +58,9 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
         commands = build_commands((*EDGE, *HOST), config=config, listen=[hub], log_level=log_level,
                                   service_commands=service_commands)
         connect = [hub]
-    # The log is replayed once: telemetry ends with it, while the rest stays up for the dialog.
-    telemetry = commands.pop("telemetry")
+    # The log is replayed once: telemetry ends with it, while the rest stays up for the dialog. Its few INFO lines
+    # say what is being replayed, when the log is over and what it held, which the pilot would otherwise not see.
+    telemetry = _at_least_info(commands.pop("telemetry"))
     operator = [sys.executable, "-m", "aura", "operator", *(f for e in connect for f in ("--connect", e))]
     if config:
         operator += ["--config", str(config)]
@@ -72,3 +73,12 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
             code = subprocess.call(operator)
     if code:
         raise typer.Exit(code)
+
+
+def _at_least_info(argv: list[str]) -> list[str]:
+    """The command with its `--log-level` lowered to INFO if it was set above it."""
+    out = list(argv)
+    for i, arg in enumerate(out[:-1]):
+        if arg == "--log-level" and out[i + 1].upper() not in ("DEBUG", "INFO"):
+            out[i + 1] = "INFO"
+    return out

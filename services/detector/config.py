@@ -44,7 +44,8 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     max_age_s: Positive = 1.0
     # A real and a twin sample pair when their t agree within this (s).
     pair_tolerance_s: Positive = 0.005
-    # A real sample with no twin partner after this much vehicle time is dropped (gate no_partner).
+    # A real sample whose twin has sent nothing for this long (s of wall time) is dropped (gate no_partner); a twin
+    # that is only behind, as when a log is replayed faster than it predicts, is waited for.
     partner_timeout_s: Positive = 0.5
     # Exponentially weighted adaptation rate under operator-verified nominal running, per sample of a regime:
     # a time constant of 2,000 samples (200 s at 10 Hz). At 0.002 (500 samples) a regime forgot the model

@@ -178,44 +178,68 @@ class Pairer:
     """Matches real and twin samples whose `t` agree within a tolerance, whichever arrives first.
 
     The twin publishes with the real sample's timestamp, but the two keys are separate streams, so
-    either may arrive first. Samples left waiting longer than `timeout_s` of vehicle time are given up.
+    either may arrive first. Each stream comes in order of `t`, so a sample waiting for its partner is
+    given up once the other stream has gone past it. A partner that is merely behind (a log replayed
+    faster than the twin predicts) keeps it waiting; one that went silent is the service's to notice,
+    on the wall clock, and `give_up` then lets its waiting samples go.
     """
 
-    def __init__(self, tolerance_s: float = 0.005, timeout_s: float = 0.5) -> None:
+    def __init__(self, tolerance_s: float = 0.005, max_waiting: int = 20_000) -> None:
         self.tolerance_s = tolerance_s
-        self.timeout_s = timeout_s
+        self.max_waiting = max_waiting  # per stream: what a far-behind partner may leave in memory
         self._real: deque[Telemetry] = deque()
         self._twin: deque[Telemetry] = deque()
-        self._latest = -math.inf
+        self._latest_real = -math.inf
+        self._latest_twin = -math.inf
 
     def feed(self, sample: Telemetry) -> PairResult:
         result = PairResult()
-        mine, other = (self._real, self._twin) if sample.source == "real" else (self._twin, self._real)
-        match = None
-        for i, candidate in enumerate(other):
-            if abs(candidate.t - sample.t) <= self.tolerance_s:
-                match = i
-                break
-        if match is None:
+        is_real = sample.source == "real"
+        mine, other = (self._real, self._twin) if is_real else (self._twin, self._real)
+        partner = None
+        if other and abs(other[0].t - sample.t) <= self.tolerance_s:  # the usual case: the oldest waiting
+            partner = other.popleft()
+        elif other:
+            match = next((i for i, c in enumerate(other) if abs(c.t - sample.t) <= self.tolerance_s), None)
+            if match is not None:
+                partner = other[match]
+                del other[match]
+        if partner is None:
             mine.append(sample)
         else:
-            partner = other[match]
-            del other[match]
-            result.pairs.append((sample, partner) if sample.source == "real" else (partner, sample))
-        self._latest = max(self._latest, sample.t)
-        horizon = self._latest - self.timeout_s
-        while self._real and self._real[0].t < horizon:
-            result.unpaired_real.append(self._real.popleft())
-        while self._twin and self._twin[0].t < horizon:
-            result.unpaired_twin.append(self._twin.popleft())
+            result.pairs.append((sample, partner) if is_real else (partner, sample))
+        if is_real:
+            self._latest_real = max(self._latest_real, sample.t)
+        else:
+            self._latest_twin = max(self._latest_twin, sample.t)
+        if self._real:
+            self._let_go(self._real, self._latest_twin, result.unpaired_real)
+        if self._twin:
+            self._let_go(self._twin, self._latest_real, result.unpaired_twin)
         return result
+
+    def _let_go(self, queue: deque[Telemetry], partner_latest: float, lonely: list[Telemetry]) -> None:
+        """Samples the partner stream has gone past, and any beyond what may wait."""
+        passed = partner_latest - self.tolerance_s
+        while queue and (queue[0].t < passed or len(queue) > self.max_waiting):
+            lonely.append(queue.popleft())
+
+    def give_up(self, source: str) -> list[Telemetry]:
+        """Every sample of one stream still waiting: its partner stream went silent."""
+        queue = self._real if source == "real" else self._twin
+        out = list(queue)
+        queue.clear()
+        return out
+
+    def waiting(self, source: str) -> int:
+        return len(self._real if source == "real" else self._twin)
 
     def reset(self) -> None:
         """Forget everything waiting (a vehicle reboot: time went backwards)."""
         self._real.clear()
         self._twin.clear()
-        self._latest = -math.inf
+        self._latest_real = self._latest_twin = -math.inf
 
-    @property
-    def latest_t(self) -> float:
-        return self._latest
+    def latest(self, source: str) -> float:
+        """The latest `t` seen on one stream (`real` or `twin`)."""
+        return self._latest_real if source == "real" else self._latest_twin

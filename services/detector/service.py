@@ -32,7 +32,9 @@ class Handler:
         s = detector.settings
         self.detector = detector
         self.publish = publish
-        self.pairer = Pairer(s.pair_tolerance_s, s.partner_timeout_s)
+        self.pairer = Pairer(s.pair_tolerance_s)
+        self.partner_timeout_s = s.partner_timeout_s
+        self._heard = {"real": time.monotonic(), "twin": time.monotonic()}  # wall time of each stream's last sample
         self.stats: Counter[str] = Counter()
         self._warn = Throttled(log)
         self._next_status = time.monotonic() + STATUS_EVERY
@@ -53,18 +55,12 @@ class Handler:
             self.stats["bad:source"] += 1
             self._warn.warning("source", "ignored a %s sample on %s", sample.source, message.key)
             return
-        if sample.t < self.pairer.latest_t - 5.0:
+        if sample.t < self.pairer.latest(sample.source) - 5.0:
             log.warning("vehicle time went back to %.2f s: pairing afresh", sample.t)
             self.pairer.reset()
+        self._heard[sample.source] = time.monotonic()
         result = self.pairer.feed(sample)
-        for real in result.unpaired_real:
-            self.stats["unpaired:real"] += 1
-            self.detector.no_partner(real)
-            self._warn.warning("no_twin", "real sample t=%.2f s had no twin partner within %.2f s: not evaluated "
-                               "(is the twin running?)", real.t, self.pairer.timeout_s)
-        for twin in result.unpaired_twin:
-            self.stats["unpaired:twin"] += 1
-            self._warn.warning("no_real", "twin sample t=%.2f s had no real partner: dropped", twin.t)
+        self._unpaired(result.unpaired_real, result.unpaired_twin)
         for real, twin in result.pairs:
             self.stats["pairs"] += 1
             step = self.detector.step(real, twin)
@@ -81,6 +77,24 @@ class Handler:
                 self.publish(step.anomaly)
             if step.ended:
                 log.info("event %s is over: re-armed at t=%.2f s", step.ended, step.t)
+
+    def _unpaired(self, real: list[Telemetry], twin: list[Telemetry]) -> None:
+        for sample in real:
+            self.stats["unpaired:real"] += 1
+            self.detector.no_partner(sample)
+            self._warn.warning("no_twin", "real sample t=%.2f s had no twin partner: not evaluated (is the twin "
+                               "running?)", sample.t)
+        for sample in twin:
+            self.stats["unpaired:twin"] += 1
+            self._warn.warning("no_real", "twin sample t=%.2f s had no real partner: dropped", sample.t)
+
+    def tick(self, now: float) -> None:
+        """On the wall clock: let go of samples whose partner stream went silent, and the status line."""
+        for source, partner in (("real", "twin"), ("twin", "real")):
+            if now - self._heard[partner] > self.partner_timeout_s and self.pairer.waiting(source):
+                lonely = self.pairer.give_up(source)
+                self._unpaired(lonely if source == "real" else [], lonely if source == "twin" else [])
+        self.status(now)
 
     def _control(self, message: Message) -> None:
         try:
@@ -132,7 +146,7 @@ def serve(bus_config: BusConfig, detector: Detector, stop: threading.Event) -> N
                  m.twin_mode, m.reanchor, detector.settings.false_alarm_probability,
                  detector.settings.persistence_k, detector.settings.persistence_n)
         try:
-            run_loop(inbox, handler, stop, log, tick=handler.status, tick_interval=1.0)
+            run_loop(inbox, handler, stop, log, tick=handler.tick, tick_interval=0.25)
         finally:
             if detector.settings.state_file:
                 detector.save_state(detector.settings.state_file)

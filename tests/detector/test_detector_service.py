@@ -65,6 +65,8 @@ def test_bad_input_is_counted_and_survived(model, make_pair, caplog) -> None:
     for i in range(1, 10):
         r, _ = make_pair(i * DT)
         h(msg("real", encode(r)))  # no twin partners either
+    assert h.stats["unpaired:real"] == 0  # a twin may only be behind
+    h.tick(time.monotonic() + 1.0)  # but this one has been silent longer than partner_timeout_s
     assert h.stats["bad:payload"] == 1
     assert h.stats["bad:source"] == 1
     assert h.stats["bad:control_id"] == 1 and h.stats["bad:control"] == 1

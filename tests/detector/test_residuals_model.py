@@ -106,7 +106,7 @@ def test_without_a_yaw_rate_for_too_long_the_corrected_heading_is_missing(make_p
 
 
 def test_pairer_matches_either_order_and_gives_up_on_lonely_samples(make_pair) -> None:
-    p = Pairer(tolerance_s=0.005, timeout_s=0.5)
+    p = Pairer(tolerance_s=0.005)
     r1, t1 = make_pair(1.0)
     r2, t2 = make_pair(1.1)
     assert p.feed(t1).pairs == []
@@ -120,6 +120,19 @@ def test_pairer_matches_either_order_and_gives_up_on_lonely_samples(make_pair) -
     result = p.feed(late)
     assert result.unpaired_twin == [lonely_twin]
     assert result.pairs == []
+
+
+def test_pairer_waits_for_a_twin_that_is_behind_and_lets_go_when_told(make_pair) -> None:
+    p = Pairer(tolerance_s=0.005, max_waiting=50)
+    pairs = [make_pair(k / 10) for k in range(40)]
+    for real, _ in pairs:  # a log replayed faster than the twin predicts: 4 s of vehicle time ahead
+        assert p.feed(real).unpaired_real == []
+    assert [got for _, twin in pairs[:30] for got in p.feed(twin).pairs] == [(r, w) for r, w in pairs[:30]]
+    assert p.waiting("real") == 10
+    assert p.give_up("real") == [r for r, _ in pairs[30:]] and p.waiting("real") == 0
+    for k in range(60):  # a partner that never comes holds at most max_waiting samples
+        p.feed(make_pair(10 + k / 10)[0])
+    assert p.waiting("real") == 50
 
 
 def test_fit_recovers_the_moments(nominal) -> None:
