@@ -27,7 +27,7 @@ def sim(
         "--profile", help="Scripted pilot: hover, descend, yaw, transit, mission; none: a ground station flies.")
     ] = None,
     fault: Annotated[list[str] | None, typer.Option(
-        "--fault", help="NAME[:key=value,...] from the taxonomy (repeatable); `aura sim faults` lists them.")
+        "--fault", help="NAME[:key=value,...], in the taxonomy or not (repeatable); `aura sim faults` lists them.")
     ] = None,
     fault_at: Annotated[float | None, typer.Option("--fault-at", help="Fault onset, s of vehicle time.")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Makes a run repeatable.")] = None,
