@@ -408,7 +408,8 @@ CLIMB_MS = (0.02, 0.08)  # m/s of climb off the twin's at which `sinking` and `r
 
 
 # The vertical outputs' mean lift off the twin's at which a weight change starts to count and counts fully (µs): a
-# vehicle 0.3 kg heavier than trimmed holds its depth some 30 µs off the twin's.
+# vehicle 0.3 kg lighter than trimmed holds its depth 25 µs off the twin's, one 0.3 kg heavier 80 µs (its outputs
+# cross the T200's deadband).
 LIFT_US = (10.0, 30.0)
 
 
