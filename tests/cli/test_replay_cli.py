@@ -21,3 +21,12 @@ def test_an_unknown_parameter_set_is_refused(tmp_path: Path) -> None:
     result = runner.invoke(app, ["replay", str(log), "--params", "no_such_vehicle"])
     assert result.exit_code == 2
     assert "no_such_vehicle" in result.output
+
+
+def test_the_replayed_telemetry_says_at_least_what_it_replayed() -> None:
+    from aura.replay import _at_least_info
+
+    quiet = ["aura", "telemetry", "--log-level", "WARNING", "--mavlink", "dive.tlog"]
+    assert _at_least_info(quiet) == ["aura", "telemetry", "--log-level", "INFO", "--mavlink", "dive.tlog"]
+    chatty = ["aura", "telemetry", "--log-level", "DEBUG"]
+    assert _at_least_info(chatty) == chatty  # a level asked lower stays
