@@ -90,10 +90,10 @@ class Handler:
 
     def tick(self, now: float) -> None:
         """On the wall clock: let go of samples whose partner stream went silent, and the status line."""
-        for source, partner in (("real", "twin"), ("twin", "real")):
-            if now - self._heard[partner] > self.partner_timeout_s and self.pairer.waiting(source):
-                lonely = self.pairer.give_up(source)
-                self._unpaired(lonely if source == "real" else [], lonely if source == "twin" else [])
+        if now - self._heard["twin"] > self.partner_timeout_s:
+            self._unpaired(self.pairer.give_up("real"), [])
+        if now - self._heard["real"] > self.partner_timeout_s:
+            self._unpaired([], self.pairer.give_up("twin"))
         self.status(now)
 
     def _control(self, message: Message) -> None:
