@@ -407,12 +407,13 @@ def test_the_heading_controllers_answer_tells_an_outside_moment_from_a_compass_e
     assert reversed_one["yaw_resisted"] == 0.0 == reversed_one["yaw_driven"]
 
 
-def test_the_yaw_signs_are_the_mixers() -> None:
-    from aura.common.channels import HORIZONTAL_YAW
+def test_the_yaw_and_lift_signs_are_the_mixers() -> None:
+    from aura.common.channels import HORIZONTAL_YAW, VERTICAL_LIFT
     from aura.common.vehicle.mixer import FRAMES
 
     for factors in FRAMES.values():
         assert tuple(f[2] for f in factors[:4]) == HORIZONTAL_YAW
+        assert {f[3] for f in factors[4:]} == {VERTICAL_LIFT}  # every vertical motor's throttle factor
 
 
 @pytest.mark.parametrize(("outputs", "up", "down"), [
