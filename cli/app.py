@@ -30,6 +30,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("router", "aura.up", "router"),
     ("calibrate", "aura.calibrate", "calibrate"),
     ("calibrate-cues", "aura.calibrate_cues", "calibrate_cues"),
+    ("calibrate-cases", "aura.calibrate_cases", "calibrate_cases"),
     ("replay", "aura.replay", "replay"),
     ("bench", "aura.bench", "bench"),
 )

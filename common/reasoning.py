@@ -95,7 +95,8 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     """How the evidence is weighed; an agent's settings may carry their own."""
 
     unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
-    case_weight: float = 4.0  # a past case's log-weight per unit of similarity
+    case_weight: float = 4.0  # a past case's log-weight at full similarity
+    case_ramp: tuple[float, float] = (0.0, 1.0)  # similarity at which a case's weight starts to rise, and is full
     min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
     noise: float = 0.1  # an operator's chance of missing what a check shows (see `likelihood`)
 
@@ -659,7 +660,7 @@ def rank(
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
             closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
             scores[case.label] = max(scores[case.label], closeness * best_pattern)
-        scores[case.label] += weights.case_weight * case.score / (1 + n)
+        scores[case.label] += weights.case_weight * _ramp(case.score, weights.case_ramp) / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
     belief = _softmax(scores)

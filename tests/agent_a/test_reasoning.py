@@ -92,6 +92,21 @@ def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
     assert ranked[0].test is None
 
 
+def test_a_case_weighs_only_from_where_its_ramp_starts() -> None:
+    anomaly = build(TYPICAL["water_current"])
+    ramped = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(0.8, 1.0))
+
+    def drag(score: float, weights: reasoning.Weights) -> float:
+        case = RetrievedCase(case_id="case-11", label="entanglement_drag", score=score)
+        return next(s.score for s in reasoning.rank(anomaly, TAXONOMY, [case], weights=weights)
+                    if s.label == "entanglement_drag")
+
+    weight = reasoning.DEFAULT_WEIGHTS.case_weight
+    assert drag(0.8, reasoning.DEFAULT_WEIGHTS) - drag(0.8, ramped) == pytest.approx(weight * 0.8)
+    assert drag(0.9, reasoning.DEFAULT_WEIGHTS) - drag(0.9, ramped) == pytest.approx(weight * 0.4)
+    assert drag(1.0, ramped) == pytest.approx(drag(1.0, reasoning.DEFAULT_WEIGHTS))
+
+
 def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() -> None:
     anomaly = build(TYPICAL["buoyancy_loss"])
     twin = RetrievedCase(case_id="case-10", label="camera_tube_flooded", score=0.97)
