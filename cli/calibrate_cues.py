@@ -137,7 +137,7 @@ def simulate(runs: Sequence[Run], jobs: int = 1, label: str = "simulating faults
 
 def typical_examples(labels: Sequence[str] | None = None) -> list[tuple[str, Any]]:
     """Agent A's typical samples, with and without shares of MD², `SAMPLE_REPEATS` times each."""
-    from aura.services.agent_a.samples import TYPICAL, build
+    from aura.common.samples import TYPICAL, build
 
     return [(label, build(rows, shares=with_shares)) for label, rows in TYPICAL.items()
             if labels is None or label in labels for with_shares in (True, False)] * SAMPLE_REPEATS

@@ -19,11 +19,11 @@ from aura.common.bus import free_port
 from aura.common.config import BusConfig
 from aura.common.llm import LLMSettings, StructuredChat
 from aura.common.ollama_server import OllamaServer
+from aura.common.samples import TYPICAL, build, jittered
 from aura.common.schemas import Anomaly, RetrievedCase
 from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_a.characterise import characterise
 from aura.services.agent_a.config import AgentASettings
-from aura.services.agent_a.samples import TYPICAL, Row, build
 
 
 def _p95(values: list[float]) -> float:
@@ -33,8 +33,7 @@ def _p95(values: list[float]) -> float:
 
 def _anomaly(rng: random.Random, n: int) -> tuple[Anomaly, list[RetrievedCase]]:
     label = rng.choice(sorted(TYPICAL))
-    rows: list[Row] = [(ch, e, e + (o - e) * rng.uniform(0.6, 1.4), s * rng.uniform(0.5, 1.5))
-                       for ch, e, o, s in TYPICAL[label]]
+    rows = jittered(TYPICAL[label], rng)
     cases = []
     if rng.random() < 0.5:  # half the anomalies meet a populated memory
         cases = [RetrievedCase(case_id=f"case-{n}-{i}", label=rng.choice([label, *sorted(TYPICAL)]),

@@ -9,6 +9,7 @@ import pytest
 
 from aura.common.bus import Inbox, open_bus, reply
 from aura.common.ollama_server import OllamaServer
+from aura.common.samples import DEG, build
 from aura.common.schemas import (
     Characterisation,
     DialogTurn,
@@ -17,7 +18,6 @@ from aura.common.schemas import (
     SearchResult,
     decode,
 )
-from aura.services.agent_a.samples import DEG, build
 
 pytestmark = pytest.mark.integration
 

@@ -9,9 +9,9 @@ from aura.common.bus import Inbox, Message
 from aura.common.keys import Keys
 from aura.common.llm import LLMSettings, StructuredChat
 from aura.common.ollama_server import OllamaServer
+from aura.common.samples import DEG, build
 from aura.common.schemas import Characterisation, DialogTurn, SearchHit, SearchResult, encode
 from aura.services.agent_a.config import AgentASettings
-from aura.services.agent_a.samples import DEG, build
 from aura.services.agent_a.service import AgentA
 
 HEADING = [("heading", 2 * DEG, 35 * DEG, 0.8), ("yaw_rate", 0.0, 0.01, 0.01)]

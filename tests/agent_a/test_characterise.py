@@ -9,6 +9,7 @@ import pytest
 from aura.common import reasoning
 from aura.common.llm import LLMSettings, StructuredChat, answer_schema
 from aura.common.ollama_server import ChatCall, OllamaServer
+from aura.common.samples import DEG, TYPICAL, build
 from aura.common.schemas import Anomaly, Characterisation, DialogTurn, RetrievedCase, SearchHit, SearchResult, encode
 from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_a.characterise import (
@@ -20,7 +21,6 @@ from aura.services.agent_a.characterise import (
     validator,
 )
 from aura.services.agent_a.config import AgentASettings
-from aura.services.agent_a.samples import DEG, TYPICAL, build
 from aura.services.agent_a.sessions import OpenSessions
 
 MakeAnomaly = Callable[..., Anomaly]

@@ -9,9 +9,9 @@ from typer.testing import CliRunner
 from aura.app import app
 from aura.calibrate_cases import Trial, memories, report, taught
 from aura.common import reasoning
+from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly
 from aura.common.taxonomy import load_taxonomy
-from aura.services.agent_a.samples import TYPICAL, build
 
 TAXONOMY = load_taxonomy()
 NO_MEMORY = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_weight=0.0, min_case_score=1.1)
