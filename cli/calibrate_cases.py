@@ -10,8 +10,9 @@ anomalies can then be named only from memory's cases). The scores: the log loss 
 and the shares of anomalies whose leader is held CONFIDENT and right, or confident and wrong.
 
 The cue weights were fitted on the same spread, so for the catalogued causes memory can add little here
-but confidence; for the taught ones it is all there is. The point named last has the lowest log loss over
-both. Nothing is written: the weights are `reasoning.Weights`' defaults.
+but confidence; for the taught ones it is all there is. The point suggested has the lowest log loss over
+both among those that name as many causes right and confidently as the present weights, on each (see
+`suggest`). Nothing is written: the weights are `reasoning.Weights`' defaults.
 """
 
 import math
@@ -26,7 +27,8 @@ MEMORY_SIZES: tuple[int | None, ...] = (None, 5, 15)  # None: every anomaly of t
 DRAWS = 20  # random memories of each smaller size
 RETRIEVED = 3  # cases per query, as Agent A asks memory for them
 CASE_WEIGHTS = (2.0, 3.0, 4.0, 5.0, 6.0)
-RAMP_STARTS = (0.0, 0.6, 0.7, 0.8, 0.85, 0.9)  # the ramp is full at similarity 1
+RAMP_STARTS = (0.0, 0.6, 0.7, 0.75, 0.8, 0.85)
+RAMP_ENDS = (0.9, 0.95, 1.0)
 
 
 @dataclass(frozen=True)
@@ -159,13 +161,28 @@ def report(sets: Mapping[int, Sequence[tuple[str, Any]]], rng: random.Random) ->
 
     present = reasoning.DEFAULT_WEIGHTS
     typer.echo(_line("no memory", both(msgspec.structs.replace(present, case_weight=0.0, min_case_score=1.1))))
-    typer.echo(_line(f"present {present.case_weight:g}, {present.case_ramp[0]:g}-{present.case_ramp[1]:g}",
-                     both(present)))
-    grid: dict[tuple[float, float], Score] = {}
+    now = both(present)
+    typer.echo(_line(f"present {present.case_weight:g}, {present.case_ramp[0]:g}-{present.case_ramp[1]:g}", now))
+    grid: dict[tuple[float, float, float], tuple[Score, Score, Score]] = {}
     for weight in CASE_WEIGHTS:
         for start in RAMP_STARTS:
-            scores = both(msgspec.structs.replace(present, case_weight=weight, case_ramp=(start, 1.0)))
-            grid[weight, start] = scores[2]
-            typer.echo(_line(f"{weight:g}, {start:g}-1", scores))
-    best = min(grid, key=lambda p: grid[p].log_loss)
-    typer.echo(f"lowest log loss over both: case_weight {best[0]:g}, case_ramp ({best[1]:g}, 1.0)")
+            for end in RAMP_ENDS:
+                grid[weight, start, end] = both(msgspec.structs.replace(present, case_weight=weight,
+                                                                        case_ramp=(start, end)))
+                typer.echo(_line(f"{weight:g}, {start:g}-{end:g}", grid[weight, start, end]))
+    best = suggest(grid, now)
+    if best is None:
+        typer.echo("no point keeps the present share of confident right leaders")
+    else:
+        typer.echo(f"suggested: case_weight {best[0]:g}, case_ramp ({best[1]:g}, {best[2]:g})")
+
+
+def suggest(grid: Mapping[tuple[float, float, float], Sequence[Score]],
+            present: Sequence[Score]) -> tuple[float, float, float] | None:
+    """The point with the lowest log loss over both that names at least as many causes right and confidently, of
+    the catalogued and of the taught, as the present weights: memory is for recognition, so fewer mistakes must
+    not cost it."""
+    keeping = [p for p, (known, learned, _) in grid.items()
+               if known.confident_right >= present[0].confident_right - 1e-9
+               and learned.confident_right >= present[1].confident_right - 1e-9]
+    return min(keeping, key=lambda p: grid[p][2].log_loss, default=None)

@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from aura.app import app
-from aura.calibrate_cases import Trial, memories, report, taught
+from aura.calibrate_cases import Score, Trial, mean, memories, report, suggest, taught
 from aura.common import reasoning
 from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly
@@ -63,7 +63,19 @@ def test_the_report_scores_the_present_weights_and_names_a_point_of_the_grid(
     out = capsys.readouterr().out
     assert "no memory" in out
     assert f"present {reasoning.DEFAULT_WEIGHTS.case_weight:g}" in out
-    assert "lowest log loss over both: case_weight" in out
+    assert "suggested: case_weight" in out or "no point keeps" in out
+
+
+def test_the_suggestion_gives_up_no_recognition_for_a_lower_loss() -> None:
+    present = (Score(0.45, 0.87, 0.77, 0.04), Score(3.4, 0.33, 0.22, 0.22))
+    grid = {
+        (2.0, 0.9, 1.0): (Score(0.27, 0.92, 0.77, 0.01), Score(3.2, 0.18, 0.01, 0.13)),  # lowest loss, names little
+        (4.0, 0.85, 0.9): (Score(0.33, 0.90, 0.80, 0.02), Score(3.1, 0.29, 0.22, 0.15)),
+        (5.0, 0.8, 0.9): (Score(0.37, 0.89, 0.80, 0.03), Score(3.1, 0.31, 0.25, 0.15)),
+    }
+    both = {p: (k, t, mean([k, t])) for p, (k, t) in grid.items()}
+    assert suggest(both, present) == (4.0, 0.85, 0.9)
+    assert suggest({(2.0, 0.9, 1.0): both[2.0, 0.9, 1.0]}, present) is None
 
 
 def test_the_command_wants_two_different_seeds() -> None:
