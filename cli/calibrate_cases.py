@@ -13,12 +13,17 @@ The cue weights were fitted on the same spread, so for the catalogued causes mem
 but confidence; for the taught ones it is all there is. The point suggested has the lowest log loss over
 both among those that name as many causes right and confidently as the present weights, on each (see
 `suggest`). Nothing is written: the weights are `reasoning.Weights`' defaults.
+
+`--cases EXPORT` scores the cases a memory holds instead (`aura memory export`: a fleet's confirmed faults
+from real dives), each ranked against the others. Those are what can say how much a case should count where
+the patterns are not the whole story.
 """
 
 import math
 import random
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -63,49 +68,35 @@ def taught(taxonomy: Any, label: str) -> Any:
     return rest.with_label(label, "")
 
 
+Labelled = Sequence[tuple[str, Any]]  # (the confirmed label, its anomaly)
+
+
 @dataclass(frozen=True)
-class Trial:
-    """Two seeds' labelled anomalies, each the other's memory."""
+class Direction:
+    """Queries ranked against a memory: `similarity[i][j]` from query i to case j, `drawn` the memories (index
+    sets into the cases). When the queries are the memory itself, a query never retrieves its own case."""
 
-    sets: Mapping[int, Sequence[tuple[str, Any]]]
-    similarity: Mapping[int, Sequence[Sequence[float]]]  # seed -> [query i][case j of the other seed]
-    drawn: Mapping[int, Sequence[Sequence[int]]]  # seed -> the memories drawn from the other seed
+    queries: Labelled
+    memory: Labelled
+    similarity: Sequence[Sequence[float]]
+    drawn: Sequence[Sequence[int]]
+    itself: bool = False
 
-    @classmethod
-    def of(cls, sets: Mapping[int, Sequence[tuple[str, Any]]], rng: random.Random,
-           sizes: Sequence[int | None] = MEMORY_SIZES, draws: int = DRAWS) -> "Trial":
-        from aura.common.reasoning import similarity
-
-        if len(sets) != 2:
-            raise ValueError("a trial takes the anomalies of two seeds")
-        (a, first), (b, second) = sets.items()
-        return cls(sets, {a: [[similarity(q, c) for _, c in second] for _, q in first],
-                          b: [[similarity(q, c) for _, c in first] for _, q in second]},
-                   {a: memories(len(second), sizes, draws, rng), b: memories(len(first), sizes, draws, rng)})
-
-    def score(self, taxonomy: Any, weights: Any, only: str | None = None) -> Score:
-        """Each seed's anomalies (those of label `only`, if given) against the other's as memory, averaged over
-        both directions and every memory."""
-        return mean([self._direction(seed, taxonomy, weights, only) for seed in self.sets])
-
-    def score_taught(self, taxonomy: Any, weights: Any) -> Score:
-        """Each fault in turn as a cause the taxonomy lacks: its anomalies can be named only from memory's cases."""
-        return mean([self.score(taught(taxonomy, label), weights, only=label) for label in taxonomy.faults])
-
-    def _direction(self, seed: int, taxonomy: Any, weights: Any, only: str | None) -> Score:
+    def score(self, taxonomy: Any, weights: Any, only: str | None = None) -> Score | None:
+        """The mean over the queries (those of label `only`, if given) and the memories; None if none is asked."""
         from aura.common import reasoning
         from aura.common.schemas import RetrievedCase
 
-        memory = next(anomalies for s, anomalies in self.sets.items() if s != seed)
-        similarity = self.similarity[seed]
         loss = top1 = right = wrong = 0.0
         count = 0
-        for cases_at in self.drawn[seed]:
-            for i, (truth, anomaly) in enumerate(self.sets[seed]):
+        for cases_at in self.drawn:
+            for i, (truth, anomaly) in enumerate(self.queries):
                 if only is not None and truth != only:
                     continue
-                nearest = sorted(cases_at, key=lambda j: -similarity[i][j])[:RETRIEVED]
-                cases = [RetrievedCase(case_id=str(j), label=memory[j][0], score=similarity[i][j]) for j in nearest]
+                held = [j for j in cases_at if not (self.itself and j == i)]
+                nearest = sorted(held, key=lambda j: -self.similarity[i][j])[:RETRIEVED]
+                cases = [RetrievedCase(case_id=str(j), label=self.memory[j][0], score=self.similarity[i][j])
+                         for j in nearest]
                 belief = reasoning.belief_of(reasoning.rank(anomaly, taxonomy, cases, weights=weights))
                 leader = max(belief, key=lambda k: belief[k])
                 confident = belief[leader] >= reasoning.CONFIDENT
@@ -114,23 +105,102 @@ class Trial:
                 right += confident and leader == truth
                 wrong += confident and leader != truth
                 count += 1
-        return Score(loss / count, top1 / count, right / count, wrong / count)
+        return Score(loss / count, top1 / count, right / count, wrong / count) if count else None
 
 
-def _line(label: str, scores: Sequence[Score]) -> str:
+def _direction(queries: Labelled, memory: Labelled, rng: random.Random, sizes: Sequence[int | None], *, draws: int,
+               itself: bool = False) -> Direction:
+    from aura.common.reasoning import similarity
+
+    return Direction(queries, memory, [[similarity(q, c) for _, c in memory] for _, q in queries],
+                     memories(len(memory), sizes, draws, rng), itself)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """Labelled anomalies ranked against memories of labelled anomalies, one or more ways round."""
+
+    directions: Sequence[Direction]
+
+    @classmethod
+    def across(cls, sets: Mapping[int, Labelled], rng: random.Random, sizes: Sequence[int | None] = MEMORY_SIZES,
+               draws: int = DRAWS) -> "Trial":
+        """Two seeds' anomalies, each the other's memory."""
+        if len(sets) != 2:
+            raise ValueError("a trial across seeds takes the anomalies of two seeds")
+        first, second = sets.values()
+        return cls([_direction(first, second, rng, sizes, draws=draws),
+                    _direction(second, first, rng, sizes, draws=draws)])
+
+    @classmethod
+    def leave_one_out(cls, cases: Labelled, rng: random.Random, sizes: Sequence[int | None] = MEMORY_SIZES,
+                      draws: int = DRAWS) -> "Trial":
+        """Confirmed cases, each ranked against the others (a memory's own export)."""
+        if len(cases) < 2:
+            raise ValueError("leaving one out takes at least two cases")
+        return cls([_direction(cases, cases, rng, sizes, draws=draws, itself=True)])
+
+    @property
+    def anomalies(self) -> int:
+        return sum(len(d.queries) for d in self.directions)
+
+    def score(self, taxonomy: Any, weights: Any, only: str | None = None) -> Score | None:
+        """The mean over every direction that asks anything."""
+        found = [s for d in self.directions if (s := d.score(taxonomy, weights, only)) is not None]
+        return mean(found) if found else None
+
+    def score_taught(self, taxonomy: Any, weights: Any) -> Score | None:
+        """Each fault in turn as a cause the taxonomy lacks: its anomalies can be named only from memory's cases."""
+        found = [s for label in taxonomy.faults if (s := self.score(taught(taxonomy, label), weights, label))]
+        return mean(found) if found else None
+
+
+def cases_in(text: str) -> tuple[list[tuple[str, Any]], list[str]]:
+    """(label, anomaly) of each case of an `aura memory export`, and what was wrong with the lines that are none."""
+    from aura.common.schemas import Anomaly, from_builtins
+    from aura.services.memory.transfer import read_cases
+
+    found, problems = read_cases(text)
+    return [(str(c.payload["label"]), from_builtins(c.payload["anomaly"], Anomaly)) for c in found], problems
+
+
+Scores = tuple[Score, Score | None, Score]  # catalogued causes, causes taught (None: no catalogued case), both
+
+
+def _line(label: str, scores: Scores) -> str:
     def cell(f: str) -> str:
-        return " | ".join(f"{getattr(s, f):.3f}" if f == "log_loss" else f"{getattr(s, f):.0%}" for s in scores)
+        return " | ".join("-" if s is None else f"{getattr(s, f):.3f}" if f == "log_loss" else
+                          f"{getattr(s, f):.0%}" for s in scores)
 
     return (f"{label:<22} log loss {cell('log_loss')}   top-1 {cell('top1')}   confident right "
             f"{cell('confident_right')}   confident wrong {cell('confident_wrong')}")
+
+
+CasesOption = Annotated[Path | None, typer.Option(
+    "--cases", help="An `aura memory export` file: score its confirmed cases, each against the others, instead of "
+                    "the simulated spread.", exists=True, dir_okay=False)]
 
 
 def calibrate_cases(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of one set of runs.")] = 11,
     check_seed: Annotated[int, typer.Option("--check-seed", min=0, help="Seed of the other set.")] = 12,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes.")] = 2,
+    cases: CasesOption = None,
 ) -> None:
-    """Measure how much a past case should count, on the anomalies of `aura calibrate-cues`' spread."""
+    """Measure how much a past case should count, on the anomalies of `aura calibrate-cues`' spread or on the
+    cases a memory holds."""
+    rng = random.Random(seed)
+    if cases is not None:
+        try:
+            found, problems = cases_in(cases.read_text(encoding="utf-8"))
+            trial = Trial.leave_one_out(found, rng)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            typer.echo(f"aura calibrate-cases: {cases}: {exc}", err=True)
+            raise typer.Exit(1) from None
+        for problem in problems:
+            typer.echo(f"aura calibrate-cases: {cases}:{problem} (skipped)", err=True)
+        report(trial, "the rest of the memory")
+        return
     from aura.calibrate_cues import simulate, spread_runs
 
     if seed == check_seed:
@@ -139,31 +209,31 @@ def calibrate_cases(
         runs = {s: spread_runs(s) for s in (seed, check_seed)}
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--seed") from None
-    report({s: simulate(r, jobs, f"seed {s}") for s, r in runs.items()}, random.Random(seed))
+    report(Trial.across({s: simulate(r, jobs, f"seed {s}") for s, r in runs.items()}, rng), "the other seed")
 
 
-def report(sets: Mapping[int, Sequence[tuple[str, Any]]], rng: random.Random) -> None:
-    """Score the present weights and the grid on two seeds' labelled anomalies, and name the best point."""
+def report(trial: Trial, memory: str) -> None:
+    """Score the present weights and the grid, and name the point to take."""
     import msgspec
 
     from aura.common import reasoning
     from aura.common.taxonomy import load_taxonomy
 
-    trial = Trial.of(sets, rng)
     taxonomy = load_taxonomy()
-    typer.echo(f"{sum(map(len, sets.values()))} anomalies; memories of "
-               f"{', '.join('all' if n is None else str(n) for n in MEMORY_SIZES)} cases of the other seed; "
+    typer.echo(f"{trial.anomalies} anomalies; memories of "
+               f"{', '.join('all' if n is None else str(n) for n in MEMORY_SIZES)} cases of {memory}; "
                "each point (case_weight, case_ramp): catalogued causes | causes taught | both")
 
-    def both(weights: Any) -> tuple[Score, Score, Score]:
+    def both(weights: Any) -> Scores:
         known, learned = trial.score(taxonomy, weights), trial.score_taught(taxonomy, weights)
-        return known, learned, mean([known, learned])
+        assert known is not None  # every trial asks something
+        return known, learned, mean([known] if learned is None else [known, learned])
 
     present = reasoning.DEFAULT_WEIGHTS
     typer.echo(_line("no memory", both(msgspec.structs.replace(present, case_weight=0.0, min_case_score=1.1))))
     now = both(present)
     typer.echo(_line(f"present {present.case_weight:g}, {present.case_ramp[0]:g}-{present.case_ramp[1]:g}", now))
-    grid: dict[tuple[float, float, float], tuple[Score, Score, Score]] = {}
+    grid: dict[tuple[float, float, float], Scores] = {}
     for weight in CASE_WEIGHTS:
         for start in RAMP_STARTS:
             for end in RAMP_ENDS:
@@ -177,12 +247,12 @@ def report(sets: Mapping[int, Sequence[tuple[str, Any]]], rng: random.Random) ->
         typer.echo(f"suggested: case_weight {best[0]:g}, case_ramp ({best[1]:g}, {best[2]:g})")
 
 
-def suggest(grid: Mapping[tuple[float, float, float], Sequence[Score]],
-            present: Sequence[Score]) -> tuple[float, float, float] | None:
+def suggest(grid: Mapping[tuple[float, float, float], Scores], present: Scores) -> tuple[float, float, float] | None:
     """The point with the lowest log loss over both that names at least as many causes right and confidently, of
     the catalogued and of the taught, as the present weights: memory is for recognition, so fewer mistakes must
     not cost it."""
-    keeping = [p for p, (known, learned, _) in grid.items()
-               if known.confident_right >= present[0].confident_right - 1e-9
-               and learned.confident_right >= present[1].confident_right - 1e-9]
+    def keeps(now: Score | None, then: Score | None) -> bool:
+        return now is None or then is None or now.confident_right >= then.confident_right - 1e-9
+
+    keeping = [p for p, (known, learned, _) in grid.items() if keeps(known, present[0]) and keeps(learned, present[1])]
     return min(keeping, key=lambda p: grid[p][2].log_loss, default=None)

@@ -1,16 +1,18 @@
 """`aura calibrate-cases`: memories drawn, causes taught, and how much a past case counts scored both ways."""
 
+import json
 import random
+from pathlib import Path
 
 import msgspec
 import pytest
 from typer.testing import CliRunner
 
 from aura.app import app
-from aura.calibrate_cases import Score, Trial, mean, memories, report, suggest, taught
+from aura.calibrate_cases import Score, Trial, cases_in, mean, memories, report, suggest, taught
 from aura.common import reasoning
 from aura.common.samples import TYPICAL, build
-from aura.common.schemas import Anomaly
+from aura.common.schemas import Anomaly, to_builtins
 from aura.common.taxonomy import load_taxonomy
 
 TAXONOMY = load_taxonomy()
@@ -40,7 +42,7 @@ def test_a_taught_cause_has_no_pattern_and_no_checks_of_its_own() -> None:
 
 
 def test_a_taught_cause_is_named_only_from_memory() -> None:
-    trial = Trial.of(typical_sets(), random.Random(0), sizes=(None,))
+    trial = Trial.across(typical_sets(), random.Random(0), sizes=(None,))
     without = trial.score_taught(TAXONOMY, NO_MEMORY)
     present = trial.score_taught(TAXONOMY, reasoning.DEFAULT_WEIGHTS)
     assert without.confident_right == 0.0
@@ -49,17 +51,17 @@ def test_a_taught_cause_is_named_only_from_memory() -> None:
 
 
 def test_cases_below_the_ramp_count_for_nothing() -> None:
-    trial = Trial.of(typical_sets(), random.Random(0), sizes=(None,))
+    trial = Trial.across(typical_sets(), random.Random(0), sizes=(None,))
     never = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(1.0, 1.01))
     ramped = trial.score_taught(TAXONOMY, never)
     assert ramped.top1 < trial.score_taught(TAXONOMY, reasoning.DEFAULT_WEIGHTS).top1
     with pytest.raises(ValueError, match="two seeds"):
-        Trial.of({1: typical_sets()[1]}, random.Random(0))
+        Trial.across({1: typical_sets()[1]}, random.Random(0))
 
 
 def test_the_report_scores_the_present_weights_and_names_a_point_of_the_grid(
         capsys: pytest.CaptureFixture[str]) -> None:
-    report(typical_sets(), random.Random(0))
+    report(Trial.across(typical_sets(), random.Random(0)), "the other seed")
     out = capsys.readouterr().out
     assert "no memory" in out
     assert f"present {reasoning.DEFAULT_WEIGHTS.case_weight:g}" in out
@@ -82,3 +84,59 @@ def test_the_command_wants_two_different_seeds() -> None:
     result = CliRunner().invoke(app, ["calibrate-cases", "--seed", "11", "--check-seed", "11"])
     assert result.exit_code != 0
     assert "must differ" in result.output
+
+
+def export_of(labelled: list[tuple[str, Anomaly]]) -> str:
+    """An `aura memory export` of these confirmed cases."""
+    lines = []
+    for i, (label, anomaly) in enumerate(labelled):
+        payload = {"case_id": f"case-{i}", "label": label, "lesson": f"it was {label}", "anomaly": to_builtins(anomaly)}
+        lines.append(json.dumps({"id": f"case-{i}", "payload": payload}))
+    return "\n".join(lines) + "\n"
+
+
+def test_leaving_one_out_never_retrieves_the_query_itself() -> None:
+    once = typical_sets()[1]  # one case per cause: with itself left out, no case can name a taught cause
+    alone = Trial.leave_one_out(once, random.Random(0), sizes=(None,)).score_taught(TAXONOMY, reasoning.DEFAULT_WEIGHTS)
+    with_itself = Trial.across({1: once, 2: once}, random.Random(0), sizes=(None,)).score_taught(
+        TAXONOMY, reasoning.DEFAULT_WEIGHTS)
+    assert alone is not None and with_itself is not None
+    assert alone.top1 == 0.0 < with_itself.top1
+    with pytest.raises(ValueError, match="two cases"):
+        Trial.leave_one_out(once[:1], random.Random(0))
+
+
+def test_an_export_is_read_back_as_labelled_anomalies_and_bad_lines_are_named() -> None:
+    labelled = typical_sets()[1][:3]
+    found, problems = cases_in(export_of(labelled) + "not json\n")
+    assert [label for label, _ in found] == [label for label, _ in labelled]
+    assert found[0][1].signature == labelled[0][1].signature
+    assert len(problems) == 1 and problems[0].startswith("4:")
+
+
+def test_the_command_scores_a_memorys_own_cases(tmp_path: Path) -> None:
+    labelled = [*typical_sets()[1], *typical_sets()[2], ("camera_tube_flooded", typical_sets()[1][0][1])]
+    export = tmp_path / "cases.jsonl"
+    export.write_text(export_of(labelled) + "{}\n", encoding="utf-8")
+    result = CliRunner().invoke(app, ["calibrate-cases", "--cases", str(export)])
+    assert result.exit_code == 0, result.output
+    assert f"{len(labelled)} anomalies" in result.output
+    assert "suggested: case_weight" in result.output or "no point keeps" in result.output
+    assert "(skipped)" in result.output  # the line that is no case
+
+
+def test_an_export_of_taught_causes_only_is_scored_without_the_taught_half(tmp_path: Path) -> None:
+    anomaly = typical_sets()[1][0][1]
+    export = tmp_path / "cases.jsonl"
+    export.write_text(export_of([("camera_tube_flooded", anomaly), ("camera_tube_flooded", anomaly)]), encoding="utf-8")
+    result = CliRunner().invoke(app, ["calibrate-cases", "--cases", str(export)])
+    assert result.exit_code == 0, result.output
+    assert "top-1 " in result.output and " | - | " in result.output  # no catalogued case: no taught half
+
+
+def test_an_export_too_small_to_leave_one_out_is_refused(tmp_path: Path) -> None:
+    export = tmp_path / "cases.jsonl"
+    export.write_text(export_of(typical_sets()[1][:1]), encoding="utf-8")
+    result = CliRunner().invoke(app, ["calibrate-cases", "--cases", str(export)])
+    assert result.exit_code == 1
+    assert "at least two cases" in result.output
