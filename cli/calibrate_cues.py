@@ -2,14 +2,14 @@
 the detector raises on the simulator.
 
 Every fault of the taxonomy is flown over a spread of its parameters (`SPREAD`: both signs of a drift, bias
-or tilt; tethers and currents from eight directions, the stronger ones from four; every thruster), each run
-by the next pilot profile on a vehicle randomised away from the twin's model, the fault starting at a random
-time. The detector (its shipped normative model) raises the anomaly exactly as the service does, and the first
-one the fault causes is kept (as `aura bench memory` keeps it: an event the same run without the fault raises
-too is skipped). The rules
-backend's cues of those anomalies (aura.common.reasoning.cues), plus Agent A's typical samples (with and
-without shares of MD², counted `SAMPLE_REPEATS` times), are fitted by reasoning.fit_cue_weights, pulled
-toward the present weights. The same spread at a held-out seed tells top-1 accuracy before and after.
+or tilt; tethers and currents from eight directions, the stronger ones from four, some tethers from above;
+every thruster), each run by the next pilot profile on a vehicle randomised away from the twin's model, the
+fault starting at a random time. The detector (its shipped normative model) raises the anomaly exactly as the
+service does, and the first one the fault causes is kept (as `aura bench memory` keeps it: an event the same
+run without the fault raises too is skipped). The rules backend's cues of those anomalies
+(aura.common.reasoning.cues), plus the typical samples (common/data/samples.toml, with and without shares of
+MD², counted `SAMPLE_REPEATS` times), are fitted by reasoning.fit_cue_weights, pulled toward the present
+weights. The same spread at a held-out seed tells top-1 accuracy before and after.
 
 Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
 `--write` rewrites only the `cues = {...}` lines of faults.toml, and only when the check seed's top-1 is
@@ -44,9 +44,11 @@ SPREAD: dict[str, tuple[str, ...]] = {
     "thruster_degradation": tuple(f"thruster_degradation:thruster={t},efficiency={e:g}"
                                   for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]),
     # The stronger pulls and currents come from four sides: one along the vehicle's way in transit is a speed-up or
-    # a slowdown with the outputs held, which the other cause gives too, so the fit must see both.
-    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a}" for f, a in
-                         [(20, a) for a in range(0, 360, 45)] + [(40, 90), (40, 270), (40, 180), (40, 0)]),
+    # a slowdown with the outputs held, which the other cause gives too, so the fit must see both. A tether led up
+    # to the surface also pulls the vehicle's attitude, as a shifted payload does: some pull from above.
+    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a},elevation={e}" for f, a, e in
+                         [(20, a, 0) for a in range(0, 360, 45)] + [(40, 90, 0), (40, 270, 0), (40, 180, 0), (40, 0, 0)]
+                         + [(30, 180, 20), (30, 90, 30), (30, 270, 30), (30, 0, 20)]),
     "payload_shift": tuple(f"payload_shift:{axis}={v:g}" for axis, v in [
         ("roll", 10), ("roll", -10), ("pitch", 10), ("pitch", -10), ("roll", 20),
         ("roll", -20), ("pitch", 20), ("pitch", -20), ("roll", 15), ("pitch", -15)]),
