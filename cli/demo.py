@@ -58,8 +58,9 @@ class Dive:
 
 
 # Flights on which the first snag is one the taxonomy's patterns cannot settle alone (line caught on the frame
-# looks much the same: the pilot's answers find it in two turns) and the second, milder and from the other quarter, is recognised from the first's case (one
-# turn). A snag pulling sideways no longer serves: the battery current tells it from a dead thruster at once.
+# looks much the same: the pilot's answers find it in two turns) and the second, milder and from the other
+# quarter, is recognised from the first's case (one turn). A snag pulling sideways no longer serves: the battery
+# current tells it from a dead thruster at once.
 DIVES = (
     Dive("first dive: the tether snags astern and pulls back, a little to starboard",
          "tether_snag:force=40,azimuth=160", seed=36),
