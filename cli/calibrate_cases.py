@@ -193,12 +193,16 @@ def calibrate_cases(
     if cases is not None:
         try:
             found, problems = cases_in(cases.read_text(encoding="utf-8"))
-            trial = Trial.leave_one_out(found, rng)
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            typer.echo(f"aura calibrate-cases: {cases}: {exc}", err=True)
+        except (OSError, UnicodeDecodeError) as exc:
+            typer.echo(f"aura calibrate-cases: cannot read {cases}: {exc}", err=True)
             raise typer.Exit(1) from None
         for problem in problems:
             typer.echo(f"aura calibrate-cases: {cases}:{problem} (skipped)", err=True)
+        try:
+            trial = Trial.leave_one_out(found, rng)
+        except ValueError as exc:
+            typer.echo(f"aura calibrate-cases: {cases}: {exc}", err=True)
+            raise typer.Exit(1) from None
         report(trial, "the rest of the memory")
         return
     from aura.calibrate_cues import simulate, spread_runs

@@ -134,9 +134,13 @@ def test_an_export_of_taught_causes_only_is_scored_without_the_taught_half(tmp_p
     assert "top-1 " in result.output and " | - | " in result.output  # no catalogued case: no taught half
 
 
-def test_an_export_too_small_to_leave_one_out_is_refused(tmp_path: Path) -> None:
+def test_an_export_too_small_to_leave_one_out_is_refused_and_says_what_it_skipped(tmp_path: Path) -> None:
     export = tmp_path / "cases.jsonl"
-    export.write_text(export_of(typical_sets()[1][:1]), encoding="utf-8")
+    export.write_text(export_of(typical_sets()[1][:1]) + "not json\n", encoding="utf-8")
     result = CliRunner().invoke(app, ["calibrate-cases", "--cases", str(export)])
     assert result.exit_code == 1
     assert "at least two cases" in result.output
+    assert ":2: not a case" in result.output
+    export.write_bytes(b"\xff\xfe not text")
+    unreadable = CliRunner().invoke(app, ["calibrate-cases", "--cases", str(export)])
+    assert unreadable.exit_code == 1 and "cannot read" in unreadable.output
