@@ -24,9 +24,12 @@ import random
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from aura.common.schemas import RetrievedCase
 
 MEMORY_SIZES: tuple[int | None, ...] = (None, 5, 15)  # None: every anomaly of the other seed
 DRAWS = 20  # random memories of each smaller size
@@ -73,30 +76,22 @@ Labelled = Sequence[tuple[str, Any]]  # (the confirmed label, its anomaly)
 
 @dataclass(frozen=True)
 class Direction:
-    """Queries ranked against a memory: `similarity[i][j]` from query i to case j, `drawn` the memories (index
-    sets into the cases). When the queries are the memory itself, a query never retrieves its own case."""
+    """Queries ranked against a memory: for each memory drawn from it, the cases each query retrieves (they
+    depend on the similarity alone, so every point of the grid ranks the same retrievals)."""
 
     queries: Labelled
-    memory: Labelled
-    similarity: Sequence[Sequence[float]]
-    drawn: Sequence[Sequence[int]]
-    itself: bool = False
+    retrieved: "Sequence[Sequence[Sequence[RetrievedCase]]]"  # [memory drawn][query i] -> its nearest cases
 
     def score(self, taxonomy: Any, weights: Any, only: str | None = None) -> Score | None:
         """The mean over the queries (those of label `only`, if given) and the memories; None if none is asked."""
         from aura.common import reasoning
-        from aura.common.schemas import RetrievedCase
 
         loss = top1 = right = wrong = 0.0
         count = 0
-        for cases_at in self.drawn:
-            for i, (truth, anomaly) in enumerate(self.queries):
+        for retrieved in self.retrieved:
+            for (truth, anomaly), cases in zip(self.queries, retrieved, strict=True):
                 if only is not None and truth != only:
                     continue
-                held = [j for j in cases_at if not (self.itself and j == i)]
-                nearest = sorted(held, key=lambda j: -self.similarity[i][j])[:RETRIEVED]
-                cases = [RetrievedCase(case_id=str(j), label=self.memory[j][0], score=self.similarity[i][j])
-                         for j in nearest]
                 belief = reasoning.belief_of(reasoning.rank(anomaly, taxonomy, cases, weights=weights))
                 leader = max(belief, key=lambda k: belief[k])
                 confident = belief[leader] >= reasoning.CONFIDENT
@@ -110,10 +105,19 @@ class Direction:
 
 def _direction(queries: Labelled, memory: Labelled, rng: random.Random, sizes: Sequence[int | None], *, draws: int,
                itself: bool = False) -> Direction:
+    """The queries against memories drawn from `memory`; when `itself`, the queries are the memory, and a query
+    never retrieves its own case."""
     from aura.common.reasoning import similarity
+    from aura.common.schemas import RetrievedCase
 
-    return Direction(queries, memory, [[similarity(q, c) for _, c in memory] for _, q in queries],
-                     memories(len(memory), sizes, draws, rng), itself)
+    alike = [[similarity(q, c) for _, c in memory] for _, q in queries]
+
+    def nearest(i: int, cases_at: Sequence[int]) -> list[RetrievedCase]:
+        held = sorted((j for j in cases_at if not (itself and j == i)), key=lambda j: -alike[i][j])
+        return [RetrievedCase(case_id=str(j), label=memory[j][0], score=alike[i][j]) for j in held[:RETRIEVED]]
+
+    return Direction(queries, [[nearest(i, cases_at) for i in range(len(queries))]
+                               for cases_at in memories(len(memory), sizes, draws, rng)])
 
 
 @dataclass(frozen=True)
