@@ -1,6 +1,5 @@
 """`aura calibrate-cases`: memories drawn, causes taught, and how much a past case counts scored both ways."""
 
-import json
 import random
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from aura.common import reasoning
 from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly, to_builtins
 from aura.common.taxonomy import load_taxonomy
+from aura.services.memory.transfer import export_line
 
 TAXONOMY = load_taxonomy()
 NO_MEMORY = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_weight=0.0, min_case_score=1.1)
@@ -88,11 +88,9 @@ def test_the_command_wants_two_different_seeds() -> None:
 
 def export_of(labelled: list[tuple[str, Anomaly]]) -> str:
     """An `aura memory export` of these confirmed cases."""
-    lines = []
-    for i, (label, anomaly) in enumerate(labelled):
-        payload = {"case_id": f"case-{i}", "label": label, "lesson": f"it was {label}", "anomaly": to_builtins(anomaly)}
-        lines.append(json.dumps({"id": f"case-{i}", "payload": payload}))
-    return "\n".join(lines) + "\n"
+    return "".join(export_line(f"case-{i}", {"case_id": f"case-{i}", "label": label, "lesson": f"it was {label}",
+                                             "anomaly": to_builtins(anomaly)}) + "\n"
+                   for i, (label, anomaly) in enumerate(labelled))
 
 
 def test_leaving_one_out_never_retrieves_the_query_itself() -> None:
