@@ -11,7 +11,9 @@ import uuid
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from aura.common.schemas import Anomaly, Diagnosis, from_builtins, to_builtins
+import msgspec
+
+from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, from_builtins, to_builtins
 from aura.common.taxonomy import UNKNOWN
 from aura.services.memory.signature import signature_of
 
@@ -51,6 +53,8 @@ def verdict(diagnosis: Diagnosis) -> tuple[Verdict, str]:
 def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
     """The anomaly without its raw windows and trace, which stay in the session archive.
 
+    What the hold test saw stays: it is a handful of numbers, and the cues read from it (outputs that moved
+    or held under unchanged sticks) are much of what tells a weak thruster from a current in a later anomaly.
     Non-finite numbers are left out: they mean nothing to retrieval and JSON (a Qdrant server, an
     export) cannot carry them.
     """
@@ -61,12 +65,22 @@ def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
         vehicle=anomaly.vehicle, t=anomaly.t, seq=anomaly.seq, id=anomaly.id, onset_t=anomaly.onset_t,
         detected_t=anomaly.detected_t, md2=anomaly.md2, threshold=anomaly.threshold, dof=anomaly.dof,
         p_value=anomaly.p_value, contributions=contributions, signature=signature,
-        mode=anomaly.mode, frame=anomaly.frame, gated=list(anomaly.gated),
+        mode=anomaly.mode, frame=anomaly.frame, gated=list(anomaly.gated), held=_finite_held(anomaly.held),
     )
     out: dict[str, Any] = to_builtins(core)
     for heavy in ("window_real", "window_twin", "trace"):
         out.pop(heavy, None)
     return out
+
+
+def _finite_held(held: HeldVelocity | None) -> HeldVelocity | None:
+    """The hold test's change, or None when a velocity is not finite; outputs that are not finite are left out."""
+    if held is None or not all(math.isfinite(v) for v in (held.surge_before, held.sway_before, held.surge_now,
+                                                          held.sway_now)):
+        return None
+    before = {k: v for k, v in held.outputs_before.items() if math.isfinite(v)}
+    now = {k: v for k, v in held.outputs_now.items() if math.isfinite(v)}
+    return msgspec.structs.replace(held, outputs_before=before, outputs_now=now)
 
 
 def lesson_of(diagnosis: Diagnosis) -> str:

@@ -58,3 +58,29 @@ def test_non_finite_numbers_stay_out_of_the_case(make_diagnosis) -> None:
     assert "servo1" not in case.payload["anomaly"]["contributions"]
     assert len(case.payload["anomaly"]["signature"]) == len(d.anomaly.signature) - 1
     json.dumps(case.payload, allow_nan=False)  # a server or an export can carry it
+
+
+def test_what_the_hold_test_saw_stays_with_the_case(make_diagnosis) -> None:
+    import json
+    import math
+
+    from aura.common.reasoning import cues
+    from aura.common.schemas import Anomaly, HeldVelocity, from_builtins
+
+    d = make_diagnosis("thruster_degradation")
+    moved = {"servo1": 1515.0, "servo2": 1485.0, "servo3": 1485.0, "servo4": 1515.0}
+    d.anomaly.held = HeldVelocity(surge_before=0.6, sway_before=0.0, surge_now=0.5, sway_now=0.08,
+                                  outputs_before={n: 1500.0 for n in moved} | {"servo5": math.nan},
+                                  outputs_now=moved)
+    case = distil(d)
+    assert case is not None
+    json.dumps(case.payload, allow_nan=False)
+    stored = from_builtins(case.payload["anomaly"], Anomaly)
+    assert stored.held is not None and "servo5" not in stored.held.outputs_before
+    # the outputs that moved under held sticks read the same from the case as from the anomaly
+    assert cues(stored)["held_outputs"] == cues(d.anomaly)["held_outputs"] == 1.0
+    assert cues(stored)["slower"] == cues(d.anomaly)["slower"] > 0.0
+
+    d.anomaly.held = HeldVelocity(surge_before=math.inf, sway_before=0.0, surge_now=0.5, sway_now=0.0)
+    case = distil(d)
+    assert case is not None and case.payload["anomaly"]["held"] is None
