@@ -13,6 +13,7 @@ from the vehicle (telemetry and anomaly), so the agents demonstrably work from t
 operator's answers only.
 """
 
+import logging
 import math
 import statistics
 import tempfile
@@ -40,6 +41,8 @@ from aura.common.schemas import (
 )
 from aura.common.taxonomy import PAPER_CLASSES, Taxonomy, load_taxonomy
 from aura.evaluation import MAX_TURNS, ScriptedOperator, css
+
+log = logging.getLogger("aura.bench.paper")
 
 # The paper's Table I: (CSS, turns) first encounter and post-distillation, per class and overall.
 PAPER_TABLE: dict[str, tuple[float, float, float, float]] = {
@@ -443,6 +446,18 @@ def backend_shares(outcomes: Sequence[Outcome]) -> dict[str, float]:
     return {name: round(count / total, 3) for name, count in sorted(counts.items())}
 
 
+def unprimed(outcomes: Sequence[Outcome]) -> str | None:
+    """What to tell the user when priming sessions left no case in memory (the protocol primes with every one)."""
+    priming = [o for o in outcomes if o.phase == "priming"]
+    missing = [o for o in priming if o.case_id is None]
+    if not missing:
+        return None
+    why = "; ".join(f"{o.spec.fault} ({o.spec.profile}): " + ("not raised by the detector" if not o.detected else
+                                                           "not confirmed in the dialog") for o in missing)
+    return (f"{len(missing)} of {len(priming)} priming sessions left no case in memory, so post-distillation is "
+            f"measured with {len(priming) - len(missing)}: {why}")
+
+
 def print_table(rows: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -493,6 +508,8 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
     }
     if show_progress and rows:
         print_table(rows)
+    if (warning := unprimed(outcomes)) is not None:
+        log.warning("%s", warning)
     if leaks:
         raise RuntimeError(f"the injected fault leaked to the agents: {leaks[:5]}")
     return result

@@ -79,3 +79,19 @@ def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) 
                     '[[validation]]\nfault = "buoyancy_loss"\n')
     with pytest.raises(ValueError, match="leak_check = 'damp'"):
         load_scenarios(path)
+
+
+def test_priming_sessions_that_left_no_case_are_named_with_the_reason() -> None:
+    from aura.bench_paper import Outcome, unprimed
+
+    raised = Outcome(ScenarioSpec(fault="buoyancy_loss:mass=0.8", profile="hover"), "priming", detected=True,
+                     case_id="c-1")
+    assert unprimed([raised, Outcome(raised.spec, "first", detected=False)]) is None
+    missed = Outcome(ScenarioSpec(fault="thruster_degradation:thruster=2,efficiency=0.3", profile="yaw"), "priming")
+    unconfirmed = Outcome(ScenarioSpec(fault="water_current:speed=0.3", profile="hover"), "priming", detected=True)
+    warning = unprimed([raised, missed, unconfirmed])
+    assert warning is not None
+    assert warning.startswith("2 of 3 priming sessions left no case")
+    assert "measured with 1" in warning
+    assert "thruster_degradation:thruster=2,efficiency=0.3 (yaw): not raised by the detector" in warning
+    assert "water_current:speed=0.3 (hover): not confirmed in the dialog" in warning
