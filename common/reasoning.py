@@ -455,14 +455,54 @@ def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
     return _clamp(sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
 
 
+def _observed_yaw(anomaly: Anomaly) -> float | None:
+    """The vehicle's heading at detection (rad), from the signature's yaw or compass heading."""
+    for entry in anomaly.signature:
+        if entry.channel in ("yaw", "heading") and math.isfinite(entry.observed):
+            return entry.observed if entry.channel == "yaw" else math.radians(entry.observed)
+    return None
+
+
+def body_shares(anomaly: Anomaly) -> dict[str, float]:
+    """The shares of MD² with the north and east velocities' turned into the vehicle's surge and sway.
+
+    Which way the vehicle happened to point says nothing of the cause: a weak thruster met heading north and
+    one met heading east put MD² on different channels of the earth frame, and on the same ones of the body's.
+    Without a heading to turn them by, north and east stay as they are.
+    """
+    out = dict(shares(anomaly))
+    earth = out.get("vn", 0.0) + out.get("ve", 0.0)
+    if earth <= 0.0:
+        return out
+    if anomaly.held is not None:
+        surge = anomaly.held.surge_now - anomaly.held.surge_before
+        sway = anomaly.held.sway_now - anomaly.held.sway_before
+    else:
+        yaw = _observed_yaw(anomaly)
+        if yaw is None:
+            return out
+        entries = {e.channel: e for e in anomaly.signature if math.isfinite(e.deviation)}
+        north, east = (_si(entries[n]) if n in entries else 0.0 for n in ("vn", "ve"))
+        c, s = math.cos(yaw), math.sin(yaw)
+        surge, sway = c * north + s * east, -s * north + c * east
+    size = surge * surge + sway * sway
+    if size <= 0.0:
+        return out
+    out.pop("vn", None)
+    out.pop("ve", None)
+    out["surge"], out["sway"] = earth * surge * surge / size, earth * sway * sway / size
+    return out
+
+
 def similarity(a: Anomaly, b: Anomaly) -> float:
-    """How alike two anomalies are, in [0, 1]: where MD² sits, channel by channel, and which cues show.
+    """How alike two anomalies are, in [0, 1]: where MD² sits, channel by channel (velocities in the body's
+    frame), and which cues show.
 
     Memory ranks cases by fusing ranks, which says which case is nearest but not how near; this says
     how near, so that a case can be judged relevant or not on the same scale whatever memory does.
     (Half and half: on anomalies from the simulator this told faults apart best of the blends tried.)
     """
-    sa, sb = shares(a), shares(b)
+    sa, sb = body_shares(a), body_shares(b)
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
     # a stored case has lost its window: compare only the cues both can show

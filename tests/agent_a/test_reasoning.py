@@ -239,6 +239,27 @@ def test_similarity_is_high_for_the_same_pattern_and_low_for_another() -> None:
     assert reasoning.similarity(mag, build([])) == 0.0
 
 
+def _slowed(heading_deg: float, speed: float = 0.8, slowed_to: float = 0.6) -> Anomaly:
+    """A vehicle in transit slowed along its way (the residual on its north and east velocity) at a heading."""
+    c, s = math.cos(heading_deg * DEG), math.sin(heading_deg * DEG)
+    return build([("vn", speed * c, slowed_to * c, 0.5 * c * c), ("ve", speed * s, slowed_to * s, 0.5 * s * s),
+                  ("heading", heading_deg * DEG, heading_deg * DEG, 0.0), ("groundspeed", speed, slowed_to, 0.5)])
+
+
+def test_how_alike_two_anomalies_are_does_not_hang_on_where_the_vehicle_pointed() -> None:
+    north, east = _slowed(0.0), _slowed(90.0)
+    assert set(reasoning.shares(north)) & {"vn", "ve"} == {"vn"} and "ve" in reasoning.shares(east)
+    assert reasoning.body_shares(north) == pytest.approx(reasoning.body_shares(east))
+    assert reasoning.similarity(north, east) == pytest.approx(1.0)
+    # pushed sideways is not slowed along the way, whichever way the vehicle points
+    sideways = build([("ve", 0.0, 0.2, 0.5), ("heading", 0.0, 0.0, 0.0), ("groundspeed", 0.8, 0.82, 0.5)])
+    assert reasoning.body_shares(sideways)["sway"] > 0.4 > reasoning.body_shares(north)["sway"]
+    # the hold test's change is already the body's
+    held = msgspec.structs.replace(east, held=HeldVelocity(surge_before=0.8, sway_before=0.0, surge_now=0.6,
+                                                           sway_now=0.0), signature=[])
+    assert reasoning.body_shares(held)["surge"] == pytest.approx(reasoning.body_shares(north)["surge"])
+
+
 def test_a_hit_carrying_its_anomaly_is_scored_by_similarity_not_by_memorys_rank() -> None:
     from aura.common.schemas import to_builtins
 
