@@ -494,15 +494,26 @@ def body_shares(anomaly: Anomaly) -> dict[str, float]:
     return out
 
 
+def compared_shares(anomaly: Anomaly) -> dict[str, float]:
+    """The shares of MD² as two anomalies are compared: velocities in the body's frame (`body_shares`), and each
+    layer's thruster outputs by rank, busiest first (`servo_h1`, `servo_v2`...): a weak thruster on the left is
+    the same cause as one on the right, and the cues still say whether one output or all of them departed."""
+    out = body_shares(anomaly)
+    for layer, names in (("h", HORIZONTAL_SERVOS), ("v", VERTICAL_SERVOS)):
+        ranked = sorted((out.pop(n, 0.0) for n in names), reverse=True)
+        out.update({f"servo_{layer}{i}": v for i, v in enumerate(ranked, start=1) if v > 0.0})
+    return out
+
+
 def similarity(a: Anomaly, b: Anomaly) -> float:
-    """How alike two anomalies are, in [0, 1]: where MD² sits, channel by channel (velocities in the body's
-    frame), and which cues show.
+    """How alike two anomalies are, in [0, 1]: where MD² sits, channel by channel (`compared_shares`), and
+    which cues show.
 
     Memory ranks cases by fusing ranks, which says which case is nearest but not how near; this says
     how near, so that a case can be judged relevant or not on the same scale whatever memory does.
     (Half and half: on anomalies from the simulator this told faults apart best of the blends tried.)
     """
-    sa, sb = body_shares(a), body_shares(b)
+    sa, sb = compared_shares(a), compared_shares(b)
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
     # a stored case has lost its window: compare only the cues both can show

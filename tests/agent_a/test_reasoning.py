@@ -260,6 +260,17 @@ def test_how_alike_two_anomalies_are_does_not_hang_on_where_the_vehicle_pointed(
     assert reasoning.body_shares(held)["surge"] == pytest.approx(reasoning.body_shares(north)["surge"])
 
 
+def test_a_thruster_of_one_layer_is_as_alike_as_another() -> None:
+    port, starboard = (build([(servo, 1550.0, 1610.0, 0.9), ("depth", 10.0, 10.05, 0.1)])
+                       for servo in ("servo5", "servo6"))
+    assert reasoning.compared_shares(port) == pytest.approx(reasoning.compared_shares(starboard))
+    assert reasoning.similarity(port, starboard) == pytest.approx(1.0)
+    # which output carries the layer still counts: one busy output is not all of them departing alike
+    both = build([("servo5", 1550.0, 1580.0, 0.45), ("servo6", 1550.0, 1580.0, 0.45), ("depth", 10.0, 10.05, 0.1)])
+    assert reasoning.compared_shares(both)["servo_v2"] == pytest.approx(0.45)
+    assert reasoning.similarity(port, both) < 0.9
+
+
 def test_a_hit_carrying_its_anomaly_is_scored_by_similarity_not_by_memorys_rank() -> None:
     from aura.common.schemas import to_builtins
 
