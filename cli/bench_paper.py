@@ -487,6 +487,7 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
         outcomes = run_protocol(scenarios, Path(tmp), llm, advance, vehicle)
         seconds = time.perf_counter() - started
     rows = table(outcomes, taxonomy)
+    warning = unprimed(outcomes)
     leaks = sorted({leak for o in outcomes for leak in o.leaks})
     shares = backend_shares(outcomes)
     overall = rows.get("overall", {})
@@ -496,6 +497,7 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
         "classes": rows,
         "priming": [{"fault": o.spec.fault, "confirmed": o.confirmed, "turns": o.turns, "case": o.case_id}
                     for o in outcomes if o.phase == "priming"],
+        "unprimed": warning,
         "missed_detections": [f"{o.phase}: {o.spec.fault}" for o in outcomes if not o.detected],
         "undiagnosed": [f"{o.phase}: {o.spec.fault}" for o in outcomes if o.detected and not o.diagnosed],
         "runs": [o.record(taxonomy) for o in outcomes],
@@ -508,7 +510,7 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
     }
     if show_progress and rows:
         print_table(rows)
-    if (warning := unprimed(outcomes)) is not None:
+    if warning is not None:
         log.warning("%s", warning)
     if leaks:
         raise RuntimeError(f"the injected fault leaked to the agents: {leaks[:5]}")

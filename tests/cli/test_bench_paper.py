@@ -27,6 +27,7 @@ def test_a_primed_memory_makes_the_second_encounter_more_specific(tmp_path: Path
     assert result["truth_leaks"] == []
     assert result["priming"][0]["confirmed"] == "buoyancy_loss"
     assert result["priming"][0]["case"]
+    assert result["unprimed"] is None
     row = result["classes"]["vertical_motion"]
     assert row["n_first"] == row["n_post"] == 1
     assert result["css_post"] >= result["css_first"]
