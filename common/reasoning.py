@@ -464,7 +464,7 @@ def _observed_yaw(anomaly: Anomaly) -> float | None:
 
 
 def body_shares(anomaly: Anomaly) -> dict[str, float]:
-    """The shares of MD² with the north and east velocities' turned into the vehicle's surge and sway.
+    """The shares of MD² with the north and east velocities turned into the vehicle's surge and sway.
 
     Which way the vehicle happened to point says nothing of the cause: a weak thruster met heading north and
     one met heading east put MD² on different channels of the earth frame, and on the same ones of the body's.
