@@ -241,6 +241,11 @@ def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_po
     return result
 
 
+# An anomaly whose onset comes this long before the injected fault's is one the scripted pilot, who sees nothing
+# wrong with the vehicle yet, calls a false alarm (the detector's onset may lead the fault's by a sample or two).
+EARLY_S = 1.0
+
+
 @dataclass
 class Follower:
     """Reads one dive's payloads as they arrive and answers the agent as the pilot."""
@@ -251,28 +256,42 @@ class Follower:
     interactive: bool
     taxonomy: Taxonomy = field(default_factory=load_taxonomy)
     answerers: dict[str, Answer] = field(default_factory=dict)
+    early: set[str] = field(default_factory=set)  # anomalies raised before the fault began
+    dismissed: set[str] = field(default_factory=set)  # their sessions, which the scripted pilot calls false alarms
 
     def handle(self, tag: str, payload: bytes) -> None:
         result, console = self.result, self.console
         if tag == "anomaly" and result.anomaly is None:
-            result.anomaly = decode(payload, Anomaly)
-            console.anomaly(result.anomaly)
+            anomaly = decode(payload, Anomaly)
+            console.anomaly(anomaly)
+            if not self.interactive and anomaly.onset_t < result.dive.fault_at - EARLY_S:
+                self.early.add(anomaly.id)
+                console.rich.print(f"   raised before the fault began (t={result.dive.fault_at:.0f} s): the pilot "
+                                   "sees nothing wrong with the vehicle")
+            else:
+                result.anomaly = anomaly
         elif tag == "characterisation" and result.characterisation is None:
-            result.characterisation = decode(payload, Characterisation)
-            console.characterisation(result.characterisation)
+            characterisation = decode(payload, Characterisation)
+            if characterisation.anomaly.id not in self.early:
+                result.characterisation = characterisation
+                console.characterisation(characterisation)
         elif tag == "dialog":
             self.dialog(decode(payload, DialogTurn))
         elif tag == "diagnosis":
             diagnosis = decode(payload, Diagnosis)
-            if diagnosis.session in self.answerers and result.diagnosis is None:
+            if self._ours(diagnosis.session) and result.diagnosis is None:
                 result.diagnosis = diagnosis
                 self._learned()
         elif tag == "ack":
             ack = decode(payload, DiagnosisAck)
-            # Only this dive's sessions: agent_b may still be resending an earlier dive's diagnosis.
-            if ack.stored and result.ack is None and ack.session in self.answerers:
+            if ack.stored and result.ack is None and self._ours(ack.session):
                 result.ack = ack
                 self._learned()
+
+    def _ours(self, session: str) -> bool:
+        """A session of this dive's fault: agent_b may still be resending an earlier dive's diagnosis, and a false
+        alarm's is archived but teaches nothing."""
+        return session in self.answerers and session not in self.dismissed
 
     def _learned(self) -> None:
         """Say what was stored once both the diagnosis and memory's ack are in: they come from two services, and
@@ -281,20 +300,37 @@ class Follower:
             self.console.learned(self.result.diagnosis, self.result.ack)
 
     def dialog(self, turn: DialogTurn) -> None:
+        from aura.services.agent_b.dialog import session_id
+
         if turn.who != "agent":
             return
-        self.result.transcript.append(turn)
-        self.console.turn(turn)
         if turn.session not in self.answerers:
-            self.answerers[turn.session] = (
-                interactive_answer(self.console, turn.session) if self.interactive
-                else ScriptedOperator(self.result.dive.truth, self.taxonomy, vehicle=turn.vehicle).respond
-            )
+            if any(session_id(turn.vehicle, anomaly_id) == turn.session for anomaly_id in self.early):
+                self.dismissed.add(turn.session)
+                self.answerers[turn.session] = false_alarm_answer
+            elif self.interactive:
+                self.answerers[turn.session] = interactive_answer(self.console, turn.session)
+            else:
+                self.answerers[turn.session] = ScriptedOperator(self.result.dive.truth, self.taxonomy,
+                                                                vehicle=turn.vehicle).respond
+        counted = turn.session not in self.dismissed  # the dive's turns are its fault's dialog
+        if counted:
+            self.result.transcript.append(turn)
+        self.console.turn(turn)
         reply = self.answerers[turn.session](turn)
         if reply is not None:
-            self.result.transcript.append(reply)
+            if counted:
+                self.result.transcript.append(reply)
             self.console.turn(reply)
             self.bus.put(self.bus.keys.dialog_operator(turn.session), reply)
+
+
+def false_alarm_answer(turn: DialogTurn) -> DialogTurn | None:
+    """The scripted pilot's word on an anomaly raised before the fault began: nothing is wrong, a false alarm."""
+    if turn.kind == "conclusion":
+        return None
+    return DialogTurn(vehicle=turn.vehicle, t=turn.t, seq=turn.turn + 1, session=turn.session, turn=turn.turn + 1,
+                      who="operator", kind="false_alarm", text="Nothing is wrong with the vehicle: a false alarm.")
 
 
 def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool = False, speed: float = 4.0,
