@@ -8,7 +8,8 @@ a lesson or a document that tries to give orders changes nothing here.
 1. :func:`cues` reads the signature into a few numbers in [0, 1]: how much of MD² sits on the heading,
    whether the heading moved without a yaw rate, whether one thruster output stands out, and so on.
 2. Each fault in ``faults.toml`` weighs those cues (its ``cues`` table); the weighted sum is a score and
-   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * score)``;
+   ``exp(score)`` a prior. A past case with the same label multiplies it by ``exp(case_weight * r)``, where
+   ``r`` rises from 0 to 1 as its similarity crosses ``case_ramp`` (`aura calibrate-cases` measures both);
    and since the operator confirmed that label for an anomaly this alike, the label is credited with the
    best-fitting pattern's score in proportion to how close the case is (and how much closer than any case
    of another cause), so that a learned cause (or one the patterns miss) is not outweighed by the pattern
@@ -95,8 +96,10 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     """How the evidence is weighed; an agent's settings may carry their own."""
 
     unknown_score: float = 0.6  # the score of a cause nobody catalogued: leads when no pattern fits
-    case_weight: float = 4.0  # a past case's log-weight at full similarity
-    case_ramp: tuple[float, float] = (0.0, 1.0)  # similarity at which a case's weight starts to rise, and is full
+    # A past case's log-weight at full similarity, and the similarities at which it starts to rise and is full: on
+    # the calibration spread, cases of another cause are often 0.8-0.9 alike (`aura calibrate-cases` suggests these).
+    case_weight: float = 5.0
+    case_ramp: tuple[float, float] = (0.85, 0.9)
     min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
     noise: float = 0.1  # an operator's chance of missing what a check shows (see `likelihood`)
 

@@ -94,6 +94,7 @@ def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
 
 def test_a_case_weighs_only_from_where_its_ramp_starts() -> None:
     anomaly = build(TYPICAL["water_current"])
+    linear = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(0.0, 1.0))
     ramped = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(0.8, 1.0))
 
     def drag(score: float, weights: reasoning.Weights) -> float:
@@ -102,9 +103,9 @@ def test_a_case_weighs_only_from_where_its_ramp_starts() -> None:
                     if s.label == "entanglement_drag")
 
     weight = reasoning.DEFAULT_WEIGHTS.case_weight
-    assert drag(0.8, reasoning.DEFAULT_WEIGHTS) - drag(0.8, ramped) == pytest.approx(weight * 0.8)
-    assert drag(0.9, reasoning.DEFAULT_WEIGHTS) - drag(0.9, ramped) == pytest.approx(weight * 0.4)
-    assert drag(1.0, ramped) == pytest.approx(drag(1.0, reasoning.DEFAULT_WEIGHTS))
+    assert drag(0.8, linear) - drag(0.8, ramped) == pytest.approx(weight * 0.8)
+    assert drag(0.9, linear) - drag(0.9, ramped) == pytest.approx(weight * 0.4)
+    assert drag(1.0, ramped) == pytest.approx(drag(1.0, linear))
 
 
 def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() -> None:
@@ -112,11 +113,11 @@ def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() ->
     twin = RetrievedCase(case_id="case-10", label="camera_tube_flooded", score=0.97)
     ranked = reasoning.rank(anomaly, TAXONOMY, [twin])
     assert ranked[0].label == "camera_tube_flooded" and ranked[0].probability > 0.9
-    # just past the relevance floor it is weighed, but it does not inherit the pattern
+    # just past the relevance floor it is cited, but it neither inherits the pattern nor, below its ramp, weighs
     marginal = reasoning.rank(anomaly, TAXONOMY, [msgspec.structs.replace(twin, score=0.62)])
     flooded = next(s for s in marginal if s.label == "camera_tube_flooded")
     assert marginal[0].label == "buoyancy_loss" and flooded.score < 0.5 * marginal[0].score
-    assert flooded in marginal[:5]  # ahead of the taxonomy's causes that nothing here supports
+    assert flooded.sources == ["case-10"] and reasoning.DEFAULT_WEIGHTS.case_ramp[0] > 0.62
 
 
 def test_cases_of_two_causes_as_near_leave_the_choice_to_the_patterns() -> None:
