@@ -58,7 +58,7 @@ def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
     Non-finite numbers are left out: they mean nothing to retrieval and JSON (a Qdrant server, an
     export) cannot carry them.
     """
-    contributions = {k: v for k, v in anomaly.contributions.items() if math.isfinite(v)}
+    contributions = _finite_values(anomaly.contributions)
     signature = [e for e in anomaly.signature
                  if all(math.isfinite(x) for x in (e.expected, e.observed, e.deviation))]
     core = anomaly.__class__(
@@ -78,9 +78,12 @@ def _finite_held(held: HeldVelocity | None) -> HeldVelocity | None:
     if held is None or not all(math.isfinite(v) for v in (held.surge_before, held.sway_before, held.surge_now,
                                                           held.sway_now)):
         return None
-    before = {k: v for k, v in held.outputs_before.items() if math.isfinite(v)}
-    now = {k: v for k, v in held.outputs_now.items() if math.isfinite(v)}
-    return msgspec.structs.replace(held, outputs_before=before, outputs_now=now)
+    return msgspec.structs.replace(held, outputs_before=_finite_values(held.outputs_before),
+                                   outputs_now=_finite_values(held.outputs_now))
+
+
+def _finite_values(values: dict[str, float]) -> dict[str, float]:
+    return {k: v for k, v in values.items() if math.isfinite(v)}
 
 
 def lesson_of(diagnosis: Diagnosis) -> str:
