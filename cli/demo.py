@@ -258,8 +258,8 @@ class Follower:
     interactive: bool
     taxonomy: Taxonomy = field(default_factory=load_taxonomy)
     answerers: dict[str, Answer] = field(default_factory=dict)
-    early: set[str] = field(default_factory=set)  # anomalies raised before the fault began
-    dismissed: set[str] = field(default_factory=set)  # their sessions, which the scripted pilot calls false alarms
+    # the sessions of anomalies raised before the fault began, which the scripted pilot calls false alarms
+    early: set[str] = field(default_factory=set)
 
     def handle(self, tag: str, payload: bytes) -> None:
         result, console = self.result, self.console
@@ -267,14 +267,14 @@ class Follower:
             anomaly = decode(payload, Anomaly)
             console.anomaly(anomaly)
             if not self.interactive and anomaly.onset_t < result.dive.fault_at - EARLY_S:
-                self.early.add(anomaly.id)
+                self.early.add(_session_of(anomaly))
                 console.rich.print(f"   raised before the fault began (t={result.dive.fault_at:.0f} s): the pilot "
                                    "sees nothing wrong with the vehicle")
             else:
                 result.anomaly = anomaly
         elif tag == "characterisation" and result.characterisation is None:
             characterisation = decode(payload, Characterisation)
-            if characterisation.anomaly.id not in self.early:
+            if _session_of(characterisation.anomaly) not in self.early:
                 result.characterisation = characterisation
                 console.characterisation(characterisation)
         elif tag == "dialog":
@@ -293,7 +293,7 @@ class Follower:
     def _ours(self, session: str) -> bool:
         """A session of this dive's fault: agent_b may still be resending an earlier dive's diagnosis, and a false
         alarm's is archived but teaches nothing."""
-        return session in self.answerers and session not in self.dismissed
+        return session in self.answerers and session not in self.early
 
     def _learned(self) -> None:
         """Say what was stored once both the diagnosis and memory's ack are in: they come from two services, and
@@ -302,20 +302,17 @@ class Follower:
             self.console.learned(self.result.diagnosis, self.result.ack)
 
     def dialog(self, turn: DialogTurn) -> None:
-        from aura.services.agent_b.dialog import session_id
-
         if turn.who != "agent":
             return
         if turn.session not in self.answerers:
-            if any(session_id(turn.vehicle, anomaly_id) == turn.session for anomaly_id in self.early):
-                self.dismissed.add(turn.session)
+            if turn.session in self.early:
                 self.answerers[turn.session] = false_alarm_answer
             elif self.interactive:
                 self.answerers[turn.session] = interactive_answer(self.console, turn.session)
             else:
                 self.answerers[turn.session] = ScriptedOperator(self.result.dive.truth, self.taxonomy,
                                                                 vehicle=turn.vehicle).respond
-        counted = turn.session not in self.dismissed  # the dive's turns are its fault's dialog
+        counted = turn.session not in self.early  # the dive's turns are its fault's dialog
         if counted:
             self.result.transcript.append(turn)
         self.console.turn(turn)
@@ -325,6 +322,13 @@ class Follower:
                 self.result.transcript.append(reply)
             self.console.turn(reply)
             self.bus.put(self.bus.keys.dialog_operator(turn.session), reply)
+
+
+def _session_of(anomaly: Anomaly) -> str:
+    """The dialog session agent_b opens for an anomaly."""
+    from aura.services.agent_b.dialog import session_id
+
+    return session_id(anomaly.vehicle, anomaly.id)
 
 
 def false_alarm_answer(turn: DialogTurn) -> DialogTurn | None:
