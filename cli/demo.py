@@ -60,12 +60,11 @@ class Dive:
 # Flights on which the first snag is one the taxonomy's patterns cannot settle alone (line caught on the frame
 # looks much the same: the pilot's answers find it in two turns) and the second, milder and from the other
 # quarter, is recognised from the first's case (one turn). A snag pulling sideways no longer serves: the battery
-# current tells it from a dead thruster at once. The live demo's samples move a little with the services' timing
-# (the machine's load, --speed), so these were chosen to give 2 then 1 turns at 2x and 4x, loaded or not: a first
-# snag pulling a little less off the stern (160 degrees) was named at once on a loaded machine.
+# current tells it from a dead thruster at once. The simulator keeps its messages on the vehicle clock, so a dive
+# gives the same anomaly at any --speed and load.
 DIVES = (
     Dive("first dive: the tether snags astern and pulls back, a little to starboard",
-         "tether_snag:force=40,azimuth=170", seed=36),
+         "tether_snag:force=40,azimuth=170", seed=34),
     Dive("second dive: a milder snag astern, pulling back a little to port", "tether_snag:force=30,azimuth=190",
          seed=45),
 )

@@ -202,6 +202,7 @@ class VehicleLink:
         for stream in streams:
             for name in stream.messages:
                 self.intervals[MSG_IDS[name]] = 1.0 / rate if rate > 0 else None
+                self._next_due.pop(MSG_IDS[name], None)
 
     def _on_param_request_read(self, msg: Any) -> None:
         names = list(self._params())
@@ -331,14 +332,15 @@ class VehicleLink:
         t = sample.t
         out: list[Any] = []
         for msg_id, interval in self.intervals.items():
-            requested = msg_id in self._requested
-            if interval is None and not requested:
-                continue
-            due = self._next_due.get(msg_id, t)
-            if interval is not None and t + 1e-9 >= due:
-                nxt = due + interval
-                self._next_due[msg_id] = nxt if nxt > t else t + interval
-            elif not requested:
+            due = False
+            if interval is not None:
+                # The first on the interval's grid of vehicle time, however late the request came: the
+                # messages' phase, and so what a ground station samples, never depends on the link's timing.
+                start = self._next_due.setdefault(msg_id, math.ceil(t / interval - 1e-9) * interval)
+                due = t + 1e-9 >= start
+                if due:
+                    self._next_due[msg_id] = (math.floor(t / interval + 1e-9) + 1) * interval
+            if not due and msg_id not in self._requested:
                 continue
             out.extend(self._build(msg_id, sample))
         self._requested.clear()

@@ -27,4 +27,4 @@ def test_a_confirmed_fault_is_retrieved_the_next_time(tmp_path: Path) -> None:
     retrieved = [case.case_id for case in second.characterisation.retrieved]
     assert first.ack.case_id in retrieved, f"the first case {first.ack.case_id} was not retrieved: {retrieved}"
     assert second.ack is not None
-    assert second.turns <= first.turns
+    assert second.turns < first.turns, "the second dive's dialog was no shorter than the first's"

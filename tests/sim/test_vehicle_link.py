@@ -85,6 +85,25 @@ def test_set_message_interval_and_request_data_stream() -> None:
     assert counts["ATTITUDE"] == 0 and counts["VFR_HUD"] > 0 and counts["HEARTBEAT"] > 0
 
 
+@pytest.mark.parametrize("request_kind", ["interval", "data_stream"])
+def test_a_stream_asked_for_keeps_the_same_phase_however_late_the_request(request_kind: str) -> None:
+    def request() -> Any:
+        if request_kind == "interval":
+            return command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 100_000)
+        return from_gcs(mavlink.MAVLink_request_data_stream_message(1, 1, 0, 10, 1))
+
+    def attitudes_after_asking_at(seconds: float) -> list[tuple[int, float]]:
+        link = make_link()
+        run(link, seconds)
+        link.handle(request())
+        return [(m.time_boot_ms, m.roll) for m in of(run(link, 3.0 - seconds), "ATTITUDE")]
+
+    early, late = attitudes_after_asking_at(0.46), attitudes_after_asking_at(1.02)
+    assert all(t % 100 == 0 for t, _ in late)  # 10 Hz on the vehicle clock's tenths
+    assert late == [a for a in early if a[0] >= late[0][0]]  # the same samples, whenever the ground station asked
+    assert 19 <= len(late) <= 20
+
+
 def test_a_message_for_another_system_is_ignored() -> None:
     link = make_link()
     link.handle(from_gcs(mavlink.MAVLink_command_long_message(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
