@@ -41,8 +41,11 @@ from aura.calibrate import BENCH_SEED_BASE
 # Per fault, the parameters flown; run i of a fault flies its i-th, with profile i mod 5.
 SPREAD: dict[str, tuple[str, ...]] = {
     "thruster_failure": tuple(f"thruster_failure:thruster={t}" for t in (1, 2, 3, 4, 5, 6, 1, 2, 3, 4)),
+    # Weak thrusters and line on the frame are the faults the detector raises least often (about 6 runs in 10), so
+    # they fly twice as many runs as the others, for the fit to see as many of them.
     "thruster_degradation": tuple(f"thruster_degradation:thruster={t},efficiency={e:g}"
-                                  for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]),
+                                  for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]
+                                  + [(t, 0.4) for t in range(1, 7)] + [(t, 0.2) for t in (2, 4, 1, 3)]),
     # The stronger pulls and currents come from four sides: one along the vehicle's way in transit is a speed-up or
     # a slowdown with the outputs held, which the other cause gives too, so the fit must see both. A tether led up
     # to the surface also pulls the vehicle's attitude, as a shifted payload does: some pull from above.
@@ -58,7 +61,8 @@ SPREAD: dict[str, tuple[str, ...]] = {
     "depth_sensor_drift": tuple(f"depth_sensor_drift:rate={s * r:g}" for r in (0.05, 0.08, 0.1, 0.15, 0.2)
                                 for s in (1, -1)),
     "entanglement_drag": tuple(f"entanglement_drag:factor={f:g}"
-                               for f in (1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0)),
+                               for f in (1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0,
+                                         1.6, 1.9, 2.1, 2.4, 2.6, 3.25, 3.75, 4.5, 6.0, 2.0)),
     "water_current": tuple(f"water_current:speed={v:g},direction={d}" for v, d in
                            [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225), (0.4, 180), (0.4, 0)]),
 }

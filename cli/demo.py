@@ -66,7 +66,7 @@ DIVES = (
     Dive("first dive: the tether snags astern and pulls back, a little to starboard",
          "tether_snag:force=40,azimuth=170", seed=34),
     Dive("second dive: a milder snag astern, pulling back a little to port", "tether_snag:force=30,azimuth=190",
-         seed=45),
+         seed=44),
 )
 
 

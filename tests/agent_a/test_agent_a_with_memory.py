@@ -58,21 +58,26 @@ def test_a_confirmed_case_makes_the_next_characterisation_specific(
                      every=lambda: (drain(), None if anomaly.id in got else bus.put(bus.keys.anomaly, anomaly)))
             return got[anomaly.id]
 
-        first = characterised(build(TYPICAL["payload_shift"], anomaly_id="first"))
+        first = characterised(build(TYPICAL["magnetic_interference"], anomaly_id="first"))
         assert first.retrieved == [] and first.suspected is not None  # from the taxonomy's pattern alone
         assert "no validated case yet" in first.text
 
         confirmed = Diagnosis(session="rov1-first", anomaly=first.anomaly, turns=4,
-                              root_cause=RootCause(label="payload_shift", text="the skid's ballast slid aft"),
-                              corrected_characterisation="Roll offset with uneven vertical outputs: ballast moved.")
+                              root_cause=RootCause(label="magnetic_interference", text="the pier's steel piles"),
+                              corrected_characterisation="Heading jumped with no yaw rate: steel nearby.")
         wait_for(lambda: any(a.session == "rov1-first" and a.stored for a in acks), "memory's acknowledgement",
                  every=lambda: (drain(), bus.put(bus.keys.diagnosis, confirmed)))
 
-        second = characterised(build(TYPICAL["payload_shift"], anomaly_id="second", shares=False))
+        second = characterised(build(TYPICAL["magnetic_interference"], anomaly_id="second", shares=False))
     assert second.retrieved, "memory returned the stored case"
     case = second.retrieved[0]
-    assert case.label == "payload_shift" and case.score >= 0.6
-    assert second.suspected is not None and second.suspected.label == "payload_shift"
+    assert case.label == "magnetic_interference" and case.score >= 0.6
+    assert second.suspected is not None and second.suspected.label == "magnetic_interference"
     assert case.case_id in second.text and "previously validated instances" in second.text
-    assert second.check == "still_water_trim"
-    assert second.suspected.confidence > first.suspected.confidence  # the confirmed case adds certainty
+    assert second.check == "compass_vs_visual"
+    # the confirmed case adds certainty to what the pattern alone says of the same anomaly
+    from aura.common import reasoning
+    from aura.common.taxonomy import load_taxonomy
+
+    alone = reasoning.belief_of(reasoning.rank(second.anomaly, load_taxonomy()))["magnetic_interference"]
+    assert second.suspected.confidence > alone + 0.005
