@@ -141,10 +141,7 @@ def _real_mavlink(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
         for msg in vlink.step():
             for parsed in parser.parse_buffer(vlink.encode(msg)) or ():
                 assembler.feed(parsed, wall)
-        for tick in assembler.ticks():
-            out = assembler.sample(tick)
-            if out is not None:
-                yield out
+        yield from assembler.samples()
 
 
 def real_samples(scenario: Scenario) -> Iterator[Telemetry]:
@@ -221,10 +218,9 @@ def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None =
             if msg is None:
                 break
             assembler.feed(msg, float(getattr(msg, "_timestamp", 0.0)))
-            for tick in assembler.ticks():
-                real = assembler.sample(tick)
-                predicted = model.predict(real) if real is not None else None
-                if real is not None and predicted is not None:
+            for real in assembler.samples():
+                predicted = model.predict(real)
+                if predicted is not None:
                     yield real, predicted
     finally:
         log.close()

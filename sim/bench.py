@@ -15,6 +15,7 @@ from the simulator.
 
 import contextlib
 import json
+import math
 import os
 import socket
 import struct
@@ -74,11 +75,9 @@ def ingest(log: Path, limit: int | None) -> dict[str, Any]:
             wall = msg._timestamp
             asm.update_link(wall)
             asm.feed(msg, wall)
-            for t in asm.ticks():
-                sample = asm.sample(t)
-                if sample is not None:
-                    encode(sample)
-                    samples += 1
+            for sample in asm.samples():
+                encode(sample)
+                samples += 1
     finally:
         conn.close()
     elapsed = time.perf_counter() - start
@@ -151,7 +150,7 @@ def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
 
     udp, zport = free_port(socket.SOCK_DGRAM), free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
-    sent: dict[int, float] = {}  # tick number (t * rate) → when the message that reached it left
+    sent: dict[int, float] = {}  # tick number (t * rate) → when the message that passed it left
     link = build(SimSettings(frame="vectored", seed=seed, profile="mission")).link
     parser = mavlink.MAVLink(None)
     rate = 10.0
@@ -180,7 +179,8 @@ def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
                     for msg in link.step():
                         sock.sendto(link.encode(msg), ("127.0.0.1", udp))
                         boot_ms = getattr(msg, "time_boot_ms", None)
-                        if boot_ms is not None and (tick := int(boot_ms * rate // 1000)) > last_tick:
+                        # the telemetry publishes a tick's sample once the vehicle's clock has passed it
+                        if boot_ms is not None and (tick := math.ceil(boot_ms * rate / 1000) - 1) > last_tick:
                             now = time.monotonic()
                             for k in range(last_tick + 1, tick + 1):
                                 sent[k] = now

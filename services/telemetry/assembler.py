@@ -3,12 +3,14 @@
 `Assembler(settings)` takes every message of a link or a log with `feed(msg, wall_time)`: from any
 component, in any order, at each message's own rate (real ArduSub sends SERVO_OUTPUT_RAW at 2 Hz and
 ATTITUDE at 20). It follows one submarine (the first heard, or the configured system) and keeps the latest
-value of each channel with the vehicle time it was seen. Vehicle time is the newest `time_boot_ms`; when
-it crosses the next publish tick (multiples of 1/rate), `ticks()` hands the tick times to the caller,
-which calls `sample(t)` for each: every known value with its age at `t`; a value never seen, or older
-than `max_age`, is absent. Pilot commands come from the ground station's MANUAL_CONTROL while it is
-fresh, else from RC_CHANNELS (which reflects them on ArduSub). Link liveness is the one thing on wall
-time: `update_link(wall_now)` says when the vehicle falls silent and `feed` when it is back.
+value of each channel with the vehicle time it was seen. Vehicle time is the newest `time_boot_ms`; once
+it has passed a publish tick (multiples of 1/rate), the sample of that tick is made, before the message
+that passed it is taken in, and `samples()` hands it to the caller: every value seen up to `t` with its
+age there; a value never seen, or older than `max_age`, is absent. So a sample holds all of the messages
+an autopilot sends together at its tick's time, however the caller paces its reads (one period later, when
+the next ones come). Pilot commands come from the ground station's MANUAL_CONTROL while it is fresh, else
+from RC_CHANNELS (which reflects them on ArduSub). Link liveness is the one thing on wall time:
+`update_link(wall_now)` says when the vehicle falls silent and `feed` when it is back.
 
 Bad input (corrupt bytes and bad CRCs as pymavlink's BAD_DATA, unknown messages, non-finite values, a
 vehicle that is not a submarine, an unknown mode) is counted and logged once per kind, never raised.
@@ -39,6 +41,7 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 UINT16_UNUSED = 65535
 REBOOT_JUMP = 5.0  # s: time_boot_ms that far back means the autopilot restarted
 TICK_GAP = 2.0  # s: a longer jump of vehicle time restarts the ticks instead of replaying each one
+_MS = 1e-3  # s: time_boot_ms's resolution
 _EXTRAPOLATE = 1.0  # s: at most this far past the newest time_boot_ms for messages without one
 # MANUAL_CONTROL's field for each pilot axis (pitch and roll are its s and t extensions).
 MANUAL_FIELDS = dict(zip(PILOT_AXES, ("s", "t", "z", "r", "x", "y"), strict=True))
@@ -82,7 +85,7 @@ for _ch in CHANNELS.values():
 
 
 class Assembler:
-    """`feed(msg, wall_time)`, then `ticks()` → the vehicle times at which to publish `sample(t)`."""
+    """`feed(msg, wall_time)`, then `samples()` → the samples of the ticks the vehicle's clock has passed."""
 
     def __init__(self, settings: TelemetrySettings | None = None, vehicle: str = "rov1") -> None:
         self.settings = settings or TelemetrySettings()
@@ -106,7 +109,7 @@ class Assembler:
         self._statustext: deque[StatusText] = deque(maxlen=max(1, self.settings.statustext_max))
         self._chunks: dict[int, list[str]] = {}
         self._tick_k: int | None = None  # the next tick is _tick_k * period
-        self._ticks: list[float] = []
+        self._ready: list[Telemetry] = []
         self._last_t = -math.inf
         self._seq = 0
         self._warn = Throttled(log)
@@ -241,11 +244,18 @@ class Assembler:
             self.counts["reboots"] += 1
             log.warning("the vehicle's clock went back from %.1f s to %.1f s: it restarted; starting afresh",
                         self.clock, boot_s)
+            self._close_ticks(self.clock)  # the ticks up to the restart are complete
             self._values.clear()
             self._manual = None
             self._tick_k = None
             self._last_t = -math.inf
             self.clock = None
+        if self.clock is not None and boot_s > self.clock:
+            if boot_s - self.clock > TICK_GAP:  # a jump: the ticks up to the old clock, then afresh
+                self._close_ticks(self.clock)
+                self._tick_k = None
+            else:
+                self._close_ticks(boot_s - _MS / 2)
         if self.clock is None or boot_s > self.clock:
             first = self.clock is None
             self.clock = boot_s
@@ -254,13 +264,17 @@ class Assembler:
                 for text in self._pending_texts:
                     self._status(text, boot_s)
                 self._pending_texts.clear()
-        clock = self.clock
-        if self._tick_k is None or clock - self._tick_k / self.settings.rate > TICK_GAP:
-            self._tick_k = math.floor(clock * self.settings.rate + 1e-9)
-        while self._tick_k / self.settings.rate <= clock + 1e-9:
-            tick = self._tick_k / self.settings.rate
-            if tick > self._last_t:
-                self._ticks.append(tick)
+        if self._tick_k is None:
+            self._tick_k = math.ceil(boot_s * self.settings.rate - 1e-9)
+
+    def _close_ticks(self, through: float) -> None:
+        """The samples of the ticks up to `through`, made of what came before the message that moved the clock."""
+        if self._tick_k is None:
+            return
+        while (tick := self._tick_k / self.settings.rate) <= through + 1e-9:
+            sample = self.sample(tick) if tick > self._last_t else None
+            if sample is not None:
+                self._ready.append(sample)
             self._tick_k += 1
 
     def _now(self, wall_time: float) -> float:
@@ -268,10 +282,10 @@ class Assembler:
         assert self.clock is not None
         return self.clock + min(_EXTRAPOLATE, max(0.0, wall_time - self._clock_wall))
 
-    def ticks(self) -> list[float]:
-        """The publish ticks (vehicle time, s) the clock has reached since the last call."""
-        ticks, self._ticks = self._ticks, []
-        return ticks
+    def samples(self) -> list[Telemetry]:
+        """The samples of the ticks the clock has passed since the last call, oldest first."""
+        ready, self._ready = self._ready, []
+        return ready
 
     # --- liveness (wall time) --------------------------------------------------------------------------
 

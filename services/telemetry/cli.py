@@ -82,7 +82,7 @@ def info(
         last = wall
         kinds[f"{msg.get_type()} ({msg.get_srcSystem()}/{msg.get_srcComponent()})"] += 1
         asm.feed(msg, wall)
-        for _ in asm.ticks():
+        for _ in asm.samples():
             modes[str(asm.mode)] += 1
     span = (last - first) if first is not None and last is not None else 0.0
     typer.echo(f"{log_file}: {asm.counts['messages']} messages over {span:.1f} s; vehicle system {asm.system}, "

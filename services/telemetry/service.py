@@ -184,8 +184,8 @@ def _loop(settings: TelemetrySettings, asm: Assembler, *, conn: Any, next_item: 
             was_silent = asm.link == "silent"
             try:
                 asm.feed(msg, wall)
-                for t in asm.ticks():
-                    publish(asm.sample(t))
+                for sample in asm.samples():
+                    publish(sample)
             except Exception as exc:  # noqa: BLE001 - one odd message must not take the link down
                 warn.warning("feed", "could not use a %s message (%r); carrying on", msg.get_type(), exc)
             if was_silent and asm.link == "ok":

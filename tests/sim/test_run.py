@@ -148,7 +148,7 @@ def test_serve_records_a_tlog_that_replays_on_vehicle_time(tmp_path: Path) -> No
             assert msg.get_type() != "BAD_DATA"
             stamps.append(msg._timestamp)
             asm.feed(msg, msg._timestamp)
-            samples += [asm.sample(t) for t in asm.ticks()]
+            samples += asm.samples()
     finally:
         reader.close()
     assert len(stamps) == stats.sent

@@ -31,10 +31,7 @@ class Feed:
             self.wall += self.link.sim.dt
             for msg in self.link.step():
                 self.asm.feed(self.parser.parse_char(self.link.encode(msg)), self.wall)
-                for t in self.asm.ticks():
-                    sample = self.asm.sample(t)
-                    assert sample is not None
-                    out.append(sample)
+                out += self.asm.samples()
         self.samples += out
         return out
 
@@ -78,10 +75,33 @@ def test_sample_carries_what_the_vehicle_sent() -> None:
     assert decode(encode(sample), Telemetry) == sample
 
 
+def test_a_sample_holds_every_message_sent_at_its_tick_however_the_reads_are_paced() -> None:
+    def flown(read_after_each_message: bool) -> list[Telemetry]:
+        link = VehicleLink(Simulation("bluerov2", pilot="transit", seed=5))
+        link.handle(mavlink.MAVLink(None).parse_char(mavlink.MAVLink_request_data_stream_message(1, 1, 0, 10, 1)
+                                                     .pack(mavlink.MAVLink(None, srcSystem=255, srcComponent=190))))
+        asm, parser, out = Assembler(), mavlink.MAVLink(None), []
+        for _ in range(round(3.0 / link.sim.dt)):
+            for msg in link.step():
+                asm.feed(parser.parse_char(link.encode(msg)), link.sim.t)
+                if read_after_each_message:
+                    out += asm.samples()
+            out += asm.samples()
+        return out
+
+    each, per_step = flown(True), flown(False)
+    assert [encode(s) for s in each] == [encode(s) for s in per_step]
+    late = each[-1]
+    for channel in ("roll", "vn", "servo1", "pilot_throttle", "battery_current"):  # all 10 Hz, all sent at the tick
+        assert late.values[channel].age == pytest.approx(0.0, abs=1e-9), channel
+
+
 def test_values_never_seen_are_absent() -> None:
     feed = Feed(params="bluerov2")
     feed.link.intervals[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = None  # the vehicle never sends it
-    assert all(s.values == {} for s in feed.run(0.2)[:1])  # the first tick comes with the first message
+    first = feed.run(0.2)[0]
+    assert first.t == 0.0 and "roll" in first.values  # the first tick holds every message sent at it
+    assert "battery_voltage" not in first.values
     later = feed.run(2.0)[-1]
     assert "battery_voltage" not in later.values
     assert {"servo1", "servo6"} <= set(later.values)
@@ -165,7 +185,7 @@ def test_a_vehicle_that_is_not_a_submarine(caplog: pytest.LogCaptureFixture) -> 
             asm.feed(parser.parse_char(copter.pack(mavlink.MAVLink(None, 1, 1))), float(i))
             att = mavlink.MAVLink_attitude_message(1000 * i, 0.1, 0, 0, 0, 0, 0)
             asm.feed(parser.parse_char(att.pack(mavlink.MAVLink(None, 1, 1))), float(i))
-    assert asm.system is None and asm.sample(1.0) is None and asm.ticks() == []
+    assert asm.system is None and asm.sample(1.0) is None and asm.samples() == []
     assert len([r for r in caplog.records if "not a submarine" in r.message]) == 1
 
 
@@ -221,6 +241,9 @@ def test_a_long_gap_does_not_replay_every_tick() -> None:
     feed.run(1.0)
     clock = feed.asm.clock
     assert clock is not None
-    feed.asm.ticks()
+    feed.asm.samples()
     feed.inject(mavlink.MAVLink_attitude_message(round((clock + 60.0) * 1000), 0, 0, 0, 0, 0, 0), 1, 1)
-    assert len(feed.asm.ticks()) == 1
+    assert all(s.t <= clock for s in feed.asm.samples())  # at most the tick at the old clock, nothing after it
+    feed.inject(mavlink.MAVLink_attitude_message(round((clock + 60.25) * 1000), 0, 0, 0, 0, 0, 0), 1, 1)
+    ticks = [round(s.t * 10) for s in feed.asm.samples()]  # then every tick of the new time, from where it began
+    assert ticks == list(range(math.ceil((clock + 60.0) * 10 - 1e-6), math.floor((clock + 60.25) * 10 - 1e-6) + 1))

@@ -36,10 +36,7 @@ def replay(path: Path) -> tuple[Assembler, list[Telemetry]]:
         msg, wall = item
         asm.update_link(wall)
         asm.feed(msg, wall)
-        for t in asm.ticks():
-            sample = asm.sample(t)
-            assert sample is not None
-            samples.append(sample)
+        samples += asm.samples()
     return asm, samples
 
 
