@@ -115,7 +115,6 @@ class VehicleLink:
             for name in stream.messages:
                 self._default_interval[MSG_IDS[name]] = 1.0 / stream.rate
         self.intervals: dict[int, float | None] = dict(self._default_interval)  # None: not sent
-        self._next_due: dict[int, float] = {}
         self._outbox: list[Any] = []
         self._requested: list[int] = []  # MAV_CMD_REQUEST_MESSAGE: once, in the next step
         self._gcs_mode: str | None = None
@@ -202,7 +201,6 @@ class VehicleLink:
         for stream in streams:
             for name in stream.messages:
                 self.intervals[MSG_IDS[name]] = 1.0 / rate if rate > 0 else None
-                self._next_due.pop(MSG_IDS[name], None)
 
     def _on_param_request_read(self, msg: Any) -> None:
         names = list(self._params())
@@ -238,7 +236,6 @@ class VehicleLink:
             self.intervals[msg_id] = self._default_interval[msg_id]
         else:
             self.intervals[msg_id] = interval_us * 1e-6
-        self._next_due.pop(msg_id, None)
         return int(mavlink.MAV_RESULT_ACCEPTED)
 
     def _ack(self, command: int, result: int, msg: Any) -> None:
@@ -332,19 +329,18 @@ class VehicleLink:
         t = sample.t
         out: list[Any] = []
         for msg_id, interval in self.intervals.items():
-            due = False
-            if interval is not None:
-                # The first on the interval's grid of vehicle time, however late the request came: the
-                # messages' phase, and so what a ground station samples, never depends on the link's timing.
-                start = self._next_due.setdefault(msg_id, math.ceil(t / interval - 1e-9) * interval)
-                due = t + 1e-9 >= start
-                if due:
-                    self._next_due[msg_id] = (math.floor(t / interval + 1e-9) + 1) * interval
-            if not due and msg_id not in self._requested:
+            on_grid = interval is not None and self._passes_multiple(t, interval)
+            if not on_grid and msg_id not in self._requested:
                 continue
             out.extend(self._build(msg_id, sample))
         self._requested.clear()
         return out
+
+    def _passes_multiple(self, t: float, interval: float) -> bool:
+        """Whether a multiple of `interval` falls in the control period up to `t`, (t - dt, t]: a stream is sent on
+        that grid of vehicle time, so its phase, and what a ground station samples, never depends on when it was
+        asked for."""
+        return math.floor(t / interval + 1e-9) > math.floor((t - self.sim.dt) / interval + 1e-9)
 
     def _build(self, msg_id: int, s: Sample) -> list[Any]:
         m = s.measured
