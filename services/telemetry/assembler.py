@@ -250,14 +250,14 @@ class Assembler:
             self._tick_k = None
             self._last_t = -math.inf
             self.clock = None
-        if self.clock is not None and boot_s > self.clock:
-            if boot_s - self.clock > TICK_GAP:  # a jump: the ticks up to the old clock, then afresh
-                self._close_ticks(self.clock)
-                self._tick_k = None
-            else:
-                self._close_ticks(boot_s - _MS / 2)
         if self.clock is None or boot_s > self.clock:
             first = self.clock is None
+            if self.clock is not None:
+                # after a jump, the ticks up to the old clock only: they start afresh from the new one
+                jump = boot_s - self.clock > TICK_GAP
+                self._close_ticks(self.clock if jump else boot_s - _MS / 2)
+                if jump:
+                    self._tick_k = None
             self.clock = boot_s
             self._clock_wall = wall_time
             if first:
