@@ -193,8 +193,8 @@ def regularise(cov: np.ndarray, *, shrinkage: float, min_std: np.ndarray) -> np.
     corr = np.clip(corr, -1.0, 1.0)
     np.fill_diagonal(corr, 1.0)
     corr = (1.0 - shrinkage) * corr + shrinkage * np.eye(len(std))
-    out: np.ndarray = corr * np.outer(std, std)
-    out = (out + out.T) / 2.0
+    scaled: np.ndarray = corr * np.outer(std, std)
+    out: np.ndarray = (scaled + scaled.T) / 2.0
     try:
         np.linalg.cholesky(out)
     except np.linalg.LinAlgError:
