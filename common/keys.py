@@ -3,9 +3,17 @@
 The root (``aura`` by default) is configurable so that one bus can carry a fleet: one root per vehicle.
 """
 
+import re
 from dataclasses import dataclass
 
-SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator")
+SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator", "console")
+
+
+def session_id(vehicle: str, anomaly_id: str) -> str:
+    """The dialog session an anomaly opens: one Zenoh key chunk, no '/', '*', '$', '?', '#'."""
+    raw = anomaly_id if anomaly_id.startswith(f"{vehicle}-") else f"{vehicle}-{anomaly_id}"
+    clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("_") or "session"
+    return clean[:200]
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,6 @@ weighed as data, and no step acts on the vehicle.
 
 import itertools
 import logging
-import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -17,6 +16,7 @@ from typing import Literal, Protocol
 import msgspec
 
 from aura.common import reasoning
+from aura.common.keys import session_id as session_id  # noqa: PLC0414 (still named from here by its callers)
 from aura.common.logs import Throttled
 from aura.common.schemas import (
     Characterisation,
@@ -132,13 +132,6 @@ class Outbox:
 
     def __bool__(self) -> bool:
         return bool(self.turns or self.diagnoses or self.controls)
-
-
-def session_id(vehicle: str, anomaly_id: str) -> str:
-    """A session id that is one Zenoh key chunk: no '/', '*', '$', '?', '#'."""
-    raw = anomaly_id if anomaly_id.startswith(f"{vehicle}-") else f"{vehicle}-{anomaly_id}"
-    clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw).strip("_") or "session"
-    return clean[:200]
 
 
 def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, float]:

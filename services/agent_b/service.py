@@ -13,6 +13,7 @@ from pathlib import Path
 
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
+from aura.common.keys import session_id
 from aura.common.logs import Throttled
 from aura.common.schemas import (
     Characterisation,
@@ -29,7 +30,7 @@ from aura.common.service import run_loop
 from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_b.backend import Reasoner
 from aura.services.agent_b.config import AgentBSettings
-from aura.services.agent_b.dialog import Dialogs, Outbox, session_id
+from aura.services.agent_b.dialog import Dialogs, Outbox
 from aura.services.agent_b.store import FileStore
 
 log = logging.getLogger("aura.agent_b")

@@ -84,7 +84,7 @@ def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Sessio
          line: Annotated[str, typer.Argument(help='A reply or command, e.g. "confirm tether_snag".')],
          wait: WaitOption = 10.0) -> None:
     """Send one reply or command to a session and print agent_b's answer."""
-    from aura.services.operator.commands import Nominal, Problem, Say, parse
+    from aura.common.commands import Nominal, Problem, Say, parse
     from aura.services.operator.view import render_turn
 
     with _client(*ctx.obj) as client:

@@ -12,17 +12,17 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 
 import zenoh
 from rich.console import Console
 
 from aura.common.bus import Bus, Inbox
+from aura.common.commands import Command, Local, Nominal, Problem, Say, parse, to_control, to_turn
 from aura.common.logs import Throttled
 from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode, encode
+from aura.common.sessions import Sessions, Unanswered, answered
 from aura.common.taxonomy import Taxonomy
-from aura.services.operator.commands import Command, Local, Nominal, Problem, Say, parse, to_control, to_turn
-from aura.services.operator.view import HELP, Sessions, render_turn, sessions_table
+from aura.services.operator.view import HELP, render_turn, sessions_table
 
 log = logging.getLogger("aura.operator")
 
@@ -30,13 +30,6 @@ log = logging.getLogger("aura.operator")
 def _matching(publisher: zenoh.Publisher) -> bool:
     status = publisher.matching_status
     return bool(getattr(status, "matching", status))
-
-
-@dataclass
-class Pending:
-    turn: DialogTurn
-    since: float
-    next_send: float
 
 
 class OperatorClient:
@@ -47,7 +40,7 @@ class OperatorClient:
         self.console = console
         self.sessions = Sessions()
         self.current: str | None = None
-        self.pending: list[Pending] = []  # sent, not answered yet
+        self.pending = Unanswered()  # sent, not answered yet
         self.inbox = Inbox()
         self._seq: Iterator[int] = itertools.count(int(time.time() * 1000) % 1_000_000_000)
         self._warn = Throttled(log)
@@ -117,8 +110,7 @@ class OperatorClient:
         return True
 
     def answered(self, sent: DialogTurn) -> bool:
-        last = self.sessions.last_agent(sent.session)
-        return last is not None and last.turn > sent.turn
+        return answered(self.sessions, sent)
 
     def send_and_wait(self, session: str, say: Say, wait: float, every: float = 1.0,
                       on_turn: Callable[[DialogTurn], None] | None = None) -> DialogTurn | None:
@@ -154,8 +146,7 @@ class OperatorClient:
         return last.check if last else None
 
     def learned_labels(self) -> tuple[str, ...]:
-        labels = {h.label for s in self.sessions.ids() for t in self.sessions.ordered(s) for h in t.hypotheses}
-        return tuple(sorted(labels - set(self.taxonomy.labels)))
+        return self.sessions.learned_labels(self.taxonomy.labels)
 
     def execute(self, command: Command) -> bool:
         """Carry out one command; False when the operator quits."""
@@ -169,25 +160,17 @@ class OperatorClient:
         elif self.current is None:
             self.console.print("[red]no session selected: 'sessions', then 'use N'[/red]")
         else:
-            now = time.monotonic()
-            self.pending.append(Pending(self.say(self.current, command), since=now, next_send=now + 2.0))
+            self.pending.add(self.say(self.current, command), time.monotonic())
         return True
 
-    def keep_sending(self, now: float, every: float = 2.0, give_up: float = 60.0) -> None:
-        """Send again what the agent has not answered yet; after ``give_up`` s say so and stop."""
-        still = []
-        for item in self.pending:
-            if self.answered(item.turn) or not self.sessions.is_open(item.turn.session):
-                continue
-            if now - item.since > give_up:
-                self.console.print(f"[red]agent_b did not answer your {item.turn.kind} in {give_up:g} s: "
-                                   "is it up? ('sessions' to check, then reply again)[/red]")
-                continue
-            if now >= item.next_send:
-                self.resend(item.turn)
-                item.next_send = now + every
-            still.append(item)
-        self.pending = still
+    def keep_sending(self, now: float) -> None:
+        """Send again what the agent has not answered yet; after a while say so and stop."""
+        resend, lost = self.pending.due(self.sessions, now)
+        for turn in lost:
+            self.console.print(f"[red]agent_b did not answer your {turn.kind} in {self.pending.give_up:g} s: "
+                               "is it up? ('sessions' to check, then reply again)[/red]")
+        for turn in resend:
+            self.resend(turn)
 
     def drain(self, wait: float) -> None:
         """Before quitting: wait up to ``wait`` s for the agent to answer what was sent."""

@@ -1,4 +1,4 @@
-"""What the operator sees: the sessions as they came in, and rich renderables of each turn (pure, no bus)."""
+"""What the operator sees: rich renderables of each turn and of the sessions (pure, no bus)."""
 
 from rich.console import Group, RenderableType
 from rich.panel import Panel
@@ -6,47 +6,8 @@ from rich.table import Table
 from rich.text import Text
 
 from aura.common.schemas import DialogTurn
+from aura.common.sessions import Sessions
 from aura.common.taxonomy import Taxonomy
-
-
-class Sessions:
-    """Every turn seen, from live samples or a history query, once each and in order."""
-
-    def __init__(self) -> None:
-        self._turns: dict[str, dict[tuple[str, int], DialogTurn]] = {}
-
-    def add(self, turn: DialogTurn) -> bool:
-        """True if the turn is new to us."""
-        turns = self._turns.setdefault(turn.session, {})
-        key = (turn.who, turn.turn)
-        if key in turns:
-            return False
-        turns[key] = turn
-        return True
-
-    def ids(self) -> list[str]:
-        return sorted(self._turns, key=lambda s: min((t.t for t in self._turns[s].values()), default=0.0))
-
-    def ordered(self, session: str) -> list[DialogTurn]:
-        return sorted(self._turns.get(session, {}).values(), key=lambda t: (t.turn, t.who != "agent"))
-
-    def last_agent(self, session: str) -> DialogTurn | None:
-        agent = [t for t in self.ordered(session) if t.who == "agent"]
-        return agent[-1] if agent else None
-
-    def is_open(self, session: str) -> bool:
-        last = self.last_agent(session)
-        return last is not None and last.kind != "conclusion"
-
-    def open_ids(self) -> list[str]:
-        return [s for s in self.ids() if self.is_open(s)]
-
-    def next_turn(self, session: str) -> int:
-        return max((t.turn for t in self.ordered(session)), default=-1) + 1
-
-    def vehicle_time(self, session: str) -> float:
-        return max((t.t for t in self.ordered(session)), default=0.0)
-
 
 DETAILED = 3  # hypotheses shown with their evidence; the rest by name and probability only
 

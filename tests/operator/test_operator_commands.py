@@ -3,9 +3,7 @@
 import pytest
 from rich.console import Console
 
-from aura.common.schemas import CheckAnswer, DialogTurn, Hypothesis, decode, encode
-from aura.common.taxonomy import load_taxonomy
-from aura.services.operator.commands import (
+from aura.common.commands import (
     Local,
     Nominal,
     Problem,
@@ -15,6 +13,8 @@ from aura.services.operator.commands import (
     to_control,
     to_turn,
 )
+from aura.common.schemas import CheckAnswer, DialogTurn, Hypothesis, decode, encode
+from aura.common.taxonomy import load_taxonomy
 from aura.services.operator.view import Sessions, render_turn, sessions_table
 
 TAX = load_taxonomy()

@@ -1,0 +1,98 @@
+"""The dialog as a client sees it (`aura operator`, `aura console`): every turn once and in order, and what was
+sent and is not answered yet. Pure: the clients move the payloads on and off the bus."""
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from aura.common.schemas import DialogTurn
+
+
+class Sessions:
+    """Every turn seen, from live samples or a history query, once each and in order."""
+
+    def __init__(self) -> None:
+        self._turns: dict[str, dict[tuple[str, int], DialogTurn]] = {}
+
+    def add(self, turn: DialogTurn) -> bool:
+        """True if the turn is new to us."""
+        turns = self._turns.setdefault(turn.session, {})
+        key = (turn.who, turn.turn)
+        if key in turns:
+            return False
+        turns[key] = turn
+        return True
+
+    def ids(self) -> list[str]:
+        return sorted(self._turns, key=lambda s: min((t.t for t in self._turns[s].values()), default=0.0))
+
+    def ordered(self, session: str) -> list[DialogTurn]:
+        return sorted(self._turns.get(session, {}).values(), key=lambda t: (t.turn, t.who != "agent"))
+
+    def last_agent(self, session: str) -> DialogTurn | None:
+        agent = [t for t in self.ordered(session) if t.who == "agent"]
+        return agent[-1] if agent else None
+
+    def is_open(self, session: str) -> bool:
+        last = self.last_agent(session)
+        return last is not None and last.kind != "conclusion"
+
+    def open_ids(self) -> list[str]:
+        return [s for s in self.ids() if self.is_open(s)]
+
+    def next_turn(self, session: str) -> int:
+        return max((t.turn for t in self.ordered(session)), default=-1) + 1
+
+    def vehicle_time(self, session: str) -> float:
+        return max((t.t for t in self.ordered(session)), default=0.0)
+
+
+    def learned_labels(self, known: Iterable[str]) -> tuple[str, ...]:
+        """Labels the agent used that ``known`` lacks: causes operators taught it."""
+        labels = {h.label for s in self.ids() for t in self.ordered(s) for h in t.hypotheses}
+        return tuple(sorted(labels - set(known)))
+
+
+@dataclass
+class Pending:
+    turn: DialogTurn
+    since: float
+    next_send: float
+
+
+class Unanswered:
+    """The operator's turns sent and not answered yet, each sent again every ``every`` s until the agent answers,
+    the session closes, or ``give_up`` s pass (the agent counts a repeated turn once)."""
+
+    def __init__(self, every: float = 2.0, give_up: float = 60.0) -> None:
+        self.every = every
+        self.give_up = give_up
+        self.items: list[Pending] = []
+
+    def add(self, turn: DialogTurn, now: float) -> None:
+        self.items.append(Pending(turn, since=now, next_send=now + self.every))
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def due(self, sessions: Sessions, now: float) -> tuple[list[DialogTurn], list[DialogTurn]]:
+        """What to send again now, and what to give up on (said to the operator once)."""
+        resend: list[DialogTurn] = []
+        lost: list[DialogTurn] = []
+        still = []
+        for item in self.items:
+            if answered(sessions, item.turn) or not sessions.is_open(item.turn.session):
+                continue
+            if now - item.since > self.give_up:
+                lost.append(item.turn)
+                continue
+            if now >= item.next_send:
+                resend.append(item.turn)
+                item.next_send = now + self.every
+            still.append(item)
+        self.items = still
+        return resend, lost
+
+
+def answered(sessions: Sessions, sent: DialogTurn) -> bool:
+    last = sessions.last_agent(sent.session)
+    return last is not None and last.turn > sent.turn

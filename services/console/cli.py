@@ -1,0 +1,44 @@
+"""`aura console`: the pilot's web page, served locally, on the same keys as `aura operator`."""
+
+from typing import Annotated
+
+import typer
+
+from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+
+app = typer.Typer(help="The pilot's web page: the live anomaly and its picture, Agent A's characterisation, "
+                       "Agent B's hypotheses and checks as buttons, the sessions and the lessons stored.")
+
+HostOption = Annotated[str | None, typer.Option(
+    "--host", help="Address the page is served on [console] host (default 127.0.0.1: this machine only).")]
+PortOption = Annotated[int | None, typer.Option(
+    "--port", help="Port of the page, [console] port (default 8470; 0: any free port).")]
+
+
+@app.callback(invoke_without_command=True)
+def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+    ctx: typer.Context,
+    host: HostOption = None,
+    port: PortOption = None,
+    config: ConfigOption = None,
+    zenoh: ZenohOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    log_level: LogLevelOption = "INFO",
+) -> None:
+    """Serve the page: open http://127.0.0.1:8470/ in a browser on this machine."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from aura.common.cli import serve_setup
+    from aura.common.service import shutdown_on_signals
+    from aura.services.console.config import ConsoleSettings
+    from aura.services.console.service import serve
+
+    settings, bus = serve_setup("aura console", "console", ConsoleSettings, log_level=log_level, config=config,
+                                overrides={"host": host, "port": port}, zenoh=zenoh, connect=connect, listen=listen)
+    try:
+        with shutdown_on_signals() as stop:
+            serve(settings, bus, stop)
+    except OSError as exc:
+        typer.echo(f"aura console: cannot serve the page on {settings.host}:{settings.port}: {exc}", err=True)
+        raise typer.Exit(2) from None
