@@ -10,9 +10,9 @@ app = typer.Typer(help="The pilot's web page: the live anomaly and its picture, 
                        "Agent B's hypotheses and checks as buttons, the sessions and the lessons stored.")
 
 HostOption = Annotated[str | None, typer.Option(
-    "--host", help="Address the page is served on [console] host (default 127.0.0.1: this machine only).")]
+    "--host", help="Address to serve the page on; setting console.host. \\[default: 127.0.0.1, this machine only]")]
 PortOption = Annotated[int | None, typer.Option(
-    "--port", help="Port of the page, [console] port (default 8470; 0: any free port).")]
+    "--port", help="Port of the page (0: any free one); setting console.port. \\[default: 8470]")]
 
 
 @app.callback(invoke_without_command=True)

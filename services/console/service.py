@@ -255,14 +255,27 @@ def handler_for(console: Console) -> type[BaseHTTPRequestHandler]:
     return Handler
 
 
-@contextmanager
-def web(console: Console, host: str, port: int) -> Iterator[ThreadingHTTPServer]:
-    server = ThreadingHTTPServer((host, port), handler_for(console))
+def bind(host: str, port: int) -> ThreadingHTTPServer:
+    """The page's socket, bound before the bus opens: a port in use is said at once, and a page asking while
+    the console starts waits in the socket's backlog."""
+    server = ThreadingHTTPServer((host, port), BaseHTTPRequestHandler, bind_and_activate=False)
+    try:
+        server.server_bind()
+        server.server_activate()
+    except OSError:
+        server.server_close()
+        raise
     server.daemon_threads = True
+    return server
+
+
+@contextmanager
+def web(server: ThreadingHTTPServer, console: Console) -> Iterator[None]:
+    server.RequestHandlerClass = handler_for(console)
     thread = threading.Thread(target=server.serve_forever, name="console-http", daemon=True)
     thread.start()
     try:
-        yield server
+        yield
     finally:
         console.wake()
         server.shutdown()
@@ -271,6 +284,8 @@ def web(console: Console, host: str, port: int) -> Iterator[ThreadingHTTPServer]
 
 def serve(settings: ConsoleSettings, bus_config: BusConfig, stop: threading.Event,
           ready: threading.Event | None = None) -> None:
+    server = bind(settings.host, settings.port)
+    host, port = str(server.server_address[0]), int(server.server_address[1])
     with open_bus(bus_config, SERVICE) as bus:
         inbox = Inbox()
         for key, tag in ((bus.keys.dialog_all, "dialog"), (bus.keys.anomaly, "anomaly"),
@@ -279,8 +294,7 @@ def serve(settings: ConsoleSettings, bus_config: BusConfig, stop: threading.Even
             bus.subscribe(key, inbox, tag=tag)
         bus.watch_health(inbox)
         console = Console(bus, settings, load_taxonomy(), stop)
-        with web(console, settings.host, settings.port) as server:
-            host, port = str(server.server_address[0]), int(server.server_address[1])
+        with web(server, console):
             log.info("aura console on http://%s:%d/ (key root %s)", host, port, bus.keys.root)
             print(f"aura console: http://{host}:{port}/", flush=True)
             console.fetch_history()
