@@ -216,6 +216,11 @@ def handler_for(console: Console) -> type[BaseHTTPRequestHandler]:
             if self.path != "/act":
                 self._json(HTTPStatus.NOT_FOUND, {"message": f"no action {self.path}"})
                 return
+            refused = self._foreign()
+            if refused:
+                self.close_connection = True
+                self._json(HTTPStatus.FORBIDDEN, {"message": refused})
+                return
             try:
                 length = int(self.headers.get("Content-Length", "0"))
                 if not 0 < length <= MAX_BODY:
@@ -230,6 +235,16 @@ def handler_for(console: Console) -> type[BaseHTTPRequestHandler]:
                 return
             status, message = console.act(line, session)
             self._json(status, {"message": message})
+
+        def _foreign(self) -> str | None:
+            """Why a request is refused as not the console's own page's, if it is: another site open in the
+            pilot's browser may post to this port, but cannot send JSON without asking, nor its own origin."""
+            if self.headers.get_content_type() != "application/json":
+                return "the console takes JSON (Content-Type: application/json)"
+            origin = self.headers.get("Origin")
+            if origin is not None and origin.split("://", 1)[-1] != self.headers.get("Host"):
+                return f"a request from another page ({origin}) is refused"
+            return None
 
         def _events(self) -> None:
             self.send_response(HTTPStatus.OK)

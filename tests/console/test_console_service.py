@@ -38,9 +38,9 @@ def answers(port: int) -> bool:
     return True
 
 
-def post(port: int, body: bytes) -> tuple[int, str]:
+def post(port: int, body: bytes, **headers: str) -> tuple[int, str]:
     request = urllib.request.Request(f"http://127.0.0.1:{port}/act", data=body, method="POST",
-                                     headers={"Content-Type": "application/json"})
+                                     headers={"Content-Type": "application/json", **headers})
     try:
         with urllib.request.urlopen(request, timeout=5) as answer:
             return answer.status, json.load(answer)["message"]
@@ -132,6 +132,10 @@ def test_two_consoles_and_the_operator_client_show_one_dialog(
             assert post(web1, b"{not json")[0] == 400
             assert post(web1, json.dumps({"line": 3}).encode())[0] == 400
             assert act(web1, "nominal on", None) == (200, "told the detector: nominal on")
+            line = json.dumps({"line": "nominal off", "session": None}).encode()
+            assert post(web1, line, **{"Content-Type": "text/plain"})[0] == 403  # what a form elsewhere can send
+            assert post(web1, line, Origin="http://elsewhere.example")[0] == 403
+            assert post(web1, line, Origin=f"http://127.0.0.1:{web1}")[0] == 200
 
             # A payload no one can read is logged, and the console goes on.
             bus.session.put(bus.keys.anomaly, b"\x93garbage")
