@@ -8,7 +8,8 @@ again only when its revision moved, and :func:`changes` says what a page that ha
 import html
 import math
 import re
-from collections.abc import Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from importlib.resources import files
 from typing import Any
 
@@ -150,6 +151,9 @@ def anomaly_svg(anomaly: Anomaly) -> str:
     return "".join(parts)
 
 
+Picture = Callable[[Anomaly], str]
+
+
 # --- the parts of an item ----------------------------------------------------------------------------
 
 
@@ -163,7 +167,7 @@ def _title(taxonomy: Taxonomy, label: str) -> str:
     return fault.title if fault else label.replace("_", " ")
 
 
-def anomaly_card(anomaly: Anomaly) -> str:
+def anomaly_card(anomaly: Anomaly, picture: Picture = anomaly_svg) -> str:
     shares = sorted(anomaly.contributions.items(), key=lambda kv: kv[1], reverse=True)[:SHARES]
     moved = ", ".join(f"{esc(c)} carries {s:.0%}" for c, s in shares if s >= 0.005)
     test = "the settled velocity changed under unchanged sticks" if anomaly.test == "hold" else \
@@ -173,7 +177,7 @@ def anomaly_card(anomaly: Anomaly) -> str:
             f'({anomaly.dof} degrees of freedom), {esc(anomaly.mode or "mode unknown")}; '
             f'onset at {anomaly.onset_t:.1f} s, raised {anomaly.detected_t - anomaly.onset_t:.2f} s later.</p>'
             + (f"<p>Of the deviation (MD²), {moved}.</p>" if moved else "")
-            + anomaly_svg(anomaly) + "</section>")
+            + picture(anomaly) + "</section>")
 
 
 def characterisation_card(c: Characterisation, taxonomy: Taxonomy) -> str:
@@ -266,14 +270,14 @@ def diagnosis_card(d: Diagnosis, state: ConsoleState) -> str:
             f'<p class="lesson">{esc(d.corrected_characterisation)}</p></section>')
 
 
-def item_html(state: ConsoleState, item: str) -> str:
+def item_html(state: ConsoleState, item: str, picture: Picture = anomaly_svg) -> str:
     kind, _, name = item.partition(":")
     notice = state.notices.get(item)
     out = [f'<p class="notice">{esc(notice)}</p>' if notice else ""]
     if kind == "a":
         anomaly = state.anomalies[name]
         out.append(f'<h2>Anomaly {esc(name)} <span class="state">waiting for a session</span></h2>')
-        out.append(anomaly_card(anomaly))
+        out.append(anomaly_card(anomaly, picture))
         c = state.characterisations.get(name)
         out.append(characterisation_card(c, state.taxonomy) if c else
                    '<p class="muted">Agent A has not characterised it yet.</p>')
@@ -284,7 +288,7 @@ def item_html(state: ConsoleState, item: str) -> str:
     if diagnosis is not None:
         out.append(diagnosis_card(diagnosis, state))
     for aid in [a for a in state.anomalies if state.session_of.get(a) == name]:
-        out.append(anomaly_card(state.anomalies[aid]))
+        out.append(anomaly_card(state.anomalies[aid], picture))
         c = state.characterisations.get(aid)
         if c is not None:
             out.append(characterisation_card(c, state.taxonomy))
@@ -327,9 +331,21 @@ def header_html(state: ConsoleState) -> str:
 class Fragments:
     """The page's fragments now; an item is drawn again only when its revision moved since it was drawn."""
 
-    def __init__(self) -> None:
+    def __init__(self, pictures: int = 256) -> None:
         self._drawn: dict[str, tuple[int, str]] = {}
         self._whole: tuple[int, dict[str, Any]] | None = None
+        self._pictures: OrderedDict[tuple[str, str, int], str] = OrderedDict()
+        self._keep = pictures
+
+    def picture(self, anomaly: Anomaly) -> str:
+        """An anomaly's picture, drawn once: an anomaly never changes, and its picture is most of an item."""
+        key = (anomaly.vehicle, anomaly.id, anomaly.seq)
+        svg = self._pictures.get(key)
+        if svg is None:
+            svg = self._pictures[key] = anomaly_svg(anomaly)
+            while len(self._pictures) > self._keep:
+                self._pictures.popitem(last=False)
+        return svg
 
     def snapshot(self, state: ConsoleState) -> dict[str, Any]:
         if self._whole is not None and self._whole[0] == state.revision:
@@ -340,7 +356,7 @@ class Fragments:
             at = state.changed_at.get(item, 0)
             drawn = self._drawn.get(item)
             if drawn is None or drawn[0] != at:
-                drawn = self._drawn[item] = (at, item_html(state, item))
+                drawn = self._drawn[item] = (at, item_html(state, item, self.picture))
             fragments[item] = drawn[1]
         for gone in set(self._drawn) - set(items):
             del self._drawn[gone]
