@@ -161,9 +161,7 @@ class Console:
                            seq=next(self._seq), vehicle=self.bus.vehicle)
             self.bus.put(self.keys.dialog_operator(known), turn)
             self.pending.add(turn, time.monotonic())
-            self.state.notice(session_item(known), f"Sent your {turn.kind}: {turn.text}. Waiting for Agent B…")
-            self.changed.notify_all()
-            return HTTPStatus.OK, f"sent: {turn.text}"
+            return HTTPStatus.OK, f"sent: {turn.text}; Agent B's answer comes on the page"
 
     def snapshot(self) -> dict[str, Any]:
         with self.changed:

@@ -40,6 +40,14 @@ const mark = () => {
 };
 new MutationObserver(() => requestAnimationFrame(mark)).observe(document.body, {subtree: true, childList: true});
 document.addEventListener('click', (e) => window.__clicks.push(performance.timeOrigin + e.timeStamp), true);
+// When the console has answered a click's request (it has published the pilot's turn by then).
+window.__posted = [];
+const post = window.fetch;
+window.fetch = async (...args) => {
+  const answer = await post(...args);
+  window.__posted.push(performance.timeOrigin + performance.now());
+  return answer;
+};
 mark();
 """
 
@@ -82,7 +90,7 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
             assert value is not None
             return value
 
-        shown, answered, confirmed = [], [], []
+        shown, answered, confirmed, posted = [], [], [], []
         for n in range(ROUNDS):
             label = LABELS[n % len(LABELS)]
             anomaly = anomaly_with_window(label, n, anomaly_id=f"b{n:02d}-{label}", t=100.0 + 60.0 * n)
@@ -105,6 +113,7 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
                 wait_for(lambda clicks=clicks: browser.eval("window.__clicks.length") > clicks, "the click")
                 clicked = browser.eval("window.__clicks[window.__clicks.length - 1]")
                 answered.append(wait_seen(f"turn:{sid}:agent:2") - clicked)
+                posted.append(browser.eval("window.__posted[window.__posted.length - 1]") - clicked)
                 wait_seen(f"turn:{sid}:operator:1")  # the pilot's answer is in the transcript too
                 turn = 2
             latest = f'[data-turn="{sid}:agent:{turn}"]'
@@ -141,6 +150,7 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
         "anomaly_to_page_ms": {"p50": sorted(shown)[len(shown) // 2], "p95": p95(shown), "max": max(shown)},
         "answer_to_next_turn_ms": {"n": len(answered), "p50": sorted(answered)[len(answered) // 2],
                                    "p95": p95(answered), "max": max(answered)},
+        "answer_to_published_ms": {"p50": sorted(posted)[len(posted) // 2], "p95": p95(posted)},
         "confirm_to_conclusion_ms": {"p50": sorted(confirmed)[len(confirmed) // 2], "p95": p95(confirmed),
                                      "max": max(confirmed)},
         "screenshot": str(shot),
