@@ -287,12 +287,15 @@ def item_html(state: ConsoleState, item: str, picture: Picture = anomaly_svg) ->
     diagnosis = state.diagnoses.get(name)
     if diagnosis is not None:
         out.append(diagnosis_card(diagnosis, state))
+    seen = []
     for aid in [a for a in state.anomalies if state.session_of.get(a) == name]:
-        out.append(anomaly_card(state.anomalies[aid], picture))
+        seen.append(anomaly_card(state.anomalies[aid], picture))
         c = state.characterisations.get(aid)
         if c is not None:
-            out.append(characterisation_card(c, state.taxonomy))
-    out.append(dialog_html(state, name))
+            seen.append(characterisation_card(c, state.taxonomy))
+    # What was seen beside what to do about it, so that the check and its buttons need no scrolling.
+    out.append(f'<div class="columns"><div class="seen">{"".join(seen)}</div>'
+               f'<div class="talk">{dialog_html(state, name)}</div></div>')
     return "".join(out)
 
 

@@ -62,7 +62,7 @@ CHROMIUM = ("chromium", "chromium-browser", "google-chrome")
 # Chromium as root, offline: no sandbox (root has none), nothing fetched from the network, a profile of its own.
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0", "--window-size=1280,1500")
+         "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0", "--window-size=1400,1200")
 
 
 class Browser:

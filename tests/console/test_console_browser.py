@@ -108,6 +108,8 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
             turn = 0
             if check is not None:  # the answer the pilot finds, for the fault this anomaly is typical of
                 value = taxonomy.check(check).expected_answer(label)
+                if n == 0:  # the page as the pilot first sees it: the question, its answers as buttons
+                    browser.screenshot(OUT / "console-question.png")
                 clicks = browser.eval("window.__clicks.length")
                 browser.click(f'[data-turn="{sid}:agent:0"] button[data-line="answer {check} {value}"]')
                 wait_for(lambda clicks=clicks: browser.eval("window.__clicks.length") > clicks, "the click")
@@ -153,11 +155,11 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
         "answer_to_published_ms": {"p50": sorted(posted)[len(posted) // 2], "p95": p95(posted)},
         "confirm_to_conclusion_ms": {"p50": sorted(confirmed)[len(confirmed) // 2], "p95": p95(confirmed),
                                      "max": max(confirmed)},
-        "screenshot": str(shot),
+        "screenshots": [str(OUT / "console-question.png"), str(shot)],
     }
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
     print(f"\naura console in Chromium: {json.dumps(figures)}")
-    print(f"screenshot: {shot}")
+    print(f"screenshots: {OUT / 'console-question.png'} {shot}")
     assert figures["anomaly_to_page_ms"]["p95"] <= 500.0, figures
     assert figures["answer_to_next_turn_ms"]["p95"] <= 1000.0, figures
