@@ -15,11 +15,12 @@ from typing import Any
 
 import pytest
 
-from aura.common.bus import open_bus
+from aura.common.bus import Inbox, open_bus
 from aura.common.keys import session_id
+from aura.common.schemas import Control, decode
 from aura.common.taxonomy import load_taxonomy
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(600)]
 
 ROUNDS = 20
 LABELS = ("tether_snag", "thruster_failure", "payload_shift", "buoyancy_loss", "entanglement_drag")
@@ -145,6 +146,19 @@ def test_the_pilot_answers_on_the_page_and_agent_b_answers_back(
                  "the first session shown")
         assert browser.eval("document.querySelectorAll('#focus svg.residuals polyline.twin').length") >= 2
         shot = browser.screenshot(OUT / "console.png")
+
+        # The detector is told, as `aura operator nominal on` tells it.
+        controls = Inbox()
+        bus.subscribe(bus.keys.detector_control, controls, tag="control")
+        message, end = None, time.monotonic() + DEADLINE
+        while message is None:  # clicked again should the subscription not have reached the console yet
+            assert time.monotonic() < end, "the detector was never told"
+            browser.click('nav button[data-line="nominal on"]')
+            wait_for(lambda: browser.eval("document.getElementById('reply').textContent")
+                     == "told the detector: nominal on", "the console's answer")
+            message = controls.get(timeout=2.0)
+        control = decode(message.payload, Control)
+        assert control.command == "nominal" and control.nominal is True
 
     assert len(answered) >= ROUNDS // 2, f"Agent B asked a check in only {len(answered)} of {ROUNDS} sessions"
     figures = {
