@@ -259,6 +259,7 @@ def handler_for(console: Console) -> type[BaseHTTPRequestHandler]:
                         self.wfile.write(b": idle\n\n")
                     else:
                         message = changes(sent, now)
+                        message["reset"] = revision < 0  # a page reconnecting drops what it held before
                         sent, revision = dict(now["fragments"]), now["revision"]
                         self.wfile.write(b"data: " + json.dumps(message).encode() + b"\n\n")
                     self.wfile.flush()

@@ -148,7 +148,7 @@ def test_two_consoles_and_the_operator_client_show_one_dialog(
                 line = stream.readline()
                 assert line.startswith(b"data: ")
                 event = json.loads(line[len(b"data: "):])
-                assert item in event["set"] and event["drop"] == []
+                assert item in event["set"] and event["drop"] == [] and event["reset"] is True
             with urllib.request.urlopen(f"http://127.0.0.1:{web2}/", timeout=5) as page:
                 html = page.read().decode()
                 assert "EventSource" in html and "http://" not in html and "https://" not in html  # offline
