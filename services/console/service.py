@@ -263,7 +263,7 @@ def handler_for(console: Console) -> type[BaseHTTPRequestHandler]:
                         sent, revision = dict(now["fragments"]), now["revision"]
                         self.wfile.write(b"data: " + json.dumps(message).encode() + b"\n\n")
                     self.wfile.flush()
-            except (BrokenPipeError, ConnectionResetError):
+            except ConnectionError:
                 return  # the page went away
 
     return Handler
