@@ -253,6 +253,7 @@ class Parts:
     recorder: Recorder
     agent_a_chat: Any = None
     agent_b_chat: Any = None
+    models: list[Any] = field(default_factory=list)
 
     def cases(self, anomaly: Anomaly) -> list[Any]:
         from aura.services.agent_a.characterise import cases_from_replies
@@ -262,6 +263,7 @@ class Parts:
         result = self.memory.search("cases", query)
         self.recorder.put("aura/memory/search", result)
         found, _problem = cases_from_replies([encode(result)], 1.0, anomaly)
+        self.models = list(result.models)  # what memory's cases taught, as its reply carries it to Agent A
         return found
 
     def knowledge(self, text: str, k: int) -> list[SearchHit]:
@@ -277,8 +279,9 @@ class Parts:
         from aura.services.agent_a.config import AgentASettings
 
         chat = RecordingChat(self.agent_a_chat, self.recorder) if self.agent_a_chat else None
-        characterisation = characterise(anomaly, self.cases(anomaly), chat, settings=AgentASettings(),
-                                        taxonomy=self.taxonomy)
+        cases = self.cases(anomaly)
+        characterisation = characterise(anomaly, cases, chat, settings=AgentASettings(), taxonomy=self.taxonomy,
+                                        models=self.models)
         self.recorder.put("aura/characterisation", characterisation)
         return characterisation
 
@@ -419,19 +422,20 @@ def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
             continue
         row: dict[str, Any] = {}
         for phase in ("first", "post"):
-            chosen = groups[cls][phase]
+            everyone = groups[cls][phase]
+            # A run the detector never raised says nothing of the agents: the means are over the raised runs
+            # (`undetected` lists the others; the detector's bench counts them). `_all_runs`: a miss as 1 and 10 turns.
+            chosen = [o for o in everyone if o.detected]
             css_a, css_a_sd = mean_sd([o.css_agent_a for o in chosen])
             css_b, _ = mean_sd([o.css_agent_b for o in chosen])
             turns, turns_sd = mean_sd([o.turns for o in chosen])
             row |= {f"css_{phase}": round(css_a, 2), f"css_{phase}_sd": round(css_a_sd, 2),
                     f"css_agent_b_{phase}": round(css_b, 2),
                     f"turns_{phase}": round(turns, 2), f"turns_{phase}_sd": round(turns_sd, 2),
-                    f"diagnosed_{phase}": sum(o.diagnosed for o in chosen), f"n_{phase}": len(chosen)}
-            # the agents' own share: the runs the detector raised an anomaly for (a miss scores 1 and 10 turns)
-            seen = [o for o in chosen if o.detected]
-            row |= {f"css_{phase}_detected": round(mean_sd([o.css_agent_a for o in seen])[0], 2),
-                    f"turns_{phase}_detected": round(mean_sd([o.turns for o in seen])[0], 2),
-                    f"n_{phase}_detected": len(seen)}
+                    f"diagnosed_{phase}": sum(o.diagnosed for o in chosen), f"n_{phase}": len(chosen),
+                    f"css_{phase}_all_runs": round(mean_sd([o.css_agent_a for o in everyone])[0], 2),
+                    f"turns_{phase}_all_runs": round(mean_sd([o.turns for o in everyone])[0], 2),
+                    f"undetected_{phase}": len(everyone) - len(chosen)}
         rows[cls] = row
     return rows
 
@@ -499,6 +503,8 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
                     for o in outcomes if o.phase == "priming"],
         "unprimed": warning,
         "missed_detections": [f"{o.phase}: {o.spec.fault}" for o in outcomes if not o.detected],
+        "undetected": [{"phase": o.phase, "fault": o.spec.fault, "profile": o.spec.profile,
+                        "truth": o.spec.true_cause()} for o in outcomes if not o.detected and o.phase != "priming"],
         "undiagnosed": [f"{o.phase}: {o.spec.fault}" for o in outcomes if o.detected and not o.diagnosed],
         "runs": [o.record(taxonomy) for o in outcomes],
         "llm": llm.backend,

@@ -32,6 +32,7 @@ from aura.common.schemas import (
     CheckAnswer,
     HeldVelocity,
     Hypothesis,
+    LabelModel,
     RetrievedCase,
     SearchHit,
     SignatureEntry,
@@ -547,9 +548,12 @@ def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCa
     if anomaly is not None and isinstance(stored, Mapping):
         with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
             score = similarity(anomaly, msgspec.convert(stored, Anomaly))
+    led = payload.get("led")
+    overturned = led.get("label") if isinstance(led, Mapping) else None
+    overturned = overturned if isinstance(overturned, str) and overturned not in (label, UNKNOWN) else None
     try:
         return msgspec.convert({"case_id": str(case_id or hit.id), "label": label, "lesson": str(lesson or ""),
-                                "score": score}, RetrievedCase)
+                                "score": score, "overturned": overturned}, RetrievedCase)
     except (msgspec.ValidationError, TypeError, ValueError):
         return None
 
@@ -595,7 +599,7 @@ def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Ta
     n = len(check.answers)
     if n < 2:
         return 1.0
-    if indifferent(label, taxonomy):
+    if indifferent(label, taxonomy) and label not in check.expect:  # (a taught cause's findings are expected)
         described = [k for k, f in taxonomy.faults.items() if not f.learned] if taxonomy is not None else []
         if not described:
             return 1.0 / n
@@ -683,8 +687,13 @@ def rank(
     cases: Sequence[RetrievedCase] = (),
     answers: Sequence[CheckAnswer] = (),
     weights: Weights = DEFAULT_WEIGHTS,
+    *,
+    models: Sequence[LabelModel] = (),
 ) -> list[Scored]:
-    """Every taxonomy label (and ``unknown``, and any label a past case taught) ranked, best first."""
+    """Every taxonomy label (and ``unknown``, and any label a past case or a learned model taught) ranked, best
+    first. ``models``: what memory's confirmed cases taught of each cause (see aura.common.label_models)."""
+    from aura.common import label_models
+
     found = cues(anomaly)
     scores: dict[str, float] = {}
     evidence: dict[str, list[str]] = {}
@@ -693,6 +702,12 @@ def rank(
         scores[label] = sum(t for t, _ in terms)
         evidence[label] = [f"{CUE_TEXT.get(cue, cue)} ({found.get(cue, 0.0):.2f})"
                            for t, cue in sorted(terms, reverse=True) if t >= 0.1]
+    taught = {m.label: m.cases for m in models}
+    for label, lift in label_models.lifts(found, models, scores, taxonomy).items():
+        scores[label] = scores.get(label, 0.0) + lift
+        if abs(lift) >= 0.1 or label not in evidence:
+            evidence.setdefault(label, []).append(
+                f"what {taught[label]} confirmed case(s) taught of this cause ({lift:+.1f})")
     best_pattern = max(scores.values(), default=0.0)
     scores[UNKNOWN] = weights.unknown_score
     evidence[UNKNOWN] = []
@@ -704,6 +719,9 @@ def rank(
     for case in near:
         if case.label == "false_alarm":
             continue
+        # a case of a cause the patterns rule out is a look-alike: it loses its weight
+        credence = label_models.credence(None if indifferent(case.label, taxonomy) else scores.get(case.label),
+                                         best_pattern, case.score)
         scores.setdefault(case.label, 0.0)
         evidence.setdefault(case.label, [])
         # the best case counts fully, further ones with the same label a little less each
@@ -713,10 +731,13 @@ def rank(
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
             closeness = _clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
-            scores[case.label] = max(scores[case.label], closeness * best_pattern)
-        scores[case.label] += weights.case_weight * _ramp(case.score, weights.case_ramp) / (1 + n)
+            scores[case.label] = max(scores[case.label], credence * closeness * best_pattern)
+        scores[case.label] += credence * weights.case_weight * _ramp(case.score, weights.case_ramp) / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
+    for label, penalty in label_models.overturned(near, scores, weights.case_ramp).items():
+        scores[label] -= penalty
+        evidence[label].append(f"the operator overturned it on a case this alike ({-penalty:+.1f})")
     belief = _softmax(scores)
     for answer in answers:
         check = taxonomy.checks.get(answer.check)

@@ -150,6 +150,19 @@ class RetrievedCase(msgspec.Struct, kw_only=True):
     label: Label
     score: float
     lesson: str = ""
+    overturned: Label | None = None  # the cause the agents led with there and the operator overturned
+
+
+class LabelModel(msgspec.Struct, kw_only=True):
+    """What memory's confirmed cases taught of one cause: log-weights on the rules' cues, added to the
+    taxonomy's own (the whole pattern for a cause the taxonomy does not know). See aura.common.label_models."""
+
+    label: Label
+    cases: Annotated[int, msgspec.Meta(ge=0)] = 0  # the confirmed cases of this label it was fitted on
+    weights: dict[str, float] = {}  # cue -> log-weight change
+    learned: bool = False  # a cause outside the taxonomy
+    # a cause outside the taxonomy: what the pilot found on the catalogue's checks on its cases (check -> answer)
+    findings: dict[str, str] = {}
 
 
 class Characterisation(Envelope, kw_only=True):
@@ -165,6 +178,7 @@ class Characterisation(Envelope, kw_only=True):
     elapsed_ms: NonNegative = 0.0
     # The vehicle's dialog session that was open when this anomaly came: it joins it as new evidence.
     session: str | None = None
+    models: list[LabelModel] = []  # what memory's cases taught of each cause, as memory's reply carried it
 
 
 class CharacterisationSummary(msgspec.Struct, kw_only=True):
@@ -317,6 +331,7 @@ class SearchResult(Envelope, kw_only=True):
     hits: list[SearchHit] = []
     error: str | None = None
     elapsed_ms: NonNegative = 0.0
+    models: list[LabelModel] = []  # cases searches: what all the confirmed cases taught of each cause
 
 
 # --- the codec ---------------------------------------------------------------------------------------

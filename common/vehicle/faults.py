@@ -24,11 +24,13 @@ FAULT_PARAMETERS: dict[str, dict[str, float | str | None]] = {
     "entanglement_drag": {"factor": 1.5},
     "water_current": {"speed": 0.2, "direction": 90.0},
     "ballast_lost": {"mass": 0.5},
+    "thruster_reversed": {"thruster": None},
 }
 # Faults the simulator flies that the taxonomy does not describe, so that learning a cause the operator names
 # can be tried on physics of its own: a trim weight come off the frame leaves the vehicle lighter than trimmed
-# (the taxonomy knows only the heavier vehicle of a leak or lost foam).
-OUTSIDE_TAXONOMY: frozenset[str] = frozenset({"ballast_lost"})
+# (the taxonomy knows only the heavier vehicle of a leak or lost foam); a thruster wired or propped the wrong way
+# round pushes against its command (the taxonomy knows thrusters that push less, not backwards).
+OUTSIDE_TAXONOMY: frozenset[str] = frozenset({"ballast_lost", "thruster_reversed"})
 _STRING_CHOICES = {"reference": ("body", "world")}
 
 
@@ -187,6 +189,8 @@ class FaultSet:
                 e.thruster_gain[int(f.num("thruster")) - 1] = 0.0
             elif f.name == "thruster_degradation":
                 e.thruster_gain[int(f.num("thruster")) - 1] *= f.num("efficiency")
+            elif f.name == "thruster_reversed":
+                e.thruster_gain[int(f.num("thruster")) - 1] *= -1.0
             elif f.name == "entanglement_drag":
                 e.drag_factor *= f.num("factor")
             elif f.name == "buoyancy_loss":

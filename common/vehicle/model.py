@@ -160,7 +160,7 @@ class Plant:
             table_thrust, table_amps = at(pwm[i])
             thrust = table_thrust * vs * scale * gains[i]
             self.thrust[i] = thrust
-            amps += table_amps * gains[i]
+            amps += table_amps * abs(gains[i])  # a reversed thruster draws what a forward one does
             if thrust:
                 for j in range(6):
                     fb[j] += thrust * wrench[j]

@@ -16,10 +16,10 @@ from typing import Annotated, Protocol, TypeVar
 
 import msgspec
 
-from aura.common import reasoning
+from aura.common import label_models, reasoning
 from aura.common.llm import LLMUnavailable, backend_label
 from aura.common.logs import Throttled
-from aura.common.schemas import Anomaly, Characterisation, RetrievedCase, SuspectedCause
+from aura.common.schemas import Anomaly, Characterisation, LabelModel, RetrievedCase, SuspectedCause
 from aura.common.taxonomy import UNKNOWN, Taxonomy, load_taxonomy
 from aura.services.agent_a.config import AgentASettings
 
@@ -92,10 +92,13 @@ class Reading(msgspec.Struct, frozen=True, kw_only=True):
     leader: reasoning.Scored | None  # the cause to name: a relevant case's, or a pattern clearly ahead
 
 
-def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy) -> Reading:
+def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy,
+         models: Sequence[LabelModel] = ()) -> Reading:
     weights = reasoning.Weights(min_case_score=settings.min_case_score)
     relevant = reasoning.relevant(cases, weights)
-    ranked = reasoning.rank(anomaly, taxonomy, relevant, weights=weights)
+    # a cause the operator taught, with a model of its own, may be named from its pattern as a catalogued one is
+    taxonomy = label_models.with_learned(taxonomy, models)
+    ranked = reasoning.rank(anomaly, taxonomy, relevant, weights=weights, models=models)
     case_labels = {c.label for c in relevant} - {"false_alarm", UNKNOWN}
     top = ranked[0].probability if ranked else 0.0
     candidates = [s for s in ranked if s.probability >= settings.candidate_share * top
@@ -116,10 +119,12 @@ def rules_characterisation(
     cases: Sequence[RetrievedCase],
     settings: AgentASettings,
     taxonomy: Taxonomy,
+    models: Sequence[LabelModel] = (),
 ) -> tuple[str, list[str], SuspectedCause | None, str | None]:
-    """Text, symptoms, suspected cause and check from the anomaly and the cases' labels and scores only."""
+    """Text, symptoms, suspected cause and check from the anomaly, the cases' labels and scores and the learned
+    models only."""
     facts = reasoning.facts(anomaly, settings.max_facts)
-    reading = read(anomaly, cases, settings, taxonomy)
+    reading = read(anomaly, cases, settings, taxonomy, models)
     text = _transcript(anomaly, facts)
     symptoms = list(facts)
     leader = reading.leader
@@ -151,9 +156,9 @@ def rules_characterisation(
 
 
 def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings,
-              taxonomy: Taxonomy) -> str:
+              taxonomy: Taxonomy, models: Sequence[LabelModel] = ()) -> str:
     """The user message: the structured JSON of the deviation and the retrieved lessons, as quoted data."""
-    reading = read(anomaly, cases, settings, taxonomy)
+    reading = read(anomaly, cases, settings, taxonomy, models)
     relevant_ids = {c.case_id for c in reading.relevant}
     share = reasoning.shares(anomaly)
     data = {
@@ -172,6 +177,9 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
                              "relevant": c.case_id in relevant_ids, "lesson": c.lesson} for c in cases],
         "candidates": [{"label": s.label, "rules_probability": round(s.probability, 3),
                         "evidence": s.evidence[:4], "check": s.test} for s in reading.candidates],
+        "learned_from_cases": [{"label": m.label, "cases": m.cases, "outside_taxonomy": m.learned,
+                                "cue_weights": dict(sorted(m.weights.items(), key=lambda kv: -abs(kv[1]))[:6])}
+                               for m in models],
         "labels": [{"label": f.label, "title": f.title} for f in taxonomy.faults.values()],
         "checks": [{"id": c.id, "title": c.title, "confirms": sorted(c.expect)} for c in taxonomy.checks.values()],
     }
@@ -179,13 +187,13 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
 
 
 def validator(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings,
-              taxonomy: Taxonomy) -> Callable[[AgentAAnswer], str | None]:
+              taxonomy: Taxonomy, models: Sequence[LabelModel] = ()) -> Callable[[AgentAAnswer], str | None]:
     """What the schema cannot say: labels, checks and case ids must be real, and a named cause must be one
     the deterministic reading holds possible (a relevant case's label, or a pattern candidate), so that no
     text the LLM read can make it name any other."""
-    reading = read(anomaly, cases, settings, taxonomy)
+    reading = read(anomaly, cases, settings, taxonomy, models)
     case_ids = {c.case_id for c in reading.relevant}
-    labels = {*taxonomy.faults, UNKNOWN, *(c.label for c in reading.relevant)}
+    labels = {*taxonomy.faults, UNKNOWN, *(c.label for c in reading.relevant), *(m.label for m in models)}
     allowed = {s.label for s in reading.candidates}
 
     def check(answer: AgentAAnswer) -> str | None:
@@ -234,11 +242,13 @@ def characterise(
     session: str | None = None,
     seq: int = 0,
     skip_llm: str | None = None,
+    models: Sequence[LabelModel] = (),
 ) -> Characterisation:
     """The characterisation of ``anomaly``: by the LLM when ``chat`` is given and answers, else by rules.
 
     ``memory_problem`` says why there are no cases (memory down or late); ``session`` is the vehicle's
-    open dialog that this anomaly joins; ``skip_llm`` is why the rules answer although there is a chat.
+    open dialog that this anomaly joins; ``skip_llm`` is why the rules answer although there is a chat;
+    ``models`` what memory's cases taught of each cause (its search reply's).
     """
     start = time.perf_counter()
     settings = settings or AgentASettings()
@@ -250,8 +260,8 @@ def characterise(
     result = None
     if chat is not None:
         try:
-            answer = chat.ask(prompt("system.md"), llm_input(anomaly, cases, settings, taxonomy), AgentAAnswer,
-                              validator(anomaly, cases, settings, taxonomy))
+            answer = chat.ask(prompt("system.md"), llm_input(anomaly, cases, settings, taxonomy, models),
+                              AgentAAnswer, validator(anomaly, cases, settings, taxonomy, models))
             result = _from_llm(answer, anomaly, settings, taxonomy)
             backend, model = chat.label, chat.model
         except LLMUnavailable as exc:
@@ -259,14 +269,14 @@ def characterise(
                         anomaly.id, exc.reason)
             backend = backend_label(exc.reason)
     if result is None:
-        result = rules_characterisation(anomaly, cases, settings, taxonomy)
+        result = rules_characterisation(anomaly, cases, settings, taxonomy, models)
     text, symptoms, suspected, check = result
     if memory_problem:
         text += f" No past cases were consulted: {memory_problem}."
     return Characterisation(
         vehicle=anomaly.vehicle, t=anomaly.t, seq=seq, anomaly=anomaly, text=text, symptoms=symptoms,
         suspected=suspected, check=check, retrieved=list(cases), backend=backend, model=model,
-        elapsed_ms=(time.perf_counter() - start) * 1000.0, session=session,
+        elapsed_ms=(time.perf_counter() - start) * 1000.0, session=session, models=list(models),
     )
 
 

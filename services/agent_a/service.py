@@ -6,6 +6,7 @@ from collections import OrderedDict
 
 import zenoh
 
+from aura.common import label_models
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
 from aura.common.logs import Throttled
@@ -54,15 +55,16 @@ class AgentA:
         try:
             replies = self.bus.ask(self.bus.keys.memory_search, query, timeout=self.settings.search_timeout_s)
             cases, problem = cases_from_replies(replies, self.settings.search_timeout_s, anomaly)
+            models = label_models.from_replies(replies)
         except zenoh.ZError as exc:  # the query itself failed: characterise all the same
-            cases, problem = [], f"memory query failed: {exc}"
+            cases, problem, models = [], f"memory query failed: {exc}", []
         if problem:
             self.problems.warning("memory", "characterising anomaly %s without past cases: %s", anomaly.id, problem)
         waiting = len(self.inbox) if self.inbox is not None else 0  # an upper bound: dialog turns count too
         skip = f"{waiting} messages waiting" if self.chat and waiting > self.settings.max_backlog_for_llm else None
         result = characterise(anomaly, cases, self.chat, settings=self.settings, taxonomy=self.taxonomy,
                               memory_problem=problem, session=self.sessions.for_vehicle(anomaly.vehicle),
-                              seq=self.bus.next_seq(), skip_llm=skip)
+                              seq=self.bus.next_seq(), skip_llm=skip, models=models)
         self.bus.put(self.bus.keys.characterisation, result)
         log.info("anomaly %s characterised by %s in %.0f ms%s%s", anomaly.id, result.backend, result.elapsed_ms,
                  f", suspected {result.suspected.label}" if result.suspected else "",

@@ -16,7 +16,7 @@ from typing import Literal, Protocol
 
 import msgspec
 
-from aura.common import reasoning
+from aura.common import label_models, reasoning
 from aura.common.logs import Throttled
 from aura.common.schemas import (
     Characterisation,
@@ -235,6 +235,7 @@ class Dialogs:
     def _learn_from_cases(self, c: Characterisation) -> None:
         """A cause the taxonomy lacks but a relevant past case carries (an operator taught it) becomes a
         candidate, so that the ranking can hold it and the operator can confirm it again by name."""
+        self.taxonomy = label_models.with_learned(self.taxonomy, c.models)  # and the causes memory's cases taught
         for case in reasoning.relevant(c.retrieved):
             if case.label not in self.taxonomy.faults and case.label not in (UNKNOWN, "false_alarm"):
                 self.taxonomy = self.taxonomy.with_label(

@@ -87,7 +87,7 @@ def characterisation_scores(c: Characterisation, taxonomy: Taxonomy) -> tuple[di
     The signature and the past cases are weighed by :mod:`aura.common.reasoning`, the deterministic
     reasoning Agent A uses too; Agent A's own suspicion (perhaps an LLM's) adds a little on top.
     """
-    ranked = reasoning.rank(c.anomaly, taxonomy, c.retrieved)
+    ranked = reasoning.rank(c.anomaly, taxonomy, c.retrieved, models=c.models)
     scores = {s.label: s.score for s in ranked if s.label in taxonomy.faults or s.label == UNKNOWN}
     evidence = {s.label: list(s.evidence) for s in ranked if s.label in scores}
     sources = {s.label: list(s.sources) for s in ranked if s.label in scores}

@@ -15,11 +15,11 @@ from typing import Any
 import msgspec
 
 from aura.common.logs import Throttled
-from aura.common.schemas import Diagnosis, DiagnosisAck, SearchQuery, SearchResult
+from aura.common.schemas import Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
 from aura.common.taxonomy import load_taxonomy
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
-from aura.services.memory.distill import case_from_payload, distil, verdict
+from aura.services.memory.distill import case_from_payload, distil, label_models, verdict
 from aura.services.memory.embed import Embedder, make_embedder
 from aura.services.memory.knowledge import index_path, starter_corpus
 from aura.services.memory.signature import signature_of
@@ -40,6 +40,7 @@ class Memory:
         self.store_error: str | None = "not opened yet"
         self._throttle = Throttled(log)
         self._last_attempt = -math.inf
+        self._models: list[LabelModel] | None = None  # fitted on every case; None: to be fitted again
 
     # --- the store's life ----------------------------------------------------------------------------
 
@@ -57,6 +58,7 @@ class Memory:
             self.store_error = str(exc)
             return False
         self.store, self.store_error = store, None
+        self._models = None
         log.info("memory store open in %s: %d cases, %d knowledge chunks, lexical %s, embedding %s",
                  store.where, store.count("cases"), store.count("knowledge"), store.lexical,
                  self.embedder.name if self.embedder else "none")
@@ -134,6 +136,7 @@ class Memory:
             if learned and self.labels.add(cause.label, description, diagnosis.session, diagnosis.t):
                 log.info("learned a new cause %r: %s", cause.label, description)
             self.store.upsert_cases([case])
+            self._models = None
         except StoreError as exc:
             self._fail(exc)
             return ack(False, str(exc))
@@ -213,9 +216,24 @@ class Memory:
         text = " ".join(w for w in words if w)
         try:
             hits = self.store.search(kind, text=text, signature=signature, k=query.k, filters=query.filters)
+            models = self.models() if kind == "cases" else []
         except QueryError as exc:
             return result([], str(exc))
         except StoreError as exc:
             self._fail(exc)
             return result([], str(exc))
-        return result(hits)
+        out = result(hits)
+        out.models = models
+        return out
+
+    def models(self) -> list[LabelModel]:
+        """What all the confirmed cases teach of each cause, fitted again after a case is stored."""
+        if self._models is None:
+            assert self.store is not None
+            models, problems = label_models((dict(r.payload or {}) for r in self.store.scroll("cases")),
+                                            load_taxonomy())
+            if problems:
+                self._throttle.warning("unlearnable", "%d case(s) teach no cause model, kept all the same (%s)",
+                                       len(problems), "; ".join(problems[:3]))
+            self._models = models
+        return self._models

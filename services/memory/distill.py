@@ -8,13 +8,15 @@ whose last operator word was a rejection.
 
 import math
 import uuid
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import msgspec
 
-from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, from_builtins, to_builtins
-from aura.common.taxonomy import UNKNOWN
+from aura.common.label_models import examples_from_payloads, fit
+from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, LabelModel, from_builtins, to_builtins
+from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.memory.signature import signature_of
 
 Verdict = Literal["distilled", "false_alarm", "rejected", "unknown_cause"]
@@ -124,8 +126,24 @@ def distil(diagnosis: Diagnosis) -> Case | None:
         "first_characterisation": None if first is None else to_builtins(first),
         "corrected_characterisation": diagnosis.corrected_characterisation,
         "lesson": lesson_of(diagnosis),
+        "led": led_with(diagnosis),
+        "answers": {t.answer.check: t.answer.value for t in diagnosis.transcript
+                    if t.who == "operator" and t.answer is not None},
     }
     return case_from_payload(payload)
+
+
+def led_with(diagnosis: Diagnosis) -> dict[str, Any] | None:
+    """The cause the agents first led with ({label, probability}): what a correction overturned, if not the one
+    confirmed. Agent B's first ranked turn, else Agent A's suspicion; None when neither named one."""
+    for turn in diagnosis.transcript:
+        if turn.who == "agent" and turn.hypotheses:
+            lead = turn.hypotheses[0]
+            return {"label": lead.label, "probability": lead.probability}
+    first = diagnosis.first_characterisation
+    if first is not None and first.suspected is not None:
+        return {"label": first.suspected.label, "probability": first.suspected.confidence}
+    return None
 
 
 def case_from_payload(payload: dict[str, Any]) -> Case:
@@ -139,3 +157,10 @@ def case_from_payload(payload: dict[str, Any]) -> Case:
                          payload.get("label_description") or "", payload["lesson"], signature.text) if x
     )
     return Case(str(payload["case_id"]), payload, signature.vector, document, str(payload["lesson"]))
+
+
+def label_models(payloads: Iterable[Mapping[str, Any]], taxonomy: Taxonomy) -> tuple[list[LabelModel], list[str]]:
+    """What all the confirmed cases teach of each cause (aura.common.label_models.fit), and the cases it could not
+    read (they stay in memory; they only teach nothing)."""
+    examples, problems = examples_from_payloads(payloads)
+    return fit(examples, taxonomy), problems

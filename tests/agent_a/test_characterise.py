@@ -10,7 +10,16 @@ from aura.common import reasoning
 from aura.common.llm import LLMSettings, StructuredChat, answer_schema
 from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.samples import DEG, TYPICAL, build
-from aura.common.schemas import Anomaly, Characterisation, DialogTurn, RetrievedCase, SearchHit, SearchResult, encode
+from aura.common.schemas import (
+    Anomaly,
+    Characterisation,
+    DialogTurn,
+    LabelModel,
+    RetrievedCase,
+    SearchHit,
+    SearchResult,
+    encode,
+)
 from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_a.characterise import (
     AgentAAnswer,
@@ -334,3 +343,28 @@ def test_the_rules_can_be_told_to_answer_although_there_is_a_chat() -> None:
         c = characterise(build(HEADING), [MAG_CASE], chat_for(server), skip_llm="7 messages waiting")
         assert server.calls == []
     assert c.backend == "rules (deterministic, fallback: 7 messages waiting)"
+
+
+def test_the_llm_reads_what_the_cases_taught_and_may_name_a_taught_cause() -> None:
+    taught = LabelModel(label="ballast_weight_lost", cases=2, learned=True, weights={"lift_down": 4.0},
+                        findings={"vertical_idle_pwm": "holding_down"})
+
+    def names_it(call: ChatCall) -> str:
+        data = json.loads(call.user.split("<data>", 1)[1].split("</data>", 1)[0])
+        learned = data["learned_from_cases"]
+        return json.dumps({"text": "Lighter than trimmed.", "suspected_label": learned[0]["label"],
+                           "confidence": 0.8, "check": "vertical_idle_pwm"})
+
+    with OllamaServer(names_it) as server:
+        c = characterise(build(HEADING), [], chat_for(server), models=[taught])
+        call = server.calls[0]
+    data = json.loads(call.user.split("<data>", 1)[1].split("</data>", 1)[0])
+    assert data["learned_from_cases"][0] == {"label": "ballast_weight_lost", "cases": 2, "outside_taxonomy": True,
+                                             "cue_weights": {"lift_down": 4.0}}
+    assert c.models == [taught]
+    # a taught cause is a real label, but the LLM may name it only where the deterministic reading holds it
+    # possible: not on a compass anomaly, where nothing it was taught shows
+    problem = validator(build(HEADING), [], AgentASettings(), TAXONOMY, [taught])(
+        AgentAAnswer(text="x", suspected_label="ballast_weight_lost"))
+    assert problem is not None and "candidates" in problem
+    assert c.backend.startswith("rules (deterministic, fallback: ")

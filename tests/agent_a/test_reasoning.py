@@ -6,7 +6,7 @@ from collections.abc import Callable
 import msgspec
 import pytest
 
-from aura.common import reasoning
+from aura.common import label_models, reasoning
 from aura.common.samples import DEG, TYPICAL, build, entry
 from aura.common.schemas import Anomaly, CheckAnswer, HeldVelocity, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
@@ -69,7 +69,8 @@ def test_an_empty_signature_leaves_the_cause_unknown(make_anomaly: MakeAnomaly) 
     assert ranked[0].label == UNKNOWN
 
 
-def test_a_relevant_case_lifts_its_label_and_is_cited() -> None:
+def test_a_relevant_case_lifts_its_label_and_is_cited(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(label_models, "RULED_OUT", (math.inf, math.inf))  # the patterns' veto: test_label_models
     anomaly = build(TYPICAL["water_current"])
     case = RetrievedCase(case_id="case-7", label="tether_snag", score=0.9, lesson="")
     ranked = reasoning.rank(anomaly, TAXONOMY, [case])
@@ -92,7 +93,8 @@ def test_a_case_can_teach_a_label_the_taxonomy_lacks() -> None:
     assert ranked[0].test is None
 
 
-def test_a_case_weighs_only_from_where_its_ramp_starts() -> None:
+def test_a_case_weighs_only_from_where_its_ramp_starts(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(label_models, "RULED_OUT", (math.inf, math.inf))  # the patterns' veto: test_label_models
     anomaly = build(TYPICAL["water_current"])
     linear = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(0.0, 1.0))
     ramped = msgspec.structs.replace(reasoning.DEFAULT_WEIGHTS, case_ramp=(0.8, 1.0))
@@ -120,7 +122,8 @@ def test_a_close_case_of_a_learned_cause_outweighs_the_pattern_it_overruled() ->
     assert flooded.sources == ["case-10"] and reasoning.DEFAULT_WEIGHTS.case_ramp[0] > 0.62
 
 
-def test_cases_of_two_causes_as_near_leave_the_choice_to_the_patterns() -> None:
+def test_cases_of_two_causes_as_near_leave_the_choice_to_the_patterns(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(label_models, "RULED_OUT", (math.inf, math.inf))  # the patterns' veto: test_label_models
     anomaly = build(TYPICAL["thruster_failure"])
     own = RetrievedCase(case_id="case-11", label="thruster_failure", score=0.96)
     other = RetrievedCase(case_id="case-12", label="tether_snag", score=0.93)

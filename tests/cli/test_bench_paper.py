@@ -36,7 +36,8 @@ def test_a_primed_memory_makes_the_second_encounter_more_specific(tmp_path: Path
     first, post = (r for r in result["runs"] if r["phase"] != "priming")
     assert first["cases"] == [] and post["cases"][0][0] == "buoyancy_loss"  # the primed case, retrieved
     assert post["suspected"][0] == "buoyancy_loss" and post["turns"] == row["turns_post"]
-    assert row["n_post_detected"] == 1 and row["css_post_detected"] == row["css_post"]
+    assert row["undetected_post"] == 0 and row["css_post_all_runs"] == row["css_post"]
+    assert result["undetected"] == []
 
 
 def test_the_leak_check_finds_the_injected_fault_in_what_the_agents_see() -> None:

@@ -2,10 +2,12 @@
 
 import json
 import random
+import uuid
 from pathlib import Path
 
 import msgspec
 import pytest
+from qdrant_client import models as qm
 
 from aura.common.schemas import SearchQuery, encode
 from aura.services.memory import synthetic
@@ -251,3 +253,35 @@ def test_each_kind_of_evidence_counts_as_much_as_its_weight(settings: MemorySett
         assert name in hits[0].payload["evidence"]  # each hit says which evidence ranked it, and where
         memory.close()
     assert winners == {"signature": "tether_snag", "lexical": "payload_shift"}
+
+
+def test_the_search_reply_carries_what_every_case_taught_and_refits_after_a_new_one(
+        memory: Memory, make_diagnosis) -> None:
+    first = make_diagnosis("battery_sag", "s-a", new=True, description="the battery sagged", seed=1,
+                           pattern="thruster_degradation")
+    assert memory.on_diagnosis(first).stored
+    query = SearchQuery(anomaly=first.anomaly, k=1)
+    models = {m.label: m for m in memory.search("cases", query).models}
+    assert models["battery_sag"].learned and models["battery_sag"].cases == 1
+    assert memory.search("knowledge", SearchQuery(text="compass")).models == []
+    # the same signature confirmed as another cause: both taught, nothing lost
+    assert memory.on_diagnosis(make_diagnosis("thruster_degradation", "s-b", anomaly=first.anomaly)).stored
+    again = {m.label: m for m in memory.search("cases", query).models}
+    assert again["thruster_degradation"].cases == 1 and again["battery_sag"].cases == 1
+    assert memory.store is not None and memory.store.count("cases") == 2
+
+
+def test_a_case_from_an_older_version_teaches_nothing_and_is_kept(memory: Memory, make_diagnosis,
+                                                                  caplog: pytest.LogCaptureFixture) -> None:
+    assert memory.on_diagnosis(make_diagnosis("water_current", "s-c", seed=2)).stored
+    assert memory.store is not None
+    old = {"case_id": "old-1", "label": "tether_snag", "lesson": "from an old export", "anomaly": {"id": 1}}
+    memory.store.client.upsert(memory.store.collection("cases"), points=[
+        qm.PointStruct(id=str(uuid.uuid5(uuid.NAMESPACE_URL, "old-1")), payload=old, vector={})])
+    memory._models = None  # as on a restart after `aura memory import`
+    result = memory.search("cases", SearchQuery(text="current", k=5))
+    assert result.error is None
+    taught = {m.label: m.cases for m in result.models}
+    assert taught["water_current"] == 1 and taught.get("tether_snag", 0) == 0  # unreadable: it teaches nothing
+    assert "case old-1: its anomaly cannot be read" in caplog.text
+    assert memory.store.count("cases") == 2

@@ -1,0 +1,235 @@
+"""What the operator's confirmed cases teach of a cause, beyond the near-copies of each case.
+
+A retrieved case speaks only for anomalies that look like it. Each confirmed case is also evidence of how its
+cause shows in the rules' cues (and, where the agents led with another cause, of how that one does not), so
+memory fits one model over all its cases: a multinomial logistic model of the labels on the cues
+(:func:`aura.common.reasoning.cues`), pulled toward the taxonomy's own weights as its prior (a cause the
+taxonomy does not know starts from nothing), ``unknown`` held at its fixed score. What the fit moves, per cause,
+is a :class:`~aura.common.schemas.LabelModel`; memory carries them in its ``aura.search/1`` replies, Agent A in
+its characterisation, and both agents add them to the taxonomy's pattern scores in
+:func:`aura.common.reasoning.rank`. A correction teaches by the same fit: the cause the agents confidently led
+with had a large share of the case's probability, and the fit takes it back from it on those cues.
+
+Two guards keep a case from overriding the evidence: a cause whose hand-set pattern speaks against the
+anomaly (its taxonomy score below ``AGAINST``: contrary cues present) takes no lift from what was learned, and a
+retrieved case whose cause the patterns rule out (``RULED_OUT`` nats below the best) loses its weight.
+"""
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import msgspec
+
+from aura.common.schemas import (
+    Anomaly,
+    LabelModel,
+    PayloadError,
+    RetrievedCase,
+    SearchResult,
+    decode,
+    from_builtins,
+)
+from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
+
+# How strongly the taxonomy's weights hold (the L2 penalty per squared unit of weight change; each case counts
+# one unit of log loss). Chosen on the development season (`aura bench learning --seed 7`), see EVALUATION.md.
+STRENGTH = 0.03
+# A cause whose own taxonomy score is below this (its contrary cues fire) takes no positive lift from learning.
+AGAINST = -1.5
+# A retrieved case's weight fades as its cause's pattern score falls this far (nats) below the best one's.
+RULED_OUT = (4.0, 8.0)
+TWIN = (0.95, 0.98)
+# Which learned lifts a cause the taxonomy describes takes: "all", "down" (only what lowers it), or "none" (its
+# hand-fitted pattern stands; the cases still count by similarity, and causes outside the taxonomy are learned).
+CATALOGUED = "none"
+# Near a case where the operator overturned the cause the agents led with, that cause falls this far (nats)
+# behind the best other one, at full similarity.
+OVERTURN_WEIGHT = 1.0
+KEEP = 0.01  # weight changes smaller than this are left out of the payload
+NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
+
+
+class Example(msgspec.Struct, frozen=True):
+    label: str
+    cues: dict[str, float]
+    answers: dict[str, str] = {}  # what the pilot found on the checks asked in its dialog
+
+
+def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[Example], list[str]]:
+    """Stored case payloads as (label, cues) examples, and what could not be read (one line per case left out).
+
+    A case from an older version may lack its anomaly or carry another shape of it: it is left out of the fit
+    (never out of memory), and said so.
+    """
+    from aura.common.reasoning import cues
+
+    found: list[Example] = []
+    problems: list[str] = []
+    for payload in payloads:
+        label, raw = payload.get("label"), payload.get("anomaly")
+        cid = str(payload.get("case_id", "?"))
+        if not isinstance(label, str) or label in NOT_CAUSES:
+            continue
+        if not isinstance(raw, Mapping):
+            problems.append(f"case {cid}: no anomaly to learn from")
+            continue
+        try:
+            anomaly = from_builtins(dict(raw), Anomaly)
+        except (PayloadError, msgspec.ValidationError, TypeError, ValueError) as exc:
+            problems.append(f"case {cid}: its anomaly cannot be read ({exc})")
+            continue
+        values = {k: v for k, v in cues(anomaly).items() if math.isfinite(v)}
+        answers = payload.get("answers")
+        said = {k: v for k, v in answers.items() if isinstance(k, str) and isinstance(v, str)} if isinstance(
+            answers, Mapping) else {}
+        found.append(Example(label, values, said))
+    return found, problems
+
+
+def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | None = None,
+        unknown_score: float = 0.6) -> list[LabelModel]:
+    """The per-cause weight changes that the confirmed cases ``examples`` teach, against the taxonomy's prior.
+
+    Every described cause may move (a case of one cause is evidence against the others that took its
+    probability); causes outside the taxonomy get a model from their cases alone. Contradictory cases (one
+    signature confirmed as two causes) share the probability between them, as they should.
+    """
+    import numpy as np
+    from scipy.optimize import minimize
+
+    from aura.common.reasoning import CUES
+
+    if not examples:
+        return []
+    strength = STRENGTH if strength is None else strength
+    described = [k for k, f in taxonomy.faults.items() if not f.learned]
+    outside = sorted({e.label for e in examples if e.label not in described})
+    labels = [*described, *outside]
+    index = {k: i for i, k in enumerate(labels)}
+    x = np.array([[e.cues.get(c, 0.0) for c in CUES] for e in examples])
+    y = np.array([index[e.label] for e in examples])
+    w0 = np.array([[taxonomy.faults[k].cues.get(c, 0.0) if k in described else 0.0 for c in CUES] for k in labels])
+    rows = np.arange(len(y))
+
+    def loss(flat: Any) -> tuple[float, Any]:
+        w = flat.reshape(w0.shape)
+        s = np.concatenate([x @ w.T, np.full((len(y), 1), unknown_score)], axis=1)
+        s = s - s.max(axis=1, keepdims=True)
+        p = np.exp(s)
+        p /= p.sum(axis=1, keepdims=True)
+        onehot = np.zeros_like(p)
+        onehot[rows, y] = 1.0
+        nll = -float(np.log(np.maximum(p[rows, y], 1e-300)).sum())
+        grad = (p - onehot)[:, :-1].T @ x + 2.0 * strength * (w - w0)
+        return nll + strength * float(((w - w0) ** 2).sum()), grad.ravel()
+
+    fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    counts = {k: sum(1 for e in examples if e.label == k) for k in labels}
+    models = []
+    for i, label in enumerate(labels):
+        delta = {c: round(float(fitted[i, j] - w0[i, j]), 3) for j, c in enumerate(CUES)
+                 if abs(fitted[i, j] - w0[i, j]) >= KEEP}
+        findings = _findings([e for e in examples if e.label == label], taxonomy) if label in outside else {}
+        if delta or findings:
+            models.append(LabelModel(label=label, cases=counts[label], weights=delta, learned=label in outside,
+                                     findings=findings))
+    return models
+
+
+def _findings(examples: Sequence[Example], taxonomy: Taxonomy) -> dict[str, str]:
+    """A cause's telling findings: per catalogue check, the answer other than the normal one that the pilot gave on
+    most of the cases where it was asked (a normal answer tells nothing of a cause nobody catalogued)."""
+    out: dict[str, str] = {}
+    for check_id, check in taxonomy.checks.items():
+        given = [e.answers[check_id] for e in examples if e.answers.get(check_id) in check.answers]
+        if not given:
+            continue
+        top = max(sorted(set(given)), key=given.count)
+        if top != check.normal and 2 * given.count(top) > len(given):
+            out[check_id] = top
+    return out
+
+
+def from_replies(replies: Sequence[bytes]) -> list[LabelModel]:
+    """The models memory's replies carry (the first reply that carries any: one memory's fit is one whole)."""
+    for data in replies:
+        try:
+            result = decode(data, SearchResult)
+        except PayloadError:
+            continue
+        if result.models:
+            return list(result.models)
+    return []
+
+
+def _causes(models: Iterable[LabelModel]) -> list[LabelModel]:
+    return [m for m in models if m.label not in NOT_CAUSES]
+
+
+def lifts(found: Mapping[str, float], models: Iterable[LabelModel], prior: Mapping[str, float],
+          taxonomy: Taxonomy) -> dict[str, float]:
+    """What each cause's learned model adds to its pattern score for an anomaly with cues ``found``.
+
+    ``prior`` is the taxonomy's own score per cause: where its contrary cues fire (below ``AGAINST``), nothing
+    learned lifts it, though it may still lower it.
+    """
+    out: dict[str, float] = {}
+    for model in _causes(models):
+        lift = sum(w * found.get(cue, 0.0) for cue, w in model.weights.items() if math.isfinite(w))
+        fault = taxonomy.faults.get(model.label)
+        if fault is not None and not fault.learned:
+            if CATALOGUED == "none":
+                continue
+            if CATALOGUED == "down" or prior.get(model.label, 0.0) < AGAINST:
+                lift = min(lift, 0.0)
+        out[model.label] = out.get(model.label, 0.0) + lift
+    return out
+
+
+def credence(score: float | None, best: float, similarity: float = 0.0) -> float:
+    """How much a retrieved case of a cause with pattern score ``score`` may count (1 in full, 0 not at all):
+    a case of a cause the patterns rule out, ``RULED_OUT`` nats behind the best, is a look-alike; but a twin of the
+    anomaly (``TWIN`` similar) is the operator's reading of this very signature, and counts in full."""
+    if score is None:
+        return 1.0
+    lo, hi = RULED_OUT
+    kept = 1.0 - min(1.0, max(0.0, (best - score - lo) / (hi - lo)))
+    return max(kept, min(1.0, max(0.0, (similarity - TWIN[0]) / (TWIN[1] - TWIN[0]))))
+
+
+def with_learned(taxonomy: Taxonomy, models: Iterable[LabelModel]) -> Taxonomy:
+    """The taxonomy with each cause an operator taught (a learned model's label) as a learned label, its findings
+    the checks that confirm it (the answer each gave on its cases is what the catalogue then expects of it)."""
+    faults, checks = dict(taxonomy.faults), dict(taxonomy.checks)
+    for model in _causes(models):
+        known = faults.get(model.label)
+        if not model.learned or (known is not None and not known.learned):
+            continue
+        telling = {c: a for c, a in model.findings.items() if c in checks and a in checks[c].answers}
+        faults[model.label] = Fault(
+            label=model.label, title=model.label.replace("_", " "), paper_class="other", learned=True,
+            description=known.description if known else f"a cause an operator confirmed before ({model.cases} cases)",
+            confirm=tuple(telling))
+        for check_id, answer in telling.items():
+            checks[check_id] = msgspec.structs.replace(checks[check_id],
+                                                       expect={**checks[check_id].expect, model.label: answer})
+    return Taxonomy(faults, checks)
+
+
+def overturned(cases: Iterable[RetrievedCase], scores: Mapping[str, float],
+               ramp: tuple[float, float]) -> dict[str, float]:
+    """How much to take from each cause the agents led with on a relevant case the operator then confirmed as
+    another: near the case (by the case weighting's ramp), that reading was wrong before. Each cause once, by its
+    nearest such case."""
+    out: dict[str, float] = {}
+    lo, hi = ramp
+    for case in cases:
+        label = case.overturned
+        if label is None or label not in scores or label in out or case.label in NOT_CAUSES:
+            continue
+        # at full similarity it falls OVERTURN_WEIGHT behind the best other cause: no longer the confident leader
+        rest = max((v for k, v in scores.items() if k != label), default=scores[label])
+        near = min(1.0, max(0.0, (case.score - lo) / (hi - lo)))
+        out[label] = near * (max(0.0, scores[label] - rest) + OVERTURN_WEIGHT)
+    return {k: v for k, v in out.items() if v > 0.0}

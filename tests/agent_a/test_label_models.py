@@ -1,0 +1,116 @@
+"""What confirmed cases teach of their cause: the fit, its guards, and its reading of bad input."""
+
+import math
+import random
+
+import pytest
+
+from aura.common import label_models, reasoning
+from aura.common.label_models import Example
+from aura.common.samples import TYPICAL, build, jittered
+from aura.common.schemas import LabelModel, RetrievedCase, SearchResult, encode, to_builtins
+from aura.common.taxonomy import load_taxonomy
+
+TAXONOMY = load_taxonomy()
+
+
+def example(label: str, pattern: str, seed: int = 0) -> Example:
+    return Example(label, reasoning.cues(build(jittered(TYPICAL[pattern], random.Random(seed)))))
+
+
+def leader(anomaly: object, models: list[LabelModel]) -> reasoning.Scored:
+    return reasoning.rank(anomaly, TAXONOMY, models=models)[0]  # type: ignore[arg-type]
+
+
+def test_no_case_teaches_nothing() -> None:
+    assert label_models.fit([], TAXONOMY) == []
+
+
+def test_a_correction_teaches_the_next_anomaly_like_it_not_to_repeat_the_confident_mistake() -> None:
+    # the operator confirmed a current where the agents led with a dead thruster; the next anomaly is like it
+    anomaly = build(jittered(TYPICAL["thruster_failure"], random.Random(5)))
+    assert leader(anomaly, []).label == "thruster_failure"
+    corrected = RetrievedCase(case_id="c1", label="water_current", score=0.93, overturned="thruster_failure")
+    plain = RetrievedCase(case_id="c1", label="water_current", score=0.93)
+    before = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [plain]))
+    after = reasoning.rank(anomaly, TAXONOMY, [corrected])
+    belief = reasoning.belief_of(after)
+    assert belief["thruster_failure"] < min(0.5, before["thruster_failure"])
+    assert belief["water_current"] > before["water_current"]
+    assert any("overturned" in e for s in after for e in s.evidence if s.label == "thruster_failure")
+    far = RetrievedCase(case_id="c1", label="water_current", score=0.7, overturned="thruster_failure")
+    assert reasoning.rank(anomaly, TAXONOMY, [far])[0].label == "thruster_failure"  # only near the case
+
+
+def test_the_fit_moves_the_taught_cause_and_takes_from_the_one_that_held_its_probability() -> None:
+    models = label_models.fit([example("water_current", "thruster_failure", s) for s in (1, 2)], TAXONOMY,
+                              strength=0.03)
+    taught = {m.label: m for m in models}
+    assert taught["water_current"].cases == 2 and not taught["water_current"].learned
+    assert max(taught["water_current"].weights.values()) > 0.0
+    assert min(taught["thruster_failure"].weights.values()) < 0.0
+
+
+def test_a_cause_outside_the_taxonomy_gets_its_model_from_its_cases_alone() -> None:
+    models = label_models.fit([example("ballast_weight_lost", "buoyancy_loss", s) for s in (1, 2, 3)], TAXONOMY)
+    learned = next(m for m in models if m.label == "ballast_weight_lost")
+    assert learned.learned and learned.cases == 3
+    taxonomy = label_models.with_learned(TAXONOMY, models)
+    assert taxonomy.faults["ballast_weight_lost"].learned
+    anomaly = build(jittered(TYPICAL["buoyancy_loss"], random.Random(9)))
+    untaught = reasoning.belief_of(reasoning.rank(anomaly, taxonomy))["ballast_weight_lost"]
+    ranked = reasoning.rank(anomaly, taxonomy, models=models)
+    assert [s.label for s in ranked[:2]].count("ballast_weight_lost") == 1
+    assert reasoning.belief_of(ranked)["ballast_weight_lost"] > 100 * untaught
+
+
+def test_contradictory_cases_share_the_belief_and_one_case_is_a_model_too() -> None:
+    same = example("frame_cracked", "tether_snag", 1)
+    models = label_models.fit([same, Example("float_lost", same.cues)], TAXONOMY)
+    lifts = label_models.lifts(same.cues, models, {}, TAXONOMY)
+    assert lifts["frame_cracked"] > 0.5 and math.isclose(lifts["frame_cracked"], lifts["float_lost"], rel_tol=0.05)
+    catalogued = label_models.fit([example("tether_snag", "tether_snag", 1),
+                                   Example("water_current", example("tether_snag", "tether_snag", 1).cues)], TAXONOMY)
+    assert {"tether_snag", "water_current"} <= {m.label for m in catalogued}
+    one = label_models.fit([example("payload_shift", "payload_shift", 2)], TAXONOMY)
+    assert next(m for m in one if m.label == "payload_shift").cases == 1
+
+
+def test_strong_evidence_against_a_cause_is_not_overridden_by_what_was_learned(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(label_models, "CATALOGUED", "all")
+    model = LabelModel(label="buoyancy_loss", cases=4, weights={"lift_down": 20.0})
+    found = {"lift_down": 1.0}
+    prior = {"buoyancy_loss": -4.0}  # its hand-set pattern: a vehicle held down is not heavier
+    assert label_models.lifts(found, [model], prior, TAXONOMY)["buoyancy_loss"] == 0.0
+    assert label_models.lifts(found, [model], {"buoyancy_loss": 0.0}, TAXONOMY)["buoyancy_loss"] == 20.0
+
+
+def test_a_retrieved_case_the_patterns_rule_out_loses_its_weight() -> None:
+    anomaly = build(TYPICAL["magnetic_interference"], statustext="EKF3 IMU0 ground mag anomaly, yaw re-aligned")
+    case = RetrievedCase(case_id="c1", label="buoyancy_loss", score=0.95)
+    belief = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [case]))
+    assert belief["magnetic_interference"] > 0.9
+    assert label_models.credence(-10.0, 5.0) == 0.0 and label_models.credence(4.0, 5.0) == 1.0
+
+
+def test_old_exports_and_non_finite_numbers_are_read_without_losing_a_case() -> None:
+    good = to_builtins(build(TYPICAL["tether_snag"]))
+    odd = dict(good)
+    odd["contributions"] = {"heading": math.nan, "yaw_rate": 1.0}
+    payloads = [{"case_id": "old", "label": "tether_snag"},  # an export from before anomalies were kept
+                {"case_id": "bad", "label": "tether_snag", "anomaly": {"id": 3}},
+                {"case_id": "nan", "label": "tether_snag", "anomaly": odd},
+                {"case_id": "ok", "label": "tether_snag", "anomaly": good},
+                {"case_id": "alarm", "label": "false_alarm", "anomaly": good}]
+    examples, problems = label_models.examples_from_payloads(payloads)
+    assert [e.label for e in examples] == ["tether_snag", "tether_snag"]
+    assert len(problems) == 2 and problems[0].startswith("case old") and "case bad" in problems[1]
+    assert all(math.isfinite(v) for e in examples for v in e.cues.values())
+
+
+def test_the_models_travel_in_memorys_reply() -> None:
+    model = LabelModel(label="tether_snag", cases=2, weights={"heading": 0.5})
+    reply = encode(SearchResult(models=[model]))
+    assert label_models.from_replies([b"not msgpack", reply]) == [model]
+    assert label_models.from_replies([]) == []
