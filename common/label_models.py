@@ -1,18 +1,21 @@
 """What the operator's confirmed cases teach of a cause, beyond the near-copies of each case.
 
 A retrieved case speaks only for anomalies that look like it. Each confirmed case is also evidence of how its
-cause shows in the rules' cues (and, where the agents led with another cause, of how that one does not), so
-memory fits one model over all its cases: a multinomial logistic model of the labels on the cues
-(:func:`aura.common.reasoning.cues`), pulled toward the taxonomy's own weights as its prior (a cause the
-taxonomy does not know starts from nothing), ``unknown`` held at its fixed score. What the fit moves, per cause,
-is a :class:`~aura.common.schemas.LabelModel`; memory carries them in its ``aura.search/1`` replies, Agent A in
-its characterisation, and both agents add them to the taxonomy's pattern scores in
-:func:`aura.common.reasoning.rank`. A correction teaches by the same fit: the cause the agents confidently led
-with had a large share of the case's probability, and the fit takes it back from it on those cues.
+cause shows in the rules' cues, so memory fits one model over all its cases: a multinomial logistic model of
+the labels on the cues (:func:`aura.common.reasoning.cues`), pulled toward the taxonomy's own weights as its prior
+(a cause the taxonomy does not know starts from nothing), ``unknown`` held at its fixed score; for a cause outside
+the taxonomy also what the pilot found on the checks of its cases. What the fit says of each cause is a
+:class:`~aura.common.schemas.LabelModel`; memory carries them in its ``aura.search/1`` replies, Agent A in its
+characterisation, and both agents add them to the taxonomy's pattern scores in
+:func:`aura.common.reasoning.rank` (a taught cause's findings become checks that confirm it).
 
-Two guards keep a case from overriding the evidence: a cause whose hand-set pattern speaks against the
-anomaly (its taxonomy score below ``AGAINST``: contrary cues present) takes no lift from what was learned, and a
-retrieved case whose cause the patterns rule out (``RULED_OUT`` nats below the best) loses its weight.
+Measured on the development season (EVALUATION.md), what the fit moves of a cause the taxonomy describes made
+its dialogs worse: its hand-fitted pattern (118 simulated faults a seed) knows more than a handful of cases, so
+``CATALOGUED`` keeps it out and those causes learn by their cases alone. Two guards keep a case from overriding
+the evidence: a cause whose hand-set pattern speaks against the anomaly (its taxonomy score below ``AGAINST``)
+takes no lift from what was learned, and a retrieved case of a cause the patterns rule out (``RULED_OUT`` nats
+below the best) loses its weight, unless it is a twin of the anomaly (``TWIN``): the operator's reading of this
+very signature, a correction the next anomaly like it must not repeat.
 """
 
 import math
@@ -25,7 +28,6 @@ from aura.common.schemas import (
     Anomaly,
     LabelModel,
     PayloadError,
-    RetrievedCase,
     SearchResult,
     decode,
     from_builtins,
@@ -43,9 +45,6 @@ TWIN = (0.95, 0.98)
 # Which learned lifts a cause the taxonomy describes takes: "all", "down" (only what lowers it), or "none" (its
 # hand-fitted pattern stands; the cases still count by similarity, and causes outside the taxonomy are learned).
 CATALOGUED = "none"
-# Near a case where the operator overturned the cause the agents led with, that cause falls this far (nats)
-# behind the best other one, at full similarity.
-OVERTURN_WEIGHT = 1.0
 KEEP = 0.01  # weight changes smaller than this are left out of the payload
 NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
 
@@ -215,21 +214,3 @@ def with_learned(taxonomy: Taxonomy, models: Iterable[LabelModel]) -> Taxonomy:
             checks[check_id] = msgspec.structs.replace(checks[check_id],
                                                        expect={**checks[check_id].expect, model.label: answer})
     return Taxonomy(faults, checks)
-
-
-def overturned(cases: Iterable[RetrievedCase], scores: Mapping[str, float],
-               ramp: tuple[float, float]) -> dict[str, float]:
-    """How much to take from each cause the agents led with on a relevant case the operator then confirmed as
-    another: near the case (by the case weighting's ramp), that reading was wrong before. Each cause once, by its
-    nearest such case."""
-    out: dict[str, float] = {}
-    lo, hi = ramp
-    for case in cases:
-        label = case.overturned
-        if label is None or label not in scores or label in out or case.label in NOT_CAUSES:
-            continue
-        # at full similarity it falls OVERTURN_WEIGHT behind the best other cause: no longer the confident leader
-        rest = max((v for k, v in scores.items() if k != label), default=scores[label])
-        near = min(1.0, max(0.0, (case.score - lo) / (hi - lo)))
-        out[label] = near * (max(0.0, scores[label] - rest) + OVERTURN_WEIGHT)
-    return {k: v for k, v in out.items() if v > 0.0}

@@ -735,9 +735,6 @@ def rank(
         scores[case.label] += credence * weights.case_weight * _ramp(case.score, weights.case_ramp) / (1 + n)
         cited[case.label].append(case.case_id)
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
-    for label, penalty in label_models.overturned(near, scores, weights.case_ramp).items():
-        scores[label] -= penalty
-        evidence[label].append(f"the operator overturned it on a case this alike ({-penalty:+.1f})")
     belief = _softmax(scores)
     for answer in answers:
         check = taxonomy.checks.get(answer.check)

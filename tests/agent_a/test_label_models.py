@@ -3,6 +3,7 @@
 import math
 import random
 
+import msgspec
 import pytest
 
 from aura.common import label_models, reasoning
@@ -26,20 +27,16 @@ def test_no_case_teaches_nothing() -> None:
     assert label_models.fit([], TAXONOMY) == []
 
 
-def test_a_correction_teaches_the_next_anomaly_like_it_not_to_repeat_the_confident_mistake() -> None:
-    # the operator confirmed a current where the agents led with a dead thruster; the next anomaly is like it
+def test_a_correction_teaches_the_next_anomaly_like_it_and_a_look_alike_does_not_override_the_patterns() -> None:
+    # the operator confirmed a current where the patterns read a dead thruster at 0.99
     anomaly = build(jittered(TYPICAL["thruster_failure"], random.Random(5)))
     assert leader(anomaly, []).label == "thruster_failure"
-    corrected = RetrievedCase(case_id="c1", label="water_current", score=0.93, overturned="thruster_failure")
-    plain = RetrievedCase(case_id="c1", label="water_current", score=0.93)
-    before = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [plain]))
-    after = reasoning.rank(anomaly, TAXONOMY, [corrected])
-    belief = reasoning.belief_of(after)
-    assert belief["thruster_failure"] < min(0.5, before["thruster_failure"])
-    assert belief["water_current"] > before["water_current"]
-    assert any("overturned" in e for s in after for e in s.evidence if s.label == "thruster_failure")
-    far = RetrievedCase(case_id="c1", label="water_current", score=0.7, overturned="thruster_failure")
-    assert reasoning.rank(anomaly, TAXONOMY, [far])[0].label == "thruster_failure"  # only near the case
+    twin = RetrievedCase(case_id="c1", label="water_current", score=0.98, overturned="thruster_failure")
+    assert reasoning.rank(anomaly, TAXONOMY, [twin])[0].label == "water_current"  # not the same mistake again
+    # a case merely 0.9 alike of a cause the patterns rule out is a look-alike: it loses its weight
+    look_alike = msgspec.structs.replace(twin, score=0.9)
+    belief = reasoning.belief_of(reasoning.rank(anomaly, TAXONOMY, [look_alike]))
+    assert belief["thruster_failure"] > 0.9
 
 
 def test_the_fit_moves_the_taught_cause_and_takes_from_the_one_that_held_its_probability() -> None:

@@ -1,0 +1,45 @@
+"""`aura bench learning`: the season it flies and how it scores the curve and the harm."""
+
+from collections import Counter
+
+from aura.bench_learning import OUTSIDE, Dive, season, summary
+from aura.bench_paper import Outcome
+from aura.common.taxonomy import load_taxonomy
+from aura.common.vehicle import OUTSIDE_TAXONOMY, parse_fault
+
+
+def test_a_season_meets_every_cause_anew_each_time_and_two_outside_the_taxonomy() -> None:
+    specs = season(1000, 4)
+    assert specs != season(7, 4)  # development seasons are other dives
+    by_cause: dict[str, list[tuple[str, str]]] = {}
+    for spec in specs:
+        parse_fault(spec.fault)
+        by_cause.setdefault(spec.label, []).append((spec.profile, spec.fault))
+    taxonomy = load_taxonomy()
+    assert set(taxonomy.faults) | OUTSIDE_TAXONOMY <= set(by_cause)
+    assert len(OUTSIDE) >= 2 and set(OUTSIDE) == OUTSIDE_TAXONOMY
+    for met in by_cause.values():
+        assert len(met) == 4
+        assert len({p for p, _ in met}) == 4 and len({f for _, f in met}) == 4  # no profile or fault met twice
+    outside = [s for s in specs if s.label in OUTSIDE_TAXONOMY]
+    assert all(s.truth and s.description and s.true_cause() not in taxonomy.faults for s in outside)
+    assert Counter(s.true_cause() for s in specs).most_common(1)[0][1] == 4
+
+
+def test_the_curve_counts_raised_runs_by_encounter_and_harm_against_the_empty_memory() -> None:
+    spec = season(3, 1, ("water_current",))[0]
+
+    def outcome(css: int, turns: int, detected: bool = True) -> Outcome:
+        return Outcome(spec, "first", detected=detected, css_agent_a=css, turns=turns, confirmed=spec.true_cause())
+
+    dives = [Dive(spec, 1, outcome(4, 2), outcome(4, 2)), Dive(spec, 2, outcome(5, 1), outcome(4, 2)),
+             Dive(spec, 3, outcome(3, 3), outcome(5, 1)), Dive(spec, 4, outcome(1, 10, False), outcome(1, 10, False)),
+             Dive(spec, 5, outcome(5, 1), outcome(5, 1))]
+    result = summary(dives)
+    curve = result["by_encounter"]
+    assert curve["1"] == {"css": 4.0, "turns": 2.0, "css_empty": 4.0, "turns_empty": 2.0, "n": 1}
+    assert curve["2"]["css"] == 5.0 and curve["3"]["turns"] == 3.0
+    assert curve["later"]["n"] == 1  # the 4th was never raised: apart, not a failed dialog
+    assert result["undetected"] == [f"{spec.fault} ({spec.profile})"]
+    assert result["harm_rate"] == 0.25 and len(result["harmed"]) == 1
+    assert result["from_second"] == {"css": 4.333, "turns": 1.667, "n": 3}
