@@ -86,6 +86,11 @@ def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[
     return found, problems
 
 
+def prepare() -> None:
+    """Import what the fit needs (scipy takes most of a second the first time)."""
+    import scipy.optimize  # noqa: F401
+
+
 def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | None = None,
         unknown_score: float = 0.6) -> list[LabelModel]:
     """The per-cause weight changes that the confirmed cases ``examples`` teach, against the taxonomy's prior.

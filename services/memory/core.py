@@ -14,6 +14,7 @@ from typing import Any
 
 import msgspec
 
+from aura.common.label_models import prepare
 from aura.common.logs import Throttled
 from aura.common.schemas import Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
 from aura.common.taxonomy import load_taxonomy
@@ -59,6 +60,7 @@ class Memory:
             return False
         self.store, self.store_error = store, None
         self._models = None
+        prepare()  # the fit's numerics imported now, not in the first search after a case, which has a deadline
         log.info("memory store open in %s: %d cases, %d knowledge chunks, lexical %s, embedding %s",
                  store.where, store.count("cases"), store.count("knowledge"), store.lexical,
                  self.embedder.name if self.embedder else "none")
