@@ -8,6 +8,7 @@ import pytest
 
 from aura.common.reasoning import CONFIDENT
 from aura.common.schemas import (
+    Characterisation,
     CheckAnswer,
     Confirmation,
     DiagnosisAck,
@@ -406,3 +407,30 @@ def test_the_lesson_has_the_facts_the_cause_the_verification_and_the_operators_w
     assert lesson.startswith("In STABILIZE: Observed north velocity")
     assert "(tether_snag)" in lesson and "tether at the surface gave caught_pulling" in lesson
     assert 'The operator reported: "The tether is caught on the ladder of the pier".' in lesson
+
+
+def test_a_taught_cause_with_its_findings_is_ranked_and_verified_by_the_check_its_cases_showed() -> None:
+    from aura.common import label_models
+
+    dialogs = make()
+    plain = characterisation_for("buoyancy_loss", dialogs.taxonomy, seed=3)
+    taught = label_models.fit([label_models.Example("ballast_weight_lost", reasoning_cues(plain), {
+        "vertical_idle_pwm": "holding_down", "leak_check": "dry"})], load_taxonomy())
+    c = msgspec.structs.replace(plain, models=taught)
+    out = dialogs.on_characterisation(c)
+    fault = dialogs.taxonomy.faults["ballast_weight_lost"]
+    assert fault.learned and fault.confirm == ("vertical_idle_pwm",)  # a normal answer tells nothing of it
+    assert dialogs.taxonomy.checks["vertical_idle_pwm"].expect["ballast_weight_lost"] == "holding_down"
+    turn = out.turns[-1]
+    assert "ballast_weight_lost" in [h.label for h in turn.hypotheses]
+    # the pilot's finding its cases showed moves the belief to it
+    reply = dialogs.on_operator(op(turn.session, "answer", answer=CheckAnswer(check="vertical_idle_pwm",
+                                                                             value="holding_down")))
+    belief = {h.label: h.probability for h in reply.turns[-1].hypotheses}
+    assert max(belief, key=lambda k: belief[k]) == "ballast_weight_lost"
+
+
+def reasoning_cues(c: Characterisation) -> dict[str, float]:
+    from aura.common import reasoning
+
+    return reasoning.cues(c.anomaly)
