@@ -13,7 +13,9 @@ a lesson or a document that tries to give orders changes nothing here.
    and since the operator confirmed that label for an anomaly this alike, the label is credited with the
    best-fitting pattern's score in proportion to how close the case is (and how much closer than any case
    of another cause), so that a learned cause (or one the patterns miss) is not outweighed by the pattern
-   the operator already overruled.
+   the operator already overruled. What memory's cases taught of each cause (its models, see
+   :mod:`aura.common.label_models`) adds to the patterns, and a case of a cause the patterns rule out loses its
+   weight unless it is a twin of the anomaly.
 3. An answer to a catalogue check updates the belief with Bayes' rule, the catalogue's ``expect`` table
    being the likelihood (an operator misses a sign more often than they report one that is not there).
    The next check is the one expected to shrink the belief's entropy the most.
