@@ -40,10 +40,20 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     setup_logging(log_level)
     if not log_file.is_file():
         raise typer.BadParameter(f"no such log file: {log_file}", param_hint="LOG_FILE")
+    from aura.services.telemetry.service import LinkError
+    from aura.services.telemetry.survey import survey
+
     try:
         frame = load_params(params).frame
     except (OSError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--params") from None
+    try:  # a log with nothing to replay ends here, with what it held, before any service starts
+        found = survey(str(log_file))
+    except LinkError as exc:
+        raise typer.BadParameter(str(exc), param_hint="LOG_FILE") from None
+    if not found.usable:
+        typer.echo(f"aura replay: nothing to replay: {found.summary()}", err=True)
+        raise typer.Exit(2)
     service_commands: dict[str, tuple[str, ...]] = {name: (name,) for name in (*EDGE, *HOST)} | {
         "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
         "twin": ("twin", "--params", params),

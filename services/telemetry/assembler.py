@@ -22,8 +22,10 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from aura.common.boot_clock import BootClock
 from aura.common.channels import CHANNELS, PILOT_AXES, PILOT_CHANNELS, manual_control_to_rc
 from aura.common.logs import Throttled
+from aura.common.plausible import check_message
 from aura.common.schemas import Reading, StatusText, Telemetry
 from aura.common.vehicle.controller import MODE_NUMBERS
 from aura.services.telemetry.config import TelemetrySettings
@@ -98,11 +100,12 @@ class Assembler:
         self.armed: bool | None = None
         self.frame: str | None = None
         self.link: Literal["ok", "silent"] = "ok"
-        self.counts: dict[str, int] = {"messages": 0, "bad_data": 0, "unknown": 0, "ignored": 0, "bad_value": 0,
-                                       "samples": 0, "reboots": 0}  # fmt: skip
+        self.counts: dict[str, int] = {"messages": 0, "bad_data": 0, "unknown": 0, "ignored": 0, "bad_frame": 0,
+                                       "off_clock": 0, "samples": 0, "reboots": 0}  # fmt: skip
         self.last_wall: float | None = None  # wall time of the vehicle's newest message
         self.clock: float | None = None  # vehicle time, s: the newest time_boot_ms
         self._clock_wall = 0.0
+        self._boot = BootClock(back=REBOOT_JUMP)  # which boot times may move the clock
         self._values: dict[str, _Value] = {}
         self._manual: tuple[tuple[float, ...], float] | None = None  # (rc 1-6 µs, vehicle time)
         self._gain = self.settings.pilot_gain
@@ -145,10 +148,29 @@ class Assembler:
                 self._early(msg, kind, src)
             self.counts["ignored"] += 1
             return
+        channels = _BY_MSG.get(kind)
+        from_autopilot = msg.get_srcComponent() == self.component
+        if channels is not None and not from_autopilot:
+            self.counts["ignored"] += 1  # another component of the vehicle (a camera, a companion): not its state
+            return
+        read: dict[str, float] = {}
+        if channels is not None:
+            read, bad = check_message(msg, channels, _absent)
+            if bad is not None:
+                self.counts["bad_frame"] += 1
+                self._warn.warning("bad_frame", "rejected a %s frame the vehicle cannot send: %s", kind, bad)
+                return
         self._alive(wall_time)
         # Only the autopilot's clock is vehicle time (a camera component counts from its own boot).
-        boot_ms = getattr(msg, "time_boot_ms", None) if msg.get_srcComponent() == self.component else None
+        boot_ms = getattr(msg, "time_boot_ms", None) if from_autopilot else None
         if boot_ms is not None:
+            verdict = self._boot.observe(boot_ms / 1000.0, wall_time)
+            if verdict == "held":
+                self.counts["off_clock"] += 1
+                self._warn.warning("off_clock", "ignored a %s with time_boot_ms %.3f s against the vehicle's clock "
+                                   "%.3f s: stale, replayed or a clock jump not confirmed", kind, boot_ms / 1000.0,
+                                   self._boot.newest or 0.0)
+                return
             self._advance(boot_ms / 1000.0, wall_time)
         if kind == "PARAM_VALUE":
             self.frame = _frame_of(msg) or self.frame
@@ -158,17 +180,12 @@ class Assembler:
                 self._pending_texts.append(msg)  # stamped when the clock starts
             return
         seen = self._now(wall_time) if boot_ms is None else boot_ms / 1000.0
-        channels = _BY_MSG.get(kind)
         if channels is not None:
-            for name, field, factor in channels:
-                raw = getattr(msg, field, None)
-                if raw is None or _absent(name, raw):
-                    continue
-                value = raw / factor
-                if not math.isfinite(value):
-                    self.counts["bad_value"] += 1
-                    self._warn.warning("bad_value", "ignored a non-finite %s.%s from the vehicle", kind, field)
-                    continue
+            for name, value in read.items():
+                old = self._values.get(name)
+                if old is not None and old.seen > seen:
+                    continue  # an older frame that came late never overwrites a newer value
+                field = next(f for n, f, _ in channels if n == name)
                 self._values[name] = _Value(value, seen, kind, field, CHANNELS[name].unit)
         elif kind == "STATUSTEXT":
             self._status(msg, seen)
@@ -198,10 +215,20 @@ class Assembler:
             self._pending_texts.extend(self._early_texts.pop(src, ()))
             log.info("following the submarine on system %d (autopilot component %d)", src, msg.get_srcComponent())
         if src != self.system:
+            if src not in self._not_subs:
+                self._not_subs.add(src)
+                log.warning("system %d is another submarine: AURA follows system %d only ([telemetry] "
+                            "vehicle_system chooses); ignoring it", src, self.system)
             self.counts["ignored"] += 1
             return
         if self.component is None:
             self.component = msg.get_srcComponent()
+        elif msg.get_srcComponent() != self.component:
+            self.counts["ignored"] += 1
+            self._warn.warning("component", "ignored a HEARTBEAT of component %d of system %d: its autopilot is "
+                               "component %d", msg.get_srcComponent(), src, self.component)
+            return
+        self._boot.heartbeat()
         self._alive(wall_time)
         number = int(msg.custom_mode)
         name = MODE_NAMES.get(number)

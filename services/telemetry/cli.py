@@ -1,6 +1,6 @@
 """`aura telemetry`: the vehicle's MAVLink link (or a .tlog replay) onto Zenoh (the bare command serves)."""
 
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -51,42 +51,16 @@ def info(
     log_file: Annotated[str, typer.Argument(help="A .tlog to summarise.")],
 ) -> None:
     """What a recorded log holds: the vehicle, its frame and modes, each message's rate, and bad bytes."""
-    import queue
-    import threading
-    from collections import Counter
+    from aura.services.telemetry.service import LinkError
+    from aura.services.telemetry.survey import survey
 
-    from aura.services.telemetry.assembler import Assembler
-    from aura.services.telemetry.config import TelemetrySettings
-    from aura.services.telemetry.service import _END, LinkError, Reader, open_link
-
-    settings = TelemetrySettings(mavlink=log_file, replay_speed="max")
     try:
-        conn = open_link(settings)
+        found = survey(log_file)
     except LinkError as exc:
         typer.echo(f"aura telemetry info: {exc}", err=True)
         raise typer.Exit(2) from None
-    items: queue.Queue[Any] = queue.Queue()
-    try:
-        Reader(conn, items, threading.Event(), replay=True, speed=None).run()
-    finally:
-        conn.close()
-    asm = Assembler(settings)
-    kinds: Counter[str] = Counter()
-    modes: Counter[str] = Counter()
-    first: float | None = None
-    last: float | None = None
-    while (item := items.get_nowait()) is not _END:
-        msg: Any = item[0]
-        wall: float = item[1]
-        first = wall if first is None else first
-        last = wall
-        kinds[f"{msg.get_type()} ({msg.get_srcSystem()}/{msg.get_srcComponent()})"] += 1
-        asm.feed(msg, wall)
-        for _ in asm.samples():
-            modes[str(asm.mode)] += 1
-    span = (last - first) if first is not None and last is not None else 0.0
-    typer.echo(f"{log_file}: {asm.counts['messages']} messages over {span:.1f} s; vehicle system {asm.system}, "
-               f"frame {asm.frame}; {asm.counts['bad_data']} corrupt, {asm.counts['unknown']} unknown")
+    typer.echo(found.summary())
+    span, kinds, modes = found.span, found.kinds, found.modes
     if modes:
         typer.echo("modes (share of samples): " + ", ".join(f"{m} {n / sum(modes.values()):.0%}"
                                                              for m, n in modes.most_common()))

@@ -29,6 +29,8 @@ log = logging.getLogger("aura.telemetry")
 
 _END = object()  # the log is over
 REQUEST_RETRY = 10.0  # s: ask again for streams that have not come
+MAX_GAP = 3600.0  # s: a log's stamps stepping further than this (or back) are a jump of its clock, not a pause
+MAX_PAUSE = 1.0  # s: a paced replay waits at most this long at a time, so that it stops when asked
 
 
 class LinkError(RuntimeError):
@@ -54,6 +56,40 @@ def open_link(settings: TelemetrySettings) -> Any:
         raise LinkError(f"cannot open MAVLink connection {conn_str!r}: {exc}") from None
 
 
+class LogStamps:
+    """A log's recording time, message by message, with its corrupt stamps left out.
+
+    A .tlog stamps each packet with 8 bytes of wall time; in a damaged or random file they are anything (years
+    ahead, before 1970). Only a message that parsed is trusted with its stamp, and a step back, or ahead by more
+    than `MAX_GAP`, is a jump: the time goes on from the last good stamp, counted, so the replay paces and its
+    span adds up as recorded."""
+
+    def __init__(self) -> None:
+        self.jumps = 0
+        self.span = 0.0  # s of recording covered
+        self.jumped = False
+        self.good = 0  # messages that parsed
+        self._last: float | None = None
+        self._offset = 0.0
+
+    def stamp(self, msg: Any) -> float:
+        raw = float(getattr(msg, "_timestamp", 0.0) or 0.0)
+        self.jumped = False
+        if msg.get_type() == "BAD_DATA" or msg.get_type().startswith("UNKNOWN") or not math.isfinite(raw):
+            return self._last if self._last is not None else 0.0
+        self.good += 1
+        t = raw + self._offset
+        if self._last is not None and not 0.0 <= t - self._last <= MAX_GAP:
+            self.jumps += 1
+            self.jumped = True
+            self._offset += self._last - t
+            t = self._last
+        if self._last is not None:
+            self.span += t - self._last
+        self._last = t
+        return t
+
+
 class Reader(threading.Thread):
     """MAVLink off the connection into a queue: (message, wall time) pairs, then `_END` after a log."""
 
@@ -63,6 +99,7 @@ class Reader(threading.Thread):
         self.conn, self.out, self.stop, self.replay, self.speed = conn, out, stop, replay, speed
         self.count = 0
         self._warn = Throttled(log)
+        self.stamps = LogStamps()
 
     def run(self) -> None:
         start: tuple[float, float] | None = None  # (first recorded time, monotonic then)
@@ -84,13 +121,13 @@ class Reader(threading.Thread):
                 continue
             self.count += 1
             if self.replay:
-                wall = float(msg._timestamp)
+                wall = self.stamps.stamp(msg)
                 if self.speed is not None:
-                    if start is None:
-                        start = (wall, time.monotonic())
-                    ahead = start[1] + (wall - start[0]) / self.speed - time.monotonic()
-                    if ahead > 0:
-                        self.stop.wait(ahead)
+                    if start is None or self.stamps.jumped:
+                        start = (wall, time.monotonic())  # a jump in the log's clock: paced afresh from here
+                    while (ahead := start[1] + (wall - start[0]) / self.speed - time.monotonic()) > 0:
+                        if self.stop.wait(min(ahead, MAX_PAUSE)):
+                            return
             else:
                 wall = time.monotonic()
             self._put((msg, wall))
@@ -105,6 +142,9 @@ class Reader(threading.Thread):
         left = self.conn.mav.buf_len()
         if self.count == 0:
             log.warning("the log %s holds no MAVLink message", self.conn.filename)
+        elif self.stamps.good == 0:
+            log.warning("the log %s holds no readable MAVLink message: %d pieces of corrupt or unknown bytes",
+                        self.conn.filename, self.count)
         elif left:
             log.warning("the log %s is truncated: it ends %d bytes into a message, which was dropped",
                         self.conn.filename, left)
@@ -155,8 +195,10 @@ def serve(settings: TelemetrySettings, bus_config: BusConfig, stop: threading.Ev
                 reader.join(timeout=2.0)
             with contextlib.suppress(OSError):
                 conn.close()
-    log.info("stopped: %d messages (%d corrupt, %d unknown), %d samples", asm.counts["messages"],
-             asm.counts["bad_data"], asm.counts["unknown"], asm.counts["samples"])
+    c = asm.counts
+    log.info("stopped: %d messages (%d corrupt, %d unknown, %d implausible, %d off the vehicle's clock, %d ignored), "
+             "%d reboots, %d samples", c["messages"], c["bad_data"], c["unknown"], c["bad_frame"], c["off_clock"],
+             c["ignored"], c["reboots"], c["samples"])
     return asm
 
 

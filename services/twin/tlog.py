@@ -4,26 +4,28 @@ Only what the fit needs: one sample per ATTITUDE message of the vehicle (its fas
 the latest value of every channel of `aura.common.channels` with its age, the mode and arming from the
 vehicle's HEARTBEAT. Vehicle time is ATTITUDE.time_boot_ms; ages come from the log's own timestamps.
 (The telemetry service has the full assembler; services do not import each other, and the fit runs
-offline, so this reader stays this small.) Bad CRCs, other systems' messages and a truncated tail are
-skipped and counted.
+offline, so this reader stays this small.) Bad CRCs, other systems' messages, frames no vehicle can send
+(`aura.common.plausible`), frames off the vehicle's boot clock (`aura.common.boot_clock`: stale, replayed, a jump
+not confirmed) and a truncated tail are skipped and counted.
 """
 
-import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from aura.common.boot_clock import BootClock
 from aura.common.channels import CHANNELS
+from aura.common.plausible import check_message
 from aura.common.schemas import Reading, Telemetry
 from aura.common.vehicle import MODE_NUMBERS
 
 MAV_TYPE_SUBMARINE = 12
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 _MODE_NAMES = {number: name for name, number in MODE_NUMBERS.items()}
-_BY_MESSAGE: dict[str, list[str]] = {}
+_BY_MESSAGE: dict[str, list[tuple[str, str, float]]] = {}
 for _name, _ch in CHANNELS.items():
-    _BY_MESSAGE.setdefault(_ch.mavlink_msg, []).append(_name)
+    _BY_MESSAGE.setdefault(_ch.mavlink_msg, []).append((_name, _ch.field, _ch.to_mavlink))
 
 
 @dataclass
@@ -33,13 +35,8 @@ class Log:
     counts: Counter[str] = field(default_factory=Counter)
 
 
-def _si(name: str, raw: float) -> float | None:
-    ch = CHANNELS[name]
-    if ch.mavlink_unit == "us" and (raw <= 0 or raw >= 65535):
-        return None  # unused output or channel
-    if name == "heading":
-        return math.radians(raw)
-    return raw / ch.to_mavlink
+def _unused(name: str, raw: float) -> bool:
+    return CHANNELS[name].mavlink_unit == "us" and (raw <= 0 or raw >= 65535)  # an unused output or channel
 
 
 def read_tlog(path: str, vehicle: str = "rov1") -> Log:
@@ -55,6 +52,7 @@ def read_tlog(path: str, vehicle: str = "rov1") -> Log:
     mode: str | None = None
     armed: bool | None = None
     frame: str | None = None
+    clock = BootClock()
     try:
         while True:
             msg = conn.recv_match(blocking=False)
@@ -72,17 +70,29 @@ def read_tlog(path: str, vehicle: str = "rov1") -> Log:
                 continue
             log.counts[kind] += 1
             now = float(getattr(msg, "_timestamp", 0.0))
+            fields = _BY_MESSAGE.get(kind, [])
+            read, bad = check_message(msg, fields, _unused) if fields else ({}, None)
+            if bad is not None:
+                log.counts["bad_frame"] += 1
+                continue
+            if kind == "ATTITUDE":
+                verdict = clock.observe(msg.time_boot_ms / 1000.0, now)
+                late = verdict == "current" and log.samples and msg.time_boot_ms / 1000.0 <= log.samples[-1].t
+                if verdict == "held" or late:
+                    log.counts["off_clock"] += 1
+                    continue
+                if verdict == "new_segment":
+                    log.counts["segments"] += 1
             if kind == "HEARTBEAT":
+                clock.heartbeat()
                 mode = _MODE_NAMES.get(int(msg.custom_mode), f"MODE_{int(msg.custom_mode)}")
                 armed = bool(msg.base_mode & ARMED_FLAG)
             elif kind == "STATUSTEXT":
                 text = str(msg.text)
                 if text.startswith("Frame: "):
                     frame = text.removeprefix("Frame: ").strip().lower() or None
-            for name in _BY_MESSAGE.get(kind, ()):
-                value = _si(name, float(getattr(msg, CHANNELS[name].field)))
-                if value is not None:
-                    latest[name] = (value, now)
+            for name, value in read.items():
+                latest[name] = (value, now)
             if kind == "ATTITUDE" and mode is not None:
                 values = {}
                 for name, (value, since) in latest.items():

@@ -30,3 +30,20 @@ def test_the_replayed_telemetry_says_at_least_what_it_replayed() -> None:
     assert _at_least_info(quiet) == ["aura", "telemetry", "--log-level", "INFO", "--mavlink", "dive.tlog"]
     chatty = ["aura", "telemetry", "--log-level", "DEBUG"]
     assert _at_least_info(chatty) == chatty  # a level asked lower stays
+
+
+def test_a_log_of_random_bytes_empty_or_cut_short_ends_in_counts(tmp_path: Path) -> None:
+    import random
+
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(random.Random(11).randbytes(200_000))
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(random.Random(12).randbytes(9))
+    for log in (junk, empty, cut):
+        result = runner.invoke(app, ["replay", str(log)])
+        assert result.exit_code == 2, result.output
+        assert result.exception is None or isinstance(result.exception, SystemExit)
+        assert "nothing to replay" in result.output and "corrupt" in result.output
+        assert "Traceback" not in result.output

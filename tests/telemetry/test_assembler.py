@@ -209,31 +209,36 @@ def test_silence_is_reported_once_and_the_link_resumes(caplog: pytest.LogCapture
     assert any("back after" in r.message for r in caplog.records)
 
 
-def test_non_finite_values_are_left_out() -> None:
+def test_a_frame_with_a_non_finite_value_is_rejected_whole() -> None:
     feed = Feed()
     feed.run(1.0)
     clock = feed.asm.clock
     assert clock is not None
+    pitch = feed.asm.sample(clock)
+    assert pitch is not None
     att = mavlink.MAVLink_attitude_message(round(clock * 1000) + 20, math.nan, 0.1, 0, 0, 0, 0)
     feed.inject(att, system=1, component=1)
+    assert feed.asm.clock == clock  # nor does its time move the clock
     sample = feed.asm.sample(clock + 0.02)
     assert sample is not None
     assert math.isfinite(sample.values["roll"].value)
-    assert sample.values["pitch"].value == pytest.approx(0.1)
-    assert feed.asm.counts["bad_value"] == 1
+    assert sample.values["pitch"].value == pitch.values["pitch"].value != pytest.approx(0.1)
+    assert feed.asm.counts["bad_frame"] == 1
 
 
 def test_a_reboot_starts_afresh() -> None:
     feed = Feed()
     feed.run(8.0)
     asm = feed.asm
-    att = mavlink.MAVLink_attitude_message(300, 0.0, 0.0, 0.0, 0, 0, 0)
-    feed.inject(att, system=1, component=1)
+    # The autopilot restarts: silent for a moment, then a vehicle from its boot, heartbeats and all.
+    feed.wall += 3.0
+    feed.link = VehicleLink(Simulation("bluerov2", pilot="hover", seed=6))
+    feed.run(0.4)
+    assert asm.counts["reboots"] == 0  # not on one frame's word: on frames that go on, with a heartbeat
+    after = feed.run(2.0)
     assert asm.counts["reboots"] == 1
-    assert asm.clock == pytest.approx(0.3)
-    sample = asm.sample(0.3)
-    assert sample is not None and set(sample.values) <= {"roll", "pitch", "yaw", "roll_rate", "pitch_rate",
-                                                         "yaw_rate"}
+    assert asm.clock is not None and asm.clock < 3.0
+    assert after and after[0].t < 3.0 and all(a.t < b.t for a, b in itertools.pairwise(after))
 
 
 def test_a_long_gap_does_not_replay_every_tick() -> None:
@@ -247,3 +252,86 @@ def test_a_long_gap_does_not_replay_every_tick() -> None:
     feed.inject(mavlink.MAVLink_attitude_message(round((clock + 60.25) * 1000), 0, 0, 0, 0, 0, 0), 1, 1)
     ticks = [round(s.t * 10) for s in feed.asm.samples()]  # then every tick of the new time, from where it began
     assert ticks == list(range(math.ceil((clock + 60.0) * 10 - 1e-6), math.floor((clock + 60.25) * 10 - 1e-6) + 1))
+
+
+@pytest.mark.parametrize(("msg", "why"), [
+    (mavlink.MAVLink_attitude_message(0, 1e38, 0, 0, 0, 0, 0), "roll"),
+    (mavlink.MAVLink_attitude_message(0, 0.0, 0, 0, 0, 0, math.inf), "yaw_rate"),
+    (mavlink.MAVLink_attitude_message(0, 45.0, 0, 0, 0, 0, 0), "roll"),  # degrees in a radian field
+    (mavlink.MAVLink_global_position_int_message(0, 0, 0, 0, -1_000_000_000, 0, 0, 0, 0), "depth"),  # 1e6 m
+    (mavlink.MAVLink_servo_output_raw_message(0, 0, 1500, 1500, 1500, 60000, 1500, 1500, 1500, 1500), "servo4"),
+    (mavlink.MAVLink_servo_output_raw_message(0, 0, 1500, 500, 1500, 1500, 1500, 1500, 1500, 1500), "servo2"),
+    (mavlink.MAVLink_vfr_hud_message(0.0, 0.0, 400, 50, 0.0, 0.0), "heading"),  # 400 degrees
+    (mavlink.MAVLink_vfr_hud_message(0.0, 120.0, 90, 50, 0.0, 0.0), "groundspeed"),
+    (mavlink.MAVLink_sys_status_message(0, 0, 0, 500, 16, 100, 50, 0, 0, 0, 0, 0, 0), "battery_voltage"),  # V as mV
+])
+def test_a_frame_no_vehicle_can_send_is_counted_not_a_sample(msg: Any, why: str) -> None:
+    feed = Feed()
+    feed.run(2.0)
+    clock = feed.asm.clock
+    assert clock is not None
+    before = feed.asm.sample(clock)
+    assert before is not None
+    if hasattr(msg, "time_boot_ms"):
+        msg.time_boot_ms = round(clock * 1000) + 30
+    feed.inject(msg, system=1, component=1)
+    assert feed.asm.counts["bad_frame"] == 1
+    assert feed.asm.clock == clock
+    after = feed.asm.sample(clock)
+    assert after is not None
+    assert {k: v.value for k, v in after.values.items()} == {k: v.value for k, v in before.values.items()}
+    assert why in feed.asm.values_seen(clock) or why not in before.values
+
+
+def test_replayed_frames_with_an_older_clock_never_reset_it(caplog: pytest.LogCaptureFixture) -> None:
+    feed = Feed(pilot="transit")
+    feed.run(8.0)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # CRC-valid frames, as the vehicle sent them
+    samples: list[Telemetry] = []
+    with caplog.at_level(logging.WARNING, logger="aura.telemetry"):
+        for step in range(200):
+            samples += feed.run(0.05)
+            # A frame from 6 s ago with a marker roll, and now and then a replayed heartbeat too.
+            clock = feed.asm.clock
+            assert clock is not None
+            old = mavlink.MAVLink_attitude_message(round((clock - 6.0) * 1000) + step, 1.234, 0, 0, 0, 0, 0)
+            feed.asm.feed(feed.parser.parse_char(old.pack(mav)), feed.wall)
+            if step % 10 == 0:
+                hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SUBMARINE, 3, 209, 19, 4, 3)
+                feed.asm.feed(feed.parser.parse_char(hb.pack(mav)), feed.wall)
+            samples += feed.asm.samples()
+    assert feed.asm.counts["reboots"] == 0
+    assert feed.asm.counts["off_clock"] == 200
+    assert samples and all(a.t < b.t for a, b in itertools.pairwise(samples))
+    assert all(s.values["roll"].value != pytest.approx(1.234) for s in samples)
+    assert not any("went back" in r.message for r in caplog.records)
+    assert len([r for r in caplog.records if "time_boot_ms" in r.message]) == 1  # one line, throttled
+
+
+def test_a_clock_jumping_far_ahead_and_back_moves_nothing() -> None:
+    feed = Feed()
+    feed.run(3.0)
+    clock = feed.asm.clock
+    assert clock is not None
+    feed.inject(mavlink.MAVLink_attitude_message(3_400_000_000, 0.2, 0, 0, 0, 0, 0), system=1, component=1)
+    assert feed.asm.clock == clock
+    samples = feed.run(3.0)
+    assert all(s.t < clock + 3.5 for s in samples)
+    assert all(a.t < b.t for a, b in itertools.pairwise(samples))
+    assert feed.asm.counts["off_clock"] == 1 and feed.asm.counts["reboots"] == 0
+
+
+def test_other_systems_and_components_are_ignored() -> None:
+    feed = Feed(pilot="hover")
+    feed.run(2.0)
+    clock = feed.asm.clock
+    assert clock is not None
+    ignored = feed.asm.counts["ignored"]
+    # Another submarine (system 2), and another component of the vehicle claiming to be its autopilot.
+    for system, component in ((2, 1), (1, 42)):
+        feed.inject(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_SUBMARINE, 3, 1, 0, 4, 3), system, component)
+        feed.inject(mavlink.MAVLink_attitude_message(round(clock * 1000) + 40, 0.7, 0, 0, 0, 0, 0), system, component)
+    assert feed.asm.counts["ignored"] == ignored + 4
+    assert (feed.asm.mode, feed.asm.armed, feed.asm.system) == ("ALT_HOLD", True, 1)
+    sample = feed.asm.sample(clock + 0.04)
+    assert sample is not None and sample.values["roll"].value != pytest.approx(0.7)

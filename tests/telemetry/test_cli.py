@@ -50,3 +50,44 @@ def test_info_summarises_a_log(tmp_path: Path) -> None:
     assert "ALT_HOLD 100%" in result.output
     attitude = next(line for line in result.output.splitlines() if line.strip().startswith("ATTITUDE (1/1)"))
     assert 7.0 < float(attitude.split()[-2]) < 9.0  # ArduSub's default 8 Hz
+
+
+def test_random_bytes_and_a_log_whose_stamps_jump_give_counts_and_a_true_span(tmp_path: Path) -> None:
+    import random
+
+    from aura.sim.config import SimSettings
+    from aura.sim.run import build
+
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(random.Random(5).randbytes(300_000))
+    result = CliRunner().invoke(app, ["info", str(junk)])
+    assert result.exit_code == 0 and result.exception is None, result.output
+    assert "over 0.0 s of recording" in result.output and "corrupt" in result.output
+    # 5 s of a vehicle, whose recorder's stamps leap a century ahead halfway, then back before 1970.
+    log = tmp_path / "leap.tlog"
+    link = build(SimSettings(seed=1)).link
+    with log.open("wb") as out:
+        for step in range(250):
+            for msg in link.step():
+                stamp = 1.7e9 + link.sim.t + (3.2e9 if step == 125 else 0.0)
+                out.write(round(stamp * 1e6).to_bytes(8, "big") + link.encode(msg))
+    result = CliRunner().invoke(app, ["info", str(log)])
+    assert result.exit_code == 0, result.output
+    span = float(result.output.split(" over ")[1].split(" s ")[0])
+    assert 4.5 < span < 5.1  # a jump counts as no time
+    assert "jumping 2 times" in result.output
+
+
+def test_a_replay_at_real_speed_of_random_bytes_ends(tmp_path: Path) -> None:
+    import random
+    import threading
+
+    from aura.common.config import BusConfig
+    from aura.services.telemetry.config import TelemetrySettings
+    from aura.services.telemetry.service import serve
+
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(random.Random(1).randbytes(200_000))  # its stamps are years apart: paced, that never ends
+    done = threading.Event()
+    asm = serve(TelemetrySettings(mavlink=str(junk), replay_speed="1"), BusConfig(), done)
+    assert asm.counts["samples"] == 0 and asm.counts["bad_data"] > 0
