@@ -346,7 +346,7 @@ def schema_of(data: bytes) -> str:
     """The ``schema`` field of a payload, or PayloadError if it has none."""
     try:
         return _head_decoder.decode(data).schema
-    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+    except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as exc:  # nested past any payload
         raise PayloadError(f"not an AURA payload (a msgpack map with a 'schema' field): {exc}") from None
 
 
@@ -366,7 +366,7 @@ def decode(data: bytes, payload_type: type[E]) -> E:
         decoder = _decoders[payload_type] = msgspec.msgpack.Decoder(payload_type)
     try:
         return decoder.decode(data)  # type: ignore[no-any-return]
-    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+    except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as exc:
         raise PayloadError(f"invalid {payload_type.SCHEMA} payload: {exc}") from None
 
 

@@ -7,12 +7,16 @@ import signal
 import subprocess
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
 
 from aura.common.bus import Inbox, Message
+from aura.common.logs import Throttled
 from aura.common.schemas import PayloadError
+
+TALLY_EVERY = 60.0  # s of wall time between the lines that count what a service dropped
 
 
 @contextmanager
@@ -67,28 +71,66 @@ def run_loop(
 ) -> None:
     """Hand every message to ``handle`` until ``stop`` is set; ``tick`` runs on wall-clock time.
 
-    A payload that cannot be read is logged and skipped; any other error in ``handle`` is logged with
-    its traceback and the loop goes on, so that one bad message never takes a service down.
+    A payload that cannot be read is skipped with one WARNING line per key at most every 30 s; any other
+    error in ``handle`` is logged with its traceback the first time (per key and kind of error), then counted
+    in the same way, so that a stream of bad messages neither takes a service down nor floods its log. What
+    was dropped is counted (every service's throttled problems, `Throttled.tally`) and said once a minute
+    while it grows, and on the way out.
     """
+    warn = Throttled(log)
+    seen_failures: set[tuple[str, str]] = set()
+    start = Throttled.tally()  # what other loops of this process counted before is theirs
+    reported: Counter[str] = Counter()
+    next_tally = time.monotonic() + TALLY_EVERY
     next_tick = time.monotonic() + tick_interval
-    while not stop.is_set():
-        timeout = max(0.0, next_tick - time.monotonic()) if tick else 0.2
-        message = inbox.get(timeout=min(timeout, 0.2))
-        if message is not None:
-            try:
-                handle(message)
-            except PayloadError as exc:
-                log.warning("ignored a payload on %s: %s", message.key, exc)
-            except Exception:
-                log.exception("failed to handle a message on %s; carrying on", message.key)
-            # Let go of the message now: a query is answered (its final reply sent) only when dropped.
-            message = None
-        if tick and time.monotonic() >= next_tick:
-            next_tick = time.monotonic() + tick_interval
-            try:
-                tick(time.monotonic())
-            except Exception:
-                log.exception("periodic work failed; carrying on")
+    try:
+        while not stop.is_set():
+            timeout = max(0.0, next_tick - time.monotonic()) if tick else 0.2
+            message = inbox.get(timeout=min(timeout, 0.2))
+            if message is not None:
+                try:
+                    handle(message)
+                except PayloadError as exc:
+                    warn.warning(f"payload:{message.tag}", "ignored a payload on %s: %s", message.key, str(exc)[:300])
+                except Exception as exc:
+                    failure = (message.tag, type(exc).__name__)
+                    if failure not in seen_failures:
+                        seen_failures.add(failure)
+                        warn.totals[f"failed:{message.tag}"] += 1
+                        log.exception("failed to handle a message on %s; carrying on", message.key)
+                    else:
+                        warn.warning(f"failed:{message.tag}", "failed again on a message on %s (%r); carrying on",
+                                     message.key, exc)
+                # Let go of the message now: a query is answered (its final reply sent) only when dropped.
+                message = None
+            now = time.monotonic()
+            if tick and now >= next_tick:
+                next_tick = now + tick_interval
+                try:
+                    tick(now)
+                except Exception as exc:
+                    if ("tick", type(exc).__name__) not in seen_failures:
+                        seen_failures.add(("tick", type(exc).__name__))
+                        log.exception("periodic work failed; carrying on")
+                    else:
+                        warn.warning("tick", "periodic work failed again (%r); carrying on", exc)
+            if now >= next_tally:
+                next_tally = now + TALLY_EVERY
+                reported = _say_tally(log, start, reported)
+    finally:
+        _say_tally(log, start, reported, final=True)
+
+
+def _say_tally(log: logging.Logger, start: "Counter[str]", reported: "Counter[str]", final: bool = False) -> (
+        "Counter[str]"):
+    """One line with what was dropped or failed since ``start``, if anything new was; the tally said."""
+    tally = Throttled.tally()
+    tally.subtract(start)
+    tally = +tally
+    if tally != reported or (final and tally):
+        log.warning("%s: %s", "dropped or failed in all" if final else "dropped or failed so far",
+                    ", ".join(f"{kind} {n}" for kind, n in tally.most_common()))
+    return tally
 
 
 def stop_process_group(process: subprocess.Popen[bytes], signum: signal.Signals = signal.SIGTERM,

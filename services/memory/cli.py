@@ -108,6 +108,7 @@ def list_cases(  # noqa: PLR0917 (a typer command: one parameter per option)
 ) -> None:
     """The stored cases, oldest first."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from aura.services.memory.store import strip_internal
@@ -118,16 +119,22 @@ def list_cases(  # noqa: PLR0917 (a typer command: one parameter per option)
     rows = sorted((dict(r.payload or {}) for r in store.scroll("cases", filters)),
                   key=lambda p: (float(p.get("t", 0.0)), str(p.get("case_id"))))
     memory.close()
+    from aura.common.text import json_printable, printable
+
     if as_json:
         for payload in rows:
-            typer.echo(json.dumps(strip_internal(payload), sort_keys=True, ensure_ascii=False))
+            typer.echo(json_printable(json.dumps(strip_internal(payload), sort_keys=True, ensure_ascii=False)))
         return
+
+    def cell(value: object) -> str:
+        return escape(printable(value, newlines=False))
+
     table = Table("case", "session", "vehicle", "label", "t", "lesson")
     for p in rows:
         lesson = str(p.get("lesson", ""))
-        table.add_row(str(p.get("case_id", ""))[:8], str(p.get("session")), str(p.get("vehicle")),
-                      str(p.get("label")), f"{float(p.get('t', 0.0)):.1f}",
-                      lesson if len(lesson) <= 60 else lesson[:57] + "...")
+        table.add_row(cell(str(p.get("case_id", ""))[:8]), cell(p.get("session")), cell(p.get("vehicle")),
+                      cell(p.get("label")), f"{float(p.get('t', 0.0)):.1f}",
+                      cell(lesson if len(lesson) <= 60 else lesson[:57] + "..."))
     Console().print(table)
     Console().print(f"{len(rows)} cases")
 
@@ -150,6 +157,7 @@ def show(
     config: ConfigOption = None,
 ) -> None:
     """One case in full, and where its session's archive file is."""
+    from aura.common.text import json_printable
     from aura.services.memory.store import strip_internal
 
     memory = _memory(config, data_dir, url, embedding, auto_index=False)
@@ -159,7 +167,7 @@ def show(
         out = strip_internal(payload)
         archive = memory.archive.path(str(payload.get("session", "")))
         out["archive_file"] = str(archive) if archive.exists() else None
-        typer.echo(json.dumps(out, indent=2, sort_keys=True, ensure_ascii=False))
+        typer.echo(json_printable(json.dumps(out, indent=2, sort_keys=True, ensure_ascii=False)))
 
 
 @app.command("export")
@@ -287,8 +295,12 @@ def reindex(
 def labels(data_dir: DataDirOption = None, config: ConfigOption = None) -> None:
     """Causes operators confirmed that the shipped taxonomy did not know."""
     memory = _memory(config, data_dir, None, None, auto_index=False)
+    from aura.common.text import printable
+
     for label, learned in sorted(memory.labels.items().items()):
-        typer.echo(f"{label}\t{learned.description}\t(session {learned.session})")
+        # the description is the operator's words off the bus: shown, never obeyed by the terminal
+        typer.echo(f"{printable(label, newlines=False)}\t{printable(learned.description, newlines=False, limit=500)}"
+                   f"\t(session {printable(learned.session, newlines=False)})")
 
 
 @knowledge_app.command("index")

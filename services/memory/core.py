@@ -28,6 +28,16 @@ from aura.services.memory.store import EmbeddingMismatchError, Kind, QueryError,
 log = logging.getLogger("aura.memory")
 
 
+class _Who(msgspec.Struct):
+    """Just whose an unreadable diagnosis is, to tell its sender; the rest is not even looked at."""
+
+    session: str | None = None
+    vehicle: str | None = None
+
+
+_who = msgspec.msgpack.Decoder(_Who)
+
+
 class Memory:
     def __init__(self, settings: MemorySettings,
                  embedder_factory: Callable[[MemorySettings], Embedder | None] = make_embedder) -> None:
@@ -179,15 +189,13 @@ class Memory:
     def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
         """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
         try:
-            raw = msgspec.msgpack.decode(data)
-        except msgspec.DecodeError:
+            who = _who.decode(data)
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):  # no map, or nested past reason
             return None
-        session = raw.get("session") if isinstance(raw, dict) else None
-        if not isinstance(session, str) or not session:
+        if not who.session:
             return None
-        vehicle = raw.get("vehicle")
-        return DiagnosisAck(vehicle=vehicle if isinstance(vehicle, str) and vehicle else "rov1",
-                            session=session[:200], stored=False, error=error)
+        return DiagnosisAck(vehicle=who.vehicle[:200] if who.vehicle else "rov1", session=who.session[:200],
+                            stored=False, error=error[:500])
 
     # --- searches --------------------------------------------------------------------------------------
 

@@ -16,13 +16,15 @@ from dataclasses import dataclass
 
 import zenoh
 from rich.console import Console
+from rich.markup import escape
 
 from aura.common.bus import Bus, Inbox
 from aura.common.logs import Throttled
 from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode, encode
 from aura.common.taxonomy import Taxonomy
+from aura.common.text import printable
 from aura.services.operator.commands import Command, Local, Nominal, Problem, Say, parse, to_control, to_turn
-from aura.services.operator.view import HELP, Sessions, render_turn, sessions_table
+from aura.services.operator.view import HELP, Sessions, cell, render_turn, sessions_table
 
 log = logging.getLogger("aura.operator")
 
@@ -160,7 +162,7 @@ class OperatorClient:
     def execute(self, command: Command) -> bool:
         """Carry out one command; False when the operator quits."""
         if isinstance(command, Problem):
-            self.console.print(f"[red]{command.message}[/red]")
+            self.console.print(f"[red]{escape(printable(command.message))}[/red]")
         elif isinstance(command, Nominal):
             self.nominal(command.on)
             self.console.print(f"[green]told the detector: nominal {'on' if command.on else 'off'}[/green]")
@@ -208,7 +210,7 @@ class OperatorClient:
         elif command.what == "use":
             chosen = self.choose(command.arg)
             if chosen is None:
-                self.console.print(f"[red]no session {command.arg!r}[/red]")
+                self.console.print(f"[red]no session {cell(repr(command.arg))}[/red]")
             else:
                 self.current = chosen
                 self.show(chosen)
@@ -244,7 +246,7 @@ class OperatorClient:
                 if turn.session == self.current:
                     self.console.print(render_turn(turn, self.taxonomy))
                 elif turn.who == "agent" and turn.turn == 0:
-                    self.console.print(f"[bold]new session {turn.session}[/bold]: 'use {turn.session}'")
+                    self.console.print(f"[bold]new session {cell(turn.session)}[/bold]: 'use {cell(turn.session)}'")
             self.keep_sending(time.monotonic())
             try:
                 line = lines.get_nowait()

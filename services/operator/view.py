@@ -1,12 +1,19 @@
 """What the operator sees: the sessions as they came in, and rich renderables of each turn (pure, no bus)."""
 
 from rich.console import Group, RenderableType
+from rich.markup import escape
 from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
 from aura.common.schemas import DialogTurn
 from aura.common.taxonomy import Taxonomy
+from aura.common.text import printable
+
+
+def cell(text: object) -> str:
+    """Bus text for a place rich reads as markup (a table cell, a title): escapes shown, markup inert."""
+    return escape(printable(text, newlines=False))
 
 
 class Sessions:
@@ -55,16 +62,16 @@ def hypotheses_table(turn: DialogTurn) -> Table:
     table = Table("#", "cause", "p", "evidence", "sources", "test", expand=True, show_lines=True)
     for n, h in enumerate(turn.hypotheses, start=1):
         detailed = n <= DETAILED
-        table.add_row(str(n), h.label, f"{h.probability:.0%}",
-                      "\n".join(f"• {e}" for e in h.evidence[:4]) if detailed else "",
-                      "\n".join(h.sources[:4]) if detailed else "", h.test or "")
+        table.add_row(str(n), cell(h.label), f"{h.probability:.0%}",
+                      "\n".join(f"• {cell(e)}" for e in h.evidence[:4]) if detailed else "",
+                      "\n".join(cell(x) for x in h.sources[:4]) if detailed else "", cell(h.test or ""))
     return table
 
 
 def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
     if turn.who == "operator":
-        return Text.assemble(("  you ", "bold cyan"), (f"[{turn.kind}] ", "cyan"), turn.text)
-    parts: list[RenderableType] = [Text(turn.text)]
+        return Text.assemble(("  you ", "bold cyan"), (f"[{turn.kind}] ", "cyan"), printable(turn.text))
+    parts: list[RenderableType] = [Text(printable(turn.text))]
     if turn.hypotheses:
         parts.append(hypotheses_table(turn))
     if turn.check and turn.check in taxonomy.checks:
@@ -72,20 +79,21 @@ def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
         parts.append(Text.assemble(("Check asked: ", "bold yellow"), f"{check.id} ({check.title}) — answer with ",
                                    (" | ".join(check.answers), "yellow")))
     for path in turn.attachments:
-        parts.append(Text.assemble(("Picture: ", "bold"), path))
+        parts.append(Text.assemble(("Picture: ", "bold"), printable(path, newlines=False)))
     style = "green" if turn.kind == "conclusion" else "blue"
-    title = f"{turn.session} · turn {turn.turn} · {turn.kind}"
-    return Panel(Group(*parts), title=title, subtitle=turn.backend or "", border_style=style)
+    title = f"{cell(turn.session)} · turn {turn.turn} · {turn.kind}"
+    return Panel(Group(*parts), title=title, subtitle=cell(turn.backend or ""), border_style=style)
 
 
 def sessions_table(sessions: Sessions, current: str | None) -> Table:
     table = Table("n", "session", "state", "turns", "leading cause", "asked")
     for n, sid in enumerate(sessions.ids(), start=1):
         last = sessions.last_agent(sid)
-        lead = f"{last.hypotheses[0].label} {last.hypotheses[0].probability:.0%}" if last and last.hypotheses else ""
+        lead = f"{cell(last.hypotheses[0].label)} {last.hypotheses[0].probability:.0%}" if last and last.hypotheses \
+            else ""
         marker = "*" if sid == current else ""
-        table.add_row(f"{n}{marker}", sid, "open" if sessions.is_open(sid) else "concluded",
-                      str(len(sessions.ordered(sid))), lead, (last.check or "") if last else "")
+        table.add_row(f"{n}{marker}", cell(sid), "open" if sessions.is_open(sid) else "concluded",
+                      str(len(sessions.ordered(sid))), lead, cell(last.check or "") if last else "")
     return table
 
 

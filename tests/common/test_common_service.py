@@ -55,7 +55,10 @@ def test_run_loop_logs_bad_payloads_and_failures_and_carries_on(caplog: pytest.L
         run_loop(inbox, handle, stop, log)  # returns once seq 3 set the stop event
     assert handled == [1, 3]
     records = [r for r in caplog.records if r.name == "test.service.loop"]
-    assert [r.levelno for r in records] == [logging.WARNING, logging.ERROR]
+    assert [r.levelno for r in records] == [logging.WARNING, logging.ERROR, logging.WARNING]
+    assert "dropped or failed in all: " in records[2].getMessage()  # the drop counter, on the way out
+    assert "payload:aura/telemetry/real 1" in records[2].getMessage()
+    assert "failed:aura/telemetry/real 1" in records[2].getMessage()
     assert "ignored a payload on aura/telemetry/real: not an AURA payload" in records[0].getMessage()
     assert "failed to handle a message on aura/telemetry/real" in records[1].getMessage()
     assert records[1].exc_info is not None
