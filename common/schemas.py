@@ -15,6 +15,14 @@ Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Count = Annotated[int, msgspec.Meta(ge=0)]
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=200)]
 Label = Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,63}$")]
+# Sizes past which text is a broken or hostile sender, not a person: said to the sender as a PayloadError.
+OPERATOR_TEXT_MAX = 2000  # characters of an operator's turn: a few paragraphs typed on a tether
+DESCRIPTION_MAX = 500  # characters of a new cause's description, in the operator's words
+# What AURA's own services write (an agent's turn, a lesson, a transcript) is not limited here: a limit a
+# writer trips over would lose a confirmed diagnosis; what they carry of the operator's words is.
+Description = Annotated[str, msgspec.Meta(max_length=DESCRIPTION_MAX)]
+# Labels AURA itself gives meaning to: never a cause an operator can teach.
+RESERVED_LABELS = frozenset({"false_alarm", "unknown"})
 
 
 class PayloadError(ValueError):
@@ -201,12 +209,24 @@ class Confirmation(msgspec.Struct, kw_only=True):
     """The operator's confirmed cause: a taxonomy label, or a new one with its description."""
 
     label: Label
-    description: str | None = None
+    description: Description | None = None
     new: bool = False
 
     def __post_init__(self) -> None:
         if self.new and not self.description:
             raise ValueError("a new cause needs a description in the operator's words")
+        _not_reserved(self.label, self.new)
+
+
+def _not_reserved(label: str, new: bool) -> None:
+    if new and label in RESERVED_LABELS:
+        raise ValueError(f"{label!r} is AURA's own word, not a cause to learn (say 'false alarm', or confirm "
+                         "a cause in other words)")
+
+
+def _at_most(text: str, limit: int, what: str) -> None:
+    if len(text) > limit:
+        raise ValueError(f"{what} is {len(text)} characters long, more than the {limit} allowed")
 
 
 class DialogTurn(Envelope, kw_only=True):
@@ -232,6 +252,8 @@ class DialogTurn(Envelope, kw_only=True):
             raise ValueError("an answer turn needs the check and its catalogue value")
         if self.kind == "confirm" and self.confirm is None:
             raise ValueError("a confirm turn needs the confirmed label")
+        if self.who == "operator":
+            _at_most(self.text, OPERATOR_TEXT_MAX, "the operator's text")
 
 
 # --- aura.diagnosis/1 --------------------------------------------------------------------------------
@@ -240,8 +262,11 @@ class DialogTurn(Envelope, kw_only=True):
 class RootCause(msgspec.Struct, kw_only=True):
     label: Label
     text: str
-    description: str | None = None
+    description: Description | None = None
     new: bool = False  # the taxonomy did not know this cause
+
+    def __post_init__(self) -> None:
+        _not_reserved(self.label, self.new)
 
 
 class Diagnosis(Envelope, kw_only=True):
@@ -368,6 +393,12 @@ def decode(data: bytes, payload_type: type[E]) -> E:
         return decoder.decode(data)  # type: ignore[no-any-return]
     except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as exc:
         raise PayloadError(f"invalid {payload_type.SCHEMA} payload: {exc}") from None
+
+
+def checked(payload: E) -> E:
+    """``payload`` as a reader will take it, or the PayloadError it would give: for a sender to hear it first
+    (a Struct built in code is not held to its size and pattern constraints until it is decoded)."""
+    return decode(encode(payload), type(payload))
 
 
 def to_builtins(payload: msgspec.Struct) -> Any:

@@ -8,6 +8,7 @@ full disk leaves the previous record whole.
 
 import contextlib
 import hashlib
+import json
 import os
 import re
 import tempfile
@@ -16,7 +17,7 @@ from typing import ClassVar, Literal
 
 import msgspec
 
-from aura.common.schemas import Diagnosis
+from aura.common.schemas import RESERVED_LABELS, Diagnosis
 
 Status = Literal["distilled", "false_alarm", "rejected", "unknown_cause"]
 _SAFE = re.compile(r"[^A-Za-z0-9._-]")
@@ -43,6 +44,16 @@ class LearnedLabel(msgspec.Struct, kw_only=True):
     description: str
     session: str
     t: float
+
+
+def encode_record(record: SessionRecord) -> bytes:
+    """The record as JSON that keeps every number: a NaN or an infinity (a broken sensor's, a fuzzer's) is
+    written as JSON's common extension NaN / Infinity, where plain JSON would write null, unreadable as a float."""
+    return json.dumps(msgspec.to_builtins(record), ensure_ascii=False, allow_nan=True).encode()
+
+
+def decode_record(data: bytes) -> SessionRecord:
+    return msgspec.convert(json.loads(data), SessionRecord)
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -85,7 +96,7 @@ class Archive:
     def write(self, record: SessionRecord) -> Path:
         path = self.path(record.session)
         try:
-            write_atomic(path, msgspec.json.encode(record))
+            write_atomic(path, encode_record(record))
         except OSError as exc:
             raise ArchiveError(exc.errno, f"could not archive session {record.session!r} in {path}: "
                                           f"{exc.strerror or exc}") from None
@@ -94,10 +105,10 @@ class Archive:
     def read(self, session: str) -> SessionRecord | None:
         path = self.path(session)
         try:
-            return msgspec.json.decode(path.read_bytes(), type=SessionRecord)
+            return decode_record(path.read_bytes())
         except FileNotFoundError:
             return None
-        except (OSError, msgspec.DecodeError, msgspec.ValidationError) as exc:
+        except (OSError, ValueError, RecursionError, msgspec.DecodeError, msgspec.ValidationError) as exc:
             raise ArchiveError(f"session record {path} cannot be read: {exc}") from None
 
     def sessions(self) -> list[Path]:
@@ -123,8 +134,8 @@ class Labels:
         return dict(self._labels)
 
     def add(self, label: str, description: str, session: str, t: float) -> bool:
-        """Record a new label (True), or leave a known one as it was (False)."""
-        if label in self._labels:
+        """Record a new label (True), or leave a known one as it was (False); a reserved one is never learned."""
+        if label in self._labels or label in RESERVED_LABELS:
             return False
         updated = {**self._labels, label: LearnedLabel(description=description, session=session, t=t)}
         try:

@@ -15,7 +15,7 @@ from typing import Any
 import msgspec
 
 from aura.common.logs import Throttled
-from aura.common.schemas import Diagnosis, DiagnosisAck, SearchQuery, SearchResult
+from aura.common.schemas import RESERVED_LABELS, Diagnosis, DiagnosisAck, SearchQuery, SearchResult
 from aura.common.taxonomy import load_taxonomy
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
@@ -136,7 +136,7 @@ class Memory:
         assert self.store is not None
         cause = diagnosis.root_cause
         assert cause is not None
-        learned = cause.label not in load_taxonomy().faults
+        learned = cause.label not in load_taxonomy().faults and cause.label not in RESERVED_LABELS
         description = cause.description or cause.text
         if learned:  # a cause the taxonomy did not know: its description is matched like the lesson
             case = case_from_payload({**case.payload, "new_label": True, "label_description": description})

@@ -19,6 +19,7 @@ from aura.services.memory.store import Kind
 
 log = logging.getLogger("aura.memory")
 SERVICE = "memory"
+PLOTS_WAITING = 4  # pictures queued at most; past that a session's is left to be drawn when it comes again
 
 
 class MemoryService:
@@ -28,6 +29,7 @@ class MemoryService:
         self.inbox = inbox
         # Residual pictures are drawn on a thread of their own: queries must not wait for matplotlib.
         self.painter = painter
+        self._painting: set[str] = set()  # sessions whose picture is queued or being drawn
         self._warn = Throttled(log)
 
     def handle(self, message: Message) -> None:
@@ -53,11 +55,18 @@ class MemoryService:
                 self._ack(nack)
             return
         self._ack(self.memory.on_diagnosis(diagnosis))
-        if self.memory.needs_plot(diagnosis.session):
-            self.painter.submit(self.memory.render_plot, diagnosis).add_done_callback(
-                lambda done: self._plotted(diagnosis.session, done))
+        if diagnosis.session in self._painting or not self.memory.needs_plot(diagnosis.session):
+            return
+        if len(self._painting) >= PLOTS_WAITING:  # a bounded queue: a storm of diagnoses must not pile up work
+            self._warn.warning("plots-full", "no residual picture for session %s now: %d are being drawn",
+                               diagnosis.session, len(self._painting))
+            return
+        self._painting.add(diagnosis.session)
+        self.painter.submit(self.memory.render_plot, diagnosis).add_done_callback(
+            lambda done: self._plotted(diagnosis.session, done))
 
     def _plotted(self, session: str, done: "Future[str | None]") -> None:
+        self._painting.discard(session)  # a set's discard is atomic: safe from the painter's thread
         if done.cancelled():
             return
         if (failed := done.exception()) is not None:

@@ -82,8 +82,11 @@ def show(ctx: typer.Context, session: Annotated[str | None, typer.Argument(help=
 @app.command("send")
 def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Session id.")],
          line: Annotated[str, typer.Argument(help='A reply or command, e.g. "confirm tether_snag".')],
-         wait: WaitOption = 10.0) -> None:
-    """Send one reply or command to a session and print agent_b's answer."""
+         wait: Annotated[float | None, typer.Option(
+             "--wait", help="Give up after this many seconds (default: resend until answered, or Ctrl-C).")] = None,
+         ) -> None:
+    """Send one reply or command to a session and print agent_b's answer, resending until it comes."""
+    from aura.common.service import shutdown_on_signals
     from aura.services.operator.commands import Nominal, Problem, Say, parse
     from aura.services.operator.view import render_turn
 
@@ -95,15 +98,21 @@ def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Sessio
             typer.echo(command.message, err=True)
             raise typer.Exit(2)
         if isinstance(command, Nominal):
-            if not client.nominal(command.on, wait=wait):
+            if not client.nominal(command.on, wait=3.0 if wait is None else wait):
                 typer.echo("no detector is listening on the bus", err=True)
             return
         if not isinstance(command, Say):
             typer.echo("send takes a reply or a command for the agent", err=True)
             raise typer.Exit(2)
-        answer = client.send_and_wait(session, command, wait)
+        try:
+            with shutdown_on_signals() as stop:
+                answer = client.send_and_wait(session, command, wait, stop=stop)
+        except ValueError as exc:  # what agent_b would refuse (PayloadError is one)
+            typer.echo(f"not sent: {exc}", err=True)
+            raise typer.Exit(2) from None
         if answer is None:
-            typer.echo(f"agent_b did not answer within {wait:g} s", err=True)
+            typer.echo("agent_b did not answer: stopped" + (f" after {wait:g} s" if wait is not None else ""),
+                       err=True)
             raise typer.Exit(1)
         client.console.print(render_turn(answer, client.taxonomy))
 

@@ -8,6 +8,7 @@ repeated message once), so a message is not lost to a peer that is still connect
 
 import itertools
 import logging
+import math
 import queue
 import threading
 import time
@@ -39,6 +40,7 @@ class Pending:
     turn: DialogTurn
     since: float
     next_send: float
+    told: bool = False  # the operator was told it is slow
 
 
 class OperatorClient:
@@ -122,13 +124,15 @@ class OperatorClient:
         last = self.sessions.last_agent(sent.session)
         return last is not None and last.turn > sent.turn
 
-    def send_and_wait(self, session: str, say: Say, wait: float, every: float = 1.0,
-                      on_turn: Callable[[DialogTurn], None] | None = None) -> DialogTurn | None:
-        """Send, and send again every ``every`` s until the agent answers or ``wait`` s pass."""
+    def send_and_wait(self, session: str, say: Say, wait: float | None = None, *, every: float = 1.0,
+                      on_turn: Callable[[DialogTurn], None] | None = None,
+                      stop: threading.Event | None = None) -> DialogTurn | None:
+        """Send, and send again every ``every`` s until the agent answers, ``stop`` is set or ``wait`` s pass (by
+        default never: a turn is not given up because agent_b is down a while)."""
         sent = self.say(session, say)
-        deadline = time.monotonic() + wait
+        deadline = math.inf if wait is None else time.monotonic() + wait
         next_send = time.monotonic() + every
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
             for turn in self.poll(timeout=0.1):
                 if on_turn:
                     on_turn(turn)
@@ -172,19 +176,25 @@ class OperatorClient:
             self.console.print("[red]no session selected: 'sessions', then 'use N'[/red]")
         else:
             now = time.monotonic()
-            self.pending.append(Pending(self.say(self.current, command), since=now, next_send=now + 2.0))
+            try:
+                turn = self.say(self.current, command)
+            except ValueError as exc:  # what agent_b would refuse (a PayloadError among them): said here, not sent
+                self.console.print(f"[red]not sent: {escape(printable(exc))}[/red]")
+                return True
+            self.pending.append(Pending(turn, since=now, next_send=now + 2.0))
         return True
 
-    def keep_sending(self, now: float, every: float = 2.0, give_up: float = 60.0) -> None:
-        """Send again what the agent has not answered yet; after ``give_up`` s say so and stop."""
+    def keep_sending(self, now: float, every: float = 2.0, slow: float = 60.0) -> None:
+        """Send again what the agent has not answered yet, until it does (or its session closes); past ``slow``
+        s, say so once."""
         still = []
         for item in self.pending:
             if self.answered(item.turn) or not self.sessions.is_open(item.turn.session):
                 continue
-            if now - item.since > give_up:
-                self.console.print(f"[red]agent_b did not answer your {item.turn.kind} in {give_up:g} s: "
-                                   "is it up? ('sessions' to check, then reply again)[/red]")
-                continue
+            if now - item.since > slow and not item.told:
+                item.told = True
+                self.console.print(f"[yellow]agent_b has not answered your {item.turn.kind} in {slow:g} s: still "
+                                   "sending it ('sessions' to check who is up)[/yellow]")
             if now >= item.next_send:
                 self.resend(item.turn)
                 item.next_send = now + every

@@ -19,7 +19,16 @@ import shlex
 from dataclasses import dataclass
 from typing import Literal
 
-from aura.common.schemas import CheckAnswer, Confirmation, Control, DialogTurn
+from aura.common.schemas import (
+    DESCRIPTION_MAX,
+    OPERATOR_TEXT_MAX,
+    RESERVED_LABELS,
+    CheckAnswer,
+    Confirmation,
+    Control,
+    DialogTurn,
+    checked,
+)
 from aura.common.taxonomy import Taxonomy
 
 
@@ -71,6 +80,8 @@ def parse(line: str, taxonomy: Taxonomy, asked: str | None = None, known_labels:
     text = line.strip()
     if not text:
         return Problem("type a reply, or 'help'")
+    if len(text) > OPERATOR_TEXT_MAX:
+        return Problem(f"that is {len(text)} characters; a reply holds at most {OPERATOR_TEXT_MAX}: say it shorter")
     head, _, rest = text.partition(" ")
     word = head.lower()
     rest = rest.strip()
@@ -132,6 +143,11 @@ def _confirm(rest: str, labels: tuple[str, ...]) -> Command:
             words = more.strip().strip("\"'")
         if not words:
             return Problem("confirm new needs the cause in your own words")
+        if len(words) > DESCRIPTION_MAX:
+            return Problem(f"a new cause is described in at most {DESCRIPTION_MAX} characters (this is {len(words)})")
+        if _slug(words) in RESERVED_LABELS:
+            return Problem(f"{_slug(words)!r} is AURA's own word, not a cause: for nothing wrong say 'false alarm'; "
+                           "for a cause you found, describe it")
         return Say("confirm", words, confirm=Confirmation(label=_slug(words), description=words, new=True))
     label = rest.lower()
     if label not in labels and label != "unknown":
@@ -140,9 +156,11 @@ def _confirm(rest: str, labels: tuple[str, ...]) -> Command:
 
 
 def to_turn(say: Say, session: str, *, turn: int, t: float, seq: int, vehicle: str) -> DialogTurn:
-    """The aura.dialog/1 payload for a message; ``turn`` is the next number after the last one seen."""
-    return DialogTurn(vehicle=vehicle, t=t, seq=seq, session=session, turn=turn, who="operator", kind=say.kind,
-                      text=say.text, answer=say.answer, confirm=say.confirm)
+    """The aura.dialog/1 payload for a message; ``turn`` is the next number after the last one seen.
+
+    PayloadError (a ValueError) says what a reader would refuse in it, before it is sent."""
+    return checked(DialogTurn(vehicle=vehicle, t=t, seq=seq, session=session, turn=turn, who="operator",
+                              kind=say.kind, text=say.text, answer=say.answer, confirm=say.confirm))
 
 
 def to_control(nominal: Nominal, *, t: float, seq: int, vehicle: str) -> Control:

@@ -317,3 +317,37 @@ def test_no_pickle_anywhere() -> None:
     assert any(p.name == "schemas.py" for p in sources)
     offenders = [hit for p in sources for hit in _pickling(p.read_text(encoding="utf-8"), str(p.relative_to(REPO)))]
     assert offenders == []
+
+
+def test_text_and_identifiers_have_limits_said_to_the_sender() -> None:
+    from aura.common.schemas import (
+        DESCRIPTION_MAX,
+        OPERATOR_TEXT_MAX,
+        Confirmation,
+        DialogTurn,
+        PayloadError,
+        checked,
+        decode,
+        to_builtins,
+    )
+
+    with pytest.raises(ValueError, match="more than the 2000 allowed"):  # built in code: at once
+        DialogTurn(session="s1", turn=1, who="operator", kind="context", text="x" * (OPERATOR_TEXT_MAX + 1))
+    raw = to_builtins(DialogTurn(session="s1", turn=1, who="operator", kind="context", text="x"))
+    raw["text"] = "x" * 10_000_000  # the 10 MB turn of a sender that builds its payloads by hand
+    with pytest.raises(PayloadError, match="more than the 2000 allowed"):
+        decode(msgspec.msgpack.encode(raw), DialogTurn)
+    ok = DialogTurn(session="s1", turn=1, who="operator", kind="context", text="x" * OPERATOR_TEXT_MAX)
+    assert checked(ok) == ok
+    agent = DialogTurn(session="s1", turn=1, who="agent", kind="question", text="x" * 5000)
+    assert checked(agent) == agent  # an agent's turn may be longer
+    described = DialogTurn(session="s1", turn=1, who="operator", kind="confirm", text="new",
+                           confirm=Confirmation(label="lost_weight", description="d" * (DESCRIPTION_MAX + 1),
+                                                new=True))
+    with pytest.raises(PayloadError, match="500"):
+        checked(described)
+    with pytest.raises(PayloadError, match="200"):
+        checked(DialogTurn(session="s" * 201, turn=1, who="operator", kind="context", text="x"))
+    with pytest.raises(ValueError, match="AURA's own word"):
+        Confirmation(label="false_alarm", description="nothing", new=True)
+    assert Confirmation(label="unknown").label == "unknown"  # confirming 'unknown' is still allowed, not teaching it

@@ -117,3 +117,17 @@ def test_the_view_keeps_each_turn_once_in_order() -> None:
     console.print(sessions_table(sessions, "s1"))
     out = console.export_text()
     assert "tether_snag" in out and "BR t/360" in out and "caught_pulling" in out and "concluded" in out
+
+
+def test_reserved_labels_and_oversized_replies_are_refused_before_sending() -> None:
+    from aura.common.schemas import OPERATOR_TEXT_MAX
+    from aura.services.operator.commands import Problem, Say, parse, to_turn
+
+    taxonomy = load_taxonomy()
+    for line in ("confirm new false_alarm", 'confirm new "unknown"', "confirm new False Alarm"):
+        command = parse(line, taxonomy)
+        assert isinstance(command, Problem) and "AURA's own word" in command.message, line
+    assert isinstance(parse("context " + "x" * OPERATOR_TEXT_MAX, taxonomy), Problem)
+    assert isinstance(parse('confirm new "' + "w" * 600 + '"', taxonomy), Problem)
+    with pytest.raises(ValueError, match="allowed"):
+        to_turn(Say("context", "x" * (OPERATOR_TEXT_MAX + 1)), "s1", turn=1, t=0.0, seq=1, vehicle="rov1")
