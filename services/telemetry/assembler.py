@@ -233,7 +233,7 @@ class Assembler:
         number = int(msg.custom_mode)
         name = MODE_NAMES.get(number)
         if name is None and number != self.mode_number:
-            self._warn.warning(f"mode{number}", "the vehicle reports mode number %d, unknown to ArduSub", number)
+            self._warn.warning("mode", "the vehicle reports mode number %d, unknown to ArduSub", number)
         self.mode, self.mode_number = name, number
         self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 

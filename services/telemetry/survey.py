@@ -43,20 +43,31 @@ def survey(path: str) -> Survey:
     """Read the whole log (LinkError if it cannot be opened)."""
     settings = TelemetrySettings(mavlink=path, replay_speed="max")
     conn = open_link(settings)
-    items: queue.Queue[Any] = queue.Queue()
-    reader = Reader(conn, items, threading.Event(), replay=True, speed=None)
-    try:
-        reader.run()
-    finally:
-        conn.close()
+    items: queue.Queue[Any] = queue.Queue(maxsize=10_000)  # read as it is summed up: a big log is never all held
+    stop = threading.Event()
+    reader = Reader(conn, items, stop, replay=True, speed=None)
+    reader.start()
     asm = Assembler(settings)
     kinds: Counter[str] = Counter()
     modes: Counter[str] = Counter()
-    while (item := items.get_nowait()) is not _END:
-        msg, wall = item
-        kinds[f"{msg.get_type()} ({msg.get_srcSystem()}/{msg.get_srcComponent()})"] += 1
-        asm.feed(msg, wall)
-        for _ in asm.samples():
-            modes[str(asm.mode)] += 1
+    try:
+        while True:
+            try:
+                item = items.get(timeout=0.5)
+            except queue.Empty:
+                if reader.is_alive():
+                    continue
+                break  # the reader ended without saying so: what it read is summed up
+            if item is _END:
+                break
+            msg, wall = item
+            kinds[f"{msg.get_type()} ({msg.get_srcSystem()}/{msg.get_srcComponent()})"] += 1
+            asm.feed(msg, wall)
+            for _ in asm.samples():
+                modes[str(asm.mode)] += 1
+    finally:
+        stop.set()
+        reader.join(timeout=5.0)
+        conn.close()
     return Survey(path, dict(asm.counts), reader.stamps.span, reader.stamps.jumps, asm.system, asm.frame, kinds,
                   modes)
