@@ -185,8 +185,8 @@ class Assembler:
                 old = self._values.get(name)
                 if old is not None and old.seen > seen:
                     continue  # an older frame that came late never overwrites a newer value
-                field = next(f for n, f, _ in channels if n == name)
-                self._values[name] = _Value(value, seen, kind, field, CHANNELS[name].unit)
+                ch = CHANNELS[name]
+                self._values[name] = _Value(value, seen, kind, ch.field, ch.unit)
         elif kind == "STATUSTEXT":
             self._status(msg, seen)
         elif kind == "NAMED_VALUE_FLOAT" and msg.name == "PilotGain" and 0.0 < msg.value <= 1.0:
