@@ -82,3 +82,16 @@ def test_a_storm_of_diagnoses_queues_a_bounded_number_of_pictures(memory: Memory
     finally:
         painter.go.set()
         painter.shutdown(wait=True)
+
+
+def test_memory_labels_shows_a_description_without_obeying_it(tmp_path: Any) -> None:
+    from typer.testing import CliRunner
+
+    from aura.services.memory.cli import app
+
+    labels = Labels(tmp_path / "mem" / "labels.json")
+    assert labels.add("lost_weight", "\x1b[2J\x1b]52;c;cm0gLXJm\x07weight gone" + "w" * 2000, "s\x1b[H", 1.0)
+    result = CliRunner().invoke(app, ["labels", "--data-dir", str(tmp_path / "mem")])
+    assert result.exit_code == 0, result.output
+    assert "\x1b" not in result.output and "\x07" not in result.output
+    assert "\\x1b[2J" in result.output and "weight gone" in result.output and "more characters" in result.output
