@@ -116,16 +116,17 @@ def run_loop(
                         warn.warning("tick", "periodic work failed again (%r); carrying on", exc)
             if now >= next_tally:
                 next_tally = now + TALLY_EVERY
-                reported = _say_tally(log, start, reported)
+                reported = _say_tally(log, start, reported, inbox)
     finally:
-        _say_tally(log, start, reported, final=True)
+        _say_tally(log, start, reported, inbox, final=True)
 
 
-def _say_tally(log: logging.Logger, start: "Counter[str]", reported: "Counter[str]", final: bool = False) -> (
-        "Counter[str]"):
+def _say_tally(log: logging.Logger, start: "Counter[str]", reported: "Counter[str]", inbox: Inbox,
+               final: bool = False) -> "Counter[str]":
     """One line with what was dropped or failed since ``start``, if anything new was; the tally said."""
     tally = Throttled.tally()
     tally.subtract(start)
+    tally["inbox_full"] = inbox.dropped  # samples let go because the loop fell behind: the oldest first
     tally = +tally
     if tally != reported or (final and tally):
         log.warning("%s: %s", "dropped or failed in all" if final else "dropped or failed so far",

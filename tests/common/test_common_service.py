@@ -179,3 +179,14 @@ def test_a_service_process_stops_cleanly_on_a_signal(
     assert "stopped cleanly" in out
     assert f"received {signum.name}, stopping" in err
     assert "Traceback" not in err
+
+
+def test_run_loop_counts_what_a_full_inbox_let_go(caplog: pytest.LogCaptureFixture) -> None:
+    inbox = Inbox(capacity=2)
+    for i in range(5):
+        inbox.put(message(bytes([i])))
+    stop = threading.Event()
+    log = logging.getLogger("test.service.full")
+    with caplog.at_level(logging.WARNING, logger="test.service.full"):
+        run_loop(inbox, lambda m: stop.set() if m.payload == b"\x04" else None, stop, log)
+    assert any("inbox_full 3" in r.getMessage() for r in caplog.records)
