@@ -57,15 +57,16 @@ class Pending:
     turn: DialogTurn
     since: float
     next_send: float
+    told: bool = False  # the operator was told it is slow
 
 
 class Unanswered:
-    """The operator's turns sent and not answered yet, each sent again every ``every`` s until the agent answers,
-    the session closes, or ``give_up`` s pass (the agent counts a repeated turn once)."""
+    """The operator's turns sent and not answered yet, each sent again every ``every`` s until the agent answers
+    or the session closes (the agent counts a repeated turn once); past ``slow`` s the operator is told, once."""
 
-    def __init__(self, every: float = 2.0, give_up: float = 60.0) -> None:
+    def __init__(self, every: float = 2.0, slow: float = 60.0) -> None:
         self.every = every
-        self.give_up = give_up
+        self.slow = slow
         self.items: list[Pending] = []
 
     def add(self, turn: DialogTurn, now: float) -> None:
@@ -75,22 +76,22 @@ class Unanswered:
         return len(self.items)
 
     def due(self, sessions: Sessions, now: float) -> tuple[list[DialogTurn], list[DialogTurn]]:
-        """What to send again now, and what to give up on (said to the operator once)."""
+        """What to send again now, and what has just become slow (to be said to the operator once)."""
         resend: list[DialogTurn] = []
-        lost: list[DialogTurn] = []
+        slow: list[DialogTurn] = []
         still = []
         for item in self.items:
             if answered(sessions, item.turn) or not sessions.is_open(item.turn.session):
                 continue
-            if now - item.since > self.give_up:
-                lost.append(item.turn)
-                continue
+            if now - item.since > self.slow and not item.told:
+                item.told = True
+                slow.append(item.turn)
             if now >= item.next_send:
                 resend.append(item.turn)
                 item.next_send = now + self.every
             still.append(item)
         self.items = still
-        return resend, lost
+        return resend, slow
 
 
 def answered(sessions: Sessions, sent: DialogTurn) -> bool:

@@ -58,7 +58,7 @@ class Console:
         self.state = ConsoleState(taxonomy, keep=settings.anomalies)
         self.fragments = Fragments()
         self.changed = threading.Condition()
-        self.pending = Unanswered(every=settings.resend_every, give_up=settings.give_up)
+        self.pending = Unanswered(every=settings.resend_every, slow=settings.slow_after)
         self._seq: Iterator[int] = itertools.count(int(time.time() * 1000) % 1_000_000_000)
         self._warn = Throttled(log)
 
@@ -125,13 +125,13 @@ class Console:
 
     def tick(self, now: float) -> None:
         with self.changed:
-            resend, lost = self.pending.due(self.state.sessions, now)
+            resend, slow = self.pending.due(self.state.sessions, now)
             for turn in resend:
                 self.bus.put(self.keys.dialog_operator(turn.session), turn)
-            for turn in lost:
-                self.state.notice(session_item(turn.session), f"Agent B did not answer the {turn.kind} sent "
-                                  f"{self.pending.give_up:g} s ago: is agent_b up? Send it again.")
-            if lost:
+            for turn in slow:
+                self.state.notice(session_item(turn.session), f"Agent B has not answered the {turn.kind} sent "
+                                  f"{self.pending.slow:g} s ago: is agent_b up? It is still being sent.")
+            if slow:
                 self.changed.notify_all()
 
     # --- a page ------------------------------------------------------------------------------------------

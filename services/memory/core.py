@@ -16,7 +16,7 @@ import msgspec
 
 from aura.common.label_models import prepare
 from aura.common.logs import Throttled
-from aura.common.schemas import Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
+from aura.common.schemas import RESERVED_LABELS, Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
 from aura.common.taxonomy import load_taxonomy
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
@@ -27,6 +27,16 @@ from aura.services.memory.signature import signature_of
 from aura.services.memory.store import EmbeddingMismatchError, Kind, QueryError, Store, StoreError
 
 log = logging.getLogger("aura.memory")
+
+
+class _Who(msgspec.Struct):
+    """Just whose an unreadable diagnosis is, to tell its sender; the rest is not even looked at."""
+
+    session: str | None = None
+    vehicle: str | None = None
+
+
+_who = msgspec.msgpack.Decoder(_Who)
 
 
 class Memory:
@@ -130,7 +140,7 @@ class Memory:
         assert self.store is not None
         cause = diagnosis.root_cause
         assert cause is not None
-        learned = cause.label not in load_taxonomy().faults
+        learned = cause.label not in load_taxonomy().faults and cause.label not in RESERVED_LABELS
         description = cause.description or cause.text
         if learned:  # a cause the taxonomy did not know: its description is matched like the lesson
             case = case_from_payload({**case.payload, "new_label": True, "label_description": description})
@@ -184,15 +194,13 @@ class Memory:
     def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
         """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
         try:
-            raw = msgspec.msgpack.decode(data)
-        except msgspec.DecodeError:
+            who = _who.decode(data)
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):  # no map, or nested past reason
             return None
-        session = raw.get("session") if isinstance(raw, dict) else None
-        if not isinstance(session, str) or not session:
+        if not who.session:
             return None
-        vehicle = raw.get("vehicle")
-        return DiagnosisAck(vehicle=vehicle if isinstance(vehicle, str) and vehicle else "rov1",
-                            session=session[:200], stored=False, error=error)
+        return DiagnosisAck(vehicle=who.vehicle[:200] if who.vehicle else "rov1", session=who.session[:200],
+                            stored=False, error=error[:500])
 
     # --- searches --------------------------------------------------------------------------------------
 

@@ -8,6 +8,7 @@ repeated message once), so a message is not lost to a peer that is still connect
 
 import itertools
 import logging
+import math
 import queue
 import threading
 import time
@@ -15,6 +16,7 @@ from collections.abc import Callable, Iterator
 
 import zenoh
 from rich.console import Console
+from rich.markup import escape
 
 from aura.common.bus import Bus, Inbox
 from aura.common.commands import Command, Local, Nominal, Problem, Say, parse, to_control, to_turn
@@ -22,7 +24,8 @@ from aura.common.logs import Throttled
 from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode, encode
 from aura.common.sessions import Sessions, Unanswered, answered
 from aura.common.taxonomy import Taxonomy
-from aura.services.operator.view import HELP, render_turn, sessions_table
+from aura.common.text import printable
+from aura.services.operator.view import HELP, cell, render_turn, sessions_table
 
 log = logging.getLogger("aura.operator")
 
@@ -112,13 +115,15 @@ class OperatorClient:
     def answered(self, sent: DialogTurn) -> bool:
         return answered(self.sessions, sent)
 
-    def send_and_wait(self, session: str, say: Say, wait: float, every: float = 1.0,
-                      on_turn: Callable[[DialogTurn], None] | None = None) -> DialogTurn | None:
-        """Send, and send again every ``every`` s until the agent answers or ``wait`` s pass."""
+    def send_and_wait(self, session: str, say: Say, wait: float | None = None, *, every: float = 1.0,
+                      on_turn: Callable[[DialogTurn], None] | None = None,
+                      stop: threading.Event | None = None) -> DialogTurn | None:
+        """Send, and send again every ``every`` s until the agent answers, ``stop`` is set or ``wait`` s pass (by
+        default never: a turn is not given up because agent_b is down a while)."""
         sent = self.say(session, say)
-        deadline = time.monotonic() + wait
+        deadline = math.inf if wait is None else time.monotonic() + wait
         next_send = time.monotonic() + every
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
             for turn in self.poll(timeout=0.1):
                 if on_turn:
                     on_turn(turn)
@@ -151,7 +156,7 @@ class OperatorClient:
     def execute(self, command: Command) -> bool:
         """Carry out one command; False when the operator quits."""
         if isinstance(command, Problem):
-            self.console.print(f"[red]{command.message}[/red]")
+            self.console.print(f"[red]{escape(printable(command.message))}[/red]")
         elif isinstance(command, Nominal):
             self.nominal(command.on)
             self.console.print(f"[green]told the detector: nominal {'on' if command.on else 'off'}[/green]")
@@ -160,15 +165,21 @@ class OperatorClient:
         elif self.current is None:
             self.console.print("[red]no session selected: 'sessions', then 'use N'[/red]")
         else:
-            self.pending.add(self.say(self.current, command), time.monotonic())
+            try:
+                turn = self.say(self.current, command)
+            except ValueError as exc:  # what agent_b would refuse (a PayloadError among them): said here, not sent
+                self.console.print(f"[red]not sent: {escape(printable(exc))}[/red]")
+                return True
+            self.pending.add(turn, time.monotonic())
         return True
 
     def keep_sending(self, now: float) -> None:
-        """Send again what the agent has not answered yet; after a while say so and stop."""
-        resend, lost = self.pending.due(self.sessions, now)
-        for turn in lost:
-            self.console.print(f"[red]agent_b did not answer your {turn.kind} in {self.pending.give_up:g} s: "
-                               "is it up? ('sessions' to check, then reply again)[/red]")
+        """Send again what the agent has not answered yet, until it does (or its session closes); when it is
+        slow, say so once."""
+        resend, slow = self.pending.due(self.sessions, now)
+        for turn in slow:
+            self.console.print(f"[yellow]agent_b has not answered your {turn.kind} in {self.pending.slow:g} s: "
+                               "still sending it ('sessions' to check who is up)[/yellow]")
         for turn in resend:
             self.resend(turn)
 
@@ -191,7 +202,7 @@ class OperatorClient:
         elif command.what == "use":
             chosen = self.choose(command.arg)
             if chosen is None:
-                self.console.print(f"[red]no session {command.arg!r}[/red]")
+                self.console.print(f"[red]no session {cell(repr(command.arg))}[/red]")
             else:
                 self.current = chosen
                 self.show(chosen)
@@ -227,7 +238,7 @@ class OperatorClient:
                 if turn.session == self.current:
                     self.console.print(render_turn(turn, self.taxonomy))
                 elif turn.who == "agent" and turn.turn == 0:
-                    self.console.print(f"[bold]new session {turn.session}[/bold]: 'use {turn.session}'")
+                    self.console.print(f"[bold]new session {cell(turn.session)}[/bold]: 'use {cell(turn.session)}'")
             self.keep_sending(time.monotonic())
             try:
                 line = lines.get_nowait()

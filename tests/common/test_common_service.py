@@ -55,7 +55,10 @@ def test_run_loop_logs_bad_payloads_and_failures_and_carries_on(caplog: pytest.L
         run_loop(inbox, handle, stop, log)  # returns once seq 3 set the stop event
     assert handled == [1, 3]
     records = [r for r in caplog.records if r.name == "test.service.loop"]
-    assert [r.levelno for r in records] == [logging.WARNING, logging.ERROR]
+    assert [r.levelno for r in records] == [logging.WARNING, logging.ERROR, logging.WARNING]
+    assert "dropped or failed in all: " in records[2].getMessage()  # the drop counter, on the way out
+    assert "payload:aura/telemetry/real 1" in records[2].getMessage()
+    assert "failed:aura/telemetry/real 1" in records[2].getMessage()
     assert "ignored a payload on aura/telemetry/real: not an AURA payload" in records[0].getMessage()
     assert "failed to handle a message on aura/telemetry/real" in records[1].getMessage()
     assert records[1].exc_info is not None
@@ -176,3 +179,14 @@ def test_a_service_process_stops_cleanly_on_a_signal(
     assert "stopped cleanly" in out
     assert f"received {signum.name}, stopping" in err
     assert "Traceback" not in err
+
+
+def test_run_loop_counts_what_a_full_inbox_let_go(caplog: pytest.LogCaptureFixture) -> None:
+    inbox = Inbox(capacity=2)
+    for i in range(5):
+        inbox.put(message(bytes([i])))
+    stop = threading.Event()
+    log = logging.getLogger("test.service.full")
+    with caplog.at_level(logging.WARNING, logger="test.service.full"):
+        run_loop(inbox, lambda m: stop.set() if m.payload == b"\x04" else None, stop, log)
+    assert any("inbox_full 3" in r.getMessage() for r in caplog.records)

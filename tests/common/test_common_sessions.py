@@ -9,20 +9,22 @@ def turn(session: str, n: int, who: str, kind: str, label: str = "tether_snag") 
     return DialogTurn(session=session, turn=n, who=who, kind=kind, text="x", hypotheses=hyps)  # type: ignore[arg-type]
 
 
-def test_a_reply_is_sent_again_until_answered_and_given_up_on_at_last() -> None:
+def test_a_reply_is_sent_again_until_answered_and_said_slow_once() -> None:
     sessions = Sessions()
     assert sessions.add(turn("s1", 0, "agent", "question")) and not sessions.add(turn("s1", 0, "agent", "question"))
     mine = turn("s1", 1, "operator", "context")
     sessions.add(mine)
-    pending = Unanswered(every=2.0, give_up=10.0)
+    pending = Unanswered(every=2.0, slow=10.0)
     pending.add(mine, now=0.0)
     assert pending.due(sessions, 1.0) == ([], [])
     assert pending.due(sessions, 2.5) == ([mine], [])
     assert pending.due(sessions, 3.0) == ([], [])  # not again before another `every`
-    assert pending.due(sessions, 11.0) == ([], [mine]) and len(pending) == 0
+    assert pending.due(sessions, 11.0) == ([mine], [mine]) and len(pending) == 1  # slow: said, and still sent
+    assert pending.due(sessions, 13.5) == ([mine], [])  # said once only
+    sessions.add(turn("s1", 2, "agent", "question"))
+    assert pending.due(sessions, 16.0) == ([], []) and len(pending) == 0
 
     pending.add(mine, now=20.0)
-    sessions.add(turn("s1", 2, "agent", "question"))
     assert answered(sessions, mine) and pending.due(sessions, 30.0) == ([], []) and len(pending) == 0
 
 
