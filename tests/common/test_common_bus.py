@@ -197,11 +197,11 @@ def test_a_corrupt_payload_is_reported_and_the_loop_goes_on(
         assert done.wait(DEADLINE)
     assert [p.seq for p in handled] == [1, 2]
     warnings = [r.getMessage() for r in caplog.records if r.name == "test.bus.loop"]
-    assert len(warnings) == 3
-    assert all(w.startswith(f"ignored a payload on {a.keys.telemetry_real}") for w in warnings)
-    assert "not an AURA payload" in warnings[0]
-    assert "expected a aura.telemetry/1 payload, got 'aura.anomaly/1'" in warnings[1]
-    assert "unsupported major version 'aura.telemetry/9'" in warnings[2]
+    # One line for the key (the others within the rate limit are counted, not logged), then the tally at exit.
+    ignored = [w for w in warnings if w.startswith(f"ignored a payload on {a.keys.telemetry_real}")]
+    assert len(ignored) == 1 and "not an AURA payload" in ignored[0]
+    tally = [w for w in warnings if w.startswith("dropped or failed")]
+    assert len(tally) == 1 and tally[0].endswith(f"payload:{a.keys.telemetry_real} 3")
 
 
 def test_payload_error_is_what_decode_raises_for_bus_bytes() -> None:
