@@ -21,6 +21,7 @@ SUB_APPS: tuple[tuple[str, str, str], ...] = (
     ("memory", "aura.services.memory.cli", "app"),
     ("knowledge", "aura.services.memory.cli", "knowledge_app"),
     ("operator", "aura.services.operator.cli", "app"),
+    ("gcs-bridge", "aura.services.gcs_bridge.cli", "app"),
 )
 
 # (command name, module, function): single commands that compose several parts.

@@ -7,6 +7,7 @@ pilot's terminal: a scripted operator who knows the injected fault (or a person,
 fault (another magnitude, the other side) and shows what was learned.
 """
 
+import enum
 import signal
 import socket
 import subprocess
@@ -14,15 +15,18 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Annotated
+from typing import IO, Annotated, Any
 
 import typer
 
+from aura.answers import Lines
+from aura.common import words
 from aura.common.bus import Bus, Inbox, free_port, open_bus
+from aura.common.cli import Session, exit_on, session_options
 from aura.common.config import BusConfig
 from aura.common.schemas import (
     Anomaly,
@@ -36,10 +40,13 @@ from aura.common.schemas import (
 from aura.common.service import interrupt_on_signals, stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.evaluation import ScriptedOperator
+from aura.services.operator.commands import parse_command
 
 EDGE = ("telemetry", "twin", "detector")
 HOST = ("memory", "agent-a", "agent-b")
-HEALTH_NAMES = {"agent-a": "agent_a", "agent-b": "agent_b"}
+HEALTH_NAMES = {"agent-a": "agent_a", "agent-b": "agent_b", "gcs-bridge": "gcs_bridge"}
+# Where QGroundControl and Cockpit listen on the pilot's own machine: the demo's words reach them too.
+GCS = "udpout:127.0.0.1:14550"
 
 
 @dataclass(frozen=True)
@@ -85,18 +92,18 @@ class DiveResult:
         return sum(1 for turn in self.transcript if turn.who == "operator")
 
 
-def write_config(workdir: Path, llm: str) -> Path:
-    """One TOML file for every service of the demo: their state lives in the demo's folder."""
+def write_config(workdir: Path, llm: str, user: Mapping[str, Any] | None = None) -> Path:
+    """One TOML file for every service of the demo, the user's settings under the demo's: their state lives in the
+    demo's folder."""
+    from aura.settings import merged_toml
+
     path = workdir / "aura.toml"
-    path.write_text(
-        "\n".join([
-            "[memory]", f'data_dir = "{workdir / "memory"}"', "",
-            "[agent_b]", f'state_dir = "{workdir / "agent_b"}"', f'llm = "{llm}"', "",
-            "[agent_a.llm]", f'backend = "{llm}"', "",
-            "[detector]", f'state_file = "{workdir / "detector-state.msgpack"}"', "",
-        ])
-        + "\n"
-    )
+    path.write_text(merged_toml(user or {}, {
+        "memory": {"data_dir": str(workdir / "memory")},
+        "agent_b": {"state_dir": str(workdir / "agent_b"), "llm": llm},
+        "agent_a": {"llm.backend": llm},
+        "detector": {"state_file": str(workdir / "detector-state.msgpack")},
+    }))
     return path
 
 
@@ -142,24 +149,34 @@ Answer = Callable[[DialogTurn], DialogTurn | None]
 
 
 class Console:
-    """What the pilot sees: the payloads as they arrive, in a few lines each."""
+    """What the pilot sees: the payloads as they arrive, in a few lines each.
+
+    Through a pipe nothing is wrapped (a line is one item, whatever the reader's width); on a terminal rich wraps at
+    the terminal's width.
+    """
 
     def __init__(self, file: IO[str] | None = None) -> None:
         from rich.console import Console as RichConsole
 
         self.rich = RichConsole(highlight=False, file=file)
+        self.rich.soft_wrap = not self.rich.is_terminal
+        self.taxonomy = load_taxonomy()
+        self._opening: dict[str, str] = {}  # session: Agent A's words, said once
 
     def rule(self, text: str) -> None:
         self.rich.rule(text)
 
     def anomaly(self, anomaly: Anomaly) -> None:
-        top = sorted(anomaly.contributions.items(), key=lambda item: item[1], reverse=True)[:3]
-        shares = ", ".join(f"{name} {share:.0%}" for name, share in top)
         self.rich.print(f"[bold red]anomaly[/] {anomaly.id} at t={anomaly.detected_t:.1f} s "
-                        f"(onset {anomaly.onset_t:.1f} s): MD² {anomaly.md2:.0f} > {anomaly.threshold:.0f}; {shares}")
+                        f"(onset {anomaly.onset_t:.1f} s): the vehicle moves unlike its twin "
+                        f"(MD² {anomaly.md2:.0f}, alarm above {anomaly.threshold:.0f})")
+        if anomaly.contributions:
+            self.rich.print(f"   where it departs (share of MD²): {words.shares(anomaly.contributions)}")
         for entry in anomaly.signature[:4]:
-            self.rich.print(f"   {entry.mavlink_msg}.{entry.field}: expected {entry.expected:.1f}, "
-                            f"observed {entry.observed:.1f} {entry.unit}")
+            depth = entry.channel == "depth"
+            self.rich.print(f"   {words.channel_words(entry.channel)} ({entry.mavlink_msg}.{entry.field}): twin "
+                            f"{words.quantity(entry.expected, entry.unit, depth=depth)}, vehicle "
+                            f"{words.quantity(entry.observed, entry.unit, depth=depth)}")
 
     def characterisation(self, characterisation: Characterisation) -> None:
         suspected = characterisation.suspected
@@ -167,34 +184,31 @@ class Console:
         self.rich.print(f"[bold cyan]Agent A[/] [{characterisation.backend}] {characterisation.text}")
         self.rich.print(f"   suspected cause: {cause}; check: {characterisation.check or '-'}; "
                         f"past cases: {', '.join(c.case_id for c in characterisation.retrieved) or 'none'}")
+        self._opening[_session_of(characterisation.anomaly)] = characterisation.text
 
     def turn(self, turn: DialogTurn) -> None:
+        label = words.turn_label(turn.who, turn.turn, turn.kind)
         if turn.who == "agent":
-            self.rich.print(f"[bold green]Agent B[/] (turn {turn.turn}, {turn.kind}) {turn.text}")
+            text = turn.text
+            said = self._opening.get(turn.session)
+            if said and said in text:  # agent_b opens with Agent A's paragraph, printed just above
+                start = text.find(said)
+                head = text[:start].rstrip()
+                head = head[:head.rfind("Agent A")].rstrip(" :") if "Agent A" in head else head
+                text = f"{head}: as Agent A says above.{text[start + len(said):]}".lstrip(": ")
+            self.rich.print(f"[bold green]Agent B[/] ({label}) {text}", markup=True)
             for hypothesis in turn.hypotheses[:3]:
                 self.rich.print(f"   {hypothesis.probability:.0%} {hypothesis.label}")
         else:
-            self.rich.print(f"[bold yellow]operator[/] ({turn.kind}) {turn.text}")
+            self.rich.print(f"[bold yellow]operator[/] ({label}) {turn.text}")
+
+    def prompt(self) -> None:
+        self.rich.print("[bold yellow]you>[/] ", end="")
 
     def learned(self, diagnosis: Diagnosis, ack: DiagnosisAck) -> None:
         label = diagnosis.root_cause.label if diagnosis.root_cause else "?"
         self.rich.print(f"[bold magenta]memory[/] stored case {ack.case_id} ({label}); lesson: "
-                        f"{diagnosis.corrected_characterisation}")
-
-
-def interactive_answer(console: Console, session: str) -> Answer:
-    """Ask the person at the terminal; the operator client's own parser reads the reply."""
-    from aura.services.operator.commands import parse_command
-
-    def answer(agent_turn: DialogTurn) -> DialogTurn | None:
-        while True:
-            line = console.rich.input("[bold yellow]you>[/] ")
-            try:
-                return parse_command(line, session=session, turn=agent_turn.turn + 1, check=agent_turn.check)
-            except ValueError as exc:
-                console.rich.print(f"[red]{exc}[/]")
-
-    return answer
+                        f"{words.lesson(diagnosis, self.taxonomy)}")
 
 
 @contextmanager
@@ -212,26 +226,29 @@ def run_once(argv: Sequence[str], log_file: Path | None = None) -> Iterator[subp
 
 def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_port: int, hub: str,
              config: Path, speed: float, interactive: bool, timeout: float,
-             log_file: Path | None = None) -> DiveResult:
+             log_file: Path | None = None, lines: Lines | None = None, log_level: str = "INFO") -> DiveResult:
     """Start the vehicle side and the simulator for one dive; follow the payloads to a stored lesson."""
     from aura.up import build_commands
 
     started = time.monotonic()
     result = DiveResult(dive)
-    commands = build_commands(EDGE, config=config, connect=[hub], log_level="INFO", service_commands={
+    commands = build_commands(EDGE, config=config, connect=[hub], log_level=log_level, service_commands={
         "telemetry": ("telemetry", "--mavlink", f"udpin:127.0.0.1:{mavlink_port}"),
         "twin": ("twin",), "detector": ("detector",),
     })
-    sim = [sys.executable, "-m", "aura", "sim", "--mavlink", f"udpout:127.0.0.1:{mavlink_port}",
+    sim = [sys.executable, "-m", "aura", "sim", "--config", str(config), "--log-level", log_level,
+           "--mavlink", f"udpout:127.0.0.1:{mavlink_port}",
            "--profile", dive.profile, "--fault", dive.fault, "--fault-at", str(dive.fault_at),
            "--seed", str(dive.seed), "--speed", str(speed), "--duration", str(dive.fault_at + 120)]
-    follower = Follower(result, console, bus, interactive)
+    follower = Follower(result, console, bus, interactive, lines=lines)
     with supervised(commands, log_file):
         wait_alive(bus, EDGE, timeout=60.0)
         with run_once(sim, log_file):
             deadline = time.monotonic() + timeout
-            while (result.ack is None or result.diagnosis is None) and time.monotonic() < deadline:
-                message = inbox.get(timeout=0.5)
+            while (result.ack is None or result.diagnosis is None) and (
+                    time.monotonic() < deadline or follower.pending is not None):  # the pilot may take time
+                follower.poll()
+                message = inbox.get(timeout=0.1 if lines else 0.5)
                 if message is None:
                     continue
                 try:
@@ -259,6 +276,8 @@ class Follower:
     answerers: dict[str, Answer] = field(default_factory=dict)
     # the sessions of anomalies raised before the fault began, which the scripted pilot calls false alarms
     early: set[str] = field(default_factory=set)
+    lines: Lines | None = None  # the pilot's replies, in --interactive
+    pending: DialogTurn | None = None  # the agent's turn that waits for the pilot's reply
 
     def handle(self, tag: str, payload: bytes) -> None:
         result, console = self.result, self.console
@@ -306,21 +325,55 @@ class Follower:
         if turn.session not in self.answerers:
             if turn.session in self.early:
                 self.answerers[turn.session] = false_alarm_answer
-            elif self.interactive:
-                self.answerers[turn.session] = interactive_answer(self.console, turn.session)
             else:
+                # the person at the terminal answers when there is one; this pilot when the script runs out
                 self.answerers[turn.session] = ScriptedOperator(self.result.dive.truth, self.taxonomy,
                                                                 vehicle=turn.vehicle).respond
         counted = turn.session not in self.early  # the dive's turns are its fault's dialog
         if counted:
             self.result.transcript.append(turn)
         self.console.turn(turn)
-        reply = self.answerers[turn.session](turn)
-        if reply is not None:
-            if counted:
-                self.result.transcript.append(reply)
-            self.console.turn(reply)
-            self.bus.put(self.bus.keys.dialog_operator(turn.session), reply)
+        if turn.kind == "conclusion":
+            return  # a conclusion asks for nothing
+        if self.lines is not None and counted and not self.lines.ended:
+            self.pending = turn
+            self.console.prompt()
+            return
+        self._reply(turn, self.answerers[turn.session](turn))
+
+    def _reply(self, turn: DialogTurn, reply: DialogTurn | None) -> None:
+        if reply is None:
+            return
+        if turn.session not in self.early:
+            self.result.transcript.append(reply)
+        self.console.turn(reply)
+        self.bus.put(self.bus.keys.dialog_operator(turn.session), reply)
+
+    def poll(self) -> None:
+        """The pilot's line for the question waiting, if one came; the loop calls this between payloads."""
+        turn, lines = self.pending, self.lines
+        if turn is None or lines is None:
+            return
+        line = lines.take()
+        if line is None:
+            if lines.ended:
+                self.pending = None
+                self.console.rich.print("\n[dim]no more answers on stdin: the scripted pilot answers from here on[/]")
+                self._reply(turn, self.answerers[turn.session](turn))
+            return
+        if not lines.tty:
+            self.console.rich.print(line, markup=False, highlight=False)  # a piped line is not echoed
+        try:
+            reply = parse_command(line, session=turn.session, turn=turn.turn + 1, check=turn.check,
+                                  taxonomy=self.taxonomy, vehicle=turn.vehicle, t=turn.t)
+        except ValueError as exc:
+            self.console.rich.print(f"[red]{exc}[/]")
+            reply = None
+        if reply is None:
+            self.console.prompt()
+            return
+        self.pending = None
+        self._reply(turn, reply)
 
 
 def _session_of(anomaly: Anomaly) -> str:
@@ -339,17 +392,29 @@ def false_alarm_answer(turn: DialogTurn) -> DialogTurn | None:
 
 
 def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool = False, speed: float = 4.0,
-             llm: str = "rules", timeout: float = 90.0, console: Console | None = None) -> list[DiveResult]:
-    """Both dives, end to end, with every service as a real process; returns what each dive showed."""
-    from aura.up import build_commands
+             llm: str = "rules", timeout: float = 90.0, console: Console | None = None,
+             gcs: Sequence[str] = (GCS,), user: Mapping[str, Any] | None = None,
+             session: Session | None = None) -> list[DiveResult]:
+    """Both dives, end to end, with every service as a real process; returns what each dive showed.
+
+    ``gcs``: the ground stations the bridge tells, as MAVLink STATUSTEXT (none: no bridge).
+    """
+    from aura.up import SERVICE_COMMANDS, build_commands, dialable
 
     console = console or Console()
-    config = write_config(workdir, llm)
+    session = session or Session()
+    config = write_config(workdir, llm, user)
     log_file = workdir / "services.log"
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = session.listen[0] if session.listen else f"tcp/127.0.0.1:{free_port()}"
     results: list[DiveResult] = []
-    with supervised(build_commands(HOST, config=config, listen=[hub], log_level="INFO"), log_file):
-        bus_config = BusConfig(connect=[hub])
+    host = (*HOST, "gcs-bridge") if gcs else HOST
+    lines = Lines() if interactive else None
+    bridge = ("gcs-bridge", *(f for endpoint in gcs for f in ("--mavlink", endpoint)))
+    commands = build_commands(host, config=config, zenoh=session.zenoh, connect=session.connect,
+                              listen=session.listen or [hub], log_level=session.log_level,
+                              service_commands={**SERVICE_COMMANDS, "gcs-bridge": bridge})
+    with supervised(commands, log_file):
+        bus_config = BusConfig(connect=[dialable(hub)])
         with open_bus(bus_config, "operator") as bus:
             inbox = Inbox()
             keys = bus.keys
@@ -359,12 +424,16 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
             bus.subscribe(keys.diagnosis, inbox, "diagnosis")
             bus.subscribe(keys.diagnosis_ack_all, inbox, "ack")
             console.rule("starting memory, Agent A and Agent B")
-            wait_alive(bus, HOST, timeout=90.0)
+            wait_alive(bus, host, timeout=90.0)
+            if gcs:
+                console.rich.print(f"Anomalies and diagnoses go to your ground station too, as MAVLink STATUSTEXT "
+                                   f"from component 192: {', '.join(gcs)}")
             for dive in dives:
                 console.rule(dive.title)
                 results.append(run_dive(bus, inbox, dive, console, mavlink_port=free_port(socket.SOCK_DGRAM),
-                                        hub=hub, config=config, speed=speed, interactive=interactive,
-                                        timeout=timeout, log_file=log_file))
+                                        hub=dialable(hub), log_level=session.log_level, config=config, speed=speed,
+                                        interactive=interactive,
+                                        timeout=timeout, log_file=log_file, lines=lines))
     summary(console, results)
     console.rich.print(f"The services' logs, memory, session archives and pictures are in {workdir}")
     return results
@@ -376,26 +445,55 @@ def summary(console: Console, results: Sequence[DiveResult]) -> None:
         label = result.diagnosis.root_cause.label if result.diagnosis and result.diagnosis.root_cause else "-"
         suspected = result.characterisation.suspected if result.characterisation else None
         console.rich.print(
-            f"{result.dive.title}: diagnosis {label} in {result.turns} operator turn(s); Agent A suspected "
+            f"{result.dive.title}: {label} confirmed after {words.replies(result.turns)}; Agent A suspected "
             f"{suspected.label if suspected else 'nothing'}; {result.seconds:.0f} s"
         )
 
 
-def demo(
-    interactive: Annotated[bool, typer.Option("--interactive", help="Answer the agent yourself.")] = False,
-    speed: Annotated[float, typer.Option("--speed", help="Simulated time per wall-clock second.")] = 4.0,
-    llm: Annotated[str, typer.Option("--llm", help="rules (no model needed) or ollama.")] = "rules",
-    data_dir: Annotated[
-        Path | None, typer.Option("--data-dir", help="Keep the demo's memory and state here (default: a new temp dir).")
-    ] = None,
-) -> None:
-    """A simulated vehicle with a fault, every service, a scripted operator, and what was learned."""
-    from aura.common.logs import setup_logging
+class LLM(enum.StrEnum):
+    rules = "rules"
+    ollama = "ollama"
 
-    setup_logging("WARNING")
+
+@session_options
+def demo(
+    interactive: Annotated[bool, typer.Option("--interactive", help="Answer the agent yourself (or pipe the "
+                                              "answers in, one a line).")] = False,
+    speed: Annotated[float, typer.Option("--speed", min=0.1, max=100.0,
+                                         help="Simulated time per wall-clock second.")] = 4.0,
+    llm: Annotated[LLM, typer.Option("--llm", help="The agents' backend: rules (no model needed) or ollama.")
+                   ] = LLM.rules,
+    gcs: Annotated[list[str] | None, typer.Option(
+        "--gcs", show_default=GCS, help="A ground station to tell, as MAVLink STATUSTEXT (repeatable; off: none).")
+    ] = None,
+    data_dir: Annotated[Path | None, typer.Option(
+        "--data-dir", show_default="a new temporary folder", help="Where the demo keeps memory, state and logs.")
+    ] = None,
+    *,
+    session: Session,
+) -> None:
+    """A simulated vehicle with a fault, every service, a scripted operator, and what was learned.
+
+    --config's settings apply to every service, under the demo's own folders; --listen is where the demo's
+    services meet (so `aura operator --connect` can join); --log-level is the services' log, in DATA_DIR/services.log.
+    """
+    from aura.common.config import ConfigError
+    from aura.common.logs import setup_logging
+    from aura.settings import check_settings
+
+    setup_logging("WARNING")  # the terminal is the pilot's: the services log to their file
+    with exit_on("aura demo", ConfigError):
+        user = check_settings(session.config)
+        session.bus("aura demo")
+    endpoints = [] if gcs and [g.lower() for g in gcs] == ["off"] else list(gcs or [GCS])
     # Kept afterwards: the archive, its pictures and the logs are worth a look.
     workdir = data_dir or Path(tempfile.mkdtemp(prefix="aura-demo-"))
-    workdir.mkdir(parents=True, exist_ok=True)
-    results = run_demo(workdir, interactive=interactive, speed=speed, llm=llm)
+    try:
+        workdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        typer.echo(f"aura demo: cannot use --data-dir {workdir}: {exc}", err=True)
+        raise typer.Exit(2) from None
+    results = run_demo(workdir, interactive=interactive, speed=speed, llm=llm.value, gcs=endpoints, user=user,
+                       session=session)
     if not all(result.ack for result in results):
         raise typer.Exit(1)

@@ -1,7 +1,10 @@
 """Options every command that opens a Zenoh session takes, defined once for all the services' CLIs."""
 
-from collections.abc import Iterator, Mapping
+import functools
+import inspect
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -12,6 +15,7 @@ from aura.common.config import BusConfig, ConfigError, load_bus, load_section
 from aura.common.logs import setup_logging
 
 S = TypeVar("S", bound=msgspec.Struct)
+R = TypeVar("R")
 
 ConfigOption = Annotated[
     Path | None,
@@ -64,3 +68,84 @@ def serve_setup(
     with exit_on(prog, ConfigError):
         settings = load_section(section, settings_type, file=config, overrides=overrides)
         return settings, bus_from_flags(config, zenoh, connect, listen)
+
+
+# --- one set of session options, in one place: after the command that opens the session -------------------------
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+DEFAULT_LOG_LEVEL = "INFO"
+
+
+@dataclass(frozen=True)
+class Session:
+    """The flags of a command that opens a Zenoh session, as the user gave them."""
+
+    config: Path | None = None
+    zenoh: Path | None = None
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    log_level: str = DEFAULT_LOG_LEVEL
+
+    def merged(self, outer: "Session | None") -> "Session":
+        """These flags over those given before a subcommand (``aura operator --connect X sessions``)."""
+        if outer is None:
+            return self
+        return Session(config=self.config or outer.config, zenoh=self.zenoh or outer.zenoh,
+                       connect=self.connect or outer.connect, listen=self.listen or outer.listen,
+                       log_level=self.log_level if self.log_level != DEFAULT_LOG_LEVEL else outer.log_level)
+
+    def bus(self, prog: str) -> BusConfig:
+        """``[bus]`` with the flags over it; a bad file or flag ends the command with one line."""
+        with exit_on(prog, ConfigError):
+            return bus_from_flags(self.config, self.zenoh, self.connect or None, self.listen or None)
+
+    def setup(self, prog: str, section: str, settings_type: type[S],
+              overrides: Mapping[str, Any] | None = None) -> tuple[S, BusConfig]:
+        """Logging, then ``[section]`` and ``[bus]``: :func:`serve_setup` with these flags."""
+        return serve_setup(prog, section, settings_type, log_level=self.log_level, config=self.config,
+                           overrides=overrides or {}, zenoh=self.zenoh, connect=self.connect or None,
+                           listen=self.listen or None)
+
+
+def _level(value: str) -> str:
+    level = value.upper()
+    if level not in LOG_LEVELS:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(LOG_LEVELS)}")
+    return level
+
+
+_SESSION_OPTIONS: tuple[tuple[str, Any, Any], ...] = (
+    ("config", Annotated[Path | None, typer.Option(
+        "--config", "-c", envvar="AURA_CONFIG", show_default="./aura.toml if there",
+        help="AURA's TOML configuration file.")], None),
+    ("zenoh", Annotated[Path | None, typer.Option(
+        "--zenoh", show_default="none", help="A Zenoh JSON5 configuration file for the session.")], None),
+    ("connect", Annotated[list[str] | None, typer.Option(
+        "--connect", "-e", show_default="[bus] connect",
+        help="A Zenoh endpoint to connect to, e.g. tcp/192.168.2.1:7447 (repeatable).")], None),
+    ("listen", Annotated[list[str] | None, typer.Option(
+        "--listen", "-l", show_default="[bus] listen",
+        help="A Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).")], None),
+    ("log_level", Annotated[str, typer.Option(
+        "--log-level", envvar="AURA_LOG_LEVEL", callback=_level, help="DEBUG, INFO, WARNING or ERROR.")],
+     DEFAULT_LOG_LEVEL),
+)
+
+
+def session_options(func: Callable[..., R]) -> Callable[..., R]:
+    """A typer command that opens a Zenoh session: it takes ``--config --zenoh --connect --listen --log-level``
+    (the same options, help and defaults on every such command) and receives them as ``session: Session``."""
+    signature = inspect.signature(func)
+    own = [p for p in signature.parameters.values() if p.name != "session"]
+    added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation)
+             for name, annotation, default in _SESSION_OPTIONS]
+
+    @functools.wraps(func)
+    def command(*args: Any, **kwargs: Any) -> R:
+        flags = {name: kwargs.pop(name) for name, _, _ in _SESSION_OPTIONS}
+        session = Session(config=flags["config"], zenoh=flags["zenoh"], connect=list(flags["connect"] or []),
+                          listen=list(flags["listen"] or []), log_level=flags["log_level"])
+        return func(*args, session=session, **kwargs)
+
+    command.__signature__ = signature.replace(parameters=[*own, *added])  # type: ignore[attr-defined]
+    return command

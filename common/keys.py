@@ -5,7 +5,7 @@ The root (``aura`` by default) is configurable so that one bus can carry a fleet
 
 from dataclasses import dataclass
 
-SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator")
+SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator", "gcs_bridge")
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,15 @@
-"""The demo's pilot: an anomaly raised before the injected fault began is a false alarm, and the dive waits on."""
+"""The demo's pilot: an anomaly raised before the injected fault began is a false alarm, and the dive waits on.
+
+With --interactive, the pilot's lines come through a thread, so the loop that reads the bus never blocks; a
+conclusion asks for nothing; a piped script answers question after question, then the scripted pilot takes over."""
 
 import io
+import os
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from aura.answers import Lines
 from aura.common.keys import Keys
 from aura.common.samples import build
 from aura.common.schemas import (
@@ -71,3 +77,65 @@ def test_a_person_at_the_terminal_judges_an_early_anomaly_for_themselves() -> No
     early = _anomaly("rov1-early", onset=5.1)
     follower.handle("anomaly", encode(early))
     assert result.anomaly is not None and result.anomaly.id == early.id
+
+
+def _turn(turn: int, kind: str = "question", check: str | None = "tether_tension") -> DialogTurn:
+    return DialogTurn(t=30.0, session="rov1-a1", turn=turn, who="agent", kind=kind, text="ranked causes",
+                      hypotheses=[Hypothesis(label="tether_snag", probability=0.7)], check=check)
+
+
+def _follower(stdin: str) -> tuple[Follower, RecordingBus, io.StringIO]:
+    out = io.StringIO()
+    bus = RecordingBus()
+    lines = Lines(io.StringIO(stdin))
+    follower = Follower(DiveResult(Dive("a dive", "tether_snag:force=40,azimuth=170")), Console(out), bus,  # type: ignore[arg-type]
+                        interactive=True, lines=lines)
+    return follower, bus, out
+
+
+def _poll_until(follower: Follower, condition: Any) -> None:
+    deadline = time.monotonic() + 5.0
+    while not condition():
+        assert time.monotonic() < deadline, "the pilot's line never came through"
+        follower.poll()
+        time.sleep(0.01)
+
+
+def test_a_question_waits_for_the_piped_line_without_blocking_and_a_conclusion_asks_nothing() -> None:
+    follower, bus, out = _follower("caught_pulling\nconfirm xyz\nconfirm tether_snag\n")
+    follower.dialog(_turn(0))  # returns at once: the reply comes on a later poll
+    assert follower.pending is not None and bus.sent == []
+    _poll_until(follower, lambda: len(bus.sent) == 1)
+    reply = bus.sent[0][1]
+    assert reply.kind == "answer" and reply.answer.value == "caught_pulling" and reply.turn == 1
+
+    follower.dialog(_turn(2, check=None))
+    _poll_until(follower, lambda: len(bus.sent) == 2)
+    assert bus.sent[1][1].kind == "confirm" and bus.sent[1][1].confirm.label == "tether_snag"
+    printed = out.getvalue()
+    assert printed.count("you>") == 3  # asked again after the line it could not read
+    assert "caught_pulling" in printed  # a piped line is shown, as a typed one would be
+
+    follower.dialog(_turn(4, kind="conclusion", check=None))
+    assert follower.pending is None and len(bus.sent) == 2 and out.getvalue().count("you>") == 3
+    assert follower.result.turns == 2
+
+
+def test_when_the_script_runs_out_the_scripted_pilot_answers_and_says_so() -> None:
+    follower, bus, out = _follower("")
+    follower.dialog(_turn(0))
+    _poll_until(follower, lambda: len(bus.sent) == 1)
+    assert "scripted pilot answers from here on" in out.getvalue()
+    follower.dialog(_turn(2))
+    assert follower.pending is None and len(bus.sent) == 2  # no prompt once stdin is over
+
+
+def test_a_reply_never_blocks_the_bus_loop_even_with_a_terminal_that_stays_silent() -> None:
+    read, write = os.pipe()
+    with os.fdopen(read) as stream, os.fdopen(write, "w"):
+        follower = Follower(DiveResult(Dive("a dive", "tether_snag")), Console(io.StringIO()), RecordingBus(),  # type: ignore[arg-type]
+                            interactive=True, lines=Lines(stream))
+        started = time.monotonic()
+        follower.dialog(_turn(0))
+        follower.poll()
+        assert time.monotonic() - started < 0.5 and follower.pending is not None
