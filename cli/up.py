@@ -25,7 +25,7 @@ from typing import Annotated, Protocol
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import Session, session_options
 
 log = logging.getLogger("aura.up")
 
@@ -336,17 +336,14 @@ OnlyOption = Annotated[
 ]
 
 
+@session_options
 def up(
     *,
     only: OnlyOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
     stop_timeout: Annotated[
         float, typer.Option("--stop-timeout", help="Seconds between SIGINT and SIGTERM when stopping.")
     ] = 10.0,
+    session: Session,
 ) -> None:
     """Run several services under one supervisor; a crashed one is restarted, Ctrl-C stops all.
 
@@ -357,10 +354,10 @@ def up(
     """
     from aura.common.logs import setup_logging
 
-    setup_logging(log_level)
+    setup_logging(session.log_level)
     names = GROUPS[only] if only else (*GROUPS[Only.edge], *GROUPS[Only.host])
-    commands = build_commands(names, config=config, zenoh=zenoh, connect=connect or (),
-                              listen=listen or (), log_level=log_level)
+    commands = build_commands(names, config=session.config, zenoh=session.zenoh, connect=session.connect,
+                              listen=session.listen, log_level=session.log_level)
     supervise(commands, stop_timeout=stop_timeout)
 
 
@@ -379,14 +376,8 @@ def supervise(commands: Mapping[str, Sequence[str]], *, stop_timeout: float = 10
     log.info("all stopped")
 
 
-def router(
-    *,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
-) -> None:
+@session_options
+def router(*, session: Session) -> None:
     """A Zenoh router for AURA's services, for hosts without zenohd.
 
     It reads the same JSON5 file as zenohd (--zenoh), TLS and access control included, and runs until
@@ -396,16 +387,15 @@ def router(
     import zenoh as zenoh_api
 
     from aura.common.bus import zenoh_config
-    from aura.common.cli import bus_from_flags
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
 
-    setup_logging(log_level)
-    bus = msgspec.structs.replace(bus_from_flags(config, zenoh, connect, listen), mode="router")
+    setup_logging(session.log_level)
+    bus = msgspec.structs.replace(session.bus("aura router"), mode="router")
     conf = zenoh_config(bus)
-    with shutdown_on_signals() as stop, zenoh_api.open(conf) as session:
+    with shutdown_on_signals() as stop, zenoh_api.open(conf) as opened:
         # Printed once the listeners are bound: tests and scripts wait for this line.
-        log.info("router %s ready, listening on %s", session.zid(), conf.get_json("listen/endpoints"))
+        log.info("router %s ready, listening on %s", opened.zid(), conf.get_json("listen/endpoints"))
         stop.wait()
 
 

@@ -10,6 +10,8 @@ import json
 import logging
 import queue
 import socket
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -187,14 +189,39 @@ def reply(query: zenoh.Query, payload: Envelope) -> None:
     query.reply(query.key_expr, encode(payload))
 
 
+# A session told where to connect that has met no one after this long says so: Zenoh goes on trying in silence.
+ALONE_AFTER_S = 3.0
+
+
+def connected(session: zenoh.Session, timeout: float) -> bool:
+    """Whether the session meets a peer or a router within ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not (list(session.info.peers_zid()) or list(session.info.routers_zid())):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def _say_if_alone(session: zenoh.Session, config: BusConfig, service: str, done: threading.Event) -> None:
+    if not done.wait(ALONE_AFTER_S) and not connected(session, 0.0) and not done.is_set():
+        log.warning("%s: nothing answers at %s after %.0f s; Zenoh keeps trying", service, ", ".join(config.connect),
+                    ALONE_AFTER_S)
+
+
 @contextlib.contextmanager
 def open_bus(config: BusConfig, service: str, **_: Any) -> Iterator[Bus]:
     """A Zenoh session for ``service`` with its liveliness token ``<root>/health/<service>``."""
     keys = Keys(config.root)
+    done = threading.Event()
     with zenoh.open(zenoh_config(config)) as session:
         bus = Bus(session, keys, service, config.vehicle)
+        if config.connect:
+            threading.Thread(target=_say_if_alone, args=(session, config, service, done), name="bus-alone",
+                             daemon=True).start()
         try:
             with session.liveliness().declare_token(keys.health(service)):
                 yield bus
         finally:
+            done.set()
             bus.close()

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption, bus_from_flags
+from aura.common.cli import ConfigOption, Session, session_options
 
 if TYPE_CHECKING:
     from aura.common.llm import StructuredChat
@@ -53,17 +53,15 @@ def _chat(settings: "AgentASettings") -> "StructuredChat | None":
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
     llm: LLMOption = None,
     model: ModelOption = None,
     ollama_host: HostOption = None,
     timeout: TimeoutOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: characterise every anomaly on <root>/anomaly and publish it on <root>/characterisation."""
     if ctx.invoked_subcommand is not None:
@@ -74,10 +72,10 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     from aura.common.service import shutdown_on_signals
     from aura.services.agent_a.service import serve
 
-    setup_logging(log_level)
-    with exit_on("agent-a", ConfigError):
-        settings = _settings(config, llm, model, ollama_host, timeout)
-        bus = bus_from_flags(config, zenoh, connect, listen)
+    setup_logging(session.log_level)
+    with exit_on("aura agent-a", ConfigError):
+        settings = _settings(session.config, llm, model, ollama_host, timeout)
+    bus = session.bus("aura agent-a")
     chat = _chat(settings)
     with shutdown_on_signals() as stop:
         serve(settings, bus, chat, stop)

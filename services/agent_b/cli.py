@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import ConfigOption, Session, session_options
 
 if TYPE_CHECKING:
     from aura.services.agent_b.backend import Reasoner
@@ -34,30 +34,25 @@ def build_reasoner(settings: "AgentBSettings") -> "Reasoner":
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     llm: LLMOption = None,
     model: ModelOption = None,
     ollama_host: HostOption = None,
     state_dir: StateOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: open a dialog on each characterisation, talk with the operator, send confirmed diagnoses."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import serve_setup
     from aura.common.service import shutdown_on_signals
     from aura.services.agent_b.config import AgentBSettings
     from aura.services.agent_b.service import serve
 
-    settings, bus = serve_setup("aura agent-b", "agent_b", AgentBSettings, log_level=log_level, config=config,
-                                overrides={"llm": llm, "model": model, "ollama_host": ollama_host,
-                                           "state_dir": str(state_dir) if state_dir else None},
-                                zenoh=zenoh, connect=connect, listen=listen)
+    settings, bus = session.setup("aura agent-b", "agent_b", AgentBSettings, {
+        "llm": llm, "model": model, "ollama_host": ollama_host, "state_dir": str(state_dir) if state_dir else None})
     state = Path(settings.state_dir)
     try:
         state.mkdir(parents=True, exist_ok=True)

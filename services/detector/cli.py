@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import Session, session_options
 
 app = typer.Typer(
     help="Residual statistics: twin vs vehicle onto <root>/anomaly (the bare command serves).",
@@ -17,12 +17,15 @@ app = typer.Typer(
 
 
 @app.callback(invoke_without_command=True)
+@session_options
 def detector(
     ctx: typer.Context,
     *,
     model: Annotated[Path | None, typer.Option(
-        "--model", help="Normative model file from `aura calibrate` [default: the shipped one for the frame].")] = None,
-    frame: Annotated[str | None, typer.Option("--frame", help="vectored or vectored_6dof [default: vectored].")] = None,
+        "--model", show_default="the shipped one for the frame",
+        help="Normative model file from `aura calibrate`.")] = None,
+    frame: Annotated[str | None, typer.Option("--frame", show_default="vectored",
+                                              help="vectored or vectored_6dof.")] = None,
     commissioned: Annotated[bool | None, typer.Option(
         "--commissioned", help="The twin was fitted to this vehicle (`aura twin fit`): the shipped model for "
         "fitted twins.")] = None,
@@ -30,40 +33,29 @@ def detector(
         "--state-file", help="Where the adapted mean and covariance survive a restart.")] = None,
     false_alarm_probability: Annotated[float | None, typer.Option(
         "--false-alarm-probability", help="Per-sample false-alarm probability of the chi-squared threshold.")] = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    session: Session,
 ) -> None:
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags
-    from aura.common.config import ConfigError, load_section
-    from aura.common.logs import setup_logging
+    from aura.common.cli import exit_on
     from aura.common.service import shutdown_on_signals
     from aura.services.detector.config import DetectorSettings
     from aura.services.detector.detector import Detector
     from aura.services.detector.model import ModelError, default_model, load_model
     from aura.services.detector.service import serve
 
-    setup_logging(log_level.upper())
     overrides = {"model": str(model) if model else None, "frame": frame, "commissioned": commissioned,
                  "state_file": str(state_file) if state_file else None,
                  "false_alarm_probability": false_alarm_probability}
-    try:
-        settings = load_section("detector", DetectorSettings, file=config, overrides=overrides)
-        bus = bus_from_flags(config, zenoh, connect, listen)
+    settings, bus = session.setup("aura detector", "detector", DetectorSettings, overrides)
+    with exit_on("aura detector", ModelError, ValueError):
         normative = load_model(settings.model) if settings.model else default_model(settings.frame,
                                                                                   settings.commissioned)
         det = Detector(normative, settings, vehicle=bus.vehicle)
         if settings.state_file:
             det.load_state(settings.state_file)
-        with shutdown_on_signals() as stop:
-            serve(bus, det, stop)
-    except (ConfigError, ModelError, ValueError) as exc:
-        typer.echo(f"aura detector: {exc}", err=True)
-        raise typer.Exit(2) from None
+    with shutdown_on_signals() as stop:
+        serve(bus, det, stop)
 
 
 @app.command("model")

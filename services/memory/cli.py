@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import ConfigOption, Session, session_options
 
 if TYPE_CHECKING:
     from aura.services.memory.core import Memory
@@ -58,31 +58,27 @@ def _open(memory: "Memory") -> "Store":
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     data_dir: DataDirOption = None,
     url: UrlOption = None,
     embedding: EmbeddingOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: distil confirmed diagnoses, answer <root>/memory/search and <root>/knowledge/search."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags, exit_on
-    from aura.common.config import ConfigError
+    from aura.common.cli import exit_on
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
     from aura.services.memory.service import serve
     from aura.services.memory.store import EmbeddingMismatchError
 
-    setup_logging(log_level)
-    memory = _memory(config, data_dir, url, embedding)
-    with exit_on("aura memory", ConfigError):
-        bus = bus_from_flags(config, zenoh, connect, listen)
+    setup_logging(session.log_level)
+    memory = _memory(session.config, data_dir, url, embedding)
+    bus = session.bus("aura memory")
     with shutdown_on_signals() as stop, exit_on("aura memory", EmbeddingMismatchError):
         serve(memory, bus, stop)
 

@@ -2,12 +2,11 @@
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import Session, session_options
 
 if TYPE_CHECKING:
     from aura.services.operator.client import OperatorClient
@@ -16,40 +15,36 @@ app = typer.Typer(help="The operator's dialog client: sessions, hypotheses, chec
 
 
 @contextmanager
-def _client(config: Path | None, zenoh: Path | None, connect: list[str] | None, listen: list[str] | None,
-            log_level: str) -> Iterator["OperatorClient"]:
+def _client(ctx: typer.Context, session: Session) -> Iterator["OperatorClient"]:
+    """The client on the session's flags, given after the subcommand or before it (``aura operator --connect X``)."""
     from rich.console import Console
 
-    from aura.common.bus import open_bus
-    from aura.common.cli import bus_from_flags, exit_on
-    from aura.common.config import ConfigError
+    from aura.common.bus import ALONE_AFTER_S, connected, open_bus
     from aura.common.logs import setup_logging
     from aura.common.taxonomy import load_taxonomy
     from aura.services.operator.client import OperatorClient
 
-    setup_logging(log_level)
-    with exit_on("aura operator", ConfigError):
-        bus_config = bus_from_flags(config, zenoh, connect, listen)
+    outer = ctx.obj if isinstance(ctx.obj, Session) else None
+    session = session.merged(outer)
+    setup_logging(session.log_level)
+    bus_config = session.bus("aura operator")
     with open_bus(bus_config, "operator") as bus:
+        if bus_config.connect and not connected(bus.session, ALONE_AFTER_S):
+            typer.echo(f"aura operator: nothing answers at {', '.join(bus_config.connect)}", err=True)
+            raise typer.Exit(1)
         yield OperatorClient(bus, load_taxonomy(), Console())
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
-    ctx: typer.Context,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "WARNING",
-) -> None:
+@session_options
+def main(ctx: typer.Context, *, session: Session) -> None:
     """Talk with Agent B: see its hypotheses and the check it asks for, and reply."""
-    ctx.obj = (config, zenoh, connect, listen, log_level)
+    ctx.obj = session
     if ctx.invoked_subcommand is not None:
         return
     from aura.common.service import shutdown_on_signals
 
-    with _client(config, zenoh, connect, listen, log_level) as client, shutdown_on_signals() as stop:
+    with _client(ctx, Session()) as client, shutdown_on_signals() as stop:
         client.interactive(stop)
 
 
@@ -57,39 +52,42 @@ WaitOption = Annotated[float, typer.Option("--wait", help="Seconds to wait for a
 
 
 @app.command("sessions")
-def sessions(ctx: typer.Context) -> None:
+@session_options
+def sessions(ctx: typer.Context, *, session: Session) -> None:
     """List the dialog sessions agent_b holds."""
     from aura.services.operator.view import sessions_table
 
-    with _client(*ctx.obj) as client:
+    with _client(ctx, session) as client:
         client.fetch_history()
         client.console.print(sessions_table(client.sessions, None))
 
 
 @app.command("show")
-def show(ctx: typer.Context, session: Annotated[str | None, typer.Argument(help="Session id; all if omitted.")] = None,
-         ) -> None:
+@session_options
+def show(ctx: typer.Context, which: Annotated[str | None, typer.Argument(
+        metavar="SESSION", help="Session id; all if omitted.")] = None, *, session: Session) -> None:
     """Print a session's whole dialog, even one that opened before this client started."""
-    with _client(*ctx.obj) as client:
-        client.fetch_history(session)
-        for sid in [session] if session else client.sessions.ids():
+    with _client(ctx, session) as client:
+        client.fetch_history(which)
+        for sid in [which] if which else client.sessions.ids():
             client.show(sid)
-        if session and not client.sessions.ordered(session):
-            typer.echo(f"no session {session!r} (is agent_b up?)", err=True)
+        if which and not client.sessions.ordered(which):
+            typer.echo(f"no session {which!r} (is agent_b up?)", err=True)
             raise typer.Exit(1)
 
 
 @app.command("send")
-def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Session id.")],
+@session_options
+def send(ctx: typer.Context, which: Annotated[str, typer.Argument(metavar="SESSION", help="Session id.")],
          line: Annotated[str, typer.Argument(help='A reply or command, e.g. "confirm tether_snag".')],
-         wait: WaitOption = 10.0) -> None:
+         wait: WaitOption = 10.0, *, session: Session) -> None:
     """Send one reply or command to a session and print agent_b's answer."""
     from aura.services.operator.commands import Nominal, Problem, Say, parse
     from aura.services.operator.view import render_turn
 
-    with _client(*ctx.obj) as client:
-        client.fetch_history(session)
-        last = client.sessions.last_agent(session)
+    with _client(ctx, session) as client:
+        client.fetch_history(which)
+        last = client.sessions.last_agent(which)
         command = parse(line, client.taxonomy, last.check if last else None, client.learned_labels())
         if isinstance(command, Problem):
             typer.echo(command.message, err=True)
@@ -101,7 +99,7 @@ def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Sessio
         if not isinstance(command, Say):
             typer.echo("send takes a reply or a command for the agent", err=True)
             raise typer.Exit(2)
-        answer = client.send_and_wait(session, command, wait)
+        answer = client.send_and_wait(which, command, wait)
         if answer is None:
             typer.echo(f"agent_b did not answer within {wait:g} s", err=True)
             raise typer.Exit(1)
@@ -109,13 +107,14 @@ def send(ctx: typer.Context, session: Annotated[str, typer.Argument(help="Sessio
 
 
 @app.command("nominal")
+@session_options
 def nominal(ctx: typer.Context, state: Annotated[str, typer.Argument(help="on or off")],
-            wait: WaitOption = 3.0) -> None:
+            wait: WaitOption = 3.0, *, session: Session) -> None:
     """Tell the detector that running is operator-verified normal (on) or not (off)."""
     if state not in ("on", "off"):
         typer.echo("nominal takes on or off", err=True)
         raise typer.Exit(2)
-    with _client(*ctx.obj) as client:
+    with _client(ctx, session) as client:
         if not client.nominal(state == "on", wait=wait):
             typer.echo("no detector is listening on the bus; sent anyway", err=True)
             raise typer.Exit(1)

@@ -4,7 +4,7 @@ from typing import Annotated, Any
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import Session, session_options
 
 app = typer.Typer(
     help="The vehicle's MAVLink link onto <root>/telemetry/real (the bare command serves).",
@@ -13,6 +13,7 @@ app = typer.Typer(
 
 
 @app.callback(invoke_without_command=True)
+@session_options
 def telemetry(
     ctx: typer.Context,
     *,
@@ -24,22 +25,17 @@ def telemetry(
     rate: Annotated[float | None, typer.Option("--rate", help="Samples per second of vehicle time (default 10).")
                     ] = None,
     baud: Annotated[int | None, typer.Option("--baud", help="Serial links only.")] = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    session: Session,
 ) -> None:
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import exit_on, serve_setup
+    from aura.common.cli import exit_on
     from aura.common.service import shutdown_on_signals
     from aura.services.telemetry.config import TelemetrySettings, parse_replay_speed
     from aura.services.telemetry.service import LinkError, serve
 
     overrides = {"mavlink": mavlink, "replay_speed": replay_speed, "rate": rate, "baud": baud}
-    settings, bus = serve_setup("aura telemetry", "telemetry", TelemetrySettings, log_level=log_level.upper(),
-                                config=config, overrides=overrides, zenoh=zenoh, connect=connect, listen=listen)
+    settings, bus = session.setup("aura telemetry", "telemetry", TelemetrySettings, overrides)
     with exit_on("aura telemetry", ValueError, LinkError):  # a bad replay speed; a link that cannot open
         parse_replay_speed(settings.replay_speed)
         with shutdown_on_signals() as stop:

@@ -5,7 +5,7 @@ from typing import Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import ConfigOption, LogLevelOption, Session, session_options
 
 app = typer.Typer(help="The digital twin: the vehicle model flown on the real vehicle's commands.")
 
@@ -25,31 +25,28 @@ PeriodOption = Annotated[
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     params: ParamsOption = None,
     input_mode: InputOption = None,
     frame: FrameOption = None,
     reanchor_period: PeriodOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: predict every sample of <root>/telemetry/real on <root>/telemetry/twin."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import exit_on, serve_setup
+    from aura.common.cli import exit_on
     from aura.common.config import ConfigError
     from aura.common.service import shutdown_on_signals
     from aura.common.vehicle import load_params
     from aura.services.twin.config import TwinSettings
     from aura.services.twin.service import serve
 
-    settings, bus = serve_setup("aura twin", "twin", TwinSettings, log_level=log_level, config=config, overrides={
-        "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period},
-        zenoh=zenoh, connect=connect, listen=listen)
+    settings, bus = session.setup("aura twin", "twin", TwinSettings, {
+        "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period})
     with exit_on("aura twin", ValueError):  # ConfigError and bad parameter files alike
         vehicle = load_params(settings.params)
         if settings.frame is not None and settings.frame != vehicle.frame:
