@@ -1,8 +1,10 @@
 """The `aura` command line: it only wires the services' commands together."""
 
 import importlib
+from typing import Any
 
 import typer
+import typer.core
 
 app = typer.Typer(
     help="AURA: collaborative anomaly diagnosis for BlueROV2 / ArduSub.",
@@ -37,6 +39,16 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def _flags_take_no_value() -> None:
+    """typer (0.29) shows ``<bool>`` beside a flag, ``--help`` included, as if it took a value: a flag shows none."""
+    shown = typer.core.TyperOption.display_type_rich
+
+    def display_type_rich(self: typer.core.TyperOption, ctx: Any) -> str | None:
+        return None if self.is_flag else shown(self, ctx)
+
+    setattr(typer.core.TyperOption, "display_type_rich", display_type_rich)  # noqa: B010 (mypy: no method assign)
+
+
 def _wire() -> None:
     for name, module_name, attribute in SUB_APPS:
         module = importlib.import_module(module_name)
@@ -46,6 +58,7 @@ def _wire() -> None:
         app.command(name)(getattr(module, attribute))
 
 
+_flags_take_no_value()
 _wire()
 
 

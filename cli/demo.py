@@ -415,7 +415,7 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
                               service_commands={**SERVICE_COMMANDS, "gcs-bridge": bridge})
     with supervised(commands, log_file):
         bus_config = BusConfig(connect=[dialable(hub)])
-        with open_bus(bus_config, "operator") as bus:
+        with open_bus(bus_config, "operator", say_alone=False) as bus:
             inbox = Inbox()
             keys = bus.keys
             bus.subscribe(keys.anomaly, inbox, "anomaly")

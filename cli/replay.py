@@ -20,9 +20,10 @@ from aura.common.cli import Session, exit_on, session_options
 
 EDGE = ("telemetry", "twin", "detector")
 HOST = ("memory", "agent-a", "agent-b")
-# Unattended, the replay ends once the log is over and the pipeline has been quiet this long (wall time): the
-# detector's last window, Agent A and Agent B take a moment after the last message.
-QUIET_S = 5.0
+# Unattended, the replay ends once the log is over, the pipeline has been quiet QUIET_S and every anomaly has its
+# characterisation and Agent B's first turn; or once it has been quiet GIVE_UP_S (wall time) whatever is missing.
+QUIET_S = 3.0
+GIVE_UP_S = 60.0
 
 
 @session_options
@@ -93,7 +94,7 @@ def replay(
     log = workdir / "services.log"  # the terminal is the dialog's, or the report's
     with supervised(commands, log):
         # The log plays only once twin and detector listen, so that its first fault is not missed.
-        with open_bus(BusConfig(connect=list(connect)), "operator") as bus:
+        with open_bus(BusConfig(connect=list(connect)), "operator", say_alone=False) as bus:
             wait_alive(bus, [name for name in commands if name in (*EDGE, *HOST)], timeout=90.0)
             if no_dialog:
                 report = Report(bus)
@@ -135,13 +136,19 @@ class Report:
         self.diagnoses: dict[str, dict[str, Any]] = {}
 
     def follow(self, telemetry: "subprocess.Popen[bytes]") -> None:
-        """Until the log is over (telemetry exits) and nothing has come for QUIET_S."""
+        """Until the log is over (telemetry exits) and what it raised has been characterised and discussed."""
         last = time.monotonic()
-        while telemetry.poll() is None or time.monotonic() - last < QUIET_S:
+        while True:
+            quiet = time.monotonic() - last
+            if telemetry.poll() is not None and (quiet > GIVE_UP_S or (quiet > QUIET_S and self.complete())):
+                return
             message = self.inbox.get(timeout=0.2)
             if message is not None:
                 last = time.monotonic()
                 self.take(message.tag, message.payload)
+
+    def complete(self) -> bool:
+        return all(e["characterised"] and e["hypotheses"] for e in self.anomalies.values())
 
     def take(self, tag: str, payload: bytes) -> None:
         from aura.common.schemas import Anomaly, Characterisation, Diagnosis, DialogTurn, PayloadError, decode
@@ -153,11 +160,13 @@ class Report:
                 self.anomalies.setdefault(a.id, {
                     "id": a.id, "onset_t": a.onset_t, "detected_t": a.detected_t, "md2": a.md2,
                     "threshold": a.threshold, "test": a.test, "mode": a.mode, "shares": a.contributions,
-                    "suspected": None, "check": None, "session": session_id(a.vehicle, a.id), "hypotheses": []})
+                    "characterised": False, "suspected": None, "check": None,
+                    "session": session_id(a.vehicle, a.id), "hypotheses": []})
             elif tag == "characterisation":
                 c = decode(payload, Characterisation)
                 entry = self.anomalies.get(c.anomaly.id)
                 if entry is not None:
+                    entry["characterised"] = True
                     entry["suspected"] = ({"label": c.suspected.label, "confidence": c.suspected.confidence}
                                           if c.suspected else None)
                     entry["check"] = c.check

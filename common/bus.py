@@ -210,13 +210,17 @@ def _say_if_alone(session: zenoh.Session, config: BusConfig, service: str, done:
 
 
 @contextlib.contextmanager
-def open_bus(config: BusConfig, service: str, **_: Any) -> Iterator[Bus]:
-    """A Zenoh session for ``service`` with its liveliness token ``<root>/health/<service>``."""
+def open_bus(config: BusConfig, service: str, *, say_alone: bool = True, **_: Any) -> Iterator[Bus]:
+    """A Zenoh session for ``service`` with its liveliness token ``<root>/health/<service>``.
+
+    ``say_alone``: log a warning when no one answers at ``connect`` within ALONE_AFTER_S (not for a command whose
+    own hub is still starting).
+    """
     keys = Keys(config.root)
     done = threading.Event()
     with zenoh.open(zenoh_config(config)) as session:
         bus = Bus(session, keys, service, config.vehicle)
-        if config.connect:
+        if config.connect and say_alone:
             threading.Thread(target=_say_if_alone, args=(session, config, service, done), name="bus-alone",
                              daemon=True).start()
         try:

@@ -7,6 +7,7 @@ from rich.text import Text
 
 from aura.common.schemas import DialogTurn
 from aura.common.taxonomy import Taxonomy
+from aura.common.words import turn_label
 
 
 class Sessions:
@@ -63,7 +64,8 @@ def hypotheses_table(turn: DialogTurn) -> Table:
 
 def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
     if turn.who == "operator":
-        return Text.assemble(("  you ", "bold cyan"), (f"[{turn.kind}] ", "cyan"), turn.text)
+        return Text.assemble(("  you ", "bold cyan"), (f"[{turn_label(turn.who, turn.turn, turn.kind)}] ", "cyan"),
+                             turn.text)
     parts: list[RenderableType] = [Text(turn.text)]
     if turn.hypotheses:
         parts.append(hypotheses_table(turn))
@@ -74,7 +76,7 @@ def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
     for path in turn.attachments:
         parts.append(Text.assemble(("Picture: ", "bold"), path))
     style = "green" if turn.kind == "conclusion" else "blue"
-    title = f"{turn.session} · turn {turn.turn} · {turn.kind}"
+    title = f"{turn.session} · {turn_label(turn.who, turn.turn, turn.kind)}"
     return Panel(Group(*parts), title=title, subtitle=turn.backend or "", border_style=style)
 
 
