@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import IO, Annotated, Any
 
 import typer
+from rich.markup import escape
 
 from aura.answers import Lines
 from aura.common import words
@@ -162,6 +163,7 @@ class Console:
         self.rich.soft_wrap = not self.rich.is_terminal
         self.taxonomy = load_taxonomy()
         self._opening: dict[str, str] = {}  # session: Agent A's words, said once
+        self._counts: dict[str, dict[str, int]] = {}
 
     def rule(self, text: str) -> None:
         self.rich.rule(text)
@@ -181,13 +183,19 @@ class Console:
     def characterisation(self, characterisation: Characterisation) -> None:
         suspected = characterisation.suspected
         cause = f"{suspected.label} ({suspected.confidence:.0%})" if suspected else "none named"
-        self.rich.print(f"[bold cyan]Agent A[/] [{characterisation.backend}] {characterisation.text}")
+        self.rich.print(f"[bold cyan]Agent A[/] ({escape(characterisation.backend)}) {escape(characterisation.text)}")
         self.rich.print(f"   suspected cause: {cause}; check: {characterisation.check or '-'}; "
                         f"past cases: {', '.join(c.case_id for c in characterisation.retrieved) or 'none'}")
         self._opening[_session_of(characterisation.anomaly)] = characterisation.text
 
     def turn(self, turn: DialogTurn) -> None:
-        label = words.turn_label(turn.who, turn.turn, turn.kind)
+        # numbered as the summary counts: the agent's questions and the pilot's replies, each from 1
+        counts = self._counts.setdefault(turn.session, {"agent": 0, "operator": 0})
+        counts[turn.who] += 1
+        if turn.who == "agent":
+            label = "conclusion" if turn.kind == "conclusion" else f"question {counts['agent']}"
+        else:
+            label = f"reply {counts['operator']}: {turn.kind.replace('_', ' ')}"
         if turn.who == "agent":
             text = turn.text
             said = self._opening.get(turn.session)
@@ -196,11 +204,11 @@ class Console:
                 head = text[:start].rstrip()
                 head = head[:head.rfind("Agent A")].rstrip(" :") if "Agent A" in head else head
                 text = f"{head}: as Agent A says above.{text[start + len(said):]}".lstrip(": ")
-            self.rich.print(f"[bold green]Agent B[/] ({label}) {text}", markup=True)
+            self.rich.print(f"[bold green]Agent B[/] ({label}) {escape(text)}")
             for hypothesis in turn.hypotheses[:3]:
                 self.rich.print(f"   {hypothesis.probability:.0%} {hypothesis.label}")
         else:
-            self.rich.print(f"[bold yellow]operator[/] ({label}) {turn.text}")
+            self.rich.print(f"[bold yellow]operator[/] ({label}) {escape(turn.text)}")
 
     def prompt(self) -> None:
         self.rich.print("[bold yellow]you>[/] ", end="")
@@ -208,7 +216,7 @@ class Console:
     def learned(self, diagnosis: Diagnosis, ack: DiagnosisAck) -> None:
         label = diagnosis.root_cause.label if diagnosis.root_cause else "?"
         self.rich.print(f"[bold magenta]memory[/] stored case {ack.case_id} ({label}); lesson: "
-                        f"{words.lesson(diagnosis, self.taxonomy)}")
+                        f"{escape(words.lesson(diagnosis, self.taxonomy))}")
 
 
 @contextmanager

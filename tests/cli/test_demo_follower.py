@@ -139,3 +139,27 @@ def test_a_reply_never_blocks_the_bus_loop_even_with_a_terminal_that_stays_silen
         follower.dialog(_turn(0))
         follower.poll()
         assert time.monotonic() - started < 0.5 and follower.pending is not None
+
+
+def test_the_console_says_each_paragraph_once_numbers_replies_and_never_wraps_through_a_pipe() -> None:
+    out = io.StringIO()
+    console = Console(out)
+    anomaly = build([("vn", 0.69, 0.35, 0.92), ("ve", -0.01, 0.16, 0.08)], anomaly_id="rov1-a1")
+    paragraph = "With the sticks unchanged, the vehicle's own speed changed: " + "surge fell; " * 20
+    console.anomaly(anomaly)
+    console.characterisation(Characterisation(anomaly=anomaly, text=paragraph, backend="rules (deterministic)"))
+    session = session_id("rov1", anomaly.id)
+    opening = f"Anomaly {anomaly.id}: Agent A (rules (deterministic)) reports: {paragraph} Leading hypothesis: x."
+    for who, n, kind, text in (("agent", 0, "question", opening), ("operator", 1, "context", "caught_pulling"),
+                               ("agent", 1, "question", "New evidence joins."), ("operator", 2, "challenge", "ok"),
+                               ("agent", 3, "conclusion", "Confirmed.")):
+        console.turn(DialogTurn(t=1.0, session=session, turn=n, who=who, kind=kind, text=text))  # type: ignore[arg-type]
+    printed = out.getvalue()
+    assert printed.count(paragraph.rstrip()) == 1  # Agent B does not repeat Agent A
+    assert "as Agent A says above. Leading hypothesis: x." in printed
+    assert "(rules (deterministic))" in printed  # the backend, not eaten as markup
+    labels = ["Agent B (question 1)", "operator (reply 1: context)", "Agent B (question 2)",
+              "operator (reply 2: challenge)", "Agent B (conclusion)"]
+    assert all(label in printed for label in labels)
+    assert "north speed 92%, east speed 8%" in printed and "0.35 m/s" in printed and "cm/s" not in printed
+    assert all(line.startswith(("anomaly", "   ", "Agent", "operator")) for line in printed.splitlines())
