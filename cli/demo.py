@@ -7,7 +7,6 @@ pilot's terminal: a scripted operator who knows the injected fault (or a person,
 fault (another magnitude, the other side) and shows what was learned.
 """
 
-import enum
 import signal
 import socket
 import subprocess
@@ -458,9 +457,7 @@ def summary(console: Console, results: Sequence[DiveResult]) -> None:
         )
 
 
-class LLM(enum.StrEnum):
-    rules = "rules"
-    ollama = "ollama"
+LLMS = ("rules", "ollama")
 
 
 @session_options
@@ -469,8 +466,8 @@ def demo(
                                               "answers in, one a line).")] = False,
     speed: Annotated[float, typer.Option("--speed", min=0.1, max=100.0,
                                          help="Simulated time per wall-clock second.")] = 4.0,
-    llm: Annotated[LLM, typer.Option("--llm", help="The agents' backend: rules (no model needed) or ollama.")
-                   ] = LLM.rules,
+    llm: Annotated[str, typer.Option("--llm", help="The agents' backend: rules (no model needed) or ollama.")
+                   ] = "rules",
     gcs: Annotated[list[str] | None, typer.Option(
         "--gcs", show_default=GCS, help="A ground station to tell, as MAVLink STATUSTEXT (repeatable; off: none).")
     ] = None,
@@ -491,6 +488,8 @@ def demo(
 
     setup_logging("WARNING")  # the terminal is the pilot's: the services log to their file
     with exit_on("aura demo", ConfigError):
+        if llm not in LLMS:
+            raise ConfigError(f"--llm must be {' or '.join(LLMS)}, not {llm!r}")
         user = check_settings(session.config)
         session.bus("aura demo")
     endpoints = [] if gcs and [g.lower() for g in gcs] == ["off"] else list(gcs or [GCS])
@@ -501,7 +500,7 @@ def demo(
     except OSError as exc:
         typer.echo(f"aura demo: cannot use --data-dir {workdir}: {exc}", err=True)
         raise typer.Exit(2) from None
-    results = run_demo(workdir, interactive=interactive, speed=speed, llm=llm.value, gcs=endpoints, user=user,
+    results = run_demo(workdir, interactive=interactive, speed=speed, llm=llm, gcs=endpoints, user=user,
                        session=session)
     if not all(result.ack for result in results):
         raise typer.Exit(1)

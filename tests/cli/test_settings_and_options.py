@@ -42,7 +42,8 @@ def test_a_bad_value_or_an_unknown_section_is_refused_naming_it(tmp_path: Path) 
 
 
 def test_a_bad_llm_or_speed_is_refused_before_anything_starts(tmp_path: Path) -> None:
-    assert "nonsense" in _refused(["demo", "--llm", "nonsense", "--data-dir", str(tmp_path / "d")])
+    assert _refused(["demo", "--llm", "nonsense", "--data-dir", str(tmp_path / "d")]).strip() == (
+        "aura demo: --llm must be rules or ollama, not 'nonsense'")
     assert not (tmp_path / "d").exists()
     log = tmp_path / "dive.tlog"
     log.write_bytes(b"")
