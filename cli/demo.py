@@ -416,7 +416,7 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
     results: list[DiveResult] = []
     host = (*HOST, "gcs-bridge") if gcs else HOST
     lines = Lines() if interactive else None
-    bridge = ("gcs-bridge", *(f for endpoint in gcs for f in ("--mavlink", endpoint)))
+    bridge = (*SERVICE_COMMANDS["gcs-bridge"], *(f for endpoint in gcs for f in ("--mavlink", endpoint)))
     commands = build_commands(host, config=config, zenoh=session.zenoh, connect=session.connect,
                               listen=session.listen or [hub], log_level=session.log_level,
                               service_commands={**SERVICE_COMMANDS, "gcs-bridge": bridge})

@@ -102,11 +102,15 @@ def replay(
                     report.follow(process)
                 sys.stdout.write(json.dumps(report.result(log_file, workdir), indent=2) + "\n")
                 return
-        with run_once(telemetry):
+        with run_once(telemetry) as process:
             # The operator's client in the foreground: the pilot answers, confirms, or calls a false alarm.
             operator = [sys.executable, "-m", "aura", "operator", "--config", str(config),
                         *(f for e in connect for f in ("--connect", e))]
             code = subprocess.call(operator)
+            if process.poll() is None and not sys.stdin.isatty():
+                typer.echo("aura replay: the dialog ended with stdin before the log was over; --no-dialog replays "
+                           "unattended", err=True)
+                code = code or 1
     typer.echo(f"aura replay: memory, dialog state and logs are in {workdir}", err=True)
     if code:
         raise typer.Exit(code)

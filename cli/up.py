@@ -37,7 +37,10 @@ SERVICE_COMMANDS: dict[str, tuple[str, ...]] = {
     "memory": ("memory",),
     "agent-a": ("agent-a",),
     "agent-b": ("agent-b",),
+    "gcs-bridge": ("gcs-bridge",),
 }
+# In no group: `aura up` leaves the pilot's MAVLink network alone (a unit of its own, or `aura demo`, runs it).
+OFF_BY_DEFAULT = ("gcs-bridge",)
 # The identity (certificate, and so deploy/zenoh/<identity>.json5) each service has on a secured link.
 IDENTITIES: dict[str, str] = {
     "telemetry": "vehicle",
@@ -46,6 +49,7 @@ IDENTITIES: dict[str, str] = {
     "memory": "topside",
     "agent-a": "topside",
     "agent-b": "agent_b",  # only agent_b may publish diagnoses, so it has a certificate of its own
+    "gcs-bridge": "topside",
 }
 ROUTER = "router"
 # The hub that `aura up` starts when it is not told where another one is.

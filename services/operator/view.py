@@ -81,13 +81,14 @@ def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
 
 
 def sessions_table(sessions: Sessions, current: str | None) -> Table:
-    table = Table("n", "session", "state", "turns", "leading cause", "asked")
+    table = Table("n", "session", "state", "replies", "leading cause", "asked")  # replies: as a diagnosis counts turns
     for n, sid in enumerate(sessions.ids(), start=1):
         last = sessions.last_agent(sid)
         lead = f"{last.hypotheses[0].label} {last.hypotheses[0].probability:.0%}" if last and last.hypotheses else ""
         marker = "*" if sid == current else ""
         table.add_row(f"{n}{marker}", sid, "open" if sessions.is_open(sid) else "concluded",
-                      str(len(sessions.ordered(sid))), lead, (last.check or "") if last else "")
+                      str(sum(t.who == "operator" for t in sessions.ordered(sid))), lead,
+                      (last.check or "") if last else "")
     return table
 
 

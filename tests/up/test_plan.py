@@ -9,6 +9,7 @@ from aura.up import (
     DEFAULT_HUB,
     GROUPS,
     IDENTITIES,
+    OFF_BY_DEFAULT,
     ROUTER,
     SERVICE_COMMANDS,
     Only,
@@ -75,7 +76,7 @@ def test_exit_descriptions_name_codes_and_signals() -> None:
 
 
 def test_groups_cover_every_service_once() -> None:
-    assert sorted(GROUPS[Only.edge] + GROUPS[Only.host]) == sorted(SERVICE_COMMANDS)
+    assert sorted(GROUPS[Only.edge] + GROUPS[Only.host] + OFF_BY_DEFAULT) == sorted(SERVICE_COMMANDS)
 
 
 def test_without_endpoints_the_services_meet_at_a_hub() -> None:
