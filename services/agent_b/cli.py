@@ -14,10 +14,13 @@ if TYPE_CHECKING:
 
 app = typer.Typer(help="The diagnostic reasoning agent (Agent B) and its dialog sessions with the operator.")
 
-LLMOption = Annotated[str | None, typer.Option("--llm", help="rules (deterministic, the default) or ollama.")]
-ModelOption = Annotated[str | None, typer.Option("--model", help="Ollama model for Agent B (gemma3:27b).")]
+LLMOption = Annotated[str | None, typer.Option("--llm", show_default="rules",
+                                               help="rules (deterministic) or ollama.")]
+ModelOption = Annotated[str | None, typer.Option("--model", show_default="gemma3:27b",
+                                                   help="Ollama model for Agent B.")]
 HostOption = Annotated[str | None, typer.Option("--ollama-host", help="Ollama's URL (else OLLAMA_HOST, else local).")]
-StateOption = Annotated[Path | None, typer.Option("--state-dir", help="Where each session's file is kept.")]
+StateOption = Annotated[Path | None, typer.Option("--state-dir", show_default="state/agent_b",
+                                                  help="Where each session's file is kept.")]
 
 
 def build_reasoner(settings: "AgentBSettings") -> "Reasoner":

@@ -20,9 +20,10 @@ if TYPE_CHECKING:
 app = typer.Typer(help="Experiential memory: operator-confirmed cases, the knowledge corpus, the session archive.")
 knowledge_app = typer.Typer(help="The knowledge collection Agent B grounds itself in.", no_args_is_help=True)
 
-DataDirOption = Annotated[Path | None, typer.Option("--data-dir", help="Memory's data directory (local mode).")]
+DataDirOption = Annotated[Path | None, typer.Option("--data-dir", show_default="aura-data/memory",
+                                                    help="Memory's data directory (local mode).")]
 UrlOption = Annotated[str | None, typer.Option("--url", help="A Qdrant server instead of local mode.")]
-EmbeddingOption = Annotated[str | None, typer.Option("--embedding", help="none (default), ollama or local.")]
+EmbeddingOption = Annotated[str | None, typer.Option("--embedding", show_default="none", help="none, ollama or local.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="One JSON object per line.")]
 
 

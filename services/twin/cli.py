@@ -11,16 +11,20 @@ app = typer.Typer(help="The digital twin: the vehicle model flown on the real ve
 
 ParamsOption = Annotated[
     str | None,
-    typer.Option("--params", help="Parameter set: bluerov2, heavy_vonbenzon2022, heavy_wu2018, or a TOML file."),
+    typer.Option("--params", show_default="bluerov2",
+                 help="Parameter set: bluerov2, heavy_vonbenzon2022, heavy_wu2018, or a TOML file."),
 ]
 InputOption = Annotated[
-    str | None, typer.Option("--input", help="pilot (controller on the pilot's commands) or servo (real outputs).")
+    str | None, typer.Option("--input", show_default="pilot",
+                             help="pilot (controller on the pilot's commands) or servo (real outputs).")
 ]
 FrameOption = Annotated[
-    str | None, typer.Option("--frame", help="vectored or vectored_6dof (checked against --params).")
+    str | None, typer.Option("--frame", show_default="the parameter set's",
+                             help="vectored or vectored_6dof (checked against --params).")
 ]
 PeriodOption = Annotated[
-    float | None, typer.Option("--reanchor-period", help="Seconds of vehicle time between re-anchors (0: never).")
+    float | None, typer.Option("--reanchor-period", show_default="10",
+                               help="Seconds of vehicle time between re-anchors (0: never).")
 ]
 
 
