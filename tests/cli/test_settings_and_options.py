@@ -4,6 +4,7 @@ takes the same options, after its own name, with their defaults shown."""
 import time
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -82,3 +83,18 @@ def test_the_session_options_go_after_the_subcommand_too() -> None:
     result = runner.invoke(app, ["operator", "sessions", "--connect", "tcp/127.0.0.1:1"])
     assert result.exit_code == 1 and "nothing answers at tcp/127.0.0.1:1" in result.output
     assert time.monotonic() - started < 10.0
+
+
+@pytest.mark.integration
+def test_a_service_told_to_connect_where_nothing_answers_says_so_within_seconds(
+    tmp_path: Path, aura: Any, free_port: Any, wait_for: Any,
+) -> None:
+    import socket
+
+    log = tmp_path / "telemetry.log"
+    with aura(["telemetry", "--connect", "tcp/127.0.0.1:1", "--mavlink",
+               f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"], log=log):
+        started = time.monotonic()
+        wait_for(lambda: log.is_file() and "nothing answers at tcp/127.0.0.1:1" in log.read_text(),
+                 "the warning", deadline=20.0)
+        assert time.monotonic() - started < 20.0
