@@ -11,6 +11,8 @@ from aura.common.cli import Session, session_options
 if TYPE_CHECKING:
     from aura.services.operator.client import OperatorClient
 
+PIPE_WIDTH = 200
+
 app = typer.Typer(help="The operator's dialog client: sessions, hypotheses, checks, and your replies.")
 
 
@@ -32,7 +34,10 @@ def _client(ctx: typer.Context, session: Session) -> Iterator["OperatorClient"]:
         if bus_config.connect and not connected(bus.session, ALONE_AFTER_S):
             typer.echo(f"aura operator: nothing answers at {', '.join(bus_config.connect)}", err=True)
             raise typer.Exit(1)
-        yield OperatorClient(bus, load_taxonomy(), Console())
+        console = Console()
+        if not console.is_terminal:  # through a pipe: wide enough that a table's cells keep their words whole
+            console = Console(width=PIPE_WIDTH)
+        yield OperatorClient(bus, load_taxonomy(), console)
 
 
 @app.callback(invoke_without_command=True)
