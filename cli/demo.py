@@ -18,13 +18,10 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Annotated, Any
+from typing import IO, TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.markup import escape
 
-from aura.answers import Lines
-from aura.common import words
 from aura.common.bus import Bus, Inbox, free_port, open_bus
 from aura.common.cli import Session, exit_on, session_options
 from aura.common.config import BusConfig
@@ -40,7 +37,9 @@ from aura.common.schemas import (
 from aura.common.service import interrupt_on_signals, stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.evaluation import ScriptedOperator
-from aura.services.operator.commands import parse_command
+
+if TYPE_CHECKING:
+    from aura.answers import Lines
 
 EDGE = ("telemetry", "twin", "detector")
 HOST = ("memory", "agent-a", "agent-b")
@@ -148,6 +147,13 @@ def wait_alive(bus: Bus, names: Sequence[str], timeout: float) -> None:
 Answer = Callable[[DialogTurn], DialogTurn | None]
 
 
+def escape(text: str) -> str:
+    """Payload text as rich prints it, its brackets not taken for markup (rich imported when the demo runs)."""
+    from rich.markup import escape as rich_escape
+
+    return rich_escape(text)
+
+
 class Console:
     """What the pilot sees: the payloads as they arrive, in a few lines each.
 
@@ -168,6 +174,8 @@ class Console:
         self.rich.rule(text)
 
     def anomaly(self, anomaly: Anomaly) -> None:
+        from aura.common import words
+
         self.rich.print(f"[bold red]anomaly[/] {anomaly.id} at t={anomaly.detected_t:.1f} s "
                         f"(onset {anomaly.onset_t:.1f} s): the vehicle moves unlike its twin "
                         f"(MD² {anomaly.md2:.0f}, alarm above {anomaly.threshold:.0f})")
@@ -213,6 +221,8 @@ class Console:
         self.rich.print("[bold yellow]you>[/] ", end="")
 
     def learned(self, diagnosis: Diagnosis, ack: DiagnosisAck) -> None:
+        from aura.common import words
+
         label = diagnosis.root_cause.label if diagnosis.root_cause else "?"
         self.rich.print(f"[bold magenta]memory[/] stored case {ack.case_id} ({label}); lesson: "
                         f"{escape(words.lesson(diagnosis, self.taxonomy))}")
@@ -233,7 +243,7 @@ def run_once(argv: Sequence[str], log_file: Path | None = None) -> Iterator[subp
 
 def run_dive(bus: Bus, inbox: Inbox, dive: Dive, console: Console, *, mavlink_port: int, hub: str,
              config: Path, speed: float, interactive: bool, timeout: float,
-             log_file: Path | None = None, lines: Lines | None = None, log_level: str = "INFO") -> DiveResult:
+             log_file: Path | None = None, lines: "Lines | None" = None, log_level: str = "INFO") -> DiveResult:
     """Start the vehicle side and the simulator for one dive; follow the payloads to a stored lesson."""
     from aura.up import build_commands
 
@@ -283,7 +293,7 @@ class Follower:
     answerers: dict[str, Answer] = field(default_factory=dict)
     # the sessions of anomalies raised before the fault began, which the scripted pilot calls false alarms
     early: set[str] = field(default_factory=set)
-    lines: Lines | None = None  # the pilot's replies, in --interactive
+    lines: "Lines | None" = None  # the pilot's replies, in --interactive
     pending: DialogTurn | None = None  # the agent's turn that waits for the pilot's reply
 
     def handle(self, tag: str, payload: bytes) -> None:
@@ -358,6 +368,8 @@ class Follower:
 
     def poll(self) -> None:
         """The pilot's line for the question waiting, if one came; the loop calls this between payloads."""
+        from aura.services.operator.commands import parse_command
+
         turn, lines = self.pending, self.lines
         if turn is None or lines is None:
             return
@@ -415,6 +427,8 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
     hub = session.listen[0] if session.listen else f"tcp/127.0.0.1:{free_port()}"
     results: list[DiveResult] = []
     host = (*HOST, "gcs-bridge") if gcs else HOST
+    from aura.answers import Lines
+
     lines = Lines() if interactive else None
     bridge = (*SERVICE_COMMANDS["gcs-bridge"], *(f for endpoint in gcs for f in ("--mavlink", endpoint)))
     commands = build_commands(host, config=config, zenoh=session.zenoh, connect=session.connect,
@@ -447,6 +461,8 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
 
 
 def summary(console: Console, results: Sequence[DiveResult]) -> None:
+    from aura.common import words
+
     console.rule("what AURA learned")
     for result in results:
         label = result.diagnosis.root_cause.label if result.diagnosis and result.diagnosis.root_cause else "-"
