@@ -6,7 +6,7 @@ The root (``aura`` by default) is configurable so that one bus can carry a fleet
 import re
 from dataclasses import dataclass
 
-SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator", "console")
+SERVICES = ("telemetry", "twin", "detector", "agent_a", "agent_b", "memory", "operator", "console", "gcs_bridge")
 
 
 def session_id(vehicle: str, anomaly_id: str) -> str:

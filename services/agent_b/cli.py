@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import ConfigOption, Session, session_options
 
 if TYPE_CHECKING:
     from aura.services.agent_b.backend import Reasoner
@@ -14,10 +14,13 @@ if TYPE_CHECKING:
 
 app = typer.Typer(help="The diagnostic reasoning agent (Agent B) and its dialog sessions with the operator.")
 
-LLMOption = Annotated[str | None, typer.Option("--llm", help="rules (deterministic, the default) or ollama.")]
-ModelOption = Annotated[str | None, typer.Option("--model", help="Ollama model for Agent B (gemma3:27b).")]
+LLMOption = Annotated[str | None, typer.Option("--llm", show_default="rules",
+                                               help="rules (deterministic) or ollama.")]
+ModelOption = Annotated[str | None, typer.Option("--model", show_default="gemma3:27b",
+                                                   help="Ollama model for Agent B.")]
 HostOption = Annotated[str | None, typer.Option("--ollama-host", help="Ollama's URL (else OLLAMA_HOST, else local).")]
-StateOption = Annotated[Path | None, typer.Option("--state-dir", help="Where each session's file is kept.")]
+StateOption = Annotated[Path | None, typer.Option("--state-dir", show_default="state/agent_b",
+                                                  help="Where each session's file is kept.")]
 
 
 def build_reasoner(settings: "AgentBSettings") -> "Reasoner":
@@ -34,30 +37,25 @@ def build_reasoner(settings: "AgentBSettings") -> "Reasoner":
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     llm: LLMOption = None,
     model: ModelOption = None,
     ollama_host: HostOption = None,
     state_dir: StateOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: open a dialog on each characterisation, talk with the operator, send confirmed diagnoses."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import serve_setup
     from aura.common.service import shutdown_on_signals
     from aura.services.agent_b.config import AgentBSettings
     from aura.services.agent_b.service import serve
 
-    settings, bus = serve_setup("aura agent-b", "agent_b", AgentBSettings, log_level=log_level, config=config,
-                                overrides={"llm": llm, "model": model, "ollama_host": ollama_host,
-                                           "state_dir": str(state_dir) if state_dir else None},
-                                zenoh=zenoh, connect=connect, listen=listen)
+    settings, bus = session.setup("aura agent-b", "agent_b", AgentBSettings, {
+        "llm": llm, "model": model, "ollama_host": ollama_host, "state_dir": str(state_dir) if state_dir else None})
     state = Path(settings.state_dir)
     try:
         state.mkdir(parents=True, exist_ok=True)

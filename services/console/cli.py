@@ -4,7 +4,7 @@ from typing import Annotated
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import Session, session_options
 
 app = typer.Typer(help="The pilot's web page: the live anomaly and its picture, Agent A's characterisation, "
                        "Agent B's hypotheses and checks as buttons, the sessions and the lessons stored.")
@@ -16,26 +16,22 @@ PortOption = Annotated[int | None, typer.Option(
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     host: HostOption = None,
     port: PortOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve the page: open http://127.0.0.1:8470/ in a browser on this machine."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import serve_setup
     from aura.common.service import shutdown_on_signals
     from aura.services.console.config import ConsoleSettings
     from aura.services.console.service import serve
 
-    settings, bus = serve_setup("aura console", "console", ConsoleSettings, log_level=log_level, config=config,
-                                overrides={"host": host, "port": port}, zenoh=zenoh, connect=connect, listen=listen)
+    settings, bus = session.setup("aura console", "console", ConsoleSettings, {"host": host, "port": port})
     try:
         with shutdown_on_signals() as stop:
             serve(settings, bus, stop)

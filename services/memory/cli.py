@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+from aura.common.cli import ConfigOption, Session, session_options
 
 if TYPE_CHECKING:
     from aura.services.memory.core import Memory
@@ -20,9 +20,10 @@ if TYPE_CHECKING:
 app = typer.Typer(help="Experiential memory: operator-confirmed cases, the knowledge corpus, the session archive.")
 knowledge_app = typer.Typer(help="The knowledge collection Agent B grounds itself in.", no_args_is_help=True)
 
-DataDirOption = Annotated[Path | None, typer.Option("--data-dir", help="Memory's data directory (local mode).")]
+DataDirOption = Annotated[Path | None, typer.Option("--data-dir", show_default="aura-data/memory",
+                                                    help="Memory's data directory (local mode).")]
 UrlOption = Annotated[str | None, typer.Option("--url", help="A Qdrant server instead of local mode.")]
-EmbeddingOption = Annotated[str | None, typer.Option("--embedding", help="none (default), ollama or local.")]
+EmbeddingOption = Annotated[str | None, typer.Option("--embedding", show_default="none", help="none, ollama or local.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="One JSON object per line.")]
 
 
@@ -58,31 +59,27 @@ def _open(memory: "Memory") -> "Store":
 
 
 @app.callback(invoke_without_command=True)
-def main(  # noqa: PLR0917 (a typer command: one parameter per option)
+@session_options
+def main(
     ctx: typer.Context,
     data_dir: DataDirOption = None,
     url: UrlOption = None,
     embedding: EmbeddingOption = None,
-    config: ConfigOption = None,
-    zenoh: ZenohOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    log_level: LogLevelOption = "INFO",
+    *,
+    session: Session,
 ) -> None:
     """Serve: distil confirmed diagnoses, answer <root>/memory/search and <root>/knowledge/search."""
     if ctx.invoked_subcommand is not None:
         return
-    from aura.common.cli import bus_from_flags, exit_on
-    from aura.common.config import ConfigError
+    from aura.common.cli import exit_on
     from aura.common.logs import setup_logging
     from aura.common.service import shutdown_on_signals
     from aura.services.memory.service import serve
     from aura.services.memory.store import EmbeddingMismatchError
 
-    setup_logging(log_level)
-    memory = _memory(config, data_dir, url, embedding)
-    with exit_on("aura memory", ConfigError):
-        bus = bus_from_flags(config, zenoh, connect, listen)
+    setup_logging(session.log_level)
+    memory = _memory(session.config, data_dir, url, embedding)
+    bus = session.bus("aura memory")
     with shutdown_on_signals() as stop, exit_on("aura memory", EmbeddingMismatchError):
         serve(memory, bus, stop)
 

@@ -10,6 +10,7 @@ from aura.common.schemas import DialogTurn
 from aura.common.sessions import Sessions
 from aura.common.taxonomy import Taxonomy
 from aura.common.text import printable
+from aura.common.words import turn_label
 
 
 def cell(text: object) -> str:
@@ -31,7 +32,8 @@ def hypotheses_table(turn: DialogTurn) -> Table:
 
 def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
     if turn.who == "operator":
-        return Text.assemble(("  you ", "bold cyan"), (f"[{turn.kind}] ", "cyan"), printable(turn.text))
+        return Text.assemble(("  you ", "bold cyan"), (f"[{turn_label(turn.who, turn.turn, turn.kind)}] ", "cyan"),
+                             printable(turn.text))
     parts: list[RenderableType] = [Text(printable(turn.text))]
     if turn.hypotheses:
         parts.append(hypotheses_table(turn))
@@ -42,19 +44,20 @@ def render_turn(turn: DialogTurn, taxonomy: Taxonomy) -> RenderableType:
     for path in turn.attachments:
         parts.append(Text.assemble(("Picture: ", "bold"), printable(path, newlines=False)))
     style = "green" if turn.kind == "conclusion" else "blue"
-    title = f"{cell(turn.session)} · turn {turn.turn} · {turn.kind}"
+    title = f"{cell(turn.session)} · {turn_label(turn.who, turn.turn, turn.kind)}"
     return Panel(Group(*parts), title=title, subtitle=cell(turn.backend or ""), border_style=style)
 
 
 def sessions_table(sessions: Sessions, current: str | None) -> Table:
-    table = Table("n", "session", "state", "turns", "leading cause", "asked")
+    table = Table("n", "session", "state", "replies", "leading cause", "asked")  # replies: as a diagnosis counts turns
     for n, sid in enumerate(sessions.ids(), start=1):
         last = sessions.last_agent(sid)
         lead = f"{cell(last.hypotheses[0].label)} {last.hypotheses[0].probability:.0%}" if last and last.hypotheses \
             else ""
         marker = "*" if sid == current else ""
         table.add_row(f"{n}{marker}", cell(sid), "open" if sessions.is_open(sid) else "concluded",
-                      str(len(sessions.ordered(sid))), lead, cell(last.check or "") if last else "")
+                      str(sum(t.who == "operator" for t in sessions.ordered(sid))), lead,
+                      cell(last.check or "") if last else "")
     return table
 
 
