@@ -84,7 +84,7 @@ class Direction:
 
     def score(self, taxonomy: Any, weights: Any, only: str | None = None) -> Score | None:
         """The mean over the queries (those of label `only`, if given) and the memories; None if none is asked."""
-        from aura.common import reasoning
+        from aura import reasoning
 
         loss = top1 = right = wrong = 0.0
         count = 0
@@ -107,8 +107,8 @@ def _direction(queries: Labelled, memory: Labelled, rng: random.Random, sizes: S
                itself: bool = False) -> Direction:
     """The queries against memories drawn from `memory`; when `itself`, the queries are the memory, and a query
     never retrieves its own case."""
-    from aura.common.reasoning import similarity
     from aura.common.schemas import RetrievedCase
+    from aura.reasoning import similarity
 
     alike = [[similarity(q, c) for _, c in memory] for _, q in queries]
 
@@ -224,7 +224,7 @@ def report(trial: Trial, memory: str) -> None:
     """Score the present weights and the grid, and name the point to take."""
     import msgspec
 
-    from aura.common import reasoning
+    from aura import reasoning
     from aura.common.taxonomy import load_taxonomy
 
     taxonomy = load_taxonomy()

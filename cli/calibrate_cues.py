@@ -7,8 +7,8 @@ every thruster), each run by the next pilot profile on a vehicle randomised away
 fault starting at a random time. The detector (its shipped normative model) raises the anomaly exactly as the
 service does, and the first one the fault causes is kept (as `aura bench memory` keeps it: an event the same
 run without the fault raises too is skipped). The rules backend's cues of those anomalies
-(aura.common.reasoning.cues), plus the typical samples (common/data/samples.toml, with and without shares of
-MD², counted `SAMPLE_REPEATS` times), are fitted by reasoning.fit_cue_weights, pulled toward the present
+(aura.reasoning.cues), plus the typical samples (common/data/samples.toml, with and without shares of
+MD², counted `SAMPLE_REPEATS` times), are fitted by fit_cue_weights, pulled toward the present
 weights. The same spread at a held-out seed tells top-1 accuracy before and after.
 
 Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
@@ -159,18 +159,61 @@ def with_cues(taxonomy: Any, weights: Mapping[str, Mapping[str, float]]) -> Any:
 
 def right(examples: Sequence[tuple[str, Any]], taxonomy: Any) -> list[bool]:
     """For each example, whether the rules backend ranks its true label first."""
-    from aura.common import reasoning
+    from aura import reasoning
 
     return [reasoning.rank(anomaly, taxonomy)[0].label == truth for truth, anomaly in examples]
 
 
+def fit_cue_weights(
+    examples: Sequence[tuple[str, Any]],
+    taxonomy: Any,
+    *,
+    pull: float = 0.003,
+    keep: float = 0.3,
+) -> dict[str, dict[str, float]]:
+    """Cue weights for each taxonomy fault, fitted to labelled anomalies (e.g. the detector's, on the
+    simulator with known injected faults), for the ``cues`` tables of faults.toml.
+
+    A multinomial logistic fit of the labels on the cues, pulled toward the taxonomy's present weights
+    by ``pull`` (an L2 penalty), so that faults with few or no examples keep their hand-set pattern.
+    Weights are rounded to 0.1 and those below ``keep`` in size dropped, so the file stays readable.
+    """
+    import numpy as np
+    from scipy.optimize import minimize
+
+    from aura import reasoning
+
+    labels = list(taxonomy.faults)
+    rows = [(labels.index(label), reasoning.cues(anomaly)) for label, anomaly in examples if label in taxonomy.faults]
+    if not rows:
+        raise ValueError("no example carries a taxonomy label")
+    x = np.array([[found[c] for c in reasoning.CUES] for _, found in rows])
+    y = np.array([i for i, _ in rows])
+    w0 = np.array([[taxonomy.faults[label].cues.get(c, 0.0) for c in reasoning.CUES] for label in labels])
+
+    def loss(flat: Any) -> tuple[float, Any]:
+        w = flat.reshape(w0.shape)
+        s = x @ w.T
+        s = s - s.max(axis=1, keepdims=True)
+        p = np.exp(s)
+        p /= p.sum(axis=1, keepdims=True)
+        onehot = np.zeros_like(p)
+        onehot[np.arange(len(y)), y] = 1.0
+        nll = -float(np.log(p[np.arange(len(y)), y]).mean())
+        grad = (p - onehot).T @ x / len(y) + 2.0 * pull * (w - w0)
+        return nll + pull * float(((w - w0) ** 2).sum()), grad.ravel()
+
+    fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    return {label: {c: round(float(fitted[i, j]), 1) for j, c in enumerate(reasoning.CUES) if abs(fitted[i, j]) >= keep}
+            for i, label in enumerate(labels)}
+
+
 def fit(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
         samples: Sequence[tuple[str, Any]]) -> Fit:
-    from aura.common import reasoning
 
     if not checked_on:
         raise ValueError("the check seed gave no anomaly to check on")
-    weights = reasoning.fit_cue_weights([*fitted_on, *samples], taxonomy)
+    weights = fit_cue_weights([*fitted_on, *samples], taxonomy)
     fitted = with_cues(taxonomy, weights)
     before, after = right(checked_on, taxonomy), right(checked_on, fitted)
     per_fault: dict[str, tuple[int, int, int]] = {}
@@ -191,7 +234,7 @@ def log_loss(examples: Sequence[tuple[str, Any]], taxonomy: Any) -> float:
     """The mean -log of the belief the rules backend gives each example's true label."""
     import math
 
-    from aura.common import reasoning
+    from aura import reasoning
 
     if not examples:
         raise ValueError("no anomaly to score")

@@ -30,7 +30,7 @@ class Fault(msgspec.Struct, frozen=True, kw_only=True):
     description: str
     pattern: str = ""
     channels: tuple[str, ...] = ()
-    cues: dict[str, float] = {}  # the pattern, machine-readable: weight per signature cue (common/reasoning.py)
+    cues: dict[str, float] = {}  # the pattern, machine-readable: weight per signature cue (reasoning/clues.py)
     min_magnitude: Magnitude | None = None
     example: str = ""
     confirm: tuple[str, ...] = ()

@@ -16,7 +16,7 @@ from typing import Annotated, Protocol, TypeVar
 
 import msgspec
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.llm import LLMUnavailable, backend_label
 from aura.common.logs import Throttled
 from aura.common.schemas import Anomaly, Characterisation, RetrievedCase, SuspectedCause

@@ -16,7 +16,7 @@ from typing import Literal, Protocol
 
 import msgspec
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.logs import Throttled
 from aura.common.schemas import (
     Characterisation,
@@ -32,7 +32,6 @@ from aura.common.schemas import (
     SearchHit,
 )
 from aura.common.taxonomy import UNKNOWN, Taxonomy
-from aura.services.agent_b import ranking
 from aura.services.agent_b.backend import Reasoner, TextKind
 from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
@@ -142,20 +141,20 @@ def session_id(vehicle: str, anomaly_id: str) -> str:
 
 
 def belief_of(session: Session, taxonomy: Taxonomy, noise: float) -> dict[str, float]:
-    """The belief now: the ranking, its leader held to ranking.MAX_PRIOR, with every operator event replayed over it."""
-    belief = ranking.held_below(session.ranking.belief)
+    """The belief now: the ranking, its leader held to MAX_PRIOR, with every operator event replayed over it."""
+    belief = reasoning.held_below(session.ranking.belief)
     for event in session.events:
         if isinstance(event, AnswerEvent):
             check = taxonomy.checks.get(event.check)
             if check is not None and event.value in check.answers:
-                belief = ranking.update(belief, check, event.value, noise, taxonomy)
+                belief = reasoning.update(belief, check, event.value, noise, taxonomy)
         elif isinstance(event, FactorEvent):
-            belief = ranking.normalise({k: p * event.factors.get(k, 1.0) for k, p in belief.items()})
+            belief = reasoning.normalise({k: p * event.factors.get(k, 1.0) for k, p in belief.items()})
         elif event.label in belief:
             belief[event.label] = 0.0
             if sum(belief.values()) <= 0.0:
                 belief[UNKNOWN] = 1.0  # everything named was rejected: the cause is one we do not know
-            belief = ranking.normalise(belief)
+            belief = reasoning.normalise(belief)
     return belief
 
 
@@ -432,12 +431,12 @@ class Dialogs:
             found.append(Hypothesis(label=label, probability=round(min(1.0, belief[label]), 6),
                                     evidence=[*answers[:1], *said, *answers[1:]],
                                     sources=list(dict.fromkeys(session.ranking.sources.get(label, []))),
-                                    test=ranking.confirming_check(label, self.taxonomy, asked)))
+                                    test=reasoning.confirming_check(label, self.taxonomy, asked)))
         return found
 
     def _agent_turn(self, session: Session, preface: str, attachments: Sequence[str] = ()) -> Outbox:
         belief = self.belief(session)
-        check_id, _gain = ranking.best_check(belief, self.taxonomy, self.noise, session.asked)
+        check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,

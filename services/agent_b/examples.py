@@ -4,7 +4,7 @@ the typical anomaly of the fault, with or without a past case that names it.
 
 import random
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.samples import TYPICAL, build, jittered
 from aura.common.schemas import Anomaly, Characterisation, RetrievedCase, SuspectedCause
 from aura.common.taxonomy import Taxonomy

@@ -22,9 +22,9 @@ from aura.common.llm import LLMUnavailable, backend_label
 from aura.common.logs import Throttled
 from aura.common.schemas import Characterisation
 from aura.common.taxonomy import UNKNOWN, Taxonomy
+from aura.reasoning import normalise
 from aura.services.agent_b import rules
 from aura.services.agent_b.backend import CHALLENGE_FACTOR, Reading, TextKind, rules_reading
-from aura.services.agent_b.ranking import normalise
 from aura.services.agent_b.rules import Grounding, Query, Ranking
 
 log = logging.getLogger("aura.agent_b.llm")

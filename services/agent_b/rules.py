@@ -10,10 +10,11 @@ from collections.abc import Sequence
 
 import msgspec
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.schemas import Characterisation, SearchHit
 from aura.common.taxonomy import UNKNOWN, Taxonomy
-from aura.services.agent_b.ranking import cue_factor, cue_matches, normalise
+from aura.reasoning import normalise
+from aura.services.agent_b.phrases import cue_factor, cue_matches
 
 BACKEND = "rules (deterministic)"
 
@@ -84,7 +85,7 @@ def characterisation_scores(c: Characterisation, taxonomy: Taxonomy) -> tuple[di
                                                                                 dict[str, list[str]]]:
     """Log-weights per cause from one characterisation, with the evidence and sources behind each.
 
-    The signature and the past cases are weighed by :mod:`aura.common.reasoning`, the deterministic
+    The signature and the past cases are weighed by :mod:`aura.reasoning`, the deterministic
     reasoning Agent A uses too; Agent A's own suspicion (perhaps an LLM's) adds a little on top.
     """
     ranked = reasoning.rank(c.anomaly, taxonomy, c.retrieved)

@@ -76,7 +76,7 @@ def test_a_confirmed_case_makes_the_next_characterisation_specific(
     assert case.case_id in second.text and "previously validated instances" in second.text
     assert second.check == "compass_vs_visual"
     # the confirmed case adds certainty to what the pattern alone says of the same anomaly
-    from aura.common import reasoning
+    from aura import reasoning
     from aura.common.taxonomy import load_taxonomy
 
     alone = reasoning.belief_of(reasoning.rank(second.anomaly, load_taxonomy()))["magnetic_interference"]

@@ -6,7 +6,7 @@ from collections.abc import Callable
 import msgspec
 import pytest
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.llm import LLMSettings, StructuredChat, answer_schema
 from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.samples import DEG, TYPICAL, build

@@ -6,7 +6,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from aura.common.reasoning import CONFIDENT
+from aura import reasoning
 from aura.common.schemas import (
     CheckAnswer,
     Confirmation,
@@ -18,7 +18,7 @@ from aura.common.schemas import (
     encode,
 )
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
-from aura.services.agent_b import ranking
+from aura.reasoning import CONFIDENT
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.dialog import Dialogs, MemoryStore, Session, answer_turn, session_id
 from aura.services.agent_b.examples import characterisation_for
@@ -48,43 +48,43 @@ def op(session: str, kind: str, text: str = "", **kw: object) -> DialogTurn:
 
 
 def test_information_gain_prefers_the_check_that_splits_the_leaders() -> None:
-    belief = ranking.normalise({"tether_snag": 0.45, "water_current": 0.45, "thruster_failure": 0.1})
-    check, gain = ranking.best_check(belief, TAX, 0.1)
+    belief = reasoning.normalise({"tether_snag": 0.45, "water_current": 0.45, "thruster_failure": 0.1})
+    check, gain = reasoning.next_check(belief, TAX, 0.1)
     # tether_tension tells snag (caught_pulling) from current (taut_streaming); drift_neutral_sticks cannot.
     assert check == "tether_tension"
-    assert gain > ranking.information_gain(belief, TAX.check("drift_neutral_sticks"), 0.1)
+    assert gain > reasoning.information_gain(belief, TAX.check("drift_neutral_sticks"), 0.1)
 
 
 def test_with_no_check_left_that_separates_the_leaders_the_leader_is_put_to_the_operator() -> None:
-    belief = ranking.normalise({"entanglement_drag": 0.8, "buoyancy_loss": 0.19, UNKNOWN: 0.01})
+    belief = reasoning.normalise({"entanglement_drag": 0.8, "buoyancy_loss": 0.19, UNKNOWN: 0.01})
     telling = ["thrust_response", "frame_inspection", "leak_check", "vertical_idle_pwm"]
-    assert ranking.best_check(belief, TAX, 0.1)[0] in telling
-    check, gain = ranking.best_check(belief, TAX, 0.1, asked=telling)
-    assert check is None and 0.0 <= gain < 0.2 * ranking.entropy(belief)
+    assert reasoning.next_check(belief, TAX, 0.1)[0] in telling
+    check, gain = reasoning.next_check(belief, TAX, 0.1, asked=telling)
+    assert check is None and 0.0 <= gain < 0.2 * reasoning.entropy(belief)
     # a confident cause keeps the check that would verify it, though it can tell little in bits
-    sure = ranking.normalise({"entanglement_drag": 0.97, "water_current": 0.02, UNKNOWN: 0.01})
-    assert ranking.best_check(sure, TAX, 0.1)[0] == "frame_inspection"
+    sure = reasoning.normalise({"entanglement_drag": 0.97, "water_current": 0.02, UNKNOWN: 0.01})
+    assert reasoning.next_check(sure, TAX, 0.1)[0] == "frame_inspection"
 
 
 def test_an_answer_moves_belief_towards_the_cause_that_expects_it() -> None:
-    belief = ranking.normalise({"tether_snag": 0.5, "water_current": 0.5, UNKNOWN: 0.1})
-    after = ranking.update(belief, TAX.check("tether_tension"), "taut_streaming", 0.1)
+    belief = reasoning.normalise({"tether_snag": 0.5, "water_current": 0.5, UNKNOWN: 0.1})
+    after = reasoning.update(belief, TAX.check("tether_tension"), "taut_streaming", 0.1)
     assert after["water_current"] > 0.8 > after["tether_snag"]
     assert math.isclose(sum(after.values()), 1.0)
     with pytest.raises(ValueError, match="answers"):
-        ranking.update(belief, TAX.check("tether_tension"), "maybe", 0.1)
+        reasoning.update(belief, TAX.check("tether_tension"), "maybe", 0.1)
 
 
 def test_a_leader_is_held_to_the_ceiling_and_the_others_keep_their_proportions() -> None:
     sure = {"buoyancy_loss": 0.9999, "entanglement_drag": 0.00006, "depth_sensor_drift": 0.00003, UNKNOWN: 0.00001}
-    held = ranking.held_below(sure, 0.95)
+    held = reasoning.held_below(sure, 0.95)
     assert held["buoyancy_loss"] == 0.95
     assert math.isclose(sum(held.values()), 1.0)
     assert math.isclose(held["entanglement_drag"] / held["depth_sensor_drift"], 2.0)
     assert math.isclose(held["entanglement_drag"] / held[UNKNOWN], 6.0)
     unsure = {"tether_snag": 0.6, "thruster_failure": 0.4}
-    assert ranking.held_below(unsure, 0.95) == unsure
-    assert ranking.held_below({"tether_snag": 1.0}, 0.95) == {"tether_snag": 1.0}  # nothing to share it with
+    assert reasoning.held_below(unsure, 0.95) == unsure
+    assert reasoning.held_below({"tether_snag": 1.0}, 0.95) == {"tether_snag": 1.0}  # nothing to share it with
 
 
 def test_a_cause_the_ranking_is_all_but_sure_of_gives_way_to_one_contrary_answer() -> None:
@@ -94,7 +94,7 @@ def test_a_cause_the_ranking_is_all_but_sure_of_gives_way_to_one_contrary_answer
     session = dialogs.sessions[opening.session]
     assert max(session.ranking.belief.values()) > 0.9999  # what the ranking said
     lead = opening.hypotheses[0]
-    assert lead.label == "buoyancy_loss" and lead.probability == ranking.MAX_PRIOR
+    assert lead.label == "buoyancy_loss" and lead.probability == reasoning.MAX_PRIOR
     assert opening.check is not None and TAX.check(opening.check).expected_answer("buoyancy_loss") != (
         TAX.check(opening.check).normal)  # the check that would verify it
 

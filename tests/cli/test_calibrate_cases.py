@@ -7,9 +7,9 @@ import msgspec
 import pytest
 from typer.testing import CliRunner
 
+from aura import reasoning
 from aura.app import app
 from aura.calibrate_cases import Score, Trial, cases_in, mean, memories, report, suggest, taught
-from aura.common import reasoning
 from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly, to_builtins
 from aura.common.taxonomy import load_taxonomy

@@ -3,16 +3,18 @@
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 from typer.testing import CliRunner
 
-from aura import calibrate_cues
+from aura import calibrate_cues, reasoning
 from aura.app import app
 from aura.calibrate import BENCH_SEED_BASE
 from aura.calibrate_cues import (
     SPREAD,
     faults_file,
     fit,
+    fit_cue_weights,
     fit_scale,
     log_loss,
     rewrite_cues,
@@ -22,6 +24,7 @@ from aura.calibrate_cues import (
     weights_in,
     with_cues,
 )
+from aura.common.samples import TYPICAL, build
 from aura.common.taxonomy import load_taxonomy
 
 TAXONOMY = load_taxonomy()
@@ -104,3 +107,25 @@ def test_on_a_tiny_spread_the_fit_raises_the_check_seeds_top1() -> None:
     result = fit(unlearnt, fitted_on, checked_on, typical_examples(labels))
     assert result.before == 0.0 and result.after > 0.5
     assert result.samples_first == (4, 4)
+
+
+def test_fitted_weights_rank_their_examples_and_stay_readable() -> None:
+    examples = [(label, build(rows, shares=sh)) for label, rows in TYPICAL.items() for sh in (True, False)]
+    fitted = fit_cue_weights(examples, TAXONOMY)
+    assert set(fitted) == set(TAXONOMY.faults)
+    refit = TAXONOMY.__class__({label: msgspec.structs.replace(f, cues=fitted[label])
+                                for label, f in TAXONOMY.faults.items()}, TAXONOMY.checks)
+    for label, anomaly in examples:
+        assert reasoning.rank(anomaly, refit)[0].label == label
+    weights = [w for table in fitted.values() for w in table.values()]
+    assert all(abs(w) >= 0.3 and round(w, 1) == w for w in weights)
+
+
+def test_a_strong_pull_keeps_the_hand_set_weights() -> None:
+    examples = [("water_current", build(TYPICAL["tether_snag"]))]  # a deliberately wrong label
+    fitted = fit_cue_weights(examples, TAXONOMY, pull=100.0, keep=0.0)
+    for label, fault in TAXONOMY.faults.items():
+        for cue, w in fault.cues.items():
+            assert fitted[label][cue] == pytest.approx(w, abs=0.11)
+    with pytest.raises(ValueError, match="no example"):
+        fit_cue_weights([("gremlins", examples[0][1])], TAXONOMY)

@@ -81,8 +81,8 @@ def test_no_entry_without_a_baseline_readings_since_onset_or_a_known_frame(start
                                              ("tether_snag:force=40,azimuth=90", False)])
 def test_a_simulated_dead_thruster_lacks_its_draw_and_a_sideways_pull_does_not(fault: str, lost: bool) -> None:
     """Through the MAVLink link, the telemetry service and the detector: the entry and the rules' reading."""
-    from aura.common.reasoning import cues
     from aura.pipeline import Scenario, pairs
+    from aura.reasoning import cues
     from aura.services.detector.detector import Detector
     from aura.services.detector.model import default_model
 

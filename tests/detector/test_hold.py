@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from aura.common.channels import CHANNELS, PILOT_CHANNELS
-from aura.common.reasoning import cues
 from aura.common.schemas import HeldVelocity, Reading
 from aura.common.taxonomy import load_taxonomy
+from aura.reasoning import cues
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector, chi2_threshold
 from aura.services.detector.hold import HoldSettings, HoldTest

@@ -64,8 +64,8 @@ def test_what_the_hold_test_saw_stays_with_the_case(make_diagnosis) -> None:
     import json
     import math
 
-    from aura.common.reasoning import cues
     from aura.common.schemas import Anomaly, HeldVelocity, from_builtins
+    from aura.reasoning import cues
 
     d = make_diagnosis("thruster_degradation")
     moved = {"servo1": 1515.0, "servo2": 1485.0, "servo3": 1485.0, "servo4": 1515.0}

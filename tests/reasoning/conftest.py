@@ -1,4 +1,4 @@
-"""Fixtures for Agent A's tests."""
+"""Fixtures for the reasoning tests."""
 
 from collections.abc import Callable
 

@@ -6,7 +6,7 @@ from collections.abc import Callable
 import msgspec
 import pytest
 
-from aura.common import reasoning
+from aura import reasoning
 from aura.common.samples import DEG, TYPICAL, build, entry
 from aura.common.schemas import Anomaly, CheckAnswer, HeldVelocity, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
@@ -282,29 +282,6 @@ def test_a_hit_carrying_its_anomaly_is_scored_by_similarity_not_by_memorys_rank(
     assert near is not None and far is not None
     assert near.score > 0.9 > reasoning.Weights().min_case_score > far.score
     assert reasoning.case_from_hit(hit) == RetrievedCase(case_id="c1", label="magnetic_interference", score=1 / 61)
-
-
-def test_fitted_weights_rank_their_examples_and_stay_readable() -> None:
-    examples = [(label, build(rows, shares=sh)) for label, rows in TYPICAL.items() for sh in (True, False)]
-    fitted = reasoning.fit_cue_weights(examples, TAXONOMY)
-    assert set(fitted) == set(TAXONOMY.faults)
-    refit = TAXONOMY.__class__({label: msgspec.structs.replace(f, cues=fitted[label])
-                                for label, f in TAXONOMY.faults.items()}, TAXONOMY.checks)
-    for label, anomaly in examples:
-        assert reasoning.rank(anomaly, refit)[0].label == label
-    weights = [w for table in fitted.values() for w in table.values()]
-    assert all(abs(w) >= 0.3 and round(w, 1) == w for w in weights)
-
-
-def test_a_strong_pull_keeps_the_hand_set_weights() -> None:
-    examples = [("water_current", build(TYPICAL["tether_snag"]))]  # a deliberately wrong label
-    fitted = reasoning.fit_cue_weights(examples, TAXONOMY, pull=100.0, keep=0.0)
-    for label, fault in TAXONOMY.faults.items():
-        for cue, w in fault.cues.items():
-            assert fitted[label][cue] == pytest.approx(w, abs=0.11)
-    with pytest.raises(ValueError, match="no example"):
-        reasoning.fit_cue_weights([("gremlins", examples[0][1])], TAXONOMY)
-
 
 
 def _yaw_kick(kick: float, outputs: tuple[float, float, float, float]) -> Anomaly:
