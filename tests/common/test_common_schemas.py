@@ -5,7 +5,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import msgpack  # type: ignore[import-untyped]
 import msgspec
 import pytest
 
@@ -152,8 +151,8 @@ def test_round_trip(payload: Envelope) -> None:
 
 @pytest.mark.parametrize("payload", samples(), ids=ids)
 def test_wire_format_is_a_plain_msgpack_map_with_the_envelope(payload: Envelope) -> None:
-    """What an outside Zenoh client with any msgpack library reads."""
-    raw = msgpack.unpackb(encode(payload))
+    """What an outside Zenoh client with any msgpack library reads (decoded without a schema)."""
+    raw = msgspec.msgpack.decode(encode(payload))
     assert isinstance(raw, dict)
     assert raw["schema"] == type(payload).SCHEMA
     assert {"vehicle", "t", "seq"} <= set(raw)
