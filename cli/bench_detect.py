@@ -122,7 +122,7 @@ def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
 
 def _onset(pilot: str, rng: Any, manoeuvre: bool) -> float:
     """A random onset after settling; with `manoeuvre`, one well inside a yaw or transit manoeuvre."""
-    from aura.common.vehicle import profile
+    from aura.sim.pilot import profile
 
     fly = profile(pilot)
     axes = MANOEUVRES.get(pilot, ())
@@ -143,7 +143,7 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
     import numpy as np
 
     from aura.common.taxonomy import load_taxonomy
-    from aura.common.vehicle import PROFILES
+    from aura.sim.pilot import PROFILES
 
     labels = load_taxonomy().labels
     repeats = 1 if quick else 3
@@ -229,7 +229,7 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
     import msgspec
 
     from aura.common.schemas import Control
-    from aura.common.vehicle import PROFILES
+    from aura.sim.pilot import PROFILES
 
     vehicle_seed, twin_params, flight_seed, model, seconds = job
     state = None
@@ -353,7 +353,7 @@ def _run_job(job: tuple[Case, Any, dict[str, float], Any]) -> Outcome:
 
 
 def _noise_sigmas(channels: list[str]) -> dict[str, float]:
-    from aura.common.vehicle import Noise
+    from aura.sim.sensors import Noise
 
     noise = Noise()
     by_kind = {"roll": noise.attitude, "pitch": noise.attitude, "yaw": noise.heading, "depth": noise.depth,

@@ -103,7 +103,7 @@ def load_scenarios(path: Path | None = None) -> Scenarios:
         scenarios = msgspec.convert(tomllib.loads(data.decode()), Scenarios)
     except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
         raise ValueError(f"scenario file {where} is malformed: {exc}") from None
-    from aura.common.vehicle import parse_fault
+    from aura.sim.faults import parse_fault
 
     taxonomy = load_taxonomy()
     for spec in (*scenarios.priming, *scenarios.validation):

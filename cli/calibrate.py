@@ -113,7 +113,7 @@ def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...], seconds: f
 
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
                           link: str = "mavlink") -> list[Scenario]:
-    from aura.common.vehicle import PROFILES
+    from aura.sim.pilot import PROFILES
 
     limit = BENCH_SEED_BASE - COMMISSION_SEED_OFFSET
     if seed < 0 or seed + runs > limit:
@@ -164,11 +164,11 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
     """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes); with
     `commission_s`, each run against a twin first fitted to that much of its vehicle's nominal running
     per profile."""
-    from aura.common.vehicle import PROFILES
     from aura.pipeline import COMMISSION_KNOBS, twin_setup
     from aura.services.detector.detector import POOLED
     from aura.services.detector.model import Provenance, fit
     from aura.services.detector.residuals import default_channels
+    from aura.sim.pilot import PROFILES
 
     params = params or _params_for(frame or "vectored")
     scenarios = calibration_scenarios(runs, seed, params=params, duration=duration, twin=twin, link=link)

@@ -97,7 +97,7 @@ class Fit:
 
 def spread_runs(seed: int, labels: Sequence[str] | None = None, per_fault: int | None = None) -> list[Run]:
     """The runs of the spread at `seed`: every fault of `labels` (default: all), its first `per_fault` parameters."""
-    from aura.common.vehicle import PROFILES
+    from aura.sim.pilot import PROFILES
 
     chosen = [(label, SPREAD[label][:per_fault]) for label in (labels or SPREAD)]
     total = sum(len(specs) for _, specs in chosen)

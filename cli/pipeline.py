@@ -79,7 +79,9 @@ def twin_setup(scenario: Scenario) -> tuple[str, str, str]:
 def _simulation(scenario: Scenario) -> Any:
     import numpy as np
 
-    from aura.common.vehicle import Noise, Simulation, load_params
+    from aura.common.vehicle import load_params
+    from aura.sim.sensors import Noise
+    from aura.sim.simulation import Simulation
 
     rng = np.random.default_rng([scenario.seed if scenario.vehicle_seed is None else scenario.vehicle_seed, 0xA0])
     base = load_params(scenario.params)
@@ -106,7 +108,7 @@ def _telemetry_settings(scenario: Scenario) -> Any:
 def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
     """The same messages as the MAVLink path carries (at the rates the telemetry service asks for on joining),
     without encoding them."""
-    from aura.common.vehicle.link import LinkModel, requested_rates
+    from aura.sim.link_model import LinkModel, requested_rates
 
     settings = _telemetry_settings(scenario)
     link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, rates=requested_rates(settings.stream_rate),
@@ -179,8 +181,9 @@ def commission(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: fl
     and the fitted set saved as `folder`/vehicle_<vehicle_seed>.toml (for `Scenario.on_commissioned`).
 
     Run j flies seed `log_seed + j` on the vehicle `vehicle_seed` draws."""
-    from aura.common.vehicle import PROFILES, load_params
+    from aura.common.vehicle import load_params
     from aura.services.twin.fit import fit
+    from aura.sim.pilot import PROFILES
 
     logs = [list(real_samples(Scenario(params=params, pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed,
                                        duration=seconds)))

@@ -67,7 +67,7 @@ def sim(
 @app.command("faults")
 def faults() -> None:
     """The faults `--fault` can inject, with their parameters and defaults."""
-    from aura.common.vehicle import FAULT_PARAMETERS, OUTSIDE_TAXONOMY
+    from aura.sim.faults import FAULT_PARAMETERS, OUTSIDE_TAXONOMY
 
     for name, parameters in FAULT_PARAMETERS.items():
         args = ",".join(f"{k}={'<required>' if v is None else v}" for k, v in parameters.items())
@@ -78,7 +78,7 @@ def faults() -> None:
 @app.command("profiles")
 def profiles() -> None:
     """The scripted pilots `--profile` can fly."""
-    from aura.common.vehicle import PROFILES
+    from aura.sim.pilot import PROFILES
 
     for name in PROFILES:
         typer.echo(name)

@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from aura.common.logs import Throttled
-from aura.common.vehicle import Simulation, load_params, parse_fault
+from aura.common.vehicle import load_params
 from aura.sim.config import DEFAULT_PARAMS, SimSettings, parse_speed
+from aura.sim.faults import parse_fault
+from aura.sim.simulation import Simulation
 from aura.sim.vehicle_link import VehicleLink
 
 log = logging.getLogger("aura.sim")

@@ -21,7 +21,8 @@ import msgspec
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from aura.common.channels import manual_control_to_rc
-from aura.common.vehicle import MODE_NUMBERS, MODES, NEUTRAL_RC, Sample, Simulation
+from aura.common.vehicle import MODE_NUMBERS, MODES, NEUTRAL_RC
+from aura.sim.simulation import Sample, Simulation
 
 MODE_NAMES = {number: name for name, number in MODE_NUMBERS.items()}
 MSG_IDS: dict[str, int] = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}

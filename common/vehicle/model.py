@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import mujoco
 
 from aura.common.thruster import T200, voltage_scale
-from aura.common.vehicle.faults import Effects
+from aura.common.vehicle.effects import Effects
 from aura.common.vehicle.params import GRAVITY, VehicleParams
 
 HULL_HEIGHT = 0.25  # m, for how much buoyancy is left when the vehicle breaches the surface

@@ -35,11 +35,13 @@ from rich.progress import Progress
 from aura.common.bus import Message
 from aura.common.channels import CHANNELS, wrap_angle
 from aura.common.schemas import Telemetry, encode
-from aura.common.vehicle import LinkModel, Simulation, VehicleParams, load_params, requested_rates
+from aura.common.vehicle import VehicleParams, load_params
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
 from aura.services.twin.fit import fit
 from aura.services.twin.service import Handler
+from aura.sim.link_model import LinkModel, requested_rates
+from aura.sim.simulation import Simulation
 
 REPORTED = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd",
             "servo1", "servo2", "servo3", "servo4", "servo5", "servo6")

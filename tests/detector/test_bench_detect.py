@@ -7,7 +7,7 @@ import pytest
 from aura.bench_detect import DETECTORS, cases, fault_spec
 from aura.calibrate import BENCH_SEED_BASE
 from aura.common.taxonomy import load_taxonomy
-from aura.common.vehicle import parse_fault
+from aura.sim.faults import parse_fault
 
 
 def test_cases_cover_the_taxonomy_on_seeds_clear_of_calibration() -> None:

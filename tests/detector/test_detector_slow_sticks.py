@@ -8,13 +8,13 @@ import pytest
 
 from aura.common.channels import PILOT_CHANNELS
 from aura.common.schemas import Reading, Telemetry
-from aura.common.vehicle.simulation import Simulation
 from aura.pipeline import replay
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector
 from aura.services.detector.model import default_model
 from aura.services.detector.regimes import RegimeTracker
 from aura.sim.run import record
+from aura.sim.simulation import Simulation
 from aura.sim.vehicle_link import VehicleLink
 
 

@@ -95,10 +95,10 @@ def _write_tlog(path: Path, seconds: float) -> None:
     """A .tlog as a ground station records it: 8-byte big-endian µs timestamps before each message."""
     import msgspec
 
-    from aura.common.vehicle import Simulation
     from aura.services.telemetry.config import TelemetrySettings
     from aura.services.telemetry.joining import stream_requests
     from aura.sim.run import record
+    from aura.sim.simulation import Simulation
     from aura.sim.vehicle_link import VehicleLink
 
     sim = Simulation("bluerov2", pilot="mission", seed=9)

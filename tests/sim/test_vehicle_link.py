@@ -6,7 +6,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from aura.common.vehicle import Simulation
+from aura.sim.simulation import Simulation
 from aura.sim.vehicle_link import VehicleLink
 
 GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)

@@ -9,9 +9,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from aura.common.schemas import Telemetry, decode, encode
-from aura.common.vehicle import Simulation
 from aura.services.telemetry.assembler import Assembler
 from aura.services.telemetry.config import TelemetrySettings
+from aura.sim.simulation import Simulation
 from aura.sim.vehicle_link import VehicleLink
 
 

@@ -13,9 +13,9 @@ import pytest
 import zenoh
 
 from aura.common.schemas import Telemetry, decode
-from aura.common.vehicle import Sample
 from aura.sim.config import SimSettings
 from aura.sim.run import build
+from aura.sim.simulation import Sample
 
 pytestmark = pytest.mark.integration
 

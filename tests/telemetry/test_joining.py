@@ -6,9 +6,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from aura.common.vehicle import Simulation
 from aura.services.telemetry.config import TelemetrySettings
 from aura.services.telemetry.joining import NEEDED, SENT_TYPES, heartbeat, stream_requests
+from aura.sim.simulation import Simulation
 from aura.sim.vehicle_link import VehicleLink
 
 AURA = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)

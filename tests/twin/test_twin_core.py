@@ -11,9 +11,12 @@ import pytest
 from aura.common.channels import SERVO_CHANNELS, wrap_angle
 from aura.common.config import ConfigError, load_section
 from aura.common.schemas import Reading, Telemetry
-from aura.common.vehicle import FAST_RATES, QUIET, LinkModel, Simulation, load_params
+from aura.common.vehicle import load_params
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import STATE_CHANNELS, Twin
+from aura.sim.link_model import FAST_RATES, LinkModel
+from aura.sim.sensors import QUIET
+from aura.sim.simulation import Simulation
 
 BASE = load_params("bluerov2")
 ANGLES = {"roll", "pitch", "yaw", "heading"}

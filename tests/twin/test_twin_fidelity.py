@@ -6,7 +6,9 @@ import statistics
 
 import pytest
 
-from aura.common.vehicle import BUILTIN_SETS, QUIET, T200, Simulation, VehicleParams, load_params
+from aura.common.vehicle import BUILTIN_SETS, T200, VehicleParams, load_params
+from aura.sim.sensors import QUIET
+from aura.sim.simulation import Simulation
 
 FULL_FORWARD = (1500, 1500, 1500, 1500, 1900, 1500)
 FULL_YAW = (1500, 1500, 1500, 1900, 1500, 1500)

@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from aura.common.vehicle import FAST_RATES, LinkModel, Simulation, load_params
-from aura.common.vehicle.pilot import Rc
+from aura.common.vehicle import load_params
 from aura.services.twin.cli import app
 from aura.services.twin.fit import KNOBS, FitError, apply_knobs, detect_directions, fit
 from aura.services.twin.tlog import read_tlog
+from aura.sim.link_model import FAST_RATES, LinkModel
+from aura.sim.pilot import Rc
+from aura.sim.simulation import Simulation
 
 # The real ArduSub log beside the checkout (../shared), wherever the checkout is.
 SMALL_TLOG = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",

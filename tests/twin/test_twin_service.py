@@ -14,10 +14,12 @@ import zenoh
 from aura.common.bus import Message, zenoh_config
 from aura.common.config import BusConfig
 from aura.common.schemas import Telemetry, decode, encode
-from aura.common.vehicle import LinkModel, Simulation, load_params
+from aura.common.vehicle import load_params
 from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
 from aura.services.twin.service import Handler
+from aura.sim.link_model import LinkModel
+from aura.sim.simulation import Simulation
 
 DEADLINE = 30.0  # generous: the machine is shared; nothing is asserted about how fast it was
 

@@ -7,19 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aura.common.vehicle import (
-    BUILTIN_SETS,
-    GRAVITY,
-    MODE_NUMBERS,
-    PROFILES,
-    QUIET,
-    Effects,
-    Plant,
-    Simulation,
-    build_mjcf,
-    load_params,
-    profile,
-)
+from aura.common.vehicle import BUILTIN_SETS, GRAVITY, MODE_NUMBERS, Effects, Plant, build_mjcf, load_params
+from aura.sim.pilot import PROFILES, profile
+from aura.sim.sensors import QUIET
+from aura.sim.simulation import Simulation
 
 NEUTRAL = (1500.0,) * 6
 

@@ -9,6 +9,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
+from aura.common.vehicle.effects import Effects, Tether
 from aura.common.vehicle.params import GRAVITY, VehicleParams
 
 # name → {parameter: default}; None marks a required parameter. Names match common/data/faults.toml, but for
@@ -112,41 +113,6 @@ def _validate(f: Fault, n_thrusters: int) -> None:
     magnitude = {"water_current": "speed", "buoyancy_loss": "mass", "ballast_lost": "mass"}.get(f.name)
     if magnitude is not None and f.num(magnitude) < 0:
         raise ValueError(f"fault {f.name}: {magnitude} must be non-negative")
-
-
-@dataclass
-class Tether:
-    """A taut tether from an attachment point at the rear of the vehicle to an anchor: it pulls with
-    `force` N plus `stiffness` N/m per metre the vehicle moves away from where it snagged."""
-
-    direction: tuple[float, float, float]  # world (NED) unit vector toward the anchor, fixed at onset
-    force: float
-    stiffness: float
-    origin: tuple[float, float, float] | None = None  # vehicle position at onset, set by the plant
-
-    def world_force(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
-        if self.origin is None:
-            self.origin = pos
-        dx, dy, dz = self.direction
-        away = -((pos[0] - self.origin[0]) * dx + (pos[1] - self.origin[1]) * dy + (pos[2] - self.origin[2]) * dz)
-        mag = max(0.0, self.force + self.stiffness * away)
-        return (mag * dx, mag * dy, mag * dz)
-
-
-@dataclass
-class Effects:
-    """What the active faults do, in the numbers the plant and the sensors use."""
-
-    thruster_gain: list[float]
-    drag_factor: float = 1.0
-    buoyancy_delta: float = 0.0  # N, added to buoyancy
-    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m, where the weight now acts
-    current: tuple[float, float, float] = (0.0, 0.0, 0.0)  # water velocity, NED m/s
-    tether: Tether | None = None
-    heading_bias: float = 0.0  # rad
-    depth_drift_rate: float = 0.0  # m/s; positive reads shallower (ALT_HOLD then sinks the vehicle)
-    depth_drift_since: float = 0.0
-    active: tuple[str, ...] = ()
 
 
 @dataclass

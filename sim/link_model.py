@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from aura.common.channels import CHANNELS, PILOT_CHANNELS, SERVO_CHANNELS
 from aura.common.schemas import Reading, Telemetry
 from aura.common.vehicle.controller import MODE_NUMBERS
-from aura.common.vehicle.simulation import Sample
+from aura.sim.simulation import Sample
 
 # Hz per message, as a QGroundControl tlog of real ArduSub shows them (../shared/data/ardusub/README.md).
 ARDUSUB_RATES: Mapping[str, float] = {

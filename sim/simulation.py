@@ -6,11 +6,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from aura.common.vehicle.controller import NEUTRAL_RC, Controller
-from aura.common.vehicle.faults import Fault, FaultSet, parse_fault
 from aura.common.vehicle.model import Plant, TrueState
 from aura.common.vehicle.params import VehicleParams, load_params
-from aura.common.vehicle.pilot import Pilot, profile
-from aura.common.vehicle.sensors import Measurement, Noise, Sensors
+from aura.sim.faults import Fault, FaultSet, parse_fault
+from aura.sim.pilot import Pilot, profile
+from aura.sim.sensors import Measurement, Noise, Sensors
 
 
 @dataclass(frozen=True, slots=True)

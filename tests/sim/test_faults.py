@@ -7,19 +7,11 @@ import pytest
 
 from aura.common.taxonomy import load_taxonomy
 from aura.common.thruster import draw
-from aura.common.vehicle import (
-    FAULT_PARAMETERS,
-    GRAVITY,
-    OUTSIDE_TAXONOMY,
-    QUIET,
-    FaultSet,
-    Noise,
-    Sensors,
-    Simulation,
-    load_params,
-    parse_fault,
-)
+from aura.common.vehicle import GRAVITY, load_params
 from aura.common.vehicle.model import TrueState
+from aura.sim.faults import FAULT_PARAMETERS, OUTSIDE_TAXONOMY, FaultSet, parse_fault
+from aura.sim.sensors import QUIET, Noise, Sensors
+from aura.sim.simulation import Simulation
 
 PARAMS = load_params("bluerov2")
 LEVEL = TrueState(0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)

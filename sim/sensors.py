@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aura.common.vehicle.controller import Measured
-from aura.common.vehicle.faults import Effects
+from aura.common.vehicle.effects import Effects
 from aura.common.vehicle.model import TrueState
 
 
