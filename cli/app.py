@@ -29,10 +29,10 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("up", "aura.up", "up"),
     ("router", "aura.up", "router"),
     ("calibrate", "aura.calibrate", "calibrate"),
-    ("calibrate-cues", "aura.calibrate_cues", "calibrate_cues"),
-    ("calibrate-cases", "aura.calibrate_cases", "calibrate_cases"),
+    ("calibrate-cues", "aura.lab.calibrate.cues", "calibrate_cues"),
+    ("calibrate-cases", "aura.lab.calibrate.cases", "calibrate_cases"),
     ("replay", "aura.replay", "replay"),
-    ("bench", "aura.bench", "bench"),
+    ("bench", "aura.lab.bench.cli", "bench"),
 )
 
 

@@ -35,7 +35,7 @@ from aura.common.schemas import (
 )
 from aura.common.service import interrupt_on_signals, stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
-from aura.evaluation import ScriptedOperator
+from aura.lab.evaluation import ScriptedOperator
 
 EDGE = ("telemetry", "twin", "detector")
 HOST = ("memory", "agent-a", "agent-b")

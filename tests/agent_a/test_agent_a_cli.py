@@ -5,9 +5,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from aura.common.ollama_server import OllamaServer
-from aura.common.samples import DEG, build
 from aura.common.schemas import encode, to_builtins
+from aura.lab.fakes.ollama_server import OllamaServer
+from aura.lab.fakes.samples import DEG, build
 from aura.services.agent_a.cli import app
 
 HEADING = [("heading", 2 * DEG, 35 * DEG, 0.8), ("yaw_rate", 0.0, 0.01, 0.01)]

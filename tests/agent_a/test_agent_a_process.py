@@ -8,8 +8,6 @@ from typing import Any
 import pytest
 
 from aura.common.bus import Inbox, open_bus, reply
-from aura.common.ollama_server import OllamaServer
-from aura.common.samples import DEG, build
 from aura.common.schemas import (
     Characterisation,
     DialogTurn,
@@ -18,6 +16,8 @@ from aura.common.schemas import (
     SearchResult,
     decode,
 )
+from aura.lab.fakes.ollama_server import OllamaServer
+from aura.lab.fakes.samples import DEG, build
 
 pytestmark = pytest.mark.integration
 

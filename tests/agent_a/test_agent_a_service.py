@@ -8,9 +8,9 @@ import pytest
 from aura.common.bus import Inbox, Message
 from aura.common.keys import Keys
 from aura.common.llm import LLMSettings, StructuredChat
-from aura.common.ollama_server import OllamaServer
-from aura.common.samples import DEG, build
 from aura.common.schemas import Characterisation, DialogTurn, SearchHit, SearchResult, encode
+from aura.lab.fakes.ollama_server import OllamaServer
+from aura.lab.fakes.samples import DEG, build
 from aura.services.agent_a.config import AgentASettings
 from aura.services.agent_a.service import AgentA
 

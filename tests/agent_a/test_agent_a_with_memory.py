@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 
 from aura.common.bus import Inbox, open_bus
-from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly, Characterisation, Diagnosis, DiagnosisAck, RootCause, decode
+from aura.lab.fakes.samples import TYPICAL, build
 
 pytestmark = pytest.mark.integration
 

@@ -8,10 +8,10 @@ import pytest
 
 from aura import reasoning
 from aura.common.llm import LLMSettings, StructuredChat, answer_schema
-from aura.common.ollama_server import ChatCall, OllamaServer
-from aura.common.samples import DEG, TYPICAL, build
 from aura.common.schemas import Anomaly, Characterisation, DialogTurn, RetrievedCase, SearchHit, SearchResult, encode
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.ollama_server import ChatCall, OllamaServer
+from aura.lab.fakes.samples import DEG, TYPICAL, build
 from aura.services.agent_a.characterise import (
     AgentAAnswer,
     cases_from_replies,

@@ -6,10 +6,10 @@ import pytest
 from typer.testing import CliRunner
 
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.cli import app
 from aura.services.agent_b.dialog import Dialogs
-from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.store import FileStore
 
 

@@ -18,10 +18,10 @@ from aura.common.schemas import (
     encode,
 )
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
 from aura.reasoning import CONFIDENT
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.dialog import Dialogs, MemoryStore, Session, answer_turn, session_id
-from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.store import FileStore
 
 TAX = load_taxonomy()

@@ -6,12 +6,12 @@ from collections.abc import Iterator
 import pytest
 
 from aura.common.llm import LLMSettings, StructuredChat
-from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.schemas import DialogTurn, SearchHit
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
+from aura.lab.fakes.ollama_server import ChatCall, OllamaServer
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.dialog import Dialogs, MemoryStore
-from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.llm_backend import LLMReasoner, prompt
 
 TAX = load_taxonomy()

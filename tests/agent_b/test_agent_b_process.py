@@ -10,7 +10,6 @@ import zenoh
 
 from aura.common.bus import Inbox, Message, open_bus, reply
 from aura.common.config import BusConfig
-from aura.common.ollama_server import ChatCall, OllamaServer
 from aura.common.schemas import (
     CheckAnswer,
     Confirmation,
@@ -23,7 +22,8 @@ from aura.common.schemas import (
     decode,
 )
 from aura.common.taxonomy import load_taxonomy
-from aura.services.agent_b.examples import characterisation_for
+from aura.lab.fakes.examples import characterisation_for
+from aura.lab.fakes.ollama_server import ChatCall, OllamaServer
 from aura.services.agent_b.store import FileStore
 
 pytestmark = pytest.mark.integration

@@ -12,9 +12,9 @@ from aura.common.bus import Message
 from aura.common.keys import Keys
 from aura.common.schemas import Characterisation, DiagnosisAck, DialogTurn, Envelope, SearchResult, encode
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.config import AgentBSettings
-from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.service import AgentB, Resender
 
 TAX = load_taxonomy()

@@ -5,7 +5,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from aura.common.keys import Keys
-from aura.common.samples import build
 from aura.common.schemas import (
     Anomaly,
     Characterisation,
@@ -16,6 +15,7 @@ from aura.common.schemas import (
     encode,
 )
 from aura.demo import Console, Dive, DiveResult, Follower
+from aura.lab.fakes.samples import build
 from aura.services.agent_b.dialog import session_id
 
 

@@ -16,7 +16,7 @@ from aura.common.llm import (
     backend_label,
     resolve_host,
 )
-from aura.common.ollama_server import ChatCall, OllamaServer, Reply, example_for, violating
+from aura.lab.fakes.ollama_server import ChatCall, OllamaServer, Reply, example_for, violating
 
 
 class Verdict(msgspec.Struct):

@@ -15,7 +15,7 @@ from aura.common.schemas import (
     RootCause,
     SignatureEntry,
 )
-from aura.services.memory import synthetic
+from aura.lab.fakes import synthetic
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.core import Memory
 

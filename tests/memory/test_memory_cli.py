@@ -79,7 +79,7 @@ def test_list_show_and_forget(filled: MemorySettings) -> None:
 
 
 def test_reindex_moves_the_store_to_another_embedding(filled: MemorySettings) -> None:
-    from aura.common.ollama_server import OllamaServer
+    from aura.lab.fakes.ollama_server import OllamaServer
 
     with OllamaServer(embed_dim=24) as server:
         env = {"AURA_MEMORY__OLLAMA_HOST": server.host}

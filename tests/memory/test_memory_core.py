@@ -8,7 +8,7 @@ import msgspec
 import pytest
 
 from aura.common.schemas import SearchQuery, encode
-from aura.services.memory import synthetic
+from aura.lab.fakes import synthetic
 from aura.services.memory.archive import SessionRecord
 from aura.services.memory.config import EvidenceWeights, MemorySettings
 from aura.services.memory.core import Memory

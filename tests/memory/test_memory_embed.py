@@ -7,8 +7,8 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from aura.common.ollama_server import OllamaServer
 from aura.common.schemas import SearchQuery
+from aura.lab.fakes.ollama_server import OllamaServer
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.core import Memory
 from aura.services.memory.embed import EmbeddingError, LocalEmbedder, OllamaEmbedder

@@ -15,7 +15,7 @@ import pytest
 
 from aura.common.bus import Bus, Inbox, open_bus
 from aura.common.schemas import DiagnosisAck, SearchQuery, SearchResult, decode
-from aura.services.memory import synthetic
+from aura.lab.fakes import synthetic
 
 pytestmark = pytest.mark.integration
 

@@ -6,7 +6,7 @@ import random
 import pytest
 
 from aura.common.schemas import Anomaly, SignatureEntry
-from aura.services.memory import synthetic
+from aura.lab.fakes import synthetic
 from aura.services.memory.signature import channel_of, load_spec, signature_of
 
 

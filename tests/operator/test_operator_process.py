@@ -13,7 +13,7 @@ import pytest
 from aura.common.bus import Inbox, open_bus
 from aura.common.schemas import Diagnosis, DialogTurn, decode
 from aura.common.taxonomy import load_taxonomy
-from aura.services.agent_b.examples import characterisation_for
+from aura.lab.fakes.examples import characterisation_for
 
 pytestmark = pytest.mark.integration
 

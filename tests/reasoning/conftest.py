@@ -4,8 +4,8 @@ from collections.abc import Callable
 
 import pytest
 
-from aura.common.samples import build
 from aura.common.schemas import Anomaly
+from aura.lab.fakes.samples import build
 
 MakeAnomaly = Callable[..., Anomaly]
 

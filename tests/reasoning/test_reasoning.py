@@ -7,10 +7,10 @@ import msgspec
 import pytest
 
 from aura import reasoning
-from aura.common.samples import DEG, TYPICAL, build, entry
 from aura.common.schemas import Anomaly, CheckAnswer, HeldVelocity, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN, load_taxonomy
 from aura.common.thruster import draw
+from aura.lab.fakes.samples import DEG, TYPICAL, build, entry
 
 MakeAnomaly = Callable[..., Anomaly]
 

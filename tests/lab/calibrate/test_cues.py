@@ -7,10 +7,12 @@ import msgspec
 import pytest
 from typer.testing import CliRunner
 
-from aura import calibrate_cues, reasoning
+from aura import reasoning
 from aura.app import app
 from aura.calibrate import BENCH_SEED_BASE
-from aura.calibrate_cues import (
+from aura.common.taxonomy import load_taxonomy
+from aura.lab.calibrate import cues as calibrate_cues
+from aura.lab.calibrate.cues import (
     SPREAD,
     faults_file,
     fit,
@@ -24,8 +26,7 @@ from aura.calibrate_cues import (
     weights_in,
     with_cues,
 )
-from aura.common.samples import TYPICAL, build
-from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.samples import TYPICAL, build
 
 TAXONOMY = load_taxonomy()
 

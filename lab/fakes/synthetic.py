@@ -38,7 +38,7 @@ class _Spec(msgspec.Struct, frozen=True):
 
 @cache
 def _spec() -> _Spec:
-    text = (files("aura.services.memory") / "data" / "synthetic.toml").read_text()
+    text = (files("aura.lab.fakes") / "data" / "synthetic.toml").read_text()
     return msgspec.convert(tomllib.loads(text), _Spec)
 
 

@@ -18,10 +18,10 @@ from rich.progress import track
 from aura.common.bus import free_port
 from aura.common.config import BusConfig
 from aura.common.llm import LLMSettings, StructuredChat
-from aura.common.ollama_server import OllamaServer
-from aura.common.samples import TYPICAL, build, jittered
 from aura.common.schemas import Anomaly, RetrievedCase
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.ollama_server import OllamaServer
+from aura.lab.fakes.samples import TYPICAL, build, jittered
 from aura.services.agent_a.characterise import characterise
 from aura.services.agent_a.config import AgentASettings
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from aura.bench_memory import _fault_spec, run
+from aura.lab.bench.memory import _fault_spec, run
 
 
 def test_fault_specs_differ_in_side_between_primed_and_held_out() -> None:

@@ -209,7 +209,7 @@ def calibrate_cases(
             raise typer.Exit(1) from None
         report(trial, "the rest of the memory")
         return
-    from aura.calibrate_cues import simulate, spread_runs
+    from aura.lab.calibrate.cues import simulate, spread_runs
 
     if seed == check_seed:
         raise typer.BadParameter("the two seeds must differ", param_hint="--check-seed")

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from aura.bench_detect import DETECTORS, cases, fault_spec
 from aura.calibrate import BENCH_SEED_BASE
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.bench.detect import DETECTORS, cases, fault_spec
 from aura.sim.faults import parse_fault
 
 
@@ -30,7 +30,7 @@ def test_cases_cover_the_taxonomy_on_seeds_clear_of_calibration() -> None:
 
 @pytest.mark.slow
 def test_quick_bench_reports_every_figure() -> None:
-    from aura.bench_detect import run
+    from aura.lab.bench.detect import run
 
     result = run(True, 1)
     assert result["nominal_hours"] > 0
@@ -53,8 +53,8 @@ def test_quick_bench_reports_every_figure() -> None:
 
 @pytest.mark.slow
 def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_path: Path) -> None:
-    from aura.bench_detect import commissioned_pool
     from aura.common.vehicle import load_params
+    from aura.lab.bench.detect import commissioned_pool
 
     faults, nominal, tuning = cases(quick=True, seed=1)
     faults2, nominal2, tuning2, summary = commissioned_pool(faults, nominal, tuning, quick=True, seed=1,
@@ -71,7 +71,7 @@ def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_pat
 
 
 def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> None:
-    from aura.bench_detect import Case, oracle_view
+    from aura.lab.bench.detect import Case, oracle_view
     from aura.pipeline import real_samples
     from aura.services.detector.model import default_model
 
@@ -98,7 +98,7 @@ def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> No
 def test_only_the_benches_that_fly_vehicles_take_commissioned() -> None:
     import typer
 
-    from aura.bench import COMMISSIONED, measure
+    from aura.lab.bench.cli import COMMISSIONED, measure
 
     assert set(COMMISSIONED) == {"detect", "paper"}
     with pytest.raises(typer.BadParameter, match="detect and paper"):
@@ -107,7 +107,7 @@ def test_only_the_benches_that_fly_vehicles_take_commissioned() -> None:
 
 @pytest.mark.slow
 def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_for_them() -> None:
-    from aura.bench_detect import run
+    from aura.lab.bench.detect import run
 
     result = run(True, 1, commissioned=True)
     assert "--commissioned" in result["model"]["command"]
@@ -120,7 +120,7 @@ def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_
 def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off() -> None:
     import numpy as np
 
-    from aura.bench_detect import _adapt_job, _detector
+    from aura.lab.bench.detect import _adapt_job, _detector
     from aura.services.detector.model import default_model
 
     model = default_model("vectored")
@@ -139,7 +139,7 @@ def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off(
 
 @pytest.mark.slow
 def test_the_quick_adapted_bench_measures_the_unadapted_detector_on_the_same_runs() -> None:
-    from aura.bench import measure
+    from aura.lab.bench.cli import measure
 
     result = measure("detect", True, 1, adapted=True)
     assert result["adapted"] is True
@@ -153,7 +153,7 @@ def test_the_quick_adapted_bench_measures_the_unadapted_detector_on_the_same_run
 def test_adapted_belongs_to_the_detector_bench_only() -> None:
     import typer
 
-    from aura.bench import ADAPTED, measure
+    from aura.lab.bench.cli import ADAPTED, measure
 
     assert ADAPTED == ("detect",)
     with pytest.raises(typer.BadParameter, match="--adapted belongs to detect"):

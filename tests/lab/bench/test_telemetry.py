@@ -2,7 +2,7 @@
 
 import pytest
 
-from aura.sim import bench
+from aura.lab.bench import telemetry as bench
 
 
 @pytest.mark.integration

@@ -17,6 +17,7 @@ callable or a queue; without one the server answers with the smallest JSON that 
 Use it as a context manager; ``.host`` is what the client takes, ``.calls`` what it was asked.
 """
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -382,3 +383,25 @@ class OllamaServer:
 
     def __exit__(self, *_: object) -> None:
         self.stop()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """`python -m aura.lab.fakes.ollama_server [--port N] [--mode MODE]`: serve until interrupted, answering
+    each chat with the smallest JSON that fits its schema (point `OLLAMA_HOST` at the address it prints)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m aura.lab.fakes.ollama_server", description=main.__doc__)
+    parser.add_argument("--port", type=int, default=0, help="the port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--mode", choices=MODES, default="ok", help="how the server misbehaves")
+    args = parser.parse_args(argv)
+    server = OllamaServer(mode=args.mode)
+    if args.port:
+        server.port = args.port
+    with server:
+        print(server.host, flush=True)
+        with contextlib.suppress(KeyboardInterrupt):
+            threading.Event().wait()
+
+
+if __name__ == "__main__":
+    main()

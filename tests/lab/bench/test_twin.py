@@ -2,7 +2,7 @@
 
 import math
 
-from aura.services.twin.bench import REPORTED, run
+from aura.lab.bench.twin import REPORTED, run
 
 
 def test_quick_bench_reports_the_figures() -> None:

@@ -18,9 +18,9 @@ from rich.progress import Progress
 
 from aura.common.schemas import Confirmation, DialogTurn, SearchHit
 from aura.common.taxonomy import Taxonomy, load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.dialog import Dialogs, answer_turn
-from aura.services.agent_b.examples import characterisation_for
 from aura.services.agent_b.store import FileStore
 
 CONFIRM_AT = 0.9  # the paper ends a dialog at over 90 % operator confidence
@@ -81,7 +81,7 @@ def _dialog(dialogs: Dialogs, label: str, seed: int, primed: bool, timings: list
 def fallback_seconds(timeout: float) -> float:
     """Seconds beyond the LLM's deadline until Agent B's deterministic turn is ready (fake slow Ollama)."""
     from aura.common.llm import LLMSettings, StructuredChat
-    from aura.common.ollama_server import OllamaServer
+    from aura.lab.fakes.ollama_server import OllamaServer
     from aura.services.agent_b.dialog import MemoryStore
     from aura.services.agent_b.llm_backend import LLMReasoner
 

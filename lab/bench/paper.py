@@ -30,17 +30,10 @@ import msgspec
 
 from aura.common.schemas import (
     Anomaly,
-    Characterisation,
-    Diagnosis,
-    DiagnosisAck,
-    DialogTurn,
-    Envelope,
-    SearchHit,
-    SearchQuery,
-    encode,
 )
 from aura.common.taxonomy import PAPER_CLASSES, Taxonomy, load_taxonomy
-from aura.evaluation import MAX_TURNS, ScriptedOperator, css
+from aura.lab.evaluation import MAX_TURNS, ScriptedOperator, css
+from aura.lab.topside import MemoryFolder, Recorder, Topside
 
 log = logging.getLogger("aura.bench.paper")
 
@@ -97,7 +90,7 @@ class Scenarios(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
 
 
 def load_scenarios(path: Path | None = None) -> Scenarios:
-    data = path.read_bytes() if path else (files("aura") / "data" / "paper-default.toml").read_bytes()
+    data = path.read_bytes() if path else (files("aura.lab.bench") / "data" / "paper-default.toml").read_bytes()
     where = str(path) if path else "paper-default.toml"
     try:
         scenarios = msgspec.convert(tomllib.loads(data.decode()), Scenarios)
@@ -117,45 +110,6 @@ def load_scenarios(path: Path | None = None) -> Scenarios:
 
 
 # --- recording what the parts exchange -------------------------------------------------------------
-
-
-@dataclass
-class Recorder:
-    """Every payload on the (in-process) bus and every prompt, kept as text for the leak check."""
-
-    payloads: list[tuple[str, str]] = field(default_factory=list)  # (key, text)
-    prompts: list[str] = field(default_factory=list)
-
-    def put(self, key: str, payload: Envelope) -> None:
-        self.payloads.append((key, msgspec.json.encode(payload).decode()))
-
-    def leaks(self, spec: ScenarioSpec) -> list[str]:
-        anywhere, vehicle_side = spec.secrets()
-        found = []
-        for key, text in self.payloads:
-            found += [f"{key} carries {secret!r}" for secret in anywhere if secret and secret in text]
-            if key.endswith(("telemetry/real", "telemetry/twin", "anomaly")):
-                found += [f"{key} carries the label {label!r}" for label in vehicle_side if label in text]
-        for prompt in self.prompts:
-            found += [f"a prompt carries {secret!r}" for secret in anywhere if secret and secret in prompt]
-        return found
-
-
-@dataclass
-class RecordingChat:
-    """An LLM chat whose every prompt goes to the recorder before it goes to the model."""
-
-    chat: Any
-    recorder: Recorder
-    label: str = ""
-    model: str = ""
-
-    def __post_init__(self) -> None:
-        self.label, self.model = self.chat.label, self.chat.model
-
-    def ask(self, system: str, user: str, answer_type: Any, validate: Any = None) -> Any:
-        self.recorder.prompts += [system, user]
-        return self.chat.ask(system, user, answer_type, validate)
 
 
 @dataclass(frozen=True)
@@ -244,80 +198,7 @@ def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored",
     return None
 
 
-@dataclass
-class Parts:
-    """The real parts of the topside, in-process: memory on a local store, Agent A, Agent B's dialogs."""
-
-    memory: Any
-    taxonomy: Taxonomy
-    recorder: Recorder
-    agent_a_chat: Any = None
-    agent_b_chat: Any = None
-
-    def cases(self, anomaly: Anomaly) -> list[Any]:
-        from aura.services.agent_a.characterise import cases_from_replies
-
-        query = SearchQuery(vehicle=anomaly.vehicle, t=anomaly.t, anomaly=anomaly, k=3)
-        self.recorder.put("aura/memory/search", query)
-        result = self.memory.search("cases", query)
-        self.recorder.put("aura/memory/search", result)
-        found, _problem = cases_from_replies([encode(result)], 1.0, anomaly)
-        return found
-
-    def knowledge(self, text: str, k: int) -> list[SearchHit]:
-        query = SearchQuery(text=text, k=k)
-        self.recorder.put("aura/knowledge/search", query)
-        result = self.memory.search("knowledge", query)
-        self.recorder.put("aura/knowledge/search", result)
-        hits: list[SearchHit] = result.hits
-        return hits
-
-    def characterise(self, anomaly: Anomaly) -> Characterisation:
-        from aura.services.agent_a.characterise import characterise
-        from aura.services.agent_a.config import AgentASettings
-
-        chat = RecordingChat(self.agent_a_chat, self.recorder) if self.agent_a_chat else None
-        characterisation = characterise(anomaly, self.cases(anomaly), chat, settings=AgentASettings(),
-                                        taxonomy=self.taxonomy)
-        self.recorder.put("aura/characterisation", characterisation)
-        return characterisation
-
-    def dialog(self, characterisation: Characterisation, operator: ScriptedOperator) -> tuple[
-            DialogTurn | None, Diagnosis | None, list[str]]:
-        """Agent B and the operator until a diagnosis (or the turn limit): first agent turn, diagnosis."""
-        from aura.services.agent_b.backend import Reasoner, RulesReasoner
-        from aura.services.agent_b.dialog import Dialogs, MemoryStore
-        from aura.services.agent_b.llm_backend import LLMReasoner
-
-        reasoner: Reasoner = (LLMReasoner(RecordingChat(self.agent_b_chat, self.recorder))
-                              if self.agent_b_chat else RulesReasoner())
-        dialogs = Dialogs(self.taxonomy, reasoner, self.knowledge, MemoryStore())
-        outbox = dialogs.on_characterisation(characterisation)
-        first = outbox.turns[0] if outbox.turns else None
-        backends = [t.backend or "" for t in outbox.turns]
-        while outbox.turns and not outbox.diagnoses:
-            turn = outbox.turns[-1]
-            self.recorder.put(f"aura/dialog/{turn.session}/agent", turn)
-            reply = operator.respond(turn)
-            if reply is None:
-                break
-            self.recorder.put(f"aura/dialog/{turn.session}/operator", reply)
-            outbox = dialogs.on_operator(reply)
-            backends += [t.backend or "" for t in outbox.turns]
-        for turn in outbox.turns:
-            self.recorder.put(f"aura/dialog/{turn.session}/agent", turn)
-        diagnosis = outbox.diagnoses[0] if outbox.diagnoses else None
-        if diagnosis is not None:
-            self.recorder.put("aura/diagnosis", diagnosis)
-        return first, diagnosis, backends
-
-    def distil(self, diagnosis: Diagnosis) -> DiagnosisAck:
-        ack: DiagnosisAck = self.memory.on_diagnosis(diagnosis)
-        self.recorder.put(f"aura/diagnosis/ack/{diagnosis.session}", ack)
-        return ack
-
-
-def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], parts: Parts,
+def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], parts: Topside,
                  vehicle: Vehicle | None = None) -> Outcome:
     started = time.perf_counter()
     outcome = Outcome(spec, phase)
@@ -347,26 +228,9 @@ def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"],
             outcome.turns = operator.turns
             if phase == "priming":
                 outcome.case_id = parts.distil(diagnosis).case_id
-    outcome.leaks = parts.recorder.leaks(spec)
+    outcome.leaks = parts.recorder.leaks(spec.secrets())
     outcome.seconds = time.perf_counter() - started
     return outcome
-
-
-@dataclass
-class Store:
-    """A fresh memory in a folder of its own (the embedded local Qdrant store)."""
-
-    root: Path
-    name: str
-
-    def open(self) -> Any:
-        from aura.services.memory.config import MemorySettings
-        from aura.services.memory.core import Memory
-
-        memory = Memory(msgspec.convert({"data_dir": str(self.root / self.name)}, MemorySettings))
-        if not memory.open():
-            raise RuntimeError(f"memory store in {self.root / self.name} did not open: {memory.store_error}")
-        return memory
 
 
 def run_protocol(scenarios: Scenarios, workdir: Path, llm: LLMChoice = LLMChoice(),
@@ -376,16 +240,16 @@ def run_protocol(scenarios: Scenarios, workdir: Path, llm: LLMChoice = LLMChoice
     agent_a_chat, agent_b_chat = llm.chat(llm.agent_a_model), llm.chat(llm.agent_b_model)
 
     def step(spec: ScenarioSpec, phase: Literal["priming", "first", "post"], memory: Any) -> Outcome:
-        outcome = run_scenario(spec, phase, Parts(memory, taxonomy, Recorder(), agent_a_chat, agent_b_chat), vehicle)
+        outcome = run_scenario(spec, phase, Topside(memory, taxonomy, Recorder(), agent_a_chat, agent_b_chat), vehicle)
         if progress is not None:
             progress()
         return outcome
 
-    primed = Store(workdir, "primed").open()
+    primed = MemoryFolder(workdir, "primed").open()
     try:
         outcomes += [step(spec, "priming", primed) for spec in scenarios.priming]
         for spec in scenarios.validation:
-            empty = Store(workdir, f"empty-{len(outcomes)}").open()
+            empty = MemoryFolder(workdir, f"empty-{len(outcomes)}").open()
             try:
                 outcomes.append(step(spec, "first", empty))
             finally:

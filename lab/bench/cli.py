@@ -15,13 +15,13 @@ import typer
 
 # name -> modules whose `run` results are merged (agents: both agents' figures in one object).
 BENCHES: dict[str, tuple[str, ...]] = {
-    "telemetry": ("aura.sim.bench",),
-    "twin": ("aura.services.twin.bench",),
-    "detect": ("aura.bench_detect",),
-    "memory": ("aura.bench_memory",),
-    "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
-    "paper": ("aura.bench_paper",),
-    "demo": ("aura.bench_demo",),
+    "telemetry": ("aura.lab.bench.telemetry",),
+    "twin": ("aura.lab.bench.twin",),
+    "detect": ("aura.lab.bench.detect",),
+    "memory": ("aura.lab.bench.memory",),
+    "agents": ("aura.lab.bench.agent_a", "aura.lab.bench.agent_b"),
+    "paper": ("aura.lab.bench.paper",),
+    "demo": ("aura.lab.bench.demo",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
@@ -56,7 +56,7 @@ def measure(name: str, quick: bool, seed: int, commissioned: bool = False, adapt
 
 def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None, *,
                   commissioned: bool = False) -> dict[str, Any]:
-    from aura.bench_paper import LLMChoice, run
+    from aura.lab.bench.paper import LLMChoice, run
 
     if llm not in ("rules", "ollama"):
         raise typer.BadParameter(f"--llm must be rules or ollama, not {llm!r}")

@@ -5,14 +5,14 @@ the typical anomaly of the fault, with or without a past case that names it.
 import random
 
 from aura import reasoning
-from aura.common.samples import TYPICAL, build, jittered
 from aura.common.schemas import Anomaly, Characterisation, RetrievedCase, SuspectedCause
 from aura.common.taxonomy import Taxonomy
+from aura.lab.fakes.samples import TYPICAL, build, jittered
 
 
 def anomaly_for(label: str, rng: random.Random, *, anomaly_id: str, vehicle: str = "rov1",
                 t: float = 100.0) -> Anomaly:
-    """The typical anomaly of a ``label`` fault (common/data/samples.toml), a little larger or smaller."""
+    """The typical anomaly of a ``label`` fault (lab/fakes/data/samples.toml), a little larger or smaller."""
     return build(jittered(TYPICAL[label], rng, (0.8, 1.5), (0.7, 1.3)), anomaly_id=anomaly_id, vehicle=vehicle, t=t)
 
 

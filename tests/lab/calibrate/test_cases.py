@@ -9,10 +9,10 @@ from typer.testing import CliRunner
 
 from aura import reasoning
 from aura.app import app
-from aura.calibrate_cases import Score, Trial, cases_in, mean, memories, report, suggest, taught
-from aura.common.samples import TYPICAL, build
 from aura.common.schemas import Anomaly, to_builtins
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.calibrate.cases import Score, Trial, cases_in, mean, memories, report, suggest, taught
+from aura.lab.fakes.samples import TYPICAL, build
 from aura.services.memory.transfer import export_line
 
 TAXONOMY = load_taxonomy()

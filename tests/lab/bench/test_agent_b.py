@@ -1,7 +1,7 @@
 """The quick bench runs end to end and reports figures that hang together (no figure is asserted as fast)."""
 
 from aura.common.taxonomy import load_taxonomy
-from aura.services.agent_b.bench import library, percentile, run
+from aura.lab.bench.agent_b import library, percentile, run
 
 
 def test_quick_bench_reports_agent_b_figures() -> None:

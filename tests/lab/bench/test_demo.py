@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from aura.bench_demo import FreshRunError, checkout_root, fresh_setup
+from aura.lab.bench.demo import FreshRunError, checkout_root, fresh_setup
 
 
 def _repo(path: Path, pyproject: str) -> Path:

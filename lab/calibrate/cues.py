@@ -7,7 +7,7 @@ every thruster), each run by the next pilot profile on a vehicle randomised away
 fault starting at a random time. The detector (its shipped normative model) raises the anomaly exactly as the
 service does, and the first one the fault causes is kept (as `aura bench memory` keeps it: an event the same
 run without the fault raises too is skipped). The rules backend's cues of those anomalies
-(aura.reasoning.cues), plus the typical samples (common/data/samples.toml, with and without shares of
+(aura.reasoning.cues), plus the typical samples (lab/fakes/data/samples.toml, with and without shares of
 MD², counted `SAMPLE_REPEATS` times), are fitted by fit_cue_weights, pulled toward the present
 weights. The same spread at a held-out seed tells top-1 accuracy before and after.
 
@@ -121,7 +121,7 @@ def _model() -> Any:
 
 
 def _anomaly(run: Run) -> tuple[str, Any]:
-    from aura.bench_memory import first_anomaly
+    from aura.lab.bench.memory import first_anomaly
 
     return run.label, first_anomaly(run.spec, run.pilot, run.seed, run.onset, _model())
 
@@ -143,7 +143,7 @@ def simulate(runs: Sequence[Run], jobs: int = 1, label: str = "simulating faults
 
 def typical_examples(labels: Sequence[str] | None = None) -> list[tuple[str, Any]]:
     """Agent A's typical samples, with and without shares of MD², `SAMPLE_REPEATS` times each."""
-    from aura.common.samples import TYPICAL, build
+    from aura.lab.fakes.samples import TYPICAL, build
 
     return [(label, build(rows, shares=with_shares)) for label, rows in TYPICAL.items()
             if labels is None or label in labels for with_shares in (True, False)] * SAMPLE_REPEATS

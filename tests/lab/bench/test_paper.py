@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from aura.bench_paper import Recorder, ScenarioSpec, evaluate, load_scenarios
 from aura.common.schemas import Anomaly, Confirmation, DialogTurn, StatusText, Telemetry
+from aura.lab.bench.paper import Recorder, ScenarioSpec, evaluate, load_scenarios
 
 SCENARIOS = """
 [[priming]]
@@ -43,12 +43,12 @@ def test_the_leak_check_finds_the_injected_fault_in_what_the_agents_see() -> Non
     spec = ScenarioSpec(fault="tether_snag:force=40,azimuth=90")
     clean = Recorder()
     clean.put("aura/telemetry/real", Telemetry(t=1.0))
-    assert clean.leaks(spec) == []
+    assert clean.leaks(spec.secrets()) == []
     leaky = Recorder()
     leaky.put("aura/anomaly", Anomaly(id="a1", onset_t=1, detected_t=1, md2=1, threshold=1, dof=1, p_value=0.5,
                                       mode="tether_snag"))
     leaky.prompts.append("the vehicle has force=40 on it")
-    found = leaky.leaks(spec)
+    found = leaky.leaks(spec.secrets())
     assert any("label 'tether_snag'" in leak for leak in found)
     assert any("'force=40'" in leak for leak in found)
 
@@ -60,10 +60,10 @@ def test_the_operators_own_words_for_a_new_cause_are_no_leak_but_from_the_vehicl
     said.put("aura/dialog/s1/operator", DialogTurn(session="s1", turn=1, who="operator", kind="confirm",
                                                    text=f"Found it: {words}.", confirm=Confirmation(
                                                        label="camera_tube_flooded", description=words, new=True)))
-    assert said.leaks(spec) == []
+    assert said.leaks(spec.secrets()) == []
     vehicle = Recorder()
     vehicle.put("aura/telemetry/real", Telemetry(t=1.0, statustext=[StatusText(t=1.0, severity=6, text=words)]))
-    assert any(repr(words) in leak for leak in vehicle.leaks(spec))
+    assert any(repr(words) in leak for leak in vehicle.leaks(spec.secrets()))
 
 
 def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) -> None:
@@ -83,7 +83,7 @@ def test_a_scenario_the_simulator_would_refuse_is_a_clear_error(tmp_path: Path) 
 
 
 def test_priming_sessions_that_left_no_case_are_named_with_the_reason() -> None:
-    from aura.bench_paper import Outcome, unprimed
+    from aura.lab.bench.paper import Outcome, unprimed
 
     raised = Outcome(ScenarioSpec(fault="buoyancy_loss:mass=0.8", profile="hover"), "priming", detected=True,
                      case_id="c-1")

@@ -52,7 +52,7 @@ class _SamplesFile(msgspec.Struct):
 
 
 def _load() -> dict[str, list[Row]]:
-    text = (files("aura.common") / "data" / "samples.toml").read_text(encoding="utf-8")
+    text = (files("aura.lab.fakes") / "data" / "samples.toml").read_text(encoding="utf-8")
     found = msgspec.convert(tomllib.loads(text), _SamplesFile)
     return {label: [(ch, e * DEG, o * DEG, s) if ch in _ANGLES else (ch, e, o, s) for ch, e, o, s in sample.rows]
             for label, sample in found.sample.items()}

@@ -157,7 +157,7 @@ def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
     with (tempfile.TemporaryDirectory() as tmp, _telemetry_process(udp, endpoint),
           socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock):
         arrivals = Path(tmp) / "arrivals.jsonl"
-        code = f"from aura.sim.bench import subscribe; subscribe({endpoint!r}, {str(arrivals)!r}, 600.0)"
+        code = f"from aura.lab.bench.telemetry import subscribe; subscribe({endpoint!r}, {str(arrivals)!r}, 600.0)"
         with subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               text=True) as listener:
             assert listener.stdin is not None
@@ -219,7 +219,7 @@ def udp_baseline(n: int, period: float) -> float:
     """p99 (ms) of one plain UDP hop between two processes of this host: the floor under the latency tail."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "hops.json"
-        code = f"from aura.sim.bench import udp_echo; udp_echo({str(out)!r})"
+        code = f"from aura.lab.bench.telemetry import udp_echo; udp_echo({str(out)!r})"
         with (subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) as echo,
               socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock):
             assert echo.stdout is not None

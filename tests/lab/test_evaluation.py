@@ -4,7 +4,7 @@ import pytest
 
 from aura.common.schemas import DialogTurn, Hypothesis, SuspectedCause
 from aura.common.taxonomy import load_taxonomy
-from aura.evaluation import MAX_TURNS, ScriptedOperator, css
+from aura.lab.evaluation import MAX_TURNS, ScriptedOperator, css
 
 TAXONOMY = load_taxonomy()
 

@@ -36,7 +36,7 @@ import msgspec
 
 from aura.common.bus import free_port
 from aura.common.schemas import Anomaly, Diagnosis, RootCause, SearchQuery, SearchResult, decode
-from aura.services.memory import synthetic
+from aura.lab.fakes import synthetic
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.core import Memory
 from aura.services.memory.distill import Case, distil
@@ -283,8 +283,8 @@ def _embedding_backends(quick: bool) -> list[str]:
 
 
 def run(quick: bool, seed: int) -> dict[str, object]:
-    from aura.common.ollama_server import OllamaServer
     from aura.common.taxonomy import load_taxonomy
+    from aura.lab.fakes.ollama_server import OllamaServer
 
     warnings.filterwarnings("ignore", message="Local mode is not recommended")
     logging.getLogger("aura.memory").setLevel(logging.WARNING)

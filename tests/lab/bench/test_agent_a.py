@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from aura.services.agent_a.bench import run
+from aura.lab.bench.agent_a import run
 
 
 @pytest.mark.integration

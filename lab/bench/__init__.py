@@ -1,0 +1,1 @@
+"""`aura bench NAME`: the benchmarks (see `cli.py` for the list)."""
