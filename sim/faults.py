@@ -33,6 +33,30 @@ OUTSIDE_TAXONOMY: frozenset[str] = frozenset({"ballast_lost"})
 _STRING_CHOICES = {"reference": ("body", "world")}
 
 
+def fault_spec(name: str, decimals: Mapping[str, int] | None = None, /, **values: float | str) -> str:
+    """The `--fault` spec of ``name`` with these parameter values, written in FAULT_PARAMETERS' order: the one
+    way every bench and calibration writes the faults it flies. A number is written with ``decimals[key]``
+    decimals where given, else as `:g`; an unknown fault or parameter, or a required one missing, is refused."""
+    known = FAULT_PARAMETERS.get(name)
+    if known is None:
+        raise ValueError(f"unknown fault {name!r}; known: {', '.join(FAULT_PARAMETERS)}")
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"fault {name}: unknown parameter {', '.join(unknown)}; it takes {', '.join(known)}")
+    missing = [k for k, default in known.items() if default is None and k not in values]
+    if missing:
+        raise ValueError(f"fault {name}: {', '.join(missing)} is required")
+    places = decimals or {}
+
+    def text(key: str, value: float | str) -> str:
+        if isinstance(value, str):
+            return value
+        return f"{value:.{places[key]}f}" if key in places else f"{value:g}"
+
+    given = [f"{k}={text(k, values[k])}" for k in known if k in values]
+    return f"{name}:{','.join(given)}" if given else name
+
+
 @dataclass(frozen=True)
 class Fault:
     """One injected fault: its taxonomy name, its parameters and its onset (vehicle time, s)."""

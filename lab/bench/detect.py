@@ -95,6 +95,7 @@ class Outcome:
 def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
     """A `--fault` spec for `label` at `scale` x the taxonomy's smallest magnitude."""
     from aura.common.taxonomy import load_taxonomy
+    from aura.sim.faults import fault_spec
 
     fault = load_taxonomy().fault(label)
     base = fault.min_magnitude.value if fault.min_magnitude else 1.0
@@ -102,22 +103,23 @@ def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
     sign = 1.0 if rng.random() < 0.5 else -1.0
     az = float(rng.uniform(0.0, 360.0))
     if label == "thruster_failure":
-        return f"thruster_failure:thruster={thruster}"
+        return fault_spec(label, thruster=thruster)
     if label == "thruster_degradation":
-        return f"thruster_degradation:thruster={thruster},efficiency={max(0.0, 1.0 - (1.0 - base) * scale):g}"
+        return fault_spec(label, thruster=thruster, efficiency=max(0.0, 1.0 - (1.0 - base) * scale))
     if label == "tether_snag":
-        return f"tether_snag:force={base * scale:g},azimuth={az:.0f},elevation={rng.uniform(-30, 30):.0f}"
+        return fault_spec(label, {"azimuth": 0, "elevation": 0}, force=base * scale, azimuth=az,
+                          elevation=rng.uniform(-30, 30))
     if label == "payload_shift":
         axis = "roll" if rng.random() < 0.5 else "pitch"
-        return f"payload_shift:{axis}={sign * base * scale:g}"
+        return fault_spec(label, **{axis: sign * base * scale})
     if label == "magnetic_interference":
-        return f"magnetic_interference:bias={sign * base * scale:g}"
+        return fault_spec(label, bias=sign * base * scale)
     if label == "entanglement_drag":
-        return f"entanglement_drag:factor={1.0 + (base - 1.0) * scale:g}"
+        return fault_spec(label, factor=1.0 + (base - 1.0) * scale)
     if label == "water_current":
-        return f"water_current:speed={base * scale:g},direction={az:.0f}"
+        return fault_spec(label, {"direction": 0}, speed=base * scale, direction=az)
     param = fault.min_magnitude.param if fault.min_magnitude else "value"
-    return f"{label}:{param}={base * scale:g}"
+    return fault_spec(label, **{param: base * scale})
 
 
 def _onset(pilot: str, rng: Any, manoeuvre: bool) -> float:

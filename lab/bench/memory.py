@@ -40,6 +40,7 @@ from aura.lab.fakes import synthetic
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.core import Memory
 from aura.services.memory.distill import Case, distil
+from aura.sim.faults import fault_spec
 
 log = logging.getLogger("aura.memory.bench")
 
@@ -66,25 +67,27 @@ def _fault_spec(label: str, scale: float, primed: bool, rng: random.Random) -> s
     half = rng.uniform(0, 180) if primed else rng.uniform(180, 360)
     sign = 1.0 if primed else -1.0
     if label == "thruster_failure":
-        return f"thruster_failure:thruster={thruster}"
+        return fault_spec(label, thruster=thruster)
     if label == "thruster_degradation":
-        return f"thruster_degradation:thruster={thruster},efficiency={max(0.1, 1.0 - 0.5 * scale):.2f}"
+        return fault_spec(label, {"efficiency": 2}, thruster=thruster, efficiency=max(0.1, 1.0 - 0.5 * scale))
     if label == "tether_snag":
-        return f"tether_snag:force={20 * scale:.1f},azimuth={half:.0f},elevation={rng.uniform(-20, 20):.0f}"
+        return fault_spec(label, {"force": 1, "azimuth": 0, "elevation": 0}, force=20 * scale, azimuth=half,
+                          elevation=rng.uniform(-20, 20))
     if label == "payload_shift":
         if primed:
-            return f"payload_shift:roll={10 * scale:.1f}"
-        return rng.choice([f"payload_shift:roll={-10 * scale:.1f}", f"payload_shift:pitch={10 * scale:.1f}"])
+            return fault_spec(label, {"roll": 1}, roll=10 * scale)
+        return rng.choice([fault_spec(label, {"roll": 1}, roll=-10 * scale),
+                           fault_spec(label, {"pitch": 1}, pitch=10 * scale)])
     if label == "magnetic_interference":
-        return f"magnetic_interference:bias={sign * 20 * scale:.1f}"
+        return fault_spec(label, {"bias": 1}, bias=sign * 20 * scale)
     if label == "buoyancy_loss":
-        return f"buoyancy_loss:mass={0.3 * scale:.2f}"
+        return fault_spec(label, {"mass": 2}, mass=0.3 * scale)
     if label == "depth_sensor_drift":
-        return f"depth_sensor_drift:rate={sign * 0.05 * scale:.3f}"
+        return fault_spec(label, {"rate": 3}, rate=sign * 0.05 * scale)
     if label == "entanglement_drag":
-        return f"entanglement_drag:factor={1 + 0.5 * scale:.2f}"
+        return fault_spec(label, {"factor": 2}, factor=1 + 0.5 * scale)
     if label == "water_current":
-        return f"water_current:speed={0.2 * scale:.2f},direction={half:.0f}"
+        return fault_spec(label, {"speed": 2, "direction": 0}, speed=0.2 * scale, direction=half)
     raise ValueError(f"no simulated fault for {label!r}")
 
 

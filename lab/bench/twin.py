@@ -40,9 +40,11 @@ from aura.services.twin.config import TwinSettings
 from aura.services.twin.core import Twin
 from aura.services.twin.fit import fit
 from aura.services.twin.service import Handler
+from aura.sim.faults import fault_spec
 from aura.sim.link_model import LinkModel, requested_rates
 from aura.sim.simulation import Simulation
 
+REFERENCE_FAULT = fault_spec("thruster_failure", thruster=1)  # the dead thruster the twin is measured on
 REPORTED = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd",
             "servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
 
@@ -134,7 +136,7 @@ def run(quick: bool, seed: int) -> dict[str, object]:
         before: dict[str, list[float]] = {}
         after: dict[str, list[float]] = {}
         task = progress.add_task("dead thruster", total=None)
-        for s in _stream(real, fault_s, seed + 1, ("thruster_failure:thruster=1",), onset):
+        for s in _stream(real, fault_s, seed + 1, (REFERENCE_FAULT,), onset):
             pred = fault_twin.predict(s)
             if pred is None or pred.reanchored:
                 continue
@@ -209,7 +211,7 @@ def run(quick: bool, seed: int) -> dict[str, object]:
             "twin_runs": report.evaluations,
         },
         "dead_thruster": {
-            "fault": "thruster_failure:thruster=1",
+            "fault": REFERENCE_FAULT,
             "onset_s": onset,
             "residual_rms": fault_rms,
             "nominal_rms_before_onset": fault_nominal,

@@ -37,33 +37,35 @@ from typing import Annotated, Any
 import typer
 
 from aura.calibrate import BENCH_SEED_BASE
+from aura.sim.faults import fault_spec
 
 # Per fault, the parameters flown; run i of a fault flies its i-th, with profile i mod 5.
 SPREAD: dict[str, tuple[str, ...]] = {
-    "thruster_failure": tuple(f"thruster_failure:thruster={t}" for t in (1, 2, 3, 4, 5, 6, 1, 2, 3, 4)),
+    "thruster_failure": tuple(fault_spec("thruster_failure", thruster=t) for t in (1, 2, 3, 4, 5, 6, 1, 2, 3, 4)),
     # Weak thrusters and line on the frame are the faults the detector raises least often (about 6 runs in 10), so
     # they fly twice as many runs as the others, for the fit to see as many of them.
-    "thruster_degradation": tuple(f"thruster_degradation:thruster={t},efficiency={e:g}"
+    "thruster_degradation": tuple(fault_spec("thruster_degradation", thruster=t, efficiency=e)
                                   for t, e in [(t, 0.5) for t in range(1, 7)] + [(t, 0.3) for t in (1, 3, 5, 6)]
                                   + [(t, 0.4) for t in range(1, 7)] + [(t, 0.2) for t in (2, 4, 1, 3)]),
     # The stronger pulls and currents come from four sides: one along the vehicle's way in transit is a speed-up or
     # a slowdown with the outputs held, which the other cause gives too, so the fit must see both. A tether led up
     # to the surface also pulls the vehicle's attitude, as a shifted payload does: some pull from above.
-    "tether_snag": tuple(f"tether_snag:force={f:g},azimuth={a},elevation={e}" for f, a, e in
+    "tether_snag": tuple(fault_spec("tether_snag", force=f, azimuth=a, elevation=e) for f, a, e in
                          [(20, a, 0) for a in range(0, 360, 45)] + [(40, 90, 0), (40, 270, 0), (40, 180, 0), (40, 0, 0)]
                          + [(30, 180, 20), (30, 90, 30), (30, 270, 30), (30, 0, 20)]),
-    "payload_shift": tuple(f"payload_shift:{axis}={v:g}" for axis, v in [
+    "payload_shift": tuple(fault_spec("payload_shift", **{axis: v}) for axis, v in [
         ("roll", 10), ("roll", -10), ("pitch", 10), ("pitch", -10), ("roll", 20),
         ("roll", -20), ("pitch", 20), ("pitch", -20), ("roll", 15), ("pitch", -15)]),
-    "magnetic_interference": tuple(f"magnetic_interference:bias={s * b:g}" for b in (20, 30, 45, 60, 90)
+    "magnetic_interference": tuple(fault_spec("magnetic_interference", bias=s * b) for b in (20, 30, 45, 60, 90)
                                    for s in (1, -1)),
-    "buoyancy_loss": tuple(f"buoyancy_loss:mass={m:g}" for m in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2, 1.5, 2.0)),
-    "depth_sensor_drift": tuple(f"depth_sensor_drift:rate={s * r:g}" for r in (0.05, 0.08, 0.1, 0.15, 0.2)
+    "buoyancy_loss": tuple(fault_spec("buoyancy_loss", mass=m)
+                           for m in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2, 1.5, 2.0)),
+    "depth_sensor_drift": tuple(fault_spec("depth_sensor_drift", rate=s * r) for r in (0.05, 0.08, 0.1, 0.15, 0.2)
                                 for s in (1, -1)),
-    "entanglement_drag": tuple(f"entanglement_drag:factor={f:g}"
+    "entanglement_drag": tuple(fault_spec("entanglement_drag", factor=f)
                                for f in (1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0,
                                          1.6, 1.9, 2.1, 2.4, 2.6, 3.25, 3.75, 4.5, 6.0, 2.0)),
-    "water_current": tuple(f"water_current:speed={v:g},direction={d}" for v, d in
+    "water_current": tuple(fault_spec("water_current", speed=v, direction=d) for v, d in
                            [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225), (0.4, 180), (0.4, 0)]),
 }
 SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each

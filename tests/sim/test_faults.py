@@ -160,3 +160,28 @@ def test_depth_drift_sinks_an_alt_hold_vehicle() -> None:
     end = run_with("depth_sensor_drift:rate=0.05", "ALT_HOLD", (1500.0,) * 6, 20.0)[-1]
     assert end.true.depth > 5.5
     assert abs(end.measured.depth - 5.0) < 0.2
+
+
+def test_fault_spec_writes_what_parse_fault_reads_in_the_tables_order() -> None:
+    from aura.sim.faults import fault_spec
+
+    for name, params in FAULT_PARAMETERS.items():
+        values = {k: (3 if k == "thruster" else v) for k, v in params.items() if v is not None or k == "thruster"}
+        parsed = parse_fault(fault_spec(name, **values))
+        assert parsed.name == name
+        assert {k: parsed.params[k] for k in values} == values
+    assert fault_spec("tether_snag", {"azimuth": 0}, elevation=12.5, azimuth=170.4, force=20) == \
+        "tether_snag:force=20,azimuth=170,elevation=12.5"
+    assert fault_spec("thruster_degradation", {"efficiency": 2}, thruster=2, efficiency=0.456) == \
+        "thruster_degradation:thruster=2,efficiency=0.46"
+
+
+def test_fault_spec_refuses_what_the_simulator_would_not_fly() -> None:
+    from aura.sim.faults import fault_spec
+
+    with pytest.raises(ValueError, match="unknown fault"):
+        fault_spec("gremlins", force=1.0)
+    with pytest.raises(ValueError, match="unknown parameter"):
+        fault_spec("buoyancy_loss", weight=1.0)
+    with pytest.raises(ValueError, match="thruster is required"):
+        fault_spec("thruster_failure")
