@@ -25,6 +25,7 @@ from typing import Annotated, Protocol
 
 import typer
 
+from aura.common.backoff import Backoff
 from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
 
 log = logging.getLogger("aura.up")
@@ -77,9 +78,7 @@ class RestartPolicy:
 
     def delay(self, failures: int) -> float:
         """The wait before the restart that follows ``failures`` consecutive short runs (>= 1)."""
-        if failures < 1:
-            return 0.0
-        return min(self.maximum, self.initial * self.factor ** (failures - 1))
+        return Backoff(self.initial, self.factor, self.maximum).wait(failures)
 
 
 @dataclass

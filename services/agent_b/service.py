@@ -8,9 +8,9 @@ late. Nothing here acts on the vehicle: the only control message is the operator
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
+from aura.common.backoff import Backoff, Retries
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
 from aura.common.logs import Throttled
@@ -34,34 +34,6 @@ from aura.services.agent_b.store import FileStore
 
 log = logging.getLogger("aura.agent_b")
 SERVICE = "agent_b"
-
-
-@dataclass
-class Resender:
-    """When to send each unacknowledged diagnosis again: at once, then with a doubling wait."""
-
-    initial: float
-    ceiling: float
-    _next: dict[str, float] = field(default_factory=dict)
-    _wait: dict[str, float] = field(default_factory=dict)
-
-    def add(self, session: str, now: float) -> None:
-        self._next[session] = now
-        self._wait[session] = self.initial
-
-    def due(self, now: float) -> list[str]:
-        ready = [s for s, at in self._next.items() if at <= now]
-        for session in ready:
-            self._next[session] = now + self._wait[session]
-            self._wait[session] = min(self._wait[session] * 2.0, self.ceiling)
-        return ready
-
-    def done(self, session: str) -> None:
-        self._next.pop(session, None)
-        self._wait.pop(session, None)
-
-    def __contains__(self, session: str) -> bool:
-        return session in self._next
 
 
 class KnowledgeSearch:
@@ -108,7 +80,8 @@ class AgentB:
                                FileStore(settings.state_dir), noise=settings.answer_noise,
                                knowledge_k=settings.knowledge_k, max_queries=settings.max_queries,
                                attach=picture if settings.plots else None)
-        self.resender = Resender(settings.resend_initial, settings.resend_max)
+        # each unacknowledged diagnosis: sent at once, then again after a doubling wait
+        self.resender: Retries[str] = Retries(Backoff(settings.resend_initial, 2.0, settings.resend_max))
         now = time.monotonic()
         for diagnosis in self.dialogs.unacked():
             self.resender.add(diagnosis.session, now)  # a restart sends what was still unacknowledged

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import zenoh
 from rich.console import Console
 
+from aura.common.backoff import Backoff, Retries
 from aura.common.bus import Bus, Inbox
 from aura.common.logs import Throttled
 from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode, encode
@@ -32,11 +33,13 @@ def _matching(publisher: zenoh.Publisher) -> bool:
     return bool(getattr(status, "matching", status))
 
 
+RESEND_S = 2.0  # a reply the agent has not answered is sent again this often
+
+
 @dataclass
 class Pending:
     turn: DialogTurn
     since: float
-    next_send: float
 
 
 class OperatorClient:
@@ -48,6 +51,7 @@ class OperatorClient:
         self.sessions = Sessions()
         self.current: str | None = None
         self.pending: list[Pending] = []  # sent, not answered yet
+        self.resends: Retries[tuple[str, int]] = Retries(Backoff(RESEND_S, factor=1.0))  # (session, turn)
         self.inbox = Inbox()
         self._seq: Iterator[int] = itertools.count(int(time.time() * 1000) % 1_000_000_000)
         self._warn = Throttled(log)
@@ -124,17 +128,18 @@ class OperatorClient:
                       on_turn: Callable[[DialogTurn], None] | None = None) -> DialogTurn | None:
         """Send, and send again every ``every`` s until the agent answers or ``wait`` s pass."""
         sent = self.say(session, say)
-        deadline = time.monotonic() + wait
-        next_send = time.monotonic() + every
+        start = time.monotonic()
+        deadline = start + wait
+        again: Retries[int] = Retries(Backoff(every, factor=1.0))
+        again.add(sent.turn, start, first_at=start + every)
         while time.monotonic() < deadline:
             for turn in self.poll(timeout=0.1):
                 if on_turn:
                     on_turn(turn)
             if self.answered(sent):
                 return self.sessions.last_agent(session)
-            if time.monotonic() >= next_send:
+            if again.due(time.monotonic()):
                 self.resend(sent)
-                next_send = time.monotonic() + every
         return None
 
     # --- the interactive client --------------------------------------------------------------------------
@@ -170,24 +175,29 @@ class OperatorClient:
             self.console.print("[red]no session selected: 'sessions', then 'use N'[/red]")
         else:
             now = time.monotonic()
-            self.pending.append(Pending(self.say(self.current, command), since=now, next_send=now + 2.0))
+            turn = self.say(self.current, command)
+            self.pending.append(Pending(turn, since=now))
+            self.resends.add((turn.session, turn.turn), now, first_at=now + RESEND_S)
         return True
 
-    def keep_sending(self, now: float, every: float = 2.0, give_up: float = 60.0) -> None:
-        """Send again what the agent has not answered yet; after ``give_up`` s say so and stop."""
+    def keep_sending(self, now: float, give_up: float = 60.0) -> None:
+        """Send again, every RESEND_S, what the agent has not answered yet; after ``give_up`` s say so and stop."""
         still = []
         for item in self.pending:
+            key = (item.turn.session, item.turn.turn)
             if self.answered(item.turn) or not self.sessions.is_open(item.turn.session):
+                self.resends.done(key)
                 continue
             if now - item.since > give_up:
                 self.console.print(f"[red]agent_b did not answer your {item.turn.kind} in {give_up:g} s: "
                                    "is it up? ('sessions' to check, then reply again)[/red]")
+                self.resends.done(key)
                 continue
-            if now >= item.next_send:
-                self.resend(item.turn)
-                item.next_send = now + every
             still.append(item)
         self.pending = still
+        by_key = {(item.turn.session, item.turn.turn): item.turn for item in still}
+        for key in self.resends.due(now):
+            self.resend(by_key[key])
 
     def drain(self, wait: float) -> None:
         """Before quitting: wait up to ``wait`` s for the agent to answer what was sent."""

@@ -8,6 +8,7 @@ from typing import Any
 import msgspec
 import pytest
 
+from aura.common.backoff import Backoff, Retries
 from aura.common.bus import Message
 from aura.common.keys import Keys
 from aura.common.schemas import Characterisation, DiagnosisAck, DialogTurn, Envelope, SearchResult, encode
@@ -15,7 +16,7 @@ from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.examples import characterisation_for
 from aura.services.agent_b.backend import RulesReasoner
 from aura.services.agent_b.config import AgentBSettings
-from aura.services.agent_b.service import AgentB, Resender
+from aura.services.agent_b.service import AgentB
 
 TAX = load_taxonomy()
 
@@ -57,7 +58,7 @@ def agent(tmp_path: Path) -> tuple[AgentB, FakeBus]:
 
 
 def test_resender_backs_off_and_stops_on_ack() -> None:
-    r = Resender(initial=1.0, ceiling=4.0)
+    r: Retries[str] = Retries(Backoff(initial=1.0, factor=2.0, maximum=4.0))
     r.add("s", now=0.0)
     sent_at = [t for t in (x * 0.5 for x in range(40)) if r.due(t)]
     assert sent_at[:5] == [0.0, 1.0, 3.0, 7.0, 11.0]  # waits of 1, 2, 4, then the ceiling
