@@ -12,13 +12,13 @@ replacing it. Either way the file records the state vector, frame, twin mode and
 
 import sys
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from aura.common.pool import pool_map
 from aura.pipeline import COMMISSION_S, Scenario
 
 BENCH_SEED_BASE = 1_000_000
@@ -129,22 +129,10 @@ def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float,
 def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int, label: str = "calibrating",
             commission_s: float | None = None) -> Any:
     """The residual sums (pooled and per regime) over all scenarios, in a pool of `jobs`, with a progress bar."""
-    from rich.progress import Progress
-
     accs: dict[str, Any] = {}
     work = [(s, channels, commission_s) for s in scenarios]
-    with Progress(transient=True) as progress:
-        task = progress.add_task(label, total=len(work))
-        if jobs <= 1:
-            results: Iterator[RunSums] = map(_run_sums, work)
-            for r in results:
-                _merge(accs, r, len(channels))
-                progress.advance(task)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                for r in pool.map(_run_sums, work):
-                    _merge(accs, r, len(channels))
-                    progress.advance(task)
+    for r in pool_map(_run_sums, work, jobs, label):
+        _merge(accs, r, len(channels))
     return accs
 
 

@@ -34,12 +34,12 @@ With `--commissioned` too, the pool is the commissioned one and adapts against i
 import math
 import statistics
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 from aura.calibrate import BENCH_SEED_BASE
+from aura.common.pool import pool_map
 from aura.pipeline import Scenario
 
 HORIZON_S = 30.0
@@ -210,7 +210,7 @@ def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case
     base = seed_base(seed)
     seconds = 30.0 if quick else COMMISSION_S
     jobs = [(v, base + 95_000 + 10 * i, folder, seconds) for i, v in enumerate(pool_vehicles(quick, seed))]
-    fitted = list(_pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
+    fitted = list(pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
     pool: Pool = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
     faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
     gains = sorted(g for _, _, _, g in fitted)
@@ -257,7 +257,7 @@ def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: i
     base = seed_base(seed)
     seconds = 30.0 if quick else ADAPT_S
     jobs = [(v, params, base + 97_000 + 10 * i, model, seconds) for i, (v, params) in enumerate(pool)]
-    done = list(_pool_map(_adapt_job, jobs, workers, "adaptation: each vehicle's marked-nominal dive"))
+    done = list(pool_map(_adapt_job, jobs, workers, "adaptation: each vehicle's marked-nominal dive"))
     states = {v: state for v, state, _ in done}
     summary = {"vehicles": len(pool), "seconds_per_profile": seconds,
                "updates_median": statistics.median(state.updates for _, state, _ in done),
@@ -399,22 +399,6 @@ def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> Non
         out.delay[name] = t - onset
 
 
-def _pool_map(fn: Callable[[Any], Any], jobs: list[Any], workers: int, label: str) -> Iterator[Any]:
-    from rich.progress import Progress
-
-    with Progress(transient=True) as progress:
-        task = progress.add_task(label, total=len(jobs))
-        if workers <= 1:
-            for j in jobs:
-                yield fn(j)
-                progress.advance(task)
-            return
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(fn, jobs, chunksize=1):
-                yield r
-                progress.advance(task)
-
-
 def _poisson_upper(count: int, conf: float = 0.95) -> float:
     """The one-sided upper confidence bound of a Poisson mean after `count` events."""
     from scipy.stats import chi2
@@ -479,7 +463,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
         return states.get(case.vehicle_seed) if case.vehicle_seed is not None else None
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
-    tuned = list(_pool_map(_tuning_job, [(c, model, state(c)) for c in tuning], workers, "tuning baselines"))
+    tuned = list(pool_map(_tuning_job, [(c, model, state(c)) for c in tuning], workers, "tuning baselines"))
     runs = [r for r, _, _ in tuned]
     n_tune = sum(n for _, n, _ in tuned)
     exceed = sum(e for _, _, e in tuned)
@@ -487,7 +471,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
     thresholds = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
                   for name in DETECTORS[1:]}
 
-    outcomes = list(_pool_map(_run_job, [(c, model, thresholds, state(c)) for c in [*faults, *nominal]], workers,
+    outcomes = list(pool_map(_run_job, [(c, model, thresholds, state(c)) for c in [*faults, *nominal]], workers,
                               "fault and nominal runs"))
     fault_out = [o for o in outcomes if o.case.label not in ("nominal",)]
     hours = sum(o.seconds_pre_onset for o in outcomes) / 3600.0

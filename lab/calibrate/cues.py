@@ -23,11 +23,9 @@ the true label at the fitted seed (SCALES); it is written when the check seed's 
 top-1 no worse.
 """
 
-import contextlib
 import random
 import tomllib
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
@@ -37,6 +35,7 @@ from typing import Annotated, Any
 import typer
 
 from aura.calibrate import BENCH_SEED_BASE
+from aura.common.pool import pool_map
 from aura.sim.faults import fault_spec
 
 # Per fault, the parameters flown; run i of a fault flies its i-th, with profile i mod 5.
@@ -130,17 +129,7 @@ def _anomaly(run: Run) -> tuple[str, Any]:
 
 def simulate(runs: Sequence[Run], jobs: int = 1, label: str = "simulating faults") -> list[tuple[str, Any]]:
     """(true label, the detector's anomaly) for each run the detector caught, in a pool of `jobs`."""
-    from rich.progress import Progress
-
-    found: list[tuple[str, Any]] = []
-    with Progress(transient=True) as progress, contextlib.ExitStack() as stack:
-        task = progress.add_task(label, total=len(runs))
-        mapper = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map if jobs > 1 else map
-        for truth, anomaly in mapper(_anomaly, runs):
-            if anomaly is not None:
-                found.append((truth, anomaly))
-            progress.advance(task)
-    return found
+    return [(truth, anomaly) for truth, anomaly in pool_map(_anomaly, runs, jobs, label) if anomaly is not None]
 
 
 def typical_examples(labels: Sequence[str] | None = None) -> list[tuple[str, Any]]:
