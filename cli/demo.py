@@ -22,6 +22,7 @@ from typing import IO, Annotated
 
 import typer
 
+from aura.common import plots
 from aura.common.bus import Bus, Inbox, free_port, open_bus
 from aura.common.config import BusConfig
 from aura.common.schemas import (
@@ -344,6 +345,8 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
     from aura.up import build_commands
 
     console = console or Console()
+    if not plots.available():
+        console.rich.print(plots.MISSING)
     config = write_config(workdir, llm)
     log_file = workdir / "services.log"
     hub = f"tcp/127.0.0.1:{free_port()}"

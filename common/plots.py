@@ -4,9 +4,21 @@ One PNG per session: the channels that carry most of MD² (real against twin) an
 threshold, around onset. Rendered off-screen with matplotlib's Agg backend.
 """
 
+import importlib.util
 from pathlib import Path
 
 from aura.common.schemas import Anomaly
+
+# Pictures are an extra: an edge computer runs without matplotlib.
+MISSING = "no pictures: matplotlib is not installed (pip install 'aura-rov[plots]' adds it)"
+
+
+class PlotsUnavailableError(RuntimeError):
+    """Raised in place of a picture when matplotlib is not installed; its message says how to add it."""
+
+
+def available() -> bool:
+    return importlib.util.find_spec("matplotlib") is not None
 
 # The channels drawn: those with the largest shares of MD², at most this many.
 MAX_CHANNELS = 4
@@ -24,7 +36,10 @@ def trace_threshold(anomaly: Anomaly) -> float | None:
 
 
 def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
-    """Write the anomaly's residual picture to ``path`` (PNG) and return it."""
+    """Write the anomaly's residual picture to ``path`` (PNG) and return it; without matplotlib, raise
+    PlotsUnavailableError."""
+    if not available():
+        raise PlotsUnavailableError(MISSING)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -157,12 +157,13 @@ class Memory:
         Writes the picture only, never the record, so that the service can draw on a thread of its own
         (matplotlib takes a good part of a second) and record the name on its loop with ``set_plot``.
         """
-        from aura.common.plots import render_anomaly
+        from aura.common.plots import PlotsUnavailableError, render_anomaly
 
         path = self.archive.path(diagnosis.session).with_suffix(".png")
         try:
             render_anomaly(diagnosis.anomaly, path)
-        except (OSError, ValueError) as exc:  # a picture is a help, never a reason to lose the record
+        # a picture is a help, never a reason to lose the record
+        except (OSError, ValueError, PlotsUnavailableError) as exc:
             self._throttle.warning("plot", "no residual picture for session %s: %s", diagnosis.session, exc)
             return None
         return path.name

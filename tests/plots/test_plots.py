@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import msgspec
+import pytest
 
 from aura.common.plots import render_anomaly, top_channels, trace_threshold
 from aura.common.schemas import Anomaly, Reading, Telemetry, TracePoint
@@ -42,3 +43,13 @@ def test_a_hold_event_is_not_drawn_against_a_threshold_of_another_scale(tmp_path
     assert trace_threshold(anomaly()) == 30.0
     assert trace_threshold(held) is None  # the trace is the residual's MD²; 36.8 is the hold test's
     assert render_anomaly(held, tmp_path / "held.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_without_matplotlib_a_picture_is_refused_with_how_to_add_it(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from aura.common import plots
+
+    monkeypatch.setattr(plots, "available", lambda: False)
+    with pytest.raises(plots.PlotsUnavailableError, match=r"pip install 'aura-rov\[plots\]'"):
+        plots.render_anomaly(anomaly(), tmp_path / "a.png")
+    assert not (tmp_path / "a.png").exists()
