@@ -15,7 +15,7 @@ from aura.services.telemetry.config import TelemetrySettings
 from aura.services.telemetry.service import _END, LinkError, Reader, open_link
 
 # The real ArduSub log beside the checkout (../shared), wherever the checkout is.
-SMALL = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",
+SMALL = next((p for p in (Path(__file__).resolve().parents[4] / "shared/data/ardusub/small.tlog",
                           Path("/work/shared/data/ardusub/small.tlog")) if p.is_file()),
              Path("/work/shared/data/ardusub/small.tlog"))
 needs_log = pytest.mark.skipif(not SMALL.is_file(), reason="the shared ArduSub log is not on this machine")

@@ -11,7 +11,7 @@ import pytest
 from aura.common.schemas import Telemetry, decode
 
 # The real ArduSub log beside the checkout (../shared), wherever the checkout is.
-SMALL = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",
+SMALL = next((p for p in (Path(__file__).resolve().parents[4] / "shared/data/ardusub/small.tlog",
                           Path("/work/shared/data/ardusub/small.tlog")) if p.is_file()),
              Path("/work/shared/data/ardusub/small.tlog"))
 pytestmark = [pytest.mark.integration,

@@ -16,7 +16,7 @@ from aura.sim.pilot import Rc
 from aura.sim.simulation import Simulation
 
 # The real ArduSub log beside the checkout (../shared), wherever the checkout is.
-SMALL_TLOG = next((p for p in (Path(__file__).resolve().parents[3] / "shared/data/ardusub/small.tlog",
+SMALL_TLOG = next((p for p in (Path(__file__).resolve().parents[4] / "shared/data/ardusub/small.tlog",
                           Path("/work/shared/data/ardusub/small.tlog")) if p.is_file()),
              Path("/work/shared/data/ardusub/small.tlog"))
 BASE = load_params("bluerov2")

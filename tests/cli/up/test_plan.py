@@ -128,6 +128,6 @@ def test_a_zenoh_folder_gives_each_service_its_identity(tmp_path: Path) -> None:
 
 
 def test_every_service_has_an_identity_with_a_shipped_config() -> None:
-    deploy = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+    deploy = Path(__file__).resolve().parents[3] / "deploy" / "zenoh"
     assert set(IDENTITIES) == set(SERVICE_COMMANDS)
     assert all((deploy / f"{identity}.json5").is_file() for identity in IDENTITIES.values())
