@@ -111,12 +111,12 @@ class Topside:
             DialogTurn | None, Diagnosis | None, list[str]]:
         """Agent B and the operator until a diagnosis (or the turn limit): first agent turn, diagnosis."""
         from aura.services.agent_b.backend import Reasoner, RulesReasoner
-        from aura.services.agent_b.dialog import Dialogs, MemoryStore
+        from aura.services.agent_b.dialog import Dialogs, RamSessionStore
         from aura.services.agent_b.llm_backend import LLMReasoner
 
         reasoner: Reasoner = (LLMReasoner(RecordingChat(self.agent_b_chat, self.recorder))
                               if self.agent_b_chat else RulesReasoner())
-        dialogs = Dialogs(self.taxonomy, reasoner, self.knowledge, MemoryStore())
+        dialogs = Dialogs(self.taxonomy, reasoner, self.knowledge, RamSessionStore())
         outbox = dialogs.on_characterisation(characterisation)
         first = outbox.turns[0] if outbox.turns else None
         backends = [t.backend or "" for t in outbox.turns]

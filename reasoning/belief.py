@@ -243,11 +243,10 @@ def normalise(weights: Mapping[str, float]) -> dict[str, float]:
     return {k: v / total for k, v in clean.items()}
 
 
-# The most a dialog starts out believing of one cause. On the six development scenario files (runs of both
-# phases), the rules backend's initial leaders held above 0.95 were right 117 times in 132 (89%), those held
-# at 0.999 or more 59 in 61: sure beyond what an onset signature tells, and a cause held at 0.9999 outlasted
-# three contrary answers from the operator. At or above CONFIDENT, so that a leader can still be
-# put to the operator at once. (Development post-distillation turns 1.591 -> 1.522; 0.92 and 0.9: 1.511.)
+# The most a dialog starts out believing of one cause: the rules backend's onset leaders are surer than an onset
+# signature tells (a cause held at 0.9999 outlasted three contrary answers from the operator); at or above
+# CONFIDENT, so that a leader can still be put to the operator at once. Measured: EVALUATION.md ("How sure a
+# dialog starts").
 MAX_PRIOR = 0.95
 
 

@@ -58,7 +58,7 @@ def fault_spec(name: str, decimals: Mapping[str, int] | None = None, /, **values
 
 
 @dataclass(frozen=True)
-class Fault:
+class InjectedFault:
     """One injected fault: its taxonomy name, its parameters and its onset (vehicle time, s)."""
 
     name: str
@@ -75,8 +75,8 @@ class Fault:
         return f"{self.name}:{args}@{self.onset:g}s"
 
 
-def parse_fault(spec: str, onset: float = 0.0, n_thrusters: int = 8) -> Fault:
-    """`thruster_failure:thruster=3` → Fault. `at=SECONDS` inside the spec overrides `onset`."""
+def parse_fault(spec: str, onset: float = 0.0, n_thrusters: int = 8) -> InjectedFault:
+    """`thruster_failure:thruster=3` → InjectedFault. `at=SECONDS` inside the spec overrides `onset`."""
     name, _, rest = spec.strip().partition(":")
     if name not in FAULT_PARAMETERS:
         raise ValueError(f"unknown fault {name!r}; valid: {', '.join(FAULT_PARAMETERS)}")
@@ -106,7 +106,7 @@ def parse_fault(spec: str, onset: float = 0.0, n_thrusters: int = 8) -> Fault:
             raise ValueError(f"fault {name} needs {key}=...")
         else:
             params[key] = default
-    fault = Fault(name, params, float(onset))
+    fault = InjectedFault(name, params, float(onset))
     _validate(fault, n_thrusters)
     return fault
 
@@ -121,7 +121,7 @@ def _number(name: str, key: str, text: str) -> float:
     return value
 
 
-def _validate(f: Fault, n_thrusters: int) -> None:
+def _validate(f: InjectedFault, n_thrusters: int) -> None:
     if "thruster" in f.params:
         n = f.num("thruster")
         if n != int(n) or not 1 <= n <= n_thrusters:
@@ -143,7 +143,7 @@ def _validate(f: Fault, n_thrusters: int) -> None:
 class FaultSet:
     """The faults of one run; `effects(t, yaw)` changes only when a fault's onset passes."""
 
-    faults: tuple[Fault, ...]
+    faults: tuple[InjectedFault, ...]
     params: VehicleParams
     _active: frozenset[int] = field(default=frozenset(), init=False)
     _effects: Effects | None = field(default=None, init=False)

@@ -8,7 +8,7 @@ import numpy as np
 from aura.common.vehicle.controller import NEUTRAL_RC, Controller
 from aura.common.vehicle.model import Plant, TrueState
 from aura.common.vehicle.params import VehicleParams, load_params
-from aura.sim.faults import Fault, FaultSet, parse_fault
+from aura.sim.faults import FaultSet, InjectedFault, parse_fault
 from aura.sim.pilot import Pilot, profile
 from aura.sim.sensors import Measurement, Noise, Sensors
 
@@ -53,7 +53,7 @@ class Simulation:
         params: VehicleParams | str = "bluerov2",
         *,
         pilot: str | Pilot | None = "hover",
-        faults: Sequence[str | Fault] = (),
+        faults: Sequence[str | InjectedFault] = (),
         fault_at: float = 0.0,
         seed: int | None = 0,
         noise: Noise | None = None,
@@ -71,7 +71,7 @@ class Simulation:
         self.sensors = Sensors(self.rng, noise or Noise())
         self.controller = Controller(self.params.frame, direction=self.params.directions)
         parsed = tuple(
-            f if isinstance(f, Fault) else parse_fault(f, fault_at, self.params.n_thrusters) for f in faults
+            f if isinstance(f, InjectedFault) else parse_fault(f, fault_at, self.params.n_thrusters) for f in faults
         )
         self.faults = FaultSet(parsed, self.params)
         self.pilot = profile(pilot) if isinstance(pilot, str) else pilot

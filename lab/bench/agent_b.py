@@ -82,13 +82,13 @@ def fallback_seconds(timeout: float) -> float:
     """Seconds beyond the LLM's deadline until Agent B's deterministic turn is ready (fake slow Ollama)."""
     from aura.common.llm import LLMSettings, StructuredChat
     from aura.lab.fakes.ollama_server import OllamaServer
-    from aura.services.agent_b.dialog import MemoryStore
+    from aura.services.agent_b.dialog import RamSessionStore
     from aura.services.agent_b.llm_backend import LLMReasoner
 
     taxonomy = load_taxonomy()
     with OllamaServer(mode="slow", delay_s=timeout + 5.0) as server:
         chat = StructuredChat(LLMSettings(backend="ollama", model="gemma3:27b", timeout_s=timeout), host=server.host)
-        dialogs = Dialogs(taxonomy, LLMReasoner(chat), library(taxonomy), MemoryStore())
+        dialogs = Dialogs(taxonomy, LLMReasoner(chat), library(taxonomy), RamSessionStore())
         start = time.perf_counter()
         out = dialogs.on_characterisation(characterisation_for("tether_snag", taxonomy, 0))
         elapsed = time.perf_counter() - start

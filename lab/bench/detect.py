@@ -56,7 +56,7 @@ SERVO_SIGMA_US = 5.0  # the oracle's scale for the outputs: their sample-to-samp
 
 
 @dataclass(frozen=True)
-class Case:
+class DetectRun:
     label: str
     spec: str
     scale: float
@@ -78,7 +78,7 @@ class Case:
 
 @dataclass
 class Outcome:
-    case: Case
+    case: DetectRun
     samples: int = 0
     seconds_pre_onset: float = 0.0  # evaluated (ungated) nominal time before onset
     false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED), 0))
@@ -140,7 +140,7 @@ def seed_base(seed: int) -> int:
     return BENCH_SEED_BASE + seed * 100_000
 
 
-def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
+def cases(quick: bool, seed: int) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun]]:
     """(fault cases, nominal false-alarm runs, nominal tuning runs), all on seeds from BENCH_SEED_BASE."""
     import numpy as np
 
@@ -153,7 +153,7 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
     scales = (1.0,) if quick else SCALES
     base = seed_base(seed)
     rng = np.random.default_rng(base)
-    faults: list[Case] = []
+    faults: list[DetectRun] = []
     i = 0
     for label in labels:
         for pilot in profiles:
@@ -162,14 +162,14 @@ def cases(quick: bool, seed: int) -> tuple[list[Case], list[Case], list[Case]]:
                     i += 1
                     manoeuvre = label == "thruster_failure" and pilot in MANOEUVRES
                     onset = _onset(pilot, rng, manoeuvre)
-                    faults.append(Case(label, fault_spec(label, scale, rng, 6), scale, pilot, base + i, onset,
+                    faults.append(DetectRun(label, fault_spec(label, scale, rng, 6), scale, pilot, base + i, onset,
                                        manoeuvre, onset + HORIZON_S))
     nominal_s = 600.0 if quick else 1800.0
     n_nominal = 1 if quick else 60  # 60 x 30 min = 30 h, every profile alike
-    nominal = [Case("nominal", "", 0.0, PROFILES[j % len(PROFILES)], base + 50_000 + j, math.inf, False, nominal_s)
+    nominal = [DetectRun("nominal", "", 0.0, PROFILES[j % len(PROFILES)], base + 50_000 + j, math.inf, False, nominal_s)
                for j in range(n_nominal)]
     n_tune = 1 if quick else 10
-    tune = [Case("tuning", "", 0.0, PROFILES[j % len(PROFILES)], base + 80_000 + j, math.inf, False,
+    tune = [DetectRun("tuning", "", 0.0, PROFILES[j % len(PROFILES)], base + 80_000 + j, math.inf, False,
                  300.0 if quick else 600.0)
             for j in range(n_tune)]
     return faults, nominal, tune
@@ -194,7 +194,7 @@ def pool_vehicles(quick: bool, seed: int) -> list[int]:
     return [base + 90_000 + v for v in range(1 if quick else POOL_VEHICLES)]
 
 
-def on_pool(pool: Pool, *groups: list[Case]) -> list[list[Case]]:
+def on_pool(pool: Pool, *groups: list[DetectRun]) -> list[list[DetectRun]]:
     """Each group's cases spread over the pool's vehicles in turn."""
     from dataclasses import replace
 
@@ -202,8 +202,9 @@ def on_pool(pool: Pool, *groups: list[Case]) -> list[list[Case]]:
              for i, c in enumerate(group)] for group in groups]
 
 
-def commissioned_pool(faults: list[Case], nominal: list[Case], tuning: list[Case], *, quick: bool, seed: int,
-                      folder: str, workers: int) -> tuple[list[Case], list[Case], list[Case], dict[str, Any]]:
+def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning: list[DetectRun], *, quick: bool,
+                      seed: int, folder: str, workers: int
+                      ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], dict[str, Any]]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
 
@@ -239,7 +240,7 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
     for i, pilot in enumerate(PROFILES):
         det = _detector(model, state)
         det.control(Control(command="nominal", nominal=True, by="bench"))
-        flight = Case("adaptation", "", 0.0, pilot, flight_seed + i, math.inf, False, seconds,
+        flight = DetectRun("adaptation", "", 0.0, pilot, flight_seed + i, math.inf, False, seconds,
                       vehicle_seed=vehicle_seed, twin_params=twin_params)
         for real, twin in _pairs(flight):
             step = det.step(real, twin)
@@ -265,7 +266,7 @@ def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: i
     return states, summary
 
 
-def _pairs(case: Case) -> Iterator[Any]:
+def _pairs(case: DetectRun) -> Iterator[Any]:
     from aura.pipeline import pairs
 
     return pairs(case.scenario())
@@ -281,7 +282,7 @@ def _detector(model: Any, state: Any) -> Any:
     return det
 
 
-def _tuning_job(job: tuple[Case, Any, Any]) -> tuple[Any, int, int]:
+def _tuning_job(job: tuple[DetectRun, Any, Any]) -> tuple[Any, int, int]:
     """Residuals of one tuning run, and how many samples the chi-squared detector saw exceed."""
     import numpy as np
 
@@ -303,7 +304,7 @@ def _quiet() -> None:
     logging.getLogger("aura.telemetry").setLevel(logging.ERROR)
 
 
-def _run_job(job: tuple[Case, Any, dict[str, float], Any]) -> Outcome:
+def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
     _quiet()
     from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold
 
@@ -363,7 +364,7 @@ def _noise_sigmas(channels: list[str]) -> dict[str, float]:
     return {c: by_kind.get(c, noise.rate if c.endswith("_rate") else SERVO_SIGMA_US) for c in channels}
 
 
-def oracle_view(case: Case, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, bool]:
+def oracle_view(case: DetectRun, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, bool]:
     """When the fault first shows (s after onset) against the same run without it, or None; and whether
     any channel after onset differs from that run at all."""
     from aura.common.channels import wrap_angle
@@ -459,7 +460,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
             faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
         states, adaptation = adapted_states(pool, model, quick=quick, seed=seed, workers=workers)
 
-    def state(case: Case) -> Any:
+    def state(case: DetectRun) -> Any:
         return states.get(case.vehicle_seed) if case.vehicle_seed is not None else None
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.

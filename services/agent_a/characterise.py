@@ -83,7 +83,7 @@ def _title(label: str, taxonomy: Taxonomy) -> str:
     return fault.title.lower() if fault else label.replace("_", " ")
 
 
-class Reading(msgspec.Struct, frozen=True, kw_only=True):
+class Assessment(msgspec.Struct, frozen=True, kw_only=True):
     """What the deterministic reasoning makes of an anomaly and its cases, shared by both backends."""
 
     relevant: list[RetrievedCase]
@@ -92,7 +92,7 @@ class Reading(msgspec.Struct, frozen=True, kw_only=True):
     leader: reasoning.Scored | None  # the cause to name: a relevant case's, or a pattern clearly ahead
 
 
-def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy) -> Reading:
+def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy) -> Assessment:
     weights = reasoning.Weights(min_case_score=settings.min_case_score)
     relevant = reasoning.relevant(cases, weights)
     ranked = reasoning.rank(anomaly, taxonomy, relevant, weights=weights)
@@ -108,7 +108,7 @@ def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASetti
         runner_up = ranked[1].probability if len(ranked) > 1 else 0.0
         if ranked[0].probability >= max(settings.pattern_min_probability, settings.pattern_lead * runner_up):
             leader = ranked[0]
-    return Reading(relevant=relevant, ranked=ranked, candidates=candidates, leader=leader)
+    return Assessment(relevant=relevant, ranked=ranked, candidates=candidates, leader=leader)
 
 
 def rules_characterisation(

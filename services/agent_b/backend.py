@@ -20,7 +20,7 @@ CHALLENGE_FACTOR = 0.5  # a challenged leader keeps half its weight: the operato
 
 
 @dataclass(frozen=True)
-class Reading:
+class Interpretation:
     """How a reasoner reads one operator message: likelihood factors per cause, a note, the backend."""
 
     factors: dict[str, float]
@@ -35,11 +35,12 @@ class Reasoner(Protocol):
     def rank(self, characterisations: Sequence[Characterisation], groundings: Sequence[Grounding],
              taxonomy: Taxonomy) -> tuple[Ranking, str]: ...
 
-    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy) -> Reading: ...
+    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float],
+                  taxonomy: Taxonomy) -> Interpretation: ...
 
 
 def rules_reading(text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy,
-                  backend: str = rules.BACKEND) -> Reading:
+                  backend: str = rules.BACKEND) -> Interpretation:
     factors = rules.context_factors(text, taxonomy)
     notes = [f"{label}: x{f:g}" for label, f in sorted(factors.items())]
     if kind == "challenge" and belief:
@@ -47,7 +48,7 @@ def rules_reading(text: str, kind: TextKind, belief: Mapping[str, float], taxono
         factors[leader] = factors.get(leader, 1.0) * CHALLENGE_FACTOR
         notes.append(f"{leader} challenged: x{CHALLENGE_FACTOR:g}")
     note = "; ".join(notes) if notes else "no observation the rules recognise"
-    return Reading(factors, note, backend)
+    return Interpretation(factors, note, backend)
 
 
 class RulesReasoner:
@@ -63,5 +64,5 @@ class RulesReasoner:
              taxonomy: Taxonomy) -> tuple[Ranking, str]:
         return rules.prior(characterisations, groundings, taxonomy), self.backend
 
-    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy) -> Reading:
+    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy) -> Interpretation:
         return rules_reading(text, kind, belief, taxonomy)

@@ -107,7 +107,7 @@ class SessionStore(Protocol):
     def load_all(self) -> list[Session]: ...
 
 
-class MemoryStore:
+class RamSessionStore:
     """Sessions kept in memory only (tests and benches)."""
 
     def __init__(self) -> None:

@@ -24,7 +24,7 @@ from aura.common.schemas import Characterisation
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.reasoning import normalise
 from aura.services.agent_b import rules
-from aura.services.agent_b.backend import CHALLENGE_FACTOR, Reading, TextKind, rules_reading
+from aura.services.agent_b.backend import CHALLENGE_FACTOR, Interpretation, TextKind, rules_reading
 from aura.services.agent_b.rules import Grounding, Query, Ranking
 
 log = logging.getLogger("aura.agent_b.llm")
@@ -184,7 +184,7 @@ class LLMReasoner:
             sources[h.label] = [*sources.get(h.label, []), *cited]  # only what was really retrieved
         return Ranking(belief=belief, evidence=evidence, sources=sources), self.chat.label
 
-    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy) -> Reading:
+    def interpret(self, text: str, kind: TextKind, belief: Mapping[str, float], taxonomy: Taxonomy) -> Interpretation:
         user = data({"kind": kind, "operator_text": text, "taxonomy": taxonomy_view(taxonomy),
                      "current_belief": {k: round(v, 4) for k, v in belief.items()}})
 
@@ -200,4 +200,4 @@ class LLMReasoner:
             leader = max(belief, key=lambda k: belief[k])
             factors.setdefault(leader, CHALLENGE_FACTOR)  # a challenge is doubt, unless the model argues back
         note = answer.note or "; ".join(f"{f.label}: x{f.factor:g} ({f.reason})" for f in answer.factors)
-        return Reading(factors, note or "nothing that bears on a cause", self.chat.label)
+        return Interpretation(factors, note or "nothing that bears on a cause", self.chat.label)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from aura.services.detector.persistence import Persistence, Trigger
+from aura.services.detector.debounce import Debouncer, Trigger
 
 
 class Baseline:
@@ -23,7 +23,7 @@ class Baseline:
         self.mu = np.asarray(mu, dtype=float)
         self.std = np.sqrt(np.diag(np.asarray(sigma, dtype=float)))
         self.threshold = threshold
-        self.persistence = Persistence(k, n, rearm_s)
+        self.debounce = Debouncer(k, n, rearm_s)
 
     def statistic(self, r: np.ndarray) -> float:
         raise NotImplementedError
@@ -36,10 +36,10 @@ class Baseline:
         x = self.statistic(r)
         if math.isnan(x):
             return None
-        return self.persistence.update(t, x > self.threshold)
+        return self.debounce.update(t, x > self.threshold)
 
     def gate(self) -> None:
-        self.persistence.clear()
+        self.debounce.clear()
 
 
 class FixedThreshold(Baseline):

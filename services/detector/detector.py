@@ -27,10 +27,10 @@ import numpy as np
 from aura.common.schemas import Anomaly, Control, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
+from aura.services.detector.debounce import Debouncer
 from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
 from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise
-from aura.services.detector.persistence import Persistence
 from aura.services.detector.regimes import RegimeTracker
 from aura.services.detector.residuals import ResidualBuilder
 
@@ -216,7 +216,7 @@ class Detector:
         self._thresholds: dict[int, float] = {}
         self.dim = len(self.channels)
         self.threshold = self.threshold_for(self.dim)
-        self.persistence = Persistence(s.persistence_k, s.persistence_n, s.rearm_s)
+        self.debounce = Debouncer(s.persistence_k, s.persistence_n, s.rearm_s)
         self.hold = HoldTest(HoldSettings(sigma=s.hold_sigma), s.max_age_s) if s.hold else None
         self.hold_threshold = self.threshold_for(HOLD_DOF)
         self.nominal = False
@@ -280,11 +280,11 @@ class Detector:
         g.since = t
         if reason is not None:
             # An event never straddles a gate, and nothing inside one is learnt.
-            self.persistence.clear()
+            self.debounce.clear()
             self._pending.clear()
             if self._deferred is not None:
                 self._deferred = None
-                self.persistence.end()
+                self.debounce.end()
 
     def gates_since(self, t0: float) -> list[Gate]:
         g = self._gating
@@ -339,15 +339,15 @@ class Detector:
         self._trace.append((t, m2))
         alarm = exceed or held_exceeds
         result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None)
-        was_active = self.persistence.active
-        trigger = self.persistence.update(t, alarm)
+        was_active = self.debounce.active
+        trigger = self.debounce.update(t, alarm)
         if trigger is not None:
             by_hold = held if held_exceeds and not exceed else None
             self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by_hold)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
             result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held)
-        elif trigger is None and was_active and not self.persistence.active and self.active is not None:
+        elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
             self.active = None
@@ -363,7 +363,7 @@ class Detector:
 
     def _restart_clock(self, t: float) -> None:
         log.warning("vehicle time went back to %.2f s (a reboot?): starting the windows afresh", t)
-        self.persistence.end()
+        self.debounce.end()
         self._pending.clear()
         self._trace.clear()
         self._window.clear()

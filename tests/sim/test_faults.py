@@ -1,4 +1,4 @@
-"""Fault models as units: parsing, the effects each produces, and what each does to the vehicle."""
+"""InjectedFault models as units: parsing, the effects each produces, and what each does to the vehicle."""
 
 import math
 

@@ -71,14 +71,14 @@ def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_pat
 
 
 def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> None:
-    from aura.lab.bench.detect import Case, oracle_view
+    from aura.lab.bench.detect import DetectRun, oracle_view
     from aura.pipeline import real_samples
     from aura.services.detector.model import default_model
 
     channels = default_model("vectored").channels
 
     def seen(spec: str, pilot: str, onset: float = 5.0) -> tuple[float | None, bool]:
-        case = Case(spec.partition(":")[0], spec, 1.0, pilot, 4242, onset, False, onset + 10.0)
+        case = DetectRun(spec.partition(":")[0], spec, 1.0, pilot, 4242, onset, False, onset + 10.0)
         faulty = {r.t: r for r in real_samples(case.scenario()) if r.t >= case.onset}
         return oracle_view(case, faulty, channels)
 
@@ -87,8 +87,8 @@ def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> No
     # A dead horizontal thruster changes nothing once the vehicle hovers settled: not a bit of a channel moves.
     assert seen("thruster_failure:thruster=1", "hover", onset=20.0) == (None, False)
     # Until the fault the two runs are the same run: the same vehicle, the same sensor noise.
-    clean = list(real_samples(Case("nominal", "", 0.0, "hover", 4242, 6.0, False, 8.0).scenario()))
-    faulty = list(real_samples(Case("payload_shift", "payload_shift:roll=10", 1.0, "hover", 4242, 6.0, False,
+    clean = list(real_samples(DetectRun("nominal", "", 0.0, "hover", 4242, 6.0, False, 8.0).scenario()))
+    faulty = list(real_samples(DetectRun("payload_shift", "payload_shift:roll=10", 1.0, "hover", 4242, 6.0, False,
                                     8.0).scenario()))
     assert [r.t for r in clean] == [r.t for r in faulty]
     assert all(a.values == b.values for a, b in zip(clean, faulty, strict=True) if a.t < 6.0)

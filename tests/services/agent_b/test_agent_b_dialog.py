@@ -21,7 +21,7 @@ from aura.common.taxonomy import UNKNOWN, load_taxonomy
 from aura.lab.fakes.examples import characterisation_for
 from aura.reasoning import CONFIDENT
 from aura.services.agent_b.backend import RulesReasoner
-from aura.services.agent_b.dialog import Dialogs, MemoryStore, Session, answer_turn, session_id
+from aura.services.agent_b.dialog import Dialogs, RamSessionStore, Session, answer_turn, session_id
 from aura.services.agent_b.store import FileStore
 
 TAX = load_taxonomy()
@@ -40,7 +40,7 @@ class Library:
 
 
 def make(store: object = None, library: Library | None = None) -> Dialogs:
-    return Dialogs(load_taxonomy(), RulesReasoner(), library or Library(), store or MemoryStore())  # type: ignore[arg-type]
+    return Dialogs(load_taxonomy(), RulesReasoner(), library or Library(), store or RamSessionStore())  # type: ignore[arg-type]
 
 
 def op(session: str, kind: str, text: str = "", **kw: object) -> DialogTurn:
@@ -322,7 +322,7 @@ def test_a_failing_search_leaves_a_ranking_without_documents() -> None:
     def broken(_text: str, _k: int) -> list[SearchHit]:
         raise TimeoutError("knowledge queryable did not answer")
 
-    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), broken, MemoryStore())
+    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), broken, RamSessionStore())
     out = dialogs.on_characterisation(characterisation_for("buoyancy_loss", TAX, primed=True))
     assert out.turns[0].hypotheses[0].label == "buoyancy_loss"
 

@@ -11,7 +11,7 @@ from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.examples import characterisation_for
 from aura.lab.fakes.ollama_server import ChatCall, OllamaServer
 from aura.services.agent_b.backend import RulesReasoner
-from aura.services.agent_b.dialog import Dialogs, MemoryStore
+from aura.services.agent_b.dialog import Dialogs, RamSessionStore
 from aura.services.agent_b.llm_backend import LLMReasoner, prompt
 
 TAX = load_taxonomy()
@@ -56,7 +56,7 @@ def server() -> Iterator[OllamaServer]:
 
 def dialogs(host: str, library: Library | None = None, timeout: float = 10.0) -> Dialogs:
     chat = StructuredChat(LLMSettings(backend="ollama", model="gemma3:27b", timeout_s=timeout), host=host)
-    return Dialogs(load_taxonomy(), LLMReasoner(chat), library or Library(), MemoryStore())
+    return Dialogs(load_taxonomy(), LLMReasoner(chat), library or Library(), RamSessionStore())
 
 
 def test_the_llm_formulates_queries_ranks_and_reads_context(server: OllamaServer) -> None:
@@ -81,7 +81,7 @@ def test_unreachable_falls_back_to_rules_with_the_reason() -> None:
     with OllamaServer(model, mode="refused") as down:
         d = dialogs(down.host)
         out = d.on_characterisation(characterisation_for("buoyancy_loss", TAX, seed=1))
-    rules = Dialogs(load_taxonomy(), RulesReasoner(), Library(), MemoryStore())
+    rules = Dialogs(load_taxonomy(), RulesReasoner(), Library(), RamSessionStore())
     expected = rules.on_characterisation(characterisation_for("buoyancy_loss", TAX, seed=1))
     turn = out.turns[0]
     assert turn.backend is not None and turn.backend.startswith("rules (deterministic, fallback: unreachable")

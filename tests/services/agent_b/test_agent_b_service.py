@@ -101,14 +101,14 @@ def test_a_turn_a_diagnosis_resent_until_ack_and_history(tmp_path: Path) -> None
 
 
 def test_nan_in_a_signature_is_survived() -> None:
-    from aura.services.agent_b.dialog import Dialogs, MemoryStore
+    from aura.services.agent_b.dialog import Dialogs, RamSessionStore
 
     c = characterisation_for("buoyancy_loss", TAX)
     entries = [msgspec.structs.replace(e, observed=math.nan, deviation=math.nan) for e in c.anomaly.signature[:2]]
     anomaly = msgspec.structs.replace(c.anomaly, signature=entries + c.anomaly.signature[2:],
                                       contributions={**c.anomaly.contributions, "depth": math.nan})
     bad: Characterisation = msgspec.structs.replace(c, anomaly=anomaly)
-    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda _t, _k: [], MemoryStore())
+    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda _t, _k: [], RamSessionStore())
     out = dialogs.on_characterisation(bad)
     probs: list[Any] = [h.probability for h in out.turns[0].hypotheses]
     assert probs and all(math.isfinite(p) for p in probs)

@@ -15,7 +15,7 @@ class Trigger:
     detected_t: float
 
 
-class Persistence:
+class Debouncer:
     def __init__(self, k: int, n: int, rearm_s: float) -> None:
         if not 1 <= k <= n:
             raise ValueError("persistence needs 1 <= k <= n")
