@@ -11,15 +11,25 @@ replacing it. Either way the file records the state vector, frame, twin mode and
 """
 
 import sys
+import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 
 from aura.common.pool import pool_map
-from aura.pipeline import COMMISSION_S, Scenario
+from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S, Scenario, commission, pairs, replay, twin_setup
+from aura.services.detector.config import DetectorSettings
+from aura.services.detector.detector import POOLED
+from aura.services.detector.gating import Gatekeeper
+from aura.services.detector.model import Accumulator, ModelError, NormativeModel, Provenance, fit, load_model
+from aura.services.detector.regimes import RegimeTracker
+from aura.services.detector.residuals import ResidualBuilder, default_channels
+from aura.sim.pilot import PROFILES
 
 BENCH_SEED_BASE = 1_000_000
 # The residuals are gated exactly as the detector gates them; only these settings matter here.
@@ -34,11 +44,10 @@ class RunSums:
     seconds: float
 
 
-def nominal_residuals(scenario: Scenario, channels: Sequence[str], settings: Any = None) -> tuple[Any, list[str]]:
+def nominal_residuals(scenario: Scenario, channels: Sequence[str],
+                      settings: DetectorSettings | None = None) -> tuple[Any, list[str]]:
     """The residual rows of one run that the detector would evaluate (not gated, not re-anchoring),
     and the regime of each."""
-    from aura.pipeline import pairs
-
     return residual_rows(pairs(scenario), channels, settings)
 
 
@@ -50,16 +59,8 @@ PHASE_EDGES = (0.0, 3.0, 6.0)
 HEADING = "rate_corrected"
 
 
-def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: Any = None,
+def residual_rows(stream: Iterator[Any], channels: Sequence[str], settings: DetectorSettings | None = None,
                   heading: str = HEADING) -> tuple[Any, list[str]]:
-    import numpy as np
-
-    from aura.services.detector.config import DetectorSettings
-    from aura.services.detector.detector import POOLED
-    from aura.services.detector.gating import Gatekeeper
-    from aura.services.detector.regimes import RegimeTracker
-    from aura.services.detector.residuals import ResidualBuilder
-
     s = settings or DetectorSettings()
     gate = Gatekeeper(s)
     builder = ResidualBuilder(channels, s.max_age_s, heading=heading)
@@ -81,11 +82,6 @@ COMMISSION_SEED_OFFSET = 500_000
 
 
 def _run_sums(job: tuple[Scenario, tuple[str, ...], float | None]) -> RunSums:
-    import numpy as np
-
-    from aura.services.detector.detector import POOLED
-    from aura.services.detector.model import Accumulator
-
     scenario, channels, commission_s = job
     if commission_s is not None:
         return _commissioned_sums(scenario, channels, commission_s)
@@ -101,10 +97,6 @@ def _run_sums(job: tuple[Scenario, tuple[str, ...], float | None]) -> RunSums:
 
 def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...], seconds: float) -> RunSums:
     """A run against a twin first fitted to `seconds` per profile of the same vehicle's nominal running."""
-    import tempfile
-
-    from aura.pipeline import commission
-
     with tempfile.TemporaryDirectory(prefix="aura-calibrate-") as folder:
         _, fitted = commission(scenario.seed, scenario.seed + COMMISSION_SEED_OFFSET, folder, seconds,
                                params=scenario.params)
@@ -113,8 +105,6 @@ def _commissioned_sums(scenario: Scenario, channels: tuple[str, ...], seconds: f
 
 def calibration_scenarios(runs: int, seed: int, *, params: str, duration: float, twin: dict[str, Any] | None = None,
                           link: str = "mavlink") -> list[Scenario]:
-    from aura.sim.pilot import PROFILES
-
     limit = BENCH_SEED_BASE - COMMISSION_SEED_OFFSET
     if seed < 0 or seed + runs > limit:
         raise ValueError(f"calibration seeds must stay within 0..{limit - 1} (the benchmark's start at "
@@ -137,8 +127,6 @@ def sums_of(scenarios: Sequence[Scenario], channels: tuple[str, ...], jobs: int,
 
 
 def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
-    from aura.services.detector.model import Accumulator
-
     for name, (n, total, outer) in r.sums.items():
         acc = accs.setdefault(name, Accumulator(dim))
         acc.n += n
@@ -148,16 +136,11 @@ def _merge(accs: dict[str, Any], r: RunSums, dim: int) -> None:
 
 def build_model(*, runs: int, seed: int, frame: str | None = None, params: str | None = None,
                 duration: float = 1800.0, jobs: int = 2, shrinkage: float = 0.01,
-                twin: dict[str, Any] | None = None, link: str = "mavlink", commission_s: float | None = None) -> Any:
+                twin: dict[str, Any] | None = None, link: str = "mavlink",
+                commission_s: float | None = None) -> NormativeModel:
     """The normative model from `runs` simulated nominal runs (what `aura calibrate` writes); with
     `commission_s`, each run against a twin first fitted to that much of its vehicle's nominal running
     per profile."""
-    from aura.pipeline import COMMISSION_KNOBS, twin_setup
-    from aura.services.detector.detector import POOLED
-    from aura.services.detector.model import Provenance, fit
-    from aura.services.detector.residuals import default_channels
-    from aura.sim.pilot import PROFILES
-
     params = params or _params_for(frame or "vectored")
     scenarios = calibration_scenarios(runs, seed, params=params, duration=duration, twin=twin, link=link)
     model_frame, twin_mode, policy = twin_setup(scenarios[0])
@@ -181,15 +164,8 @@ def build_model(*, runs: int, seed: int, frame: str | None = None, params: str |
                phase_edges=PHASE_EDGES, heading=HEADING)
 
 
-def model_from_logs(logs: Sequence[Path], *, params: str, refine: Any = None, shrinkage: float = 0.01,
-                    twin: dict[str, Any] | None = None) -> Any:
-    import numpy as np
-
-    from aura.pipeline import Scenario, replay, twin_setup
-    from aura.services.detector.detector import POOLED
-    from aura.services.detector.model import Accumulator, Provenance, fit
-    from aura.services.detector.residuals import default_channels
-
+def model_from_logs(logs: Sequence[Path], *, params: str, refine: NormativeModel | None = None,
+                    shrinkage: float = 0.01, twin: dict[str, Any] | None = None) -> NormativeModel:
     frame, twin_mode, policy = twin_setup(Scenario(params=params, twin=dict(twin or {})))
     channels = default_channels(frame, twin_mode)
     accs: dict[str, Accumulator] = {}
@@ -229,8 +205,6 @@ def _command() -> str:
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("aura-rov")
     except PackageNotFoundError:
@@ -256,8 +230,6 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
         "detector whose twin was fitted with `aura twin fit`.")] = False,
 ) -> None:
     """Calibrate the detector's normative residual model (mean and regularised covariance)."""
-    from aura.services.detector.model import ModelError, load_model
-
     try:
         if from_log:
             for path in from_log:

@@ -18,7 +18,24 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+import msgspec
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from aura.common.schemas import Telemetry
+from aura.common.vehicle import load_params
+from aura.services.telemetry.assembler import Assembler
+from aura.services.telemetry.config import TelemetrySettings
+from aura.services.telemetry.joining import stream_requests
+from aura.services.twin.config import TwinSettings
+from aura.services.twin.core import Twin
+from aura.services.twin.fit import FitReport, fit
+from aura.sim.link_model import LinkModel, requested_rates
+from aura.sim.pilot import PROFILES
+from aura.sim.sensors import Noise
+from aura.sim.simulation import Simulation
+from aura.sim.vehicle_link import VehicleLink
 
 Link = Literal["mavlink", "model"]
 
@@ -57,32 +74,19 @@ class Scenario:
         return replace(self, vehicle_seed=vehicle_seed, twin={**self.twin, "params": twin_params})
 
 
-def twin_settings(scenario: Scenario) -> Any:
-    import msgspec
-
-    from aura.services.twin.config import TwinSettings
-
+def twin_settings(scenario: Scenario) -> TwinSettings:
     return msgspec.convert({"params": scenario.params, **scenario.twin}, TwinSettings)
 
 
 def twin_setup(scenario: Scenario) -> tuple[str, str, str]:
     """(frame, twin mode, re-anchoring policy) of the twin a scenario runs: what a model is made for."""
-    from aura.common.vehicle import load_params
-    from aura.services.twin.core import Twin
-
     settings = twin_settings(scenario)
     params = load_params(settings.params)
     twin = Twin(params, settings)
     return params.frame, settings.input, twin.policy
 
 
-def _simulation(scenario: Scenario) -> Any:
-    import numpy as np
-
-    from aura.common.vehicle import load_params
-    from aura.sim.sensors import Noise
-    from aura.sim.simulation import Simulation
-
+def _simulation(scenario: Scenario) -> Simulation:
     rng = np.random.default_rng([scenario.seed if scenario.vehicle_seed is None else scenario.vehicle_seed, 0xA0])
     base = load_params(scenario.params)
     params = base.randomised(rng) if scenario.randomise else base
@@ -96,20 +100,14 @@ def _simulation(scenario: Scenario) -> Any:
     )  # fmt: skip
 
 
-def _telemetry_settings(scenario: Scenario) -> Any:
+def _telemetry_settings(scenario: Scenario) -> TelemetrySettings:
     """The telemetry service's settings this scenario's link runs with (its publish rate, its overrides)."""
-    import msgspec
-
-    from aura.services.telemetry.config import TelemetrySettings
-
     return msgspec.convert({"rate": scenario.publish_hz, **scenario.telemetry}, TelemetrySettings)
 
 
-def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
+def _real_model(scenario: Scenario, sim: Simulation) -> Iterator[Telemetry]:
     """The same messages as the MAVLink path carries (at the rates the telemetry service asks for on joining),
     without encoding them."""
-    from aura.sim.link_model import LinkModel, requested_rates
-
     settings = _telemetry_settings(scenario)
     link = LinkModel(frame=sim.params.frame, vehicle=scenario.vehicle, rates=requested_rates(settings.stream_rate),
                      publish_hz=scenario.publish_hz)
@@ -119,18 +117,12 @@ def _real_model(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
             yield out
 
 
-def _real_mavlink(scenario: Scenario, sim: Any) -> Iterator[Telemetry]:
+def _real_mavlink(scenario: Scenario, sim: Simulation) -> Iterator[Telemetry]:
     """The simulator's MAVLink bytes, parsed as a ground station would, through the telemetry Assembler.
 
     AURA joins the link as the telemetry service does (its stream-rate requests first), and the
     Assembler publishes on its own ticks of vehicle time. The simulation clock stands in for wall time.
     """
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
-    from aura.services.telemetry.assembler import Assembler
-    from aura.services.telemetry.joining import stream_requests
-    from aura.sim.vehicle_link import VehicleLink
-
     settings = _telemetry_settings(scenario)
     vlink = VehicleLink(sim)
     for request in stream_requests(settings, vlink.system_id, vlink.component_id):
@@ -155,9 +147,6 @@ def real_samples(scenario: Scenario) -> Iterator[Telemetry]:
 
 def pairs(scenario: Scenario) -> Iterator[tuple[Telemetry, Telemetry]]:
     """The scenario's (real, twin) pairs on the same `t`, at the telemetry's publish rate."""
-    from aura.common.vehicle import load_params
-    from aura.services.twin.core import Twin
-
     settings = twin_settings(scenario)
     twin = Twin(load_params(settings.params), settings)
     for real in real_samples(scenario):
@@ -176,15 +165,11 @@ COMMISSION_EVALUATIONS = 60
 
 
 def commission(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float = COMMISSION_S,
-               params: str = "bluerov2") -> tuple[Any, str]:
+               params: str = "bluerov2") -> tuple[FitReport, str]:
     """The twin fitted to a simulated vehicle's nominal running, one run of each pilot profile: the FitReport,
     and the fitted set saved as `folder`/vehicle_<vehicle_seed>.toml (for `Scenario.on_commissioned`).
 
     Run j flies seed `log_seed + j` on the vehicle `vehicle_seed` draws."""
-    from aura.common.vehicle import load_params
-    from aura.services.twin.fit import fit
-    from aura.sim.pilot import PROFILES
-
     logs = [list(real_samples(Scenario(params=params, pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed,
                                        duration=seconds)))
             for j, pilot in enumerate(PROFILES)]
@@ -201,15 +186,6 @@ def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None =
     The log is read as `aura telemetry` reads one (pymavlink, robust parsing: corrupt or truncated
     bytes are skipped), at full speed; samples come on the Assembler's ticks of vehicle time.
     """
-    import msgspec
-    from pymavlink import mavutil
-
-    from aura.common.vehicle import load_params
-    from aura.services.telemetry.assembler import Assembler
-    from aura.services.telemetry.config import TelemetrySettings
-    from aura.services.twin.config import TwinSettings
-    from aura.services.twin.core import Twin
-
     settings = msgspec.convert({"params": params, **(twin or {})}, TwinSettings)
     model = Twin(load_params(settings.params), settings)
     assembler = Assembler(msgspec.convert({"rate": publish_hz, "mavlink": path}, TelemetrySettings))

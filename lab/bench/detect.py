@@ -31,16 +31,35 @@ runs on one of the pool's vehicles, starting from that vehicle's adapted state w
 With `--commissioned` too, the pool is the commissioned one and adapts against its fitted twins.
 """
 
+import contextlib
+import logging
 import math
 import statistics
+import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+import msgspec
+import numpy as np
+from scipy.stats import chi2
+
 from aura.calibrate import BENCH_SEED_BASE
+from aura.common.channels import wrap_angle
 from aura.common.pool import pool_map
-from aura.pipeline import Scenario
+from aura.common.schemas import Control
+from aura.common.taxonomy import load_taxonomy
+from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S, Scenario, commission, pairs, real_samples
+from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold, tune
+from aura.services.detector.baselines import statistics as baseline_stats
+from aura.services.detector.config import DetectorSettings
+from aura.services.detector.detector import Detector
+from aura.services.detector.model import default_model
+from aura.services.detector.residuals import Pairer
+from aura.sim.faults import fault_spec as write_spec
+from aura.sim.pilot import PROFILES, profile
+from aura.sim.sensors import Noise
 
 HORIZON_S = 30.0
 SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
@@ -94,38 +113,33 @@ class Outcome:
 
 def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
     """A `--fault` spec for `label` at `scale` x the taxonomy's smallest magnitude."""
-    from aura.common.taxonomy import load_taxonomy
-    from aura.sim.faults import fault_spec
-
     fault = load_taxonomy().fault(label)
     base = fault.min_magnitude.value if fault.min_magnitude else 1.0
     thruster = int(rng.integers(1, n_thrusters + 1))
     sign = 1.0 if rng.random() < 0.5 else -1.0
     az = float(rng.uniform(0.0, 360.0))
     if label == "thruster_failure":
-        return fault_spec(label, thruster=thruster)
+        return write_spec(label, thruster=thruster)
     if label == "thruster_degradation":
-        return fault_spec(label, thruster=thruster, efficiency=max(0.0, 1.0 - (1.0 - base) * scale))
+        return write_spec(label, thruster=thruster, efficiency=max(0.0, 1.0 - (1.0 - base) * scale))
     if label == "tether_snag":
-        return fault_spec(label, {"azimuth": 0, "elevation": 0}, force=base * scale, azimuth=az,
+        return write_spec(label, {"azimuth": 0, "elevation": 0}, force=base * scale, azimuth=az,
                           elevation=rng.uniform(-30, 30))
     if label == "payload_shift":
         axis = "roll" if rng.random() < 0.5 else "pitch"
-        return fault_spec(label, **{axis: sign * base * scale})
+        return write_spec(label, **{axis: sign * base * scale})
     if label == "magnetic_interference":
-        return fault_spec(label, bias=sign * base * scale)
+        return write_spec(label, bias=sign * base * scale)
     if label == "entanglement_drag":
-        return fault_spec(label, factor=1.0 + (base - 1.0) * scale)
+        return write_spec(label, factor=1.0 + (base - 1.0) * scale)
     if label == "water_current":
-        return fault_spec(label, {"direction": 0}, speed=base * scale, direction=az)
+        return write_spec(label, {"direction": 0}, speed=base * scale, direction=az)
     param = fault.min_magnitude.param if fault.min_magnitude else "value"
-    return fault_spec(label, **{param: base * scale})
+    return write_spec(label, **{param: base * scale})
 
 
 def _onset(pilot: str, rng: Any, manoeuvre: bool) -> float:
     """A random onset after settling; with `manoeuvre`, one well inside a yaw or transit manoeuvre."""
-    from aura.sim.pilot import profile
-
     fly = profile(pilot)
     axes = MANOEUVRES.get(pilot, ())
     for _ in range(1000):
@@ -142,11 +156,6 @@ def seed_base(seed: int) -> int:
 
 def cases(quick: bool, seed: int) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun]]:
     """(fault cases, nominal false-alarm runs, nominal tuning runs), all on seeds from BENCH_SEED_BASE."""
-    import numpy as np
-
-    from aura.common.taxonomy import load_taxonomy
-    from aura.sim.pilot import PROFILES
-
     labels = load_taxonomy().labels
     repeats = 1 if quick else 3
     profiles = ("yaw",) if quick else PROFILES
@@ -178,8 +187,6 @@ def cases(quick: bool, seed: int) -> tuple[list[DetectRun], list[DetectRun], lis
 def _commission_job(job: tuple[int, int, str, float]) -> tuple[int, str, dict[str, float], float]:
     """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted file, knobs, held-out gain)."""
     _quiet()
-    from aura.pipeline import commission
-
     vehicle_seed, log_seed, folder, seconds = job
     report, fitted = commission(vehicle_seed, log_seed, folder, seconds)
     gain = report.cost_before / report.cost_after if report.cost_after > 0 else math.inf
@@ -196,8 +203,6 @@ def pool_vehicles(quick: bool, seed: int) -> list[int]:
 
 def on_pool(pool: Pool, *groups: list[DetectRun]) -> list[list[DetectRun]]:
     """Each group's cases spread over the pool's vehicles in turn."""
-    from dataclasses import replace
-
     return [[replace(c, vehicle_seed=pool[i % len(pool)][0], twin_params=pool[i % len(pool)][1])
              for i, c in enumerate(group)] for group in groups]
 
@@ -206,8 +211,6 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
                       seed: int, folder: str, workers: int
                       ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], dict[str, Any]]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
-    from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S
-
     base = seed_base(seed)
     seconds = 30.0 if quick else COMMISSION_S
     jobs = [(v, base + 95_000 + 10 * i, folder, seconds) for i, v in enumerate(pool_vehicles(quick, seed))]
@@ -229,11 +232,6 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
     Every profile is flown with running marked nominal, one flight after another as one detector would see
     them across restarts, and the operator marks every event a false alarm (the vehicle is healthy)."""
     _quiet()
-    import msgspec
-
-    from aura.common.schemas import Control
-    from aura.sim.pilot import PROFILES
-
     vehicle_seed, twin_params, flight_seed, model, seconds = job
     state = None
     marked = 0
@@ -267,15 +265,11 @@ def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: i
 
 
 def _pairs(case: DetectRun) -> Iterator[Any]:
-    from aura.pipeline import pairs
-
     return pairs(case.scenario())
 
 
 def _detector(model: Any, state: Any) -> Any:
     """The detector a case runs: the model's, or a pool vehicle's adapted one."""
-    from aura.services.detector.detector import Detector
-
     det = Detector(model)
     if state is not None:
         det.restore(state)
@@ -284,8 +278,6 @@ def _detector(model: Any, state: Any) -> Any:
 
 def _tuning_job(job: tuple[DetectRun, Any, Any]) -> tuple[Any, int, int]:
     """Residuals of one tuning run, and how many samples the chi-squared detector saw exceed."""
-    import numpy as np
-
     case, model, state = job
     det = _detector(model, state)
     rows, exceed = [], 0
@@ -299,15 +291,11 @@ def _tuning_job(job: tuple[DetectRun, Any, Any]) -> tuple[Any, int, int]:
 
 def _quiet() -> None:
     """The vehicle's own STATUSTEXTs (a compass anomaly, say) are the telemetry's to log, not the bench's."""
-    import logging
-
     logging.getLogger("aura.telemetry").setLevel(logging.ERROR)
 
 
 def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
     _quiet()
-    from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold
-
     case, model, thresholds, state = job
     det = _detector(model, state)
     unadapted = _detector(model, None) if state is not None else None
@@ -356,8 +344,6 @@ def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
 
 
 def _noise_sigmas(channels: list[str]) -> dict[str, float]:
-    from aura.sim.sensors import Noise
-
     noise = Noise()
     by_kind = {"roll": noise.attitude, "pitch": noise.attitude, "yaw": noise.heading, "depth": noise.depth,
                "climb": noise.climb, "vn": noise.velocity, "ve": noise.velocity, "vd": noise.velocity}
@@ -367,9 +353,6 @@ def _noise_sigmas(channels: list[str]) -> dict[str, float]:
 def oracle_view(case: DetectRun, faulty: dict[float, Any], channels: list[str]) -> tuple[float | None, bool]:
     """When the fault first shows (s after onset) against the same run without it, or None; and whether
     any channel after onset differs from that run at all."""
-    from aura.common.channels import wrap_angle
-    from aura.pipeline import real_samples
-
     sigmas = _noise_sigmas(channels)
     run = 0
     traced = False
@@ -402,17 +385,11 @@ def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> Non
 
 def _poisson_upper(count: int, conf: float = 0.95) -> float:
     """The one-sided upper confidence bound of a Poisson mean after `count` events."""
-    from scipy.stats import chi2
-
     return float(chi2.ppf(conf, 2 * (count + 1)) / 2.0)
 
 
 def throughput(model: Any, seconds: float = 120.0) -> float:
     """Pairs per second through the online detector alone (pairing, residuals, MD², persistence), one core."""
-    from aura.pipeline import Scenario, pairs
-    from aura.services.detector.detector import Detector
-    from aura.services.detector.residuals import Pairer
-
     stream = list(pairs(Scenario(pilot="mission", seed=BENCH_SEED_BASE - 1, duration=seconds)))
     det = Detector(model)
     pairer = Pairer()
@@ -427,20 +404,12 @@ def throughput(model: Any, seconds: float = 120.0) -> float:
 def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = False) -> dict[str, Any]:
     """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first; with `adapted`,
     on a pool of vehicles whose detector adapted in a marked-nominal dive first."""
-    import contextlib
-    import tempfile
-
     folder = tempfile.TemporaryDirectory(prefix="aura-commission-") if commissioned else contextlib.nullcontext()
     with folder as commission_folder:
         return _run(quick, seed, commission_folder, adapted)
 
 
 def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = False) -> dict[str, Any]:
-    from aura.services.detector.baselines import statistics as baseline_stats
-    from aura.services.detector.baselines import tune
-    from aura.services.detector.config import DetectorSettings
-    from aura.services.detector.model import default_model
-
     settings = DetectorSettings(commissioned=commission_folder is not None)
     model = default_model(settings.frame, settings.commissioned)
     workers = 2

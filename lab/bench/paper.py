@@ -28,12 +28,18 @@ from typing import Any, Literal
 
 import msgspec
 
+from aura.common.llm import LLMSettings, StructuredChat
 from aura.common.schemas import (
     Anomaly,
+    SuspectedCause,
 )
 from aura.common.taxonomy import PAPER_CLASSES, Taxonomy, load_taxonomy
 from aura.lab.evaluation import MAX_TURNS, ScriptedOperator, css
 from aura.lab.topside import MemoryFolder, Recorder, Topside
+from aura.pipeline import COMMISSION_S, Scenario, commission, pairs
+from aura.services.detector.detector import Detector
+from aura.services.detector.model import default_model
+from aura.sim.faults import parse_fault
 
 log = logging.getLogger("aura.bench.paper")
 
@@ -96,8 +102,6 @@ def load_scenarios(path: Path | None = None) -> Scenarios:
         scenarios = msgspec.convert(tomllib.loads(data.decode()), Scenarios)
     except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
         raise ValueError(f"scenario file {where} is malformed: {exc}") from None
-    from aura.sim.faults import parse_fault
-
     taxonomy = load_taxonomy()
     for spec in (*scenarios.priming, *scenarios.validation):
         parse_fault(spec.fault)  # a clear error for a fault `aura sim` would not take
@@ -125,8 +129,6 @@ class LLMChoice:
     def chat(self, model: str) -> Any:
         if self.backend == "rules":
             return None
-        from aura.common.llm import LLMSettings, StructuredChat
-
         return StructuredChat(LLMSettings(backend="ollama", model=model, timeout_s=self.timeout_s), host=self.host)
 
 
@@ -179,10 +181,6 @@ COMMISSIONED_VEHICLE = 2_000_000
 def detect(spec: ScenarioSpec, recorder: Recorder, frame: str = "vectored",
            vehicle: Vehicle | None = None) -> Anomaly | None:
     """Fly the scenario until the detector raises its first anomaly (or give up)."""
-    from aura.pipeline import Scenario, pairs
-    from aura.services.detector.detector import Detector
-    from aura.services.detector.model import default_model
-
     scenario = Scenario(pilot=spec.profile, faults=(spec.fault,), fault_at=FAULT_AT, seed=spec.seed,
                         duration=FAULT_AT + DETECT_WITHIN)
     if vehicle is not None:
@@ -217,8 +215,6 @@ def run_scenario(spec: ScenarioSpec, phase: Literal["priming", "first", "post"],
         first, diagnosis, backends = parts.dialog(characterisation, operator)
         outcome.backends += backends
         if first is not None and first.hypotheses:
-            from aura.common.schemas import SuspectedCause
-
             lead = first.hypotheses[0]
             outcome.agent_b_lead = (lead.label, round(lead.probability, 3))
             outcome.css_agent_b = css(SuspectedCause(label=lead.label, confidence=lead.probability),
@@ -420,8 +416,6 @@ def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoi
     scenarios = quick_scenarios(load_scenarios(scenarios_file)) if quick else load_scenarios(scenarios_file)
     if not commissioned:
         return evaluate(scenarios, llm=llm)
-    from aura.pipeline import COMMISSION_S, commission
-
     with tempfile.TemporaryDirectory(prefix="aura-commission-") as folder:
         report, fitted = commission(COMMISSIONED_VEHICLE, COMMISSIONED_VEHICLE + 10, folder,
                                     30.0 if quick else COMMISSION_S)
