@@ -13,6 +13,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
+from typing import TypedDict
 
 from rich.progress import Progress
 
@@ -98,7 +99,23 @@ def fallback_seconds(timeout: float) -> float:
     return max(0.0, elapsed - timeout)
 
 
-def run(quick: bool, seed: int) -> dict[str, object]:
+class AgentBFigures(TypedDict):
+    """What `aura bench agents` measures of Agent B."""
+
+    agent_b_turn_ms_p95: float
+    agent_b_turn_ms_p50: float
+    agent_b_turn_ms_max: float
+    agent_b_turns_timed: int
+    agent_b_sessions: int
+    agent_b_dialog_turns_first_encounter: float
+    agent_b_dialog_turns_primed: float
+    agent_b_diagnosis_accuracy: float
+    agent_b_llm_timeout_s: float
+    agent_b_fallback_s: float
+    agent_b_targets: dict[str, float]
+
+
+def run(quick: bool, seed: int) -> AgentBFigures:
     taxonomy = load_taxonomy()
     seeds = [seed] if quick else [seed + i for i in range(5)]
     plan = [(label, s, primed) for s in seeds for label in taxonomy.labels for primed in (False, True)]

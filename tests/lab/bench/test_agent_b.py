@@ -6,15 +6,14 @@ from aura.lab.bench.agent_b import library, percentile, run
 
 def test_quick_bench_reports_agent_b_figures() -> None:
     figures = run(quick=True, seed=1)
-    p50, p95, top = (float(figures[k]) for k in ("agent_b_turn_ms_p50", "agent_b_turn_ms_p95",  # type: ignore[arg-type]
-                                                 "agent_b_turn_ms_max"))
+    p50, p95, top = figures["agent_b_turn_ms_p50"], figures["agent_b_turn_ms_p95"], figures["agent_b_turn_ms_max"]
     assert 0.0 < p50 <= p95 <= top
     assert figures["agent_b_sessions"] == 2 * len(load_taxonomy().labels)
-    assert int(figures["agent_b_turns_timed"]) >= 2 * int(figures["agent_b_sessions"])  # type: ignore[call-overload]
-    assert 0.0 <= float(figures["agent_b_diagnosis_accuracy"]) <= 1.0  # type: ignore[arg-type]
+    assert figures["agent_b_turns_timed"] >= 2 * figures["agent_b_sessions"]
+    assert 0.0 <= figures["agent_b_diagnosis_accuracy"] <= 1.0
     # a primed characterisation never needs more of the operator than a first encounter does
-    assert float(figures["agent_b_dialog_turns_primed"]) <= float(figures["agent_b_dialog_turns_first_encounter"])  # type: ignore[arg-type]
-    assert float(figures["agent_b_fallback_s"]) >= 0.0  # type: ignore[arg-type]
+    assert figures["agent_b_dialog_turns_primed"] <= figures["agent_b_dialog_turns_first_encounter"]
+    assert figures["agent_b_fallback_s"] >= 0.0
 
 
 def test_percentile_and_library() -> None:
