@@ -22,6 +22,7 @@ from typing import IO, TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from aura.common import plots
 from aura.common.bus import Bus, Inbox, free_port, open_bus
 from aura.common.cli import Session, exit_on, session_options
 from aura.common.config import BusConfig
@@ -36,7 +37,7 @@ from aura.common.schemas import (
 )
 from aura.common.service import interrupt_on_signals, stop_process_group
 from aura.common.taxonomy import Taxonomy, load_taxonomy
-from aura.evaluation import ScriptedOperator
+from aura.lab.evaluation import ScriptedOperator
 
 if TYPE_CHECKING:
     from aura.answers import Lines
@@ -422,6 +423,8 @@ def run_demo(workdir: Path, *, dives: Sequence[Dive] = DIVES, interactive: bool 
 
     console = console or Console()
     session = session or Session()
+    if not plots.available():
+        console.rich.print(plots.MISSING)
     config = write_config(workdir, llm, user)
     log_file = workdir / "services.log"
     hub = session.listen[0] if session.listen else f"tcp/127.0.0.1:{free_port()}"

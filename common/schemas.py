@@ -163,7 +163,7 @@ class RetrievedCase(msgspec.Struct, kw_only=True):
 
 class LabelModel(msgspec.Struct, kw_only=True):
     """What memory's confirmed cases taught of one cause: log-weights on the rules' cues, added to the
-    taxonomy's own (the whole pattern for a cause the taxonomy does not know). See aura.common.label_models."""
+    taxonomy's own (the whole pattern for a cause the taxonomy does not know). See aura.reasoning.label_models."""
 
     label: Label
     cases: Annotated[int, msgspec.Meta(ge=0)] = 0  # the confirmed cases of this label it was fitted on

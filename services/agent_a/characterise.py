@@ -16,11 +16,12 @@ from typing import Annotated, Protocol, TypeVar
 
 import msgspec
 
-from aura.common import label_models, reasoning
+from aura import reasoning
 from aura.common.llm import LLMUnavailable, backend_label
 from aura.common.logs import Throttled
 from aura.common.schemas import Anomaly, Characterisation, LabelModel, RetrievedCase, SuspectedCause
 from aura.common.taxonomy import UNKNOWN, Taxonomy, load_taxonomy
+from aura.reasoning import label_models
 from aura.services.agent_a.config import AgentASettings
 
 log = logging.getLogger("aura.agent_a")
@@ -83,7 +84,7 @@ def _title(label: str, taxonomy: Taxonomy) -> str:
     return fault.title.lower() if fault else label.replace("_", " ")
 
 
-class Reading(msgspec.Struct, frozen=True, kw_only=True):
+class Assessment(msgspec.Struct, frozen=True, kw_only=True):
     """What the deterministic reasoning makes of an anomaly and its cases, shared by both backends."""
 
     relevant: list[RetrievedCase]
@@ -93,7 +94,7 @@ class Reading(msgspec.Struct, frozen=True, kw_only=True):
 
 
 def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASettings, taxonomy: Taxonomy,
-         models: Sequence[LabelModel] = ()) -> Reading:
+         models: Sequence[LabelModel] = ()) -> Assessment:
     weights = reasoning.Weights(min_case_score=settings.min_case_score)
     relevant = reasoning.relevant(cases, weights)
     # a cause the operator taught, with a model of its own, may be named from its pattern as a catalogued one is
@@ -111,7 +112,7 @@ def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASetti
         runner_up = ranked[1].probability if len(ranked) > 1 else 0.0
         if ranked[0].probability >= max(settings.pattern_min_probability, settings.pattern_lead * runner_up):
             leader = ranked[0]
-    return Reading(relevant=relevant, ranked=ranked, candidates=candidates, leader=leader)
+    return Assessment(relevant=relevant, ranked=ranked, candidates=candidates, leader=leader)
 
 
 def rules_characterisation(

@@ -6,13 +6,13 @@ from collections import OrderedDict
 
 import zenoh
 
-from aura.common import label_models
 from aura.common.bus import Bus, Inbox, Message, open_bus
 from aura.common.config import BusConfig
 from aura.common.logs import Throttled
 from aura.common.schemas import Anomaly, DialogTurn, PayloadError, SearchQuery, decode
 from aura.common.service import run_loop
 from aura.common.taxonomy import load_taxonomy
+from aura.reasoning import label_models
 from aura.services.agent_a.characterise import Chat, cases_from_replies, characterise
 from aura.services.agent_a.config import AgentASettings
 from aura.services.agent_a.sessions import OpenSessions

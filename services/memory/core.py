@@ -14,10 +14,10 @@ from typing import Any
 
 import msgspec
 
-from aura.common.label_models import prepare
 from aura.common.logs import Throttled
 from aura.common.schemas import RESERVED_LABELS, Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
 from aura.common.taxonomy import load_taxonomy
+from aura.reasoning.label_models import prepare
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.distill import case_from_payload, distil, label_models, verdict
@@ -172,12 +172,13 @@ class Memory:
         Writes the picture only, never the record, so that the service can draw on a thread of its own
         (matplotlib takes a good part of a second) and record the name on its loop with ``set_plot``.
         """
-        from aura.common.plots import render_anomaly
+        from aura.common.plots import PlotsUnavailableError, render_anomaly
 
         path = self.archive.path(diagnosis.session).with_suffix(".png")
         try:
             render_anomaly(diagnosis.anomaly, path)
-        except (OSError, ValueError) as exc:  # a picture is a help, never a reason to lose the record
+        # a picture is a help, never a reason to lose the record
+        except (OSError, ValueError, PlotsUnavailableError) as exc:
             self._throttle.warning("plot", "no residual picture for session %s: %s", diagnosis.session, exc)
             return None
         return path.name

@@ -14,9 +14,9 @@ from typing import Any, Literal
 
 import msgspec
 
-from aura.common.label_models import examples_from_payloads, fit
 from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, LabelModel, from_builtins, to_builtins
 from aura.common.taxonomy import UNKNOWN, Taxonomy
+from aura.reasoning.label_models import examples_from_payloads, fit
 from aura.services.memory.signature import signature_of
 
 Verdict = Literal["distilled", "false_alarm", "rejected", "unknown_cause"]
@@ -160,7 +160,7 @@ def case_from_payload(payload: dict[str, Any]) -> Case:
 
 
 def label_models(payloads: Iterable[Mapping[str, Any]], taxonomy: Taxonomy) -> tuple[list[LabelModel], list[str]]:
-    """What all the confirmed cases teach of each cause (aura.common.label_models.fit), and the cases it could not
+    """What all the confirmed cases teach of each cause (aura.reasoning.label_models.fit), and the cases it could not
     read (they stay in memory; they only teach nothing)."""
     examples, problems = examples_from_payloads(payloads)
     return fit(examples, taxonomy), problems

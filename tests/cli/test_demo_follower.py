@@ -11,7 +11,6 @@ from typing import Any
 
 from aura.answers import Lines
 from aura.common.keys import Keys
-from aura.common.samples import build
 from aura.common.schemas import (
     Anomaly,
     Characterisation,
@@ -22,6 +21,7 @@ from aura.common.schemas import (
     encode,
 )
 from aura.demo import Console, Dive, DiveResult, Follower
+from aura.lab.fakes.samples import build
 from aura.services.agent_b.dialog import session_id
 
 

@@ -4,8 +4,8 @@ import pytest
 
 from aura.common.boot_clock import BootClock
 from aura.common.keys import Keys
-from aura.common.malformed import extreme, malformed, targets
 from aura.common.schemas import Anomaly, Diagnosis, DialogTurn, PayloadError, Telemetry, decode
+from aura.lab.fakes.malformed import extreme, malformed, targets
 
 
 def test_a_restart_needs_frames_that_go_on_and_a_heartbeat() -> None:

@@ -2,9 +2,9 @@
 lesson."""
 
 from aura.common import words
-from aura.common.samples import build
 from aura.common.schemas import CheckAnswer, Diagnosis, DialogTurn, RootCause
 from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.samples import build
 
 
 def test_the_shares_say_which_quantity_departs_and_leave_out_the_crumbs() -> None:

@@ -1,5 +1,5 @@
 """10,000 malformed payloads on every key a service reads, through real Zenoh: no traceback, a handful of
-WARNING lines, and the service does its job straight after (aura.common.malformed makes the payloads)."""
+WARNING lines, and the service does its job straight after (aura.lab.fakes.malformed makes the payloads)."""
 
 import json
 import os
@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from aura.common.bus import Inbox, open_bus
-from aura.common.malformed import extreme, flood, malformed, targets, valid
 from aura.common.schemas import Anomaly, Characterisation, Control, Diagnosis, SearchQuery, SearchResult, decode
+from aura.lab.fakes.malformed import extreme, flood, malformed, targets, valid
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 PER_KEY = int(os.environ.get("AURA_FLOOD_PER_KEY", "10000"))

@@ -1,0 +1,120 @@
+"""`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
+
+Each benchmark is a module with `run(quick: bool, seed: int) -> dict` (those in COMMISSIONED also take
+`commissioned=True`, those in ADAPTED `adapted=True`); this module only finds it, runs it and prints what it
+measured.
+"""
+
+import importlib
+import json
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+# name -> modules whose `run` results are merged (agents: both agents' figures in one object).
+BENCHES: dict[str, tuple[str, ...]] = {
+    "telemetry": ("aura.lab.bench.telemetry",),
+    "twin": ("aura.lab.bench.twin",),
+    "detect": ("aura.lab.bench.detect",),
+    "memory": ("aura.lab.bench.memory",),
+    "agents": ("aura.lab.bench.agent_a", "aura.lab.bench.agent_b"),
+    "paper": ("aura.lab.bench.paper",),
+    "demo": ("aura.lab.bench.demo",),
+    "learning": ("aura.lab.bench.learning",),
+}
+
+# The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
+COMMISSIONED = ("detect", "paper")
+# The benches that can run on vehicles whose detector adapted in a marked-nominal dive first.
+ADAPTED = ("detect",)
+
+Runner = Callable[..., dict[str, Any]]
+
+
+def runners(name: str) -> list[Runner]:
+    if name not in BENCHES:
+        raise typer.BadParameter(f"unknown benchmark {name!r}; choose one of: {', '.join(BENCHES)}")
+    found: list[Runner] = []
+    for module_name in BENCHES[name]:
+        module = importlib.import_module(module_name)
+        found.append(module.run)
+    return found
+
+
+def measure(name: str, quick: bool, seed: int, commissioned: bool = False, adapted: bool = False) -> dict[str, Any]:
+    if commissioned and name not in COMMISSIONED:
+        raise typer.BadParameter(f"--commissioned belongs to {' and '.join(COMMISSIONED)}")
+    if adapted and name not in ADAPTED:
+        raise typer.BadParameter(f"--adapted belongs to {' and '.join(ADAPTED)}")
+    options = {k: True for k, on in (("commissioned", commissioned), ("adapted", adapted)) if on}
+    result: dict[str, Any] = {"bench": name, "quick": quick, "seed": seed, **options}
+    for run in runners(name):
+        result.update(run(quick, seed, **options))
+    return result
+
+
+def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, ollama_host: str | None, *,
+                  commissioned: bool = False) -> dict[str, Any]:
+    from aura.lab.bench.paper import LLMChoice, run
+
+    if llm not in ("rules", "ollama"):
+        raise typer.BadParameter(f"--llm must be rules or ollama, not {llm!r}")
+    choice = LLMChoice(backend="ollama" if llm == "ollama" else "rules", host=ollama_host)
+    return {"bench": "paper", "quick": quick, "seed": seed,
+            **run(quick, seed, scenarios, choice, commissioned=commissioned)}
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """Nested figures as (dotted name, value) rows for the table."""
+    rows: list[tuple[str, str]] = []
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            rows.extend(flatten(value, f"{name}."))
+        elif isinstance(value, float):
+            rows.append((name, f"{value:.4g}"))
+        elif isinstance(value, list) and len(value) > 8:
+            rows.append((name, f"[{len(value)} values]"))
+        else:
+            rows.append((name, str(value)))
+    return rows
+
+
+def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
+    name: Annotated[str, typer.Argument(help=f"One of: {', '.join(BENCHES)}.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="A reduced run (for smoke tests).")] = False,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the benchmark's scenarios.")] = 1000,
+    scenarios: Annotated[
+        Path | None, typer.Option("--scenarios", help="paper: a TOML file of priming and validation faults.")
+    ] = None,
+    llm: Annotated[str, typer.Option("--llm", help="paper: the agents' backend, rules or ollama.")] = "rules",
+    ollama_host: Annotated[
+        str | None, typer.Option("--ollama-host", envvar="OLLAMA_HOST", help="paper: the Ollama server.")
+    ] = None,
+    commissioned: Annotated[bool, typer.Option(
+        "--commissioned", help="detect, paper: on vehicles commissioned first (each twin fitted to ten minutes of "
+        "its vehicle's nominal running, the detector on the model for fitted twins).")] = False,
+    adapted: Annotated[bool, typer.Option(
+        "--adapted", help="detect: on vehicles whose detector adapted first in a dive the operator marked nominal "
+        "(every profile for two minutes, each event marked a false alarm).")] = False,
+) -> None:
+    """Run a benchmark and print what it measured."""
+    if name != "paper" and (scenarios or llm != "rules"):
+        raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
+    result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned) if name == "paper"
+              else measure(name, quick, seed, commissioned, adapted))
+    if as_json:
+        typer.echo(json.dumps(result, default=str))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"aura bench {name}" + (" (quick)" if quick else ""))
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for row in flatten(result):
+        table.add_row(*row)
+    Console().print(table)
