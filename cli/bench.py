@@ -22,6 +22,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
     "demo": ("aura.bench_demo",),
+    "logs": ("aura.bench_logs",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
@@ -65,6 +66,16 @@ def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, olla
             **run(quick, seed, scenarios, choice, commissioned=commissioned)}
 
 
+def measure_logs(quick: bool, folder: Path | None, commission: str | None, shipped: bool) -> dict[str, Any]:
+    from aura.bench_logs import RecordingError, run
+
+    names = [n.strip() for n in commission.split(",") if n.strip()] if commission else None
+    try:
+        return {"bench": "logs", "quick": quick, **run(quick, 0, folder, commission=names, shipped_only=shipped)}
+    except RecordingError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
 def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     """Nested figures as (dotted name, value) rows for the table."""
     rows: list[tuple[str, str]] = []
@@ -99,12 +110,22 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     adapted: Annotated[bool, typer.Option(
         "--adapted", help="detect: on vehicles whose detector adapted first in a dive the operator marked nominal "
         "(every profile for two minutes, each event marked a false alarm).")] = False,
+    folder: Annotated[Path | None, typer.Argument(
+        help="logs: the folder of .tlog recordings with their sidecars [default: the development set].")] = None,
+    commission: Annotated[str | None, typer.Option(
+        "--commission", help="logs: the nominal recordings to commission on, comma-separated [default: all].")] = None,
+    shipped: Annotated[bool, typer.Option("--shipped", help="logs: out of the box only, no commissioning.")] = False,
 ) -> None:
     """Run a benchmark and print what it measured."""
     if name != "paper" and (scenarios or llm != "rules"):
         raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
-    result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned) if name == "paper"
-              else measure(name, quick, seed, commissioned, adapted))
+    if name != "logs" and (folder or commission or shipped):
+        raise typer.BadParameter("a folder, --commission and --shipped belong to `aura bench logs`")
+    if name == "logs":
+        result = measure_logs(quick, folder, commission, shipped)
+    else:
+        result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned)
+                  if name == "paper" else measure(name, quick, seed, commissioned, adapted))
     if as_json:
         typer.echo(json.dumps(result, default=str))
         return

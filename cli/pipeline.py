@@ -13,7 +13,7 @@ The scenario knows the truth (`Scenario.onset`); a detector fed from here never 
 """
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -192,11 +192,13 @@ def commission(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: fl
 
 
 def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None = None,
-           publish_hz: float = 10.0) -> Iterator[tuple[Telemetry, Telemetry]]:
+           publish_hz: float = 10.0, on_message: Callable[[Any], None] | None = None,
+           ) -> Iterator[tuple[Telemetry, Telemetry]]:
     """A recorded `.tlog` through the telemetry Assembler and the twin, as (real, twin) pairs.
 
     The log is read as `aura telemetry` reads one (pymavlink, robust parsing: corrupt or truncated
     bytes are skipped), at full speed; samples come on the Assembler's ticks of vehicle time.
+    `on_message` sees every message read (a bench maps the log's own clock to vehicle time with it).
     """
     import msgspec
     from pymavlink import mavutil
@@ -217,6 +219,8 @@ def replay(path: str, *, params: str = "bluerov2", twin: dict[str, Any] | None =
             msg = log.recv_match(blocking=False)
             if msg is None:
                 break
+            if on_message is not None:
+                on_message(msg)
             assembler.feed(msg, float(getattr(msg, "_timestamp", 0.0)))
             for real in assembler.samples():
                 predicted = model.predict(real)
