@@ -32,6 +32,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("calibrate-cues", "aura.calibrate_cues", "calibrate_cues"),
     ("calibrate-cases", "aura.calibrate_cases", "calibrate_cases"),
     ("replay", "aura.replay", "replay"),
+    ("commission", "aura.commission", "commission_command"),
     ("bench", "aura.bench", "bench"),
 )
 

@@ -109,6 +109,7 @@ class Setup:
     model: Any  # NormativeModel
     twin: dict[str, Any] = field(default_factory=dict)
     detector: dict[str, Any] = field(default_factory=dict)
+    profile: Any = None  # the VehicleProfile a commissioned setup came from
 
 
 def shipped(frame: str) -> Setup:
@@ -401,9 +402,10 @@ def run(quick: bool, seed: int, folder: Path | None = None, *, commission: Seque
                       progress=console.log)
 
 
-def _commissioner(quick: bool) -> Commissioner | None:
-    del quick
-    return None
+def _commissioner(quick: bool) -> Commissioner:
+    from aura.commission import setup_for
+
+    return lambda logs, name: setup_for(logs, name, quick=quick)
 
 
 def default_folder() -> Path | None:

@@ -24,6 +24,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -219,12 +220,18 @@ class FitReport:
     fit_samples: int
     holdout_samples: int
     notes: list[str] = dataclasses.field(default_factory=list)
+    # Each knob's standard error (its physical unit), from the fit's Jacobian and residual spread; and the
+    # knobs the fit pushed to a bound of their range (what the logs would have wanted lies beyond it).
+    std: dict[str, float] = dataclasses.field(default_factory=dict)
+    at_bound: list[str] = dataclasses.field(default_factory=list)
 
     def summary(self) -> str:
         lines = [f"fitted {self.params.name} on {self.fit_samples} samples, {self.evaluations} twin runs; "
                  f"held out {self.holdout_samples} samples"]
         lines += [f"  note: {note}" for note in self.notes]
-        lines += [f"  {name:16s} {value:+.4g} ({KNOBS[name].unit})" for name, value in self.knobs.items()]
+        lines += [f"  {name:16s} {value:+.4g} ({KNOBS[name].unit})"
+                  + (f" +- {self.std[name]:.2g}" if name in self.std else "")
+                  + (" AT ITS BOUND" if name in self.at_bound else "") for name, value in self.knobs.items()]
         lines.append(f"  held-out normalised cost: {self.cost_before:.4g} before, {self.cost_after:.4g} after")
         for name in self.before:
             after = self.after.get(name, math.nan)
@@ -307,6 +314,13 @@ def fit(
             + ", ".join(f"{n} {v * KNOBS[n].span:+.4g}" for n, v in zip(names, result.x, strict=True)),
         )
         after_r = test.residuals(fitted)
+        std, at_bound, ill = _uncertainty(result, names)
+        for name in at_bound:
+            notes.append(f"{name} ran to its bound ({KNOBS[name].span * np.sign(result.x[names.index(name)]):+.3g} "
+                         f"{KNOBS[name].unit}): the logs want it beyond the range the fit allows; its value is a bound")
+        for name in ill:
+            notes.append(f"{name} is ill-determined by these logs (standard error {std[name]:.2g} {KNOBS[name].unit}, "
+                         "over a quarter of its range): fly manoeuvres that exercise it, or leave it out")
         if np.mean(np.square(after_r)) > np.mean(np.square(before_r)):
             notes.append("the fitted set predicts the held-out part worse than the starting one: these logs do not "
                          "determine all these knobs (fit fewer, or give logs with more varied manoeuvres)")
@@ -321,10 +335,35 @@ def fit(
             fit_samples=sum(len(x) for x in train.logs),
             holdout_samples=sum(len(x) for x in test.logs),
             notes=notes,
+            std=std,
+            at_bound=at_bound,
         )
     finally:
         twin_log.setLevel(level)
     return report
+
+
+# A knob whose normalised value passes this is at its bound; one whose normalised standard error passes
+# ILL_DETERMINED (a quarter of its range either side) is not told by the logs.
+AT_BOUND = 0.97
+ILL_DETERMINED = 0.25
+
+
+def _uncertainty(result: Any, names: Sequence[str]) -> tuple[dict[str, float], list[str], list[str]]:
+    """Standard errors from the Jacobian (Gauss-Newton: (JᵀJ)⁻¹ times the residual variance), the knobs at a
+    bound, and the knobs the logs leave ill-determined."""
+    jac = np.asarray(result.jac)
+    m, n = jac.shape
+    variance = 2.0 * float(result.cost) / max(1, m - n)
+    try:
+        cov = np.linalg.pinv(jac.T @ jac) * variance
+    except np.linalg.LinAlgError:
+        cov = np.full((n, n), np.inf)
+    z_std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std = {name: float(z_std[i] * KNOBS[name].span) for i, name in enumerate(names)}
+    at_bound = [name for i, name in enumerate(names) if abs(result.x[i]) >= AT_BOUND]
+    ill = [name for i, name in enumerate(names) if not z_std[i] <= ILL_DETERMINED and name not in at_bound]
+    return std, at_bound, ill
 
 
 def fit_logs(paths: Sequence[str], start: VehicleParams, *, holdout: float = 0.3,

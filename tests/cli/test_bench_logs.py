@@ -19,7 +19,8 @@ from aura.bench_logs import (
 )
 
 DEV = default_folder()
-needs_dev = pytest.mark.skipif(DEV is None, reason="the ArduSub SITL recordings (../shared/data/ardusub-sitl) are absent")
+needs_dev = pytest.mark.skipif(
+    DEV is None, reason="the ArduSub SITL recordings (../shared/data/ardusub-sitl) are absent")
 
 
 def test_hand_written_sidecar(tmp_path: Path) -> None:

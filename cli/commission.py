@@ -1,0 +1,365 @@
+"""`aura commission LOG...`: one vehicle profile from nominal logs a team vouches for.
+
+1. The twin is driven by the vehicle's own SERVO_OUTPUT_RAW (`[twin] input = "servo"`): a real autopilot's
+   controller is not AURA's ArduSub-like one, and on ArduSub SITL recordings the pilot-driven twin raised
+   three times the false alarms (EVALUATION.md, "A vehicle no one here wrote"). Its damping per axis, thrust
+   and buoyancy are fitted to the first part of each log (`aura twin fit`'s least squares), each with its
+   standard error; a knob at its bound or ill-determined is said in the report.
+2. The detector's model is made from the logs' own residuals against that twin, per regime, on the same part.
+3. Both are checked on the held-out rest of each log: the detector's events and share of samples over the
+   threshold there.
+4. The battery current sensor's offset and scale against the T200 table's draw are fitted where the logs
+   vary the draw enough; else the profile has none and the draw cues stay out.
+5. The manoeuvres seen (minutes of each, armed and submerged) and those still needed.
+"""
+
+import datetime as dt
+import math
+import sys
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from aura.common.cli import ConfigOption, LogLevelOption
+
+# The knobs a servo-driven twin needs from a real vehicle: per-axis damping (speeds and rates at given outputs),
+# thrust, buoyancy (the climb at idle outputs). Roll and pitch damping and the added mass are barely told by
+# 10 Hz telemetry of a self-righting vehicle, so they stay as published.
+KNOBS = ("damping_surge", "damping_sway", "damping_heave", "damping_yaw", "thrust", "buoyancy")
+HOLDOUT = 0.3  # the last share of each log's time, kept for the check
+FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the twin fit (spread over it)
+FIT_WINDOW_S = 10.0
+MAX_EVALUATIONS = 40
+# Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
+NEEDED_MIN = {"hover": 1.0, "forward/reverse": 1.0, "strafe": 0.5, "yaw turn": 1.0, "descent": 0.5, "climb": 0.5}
+STICK_US = 25.0  # a stick further off neutral than this is commanded
+# The current sensor is fitted only where the table's draw varied at least this much (A, standard deviation).
+MIN_DRAW_SPREAD_A = 0.5
+MIN_CURRENT_SAMPLES = 100
+
+
+def manoeuvre(real: Any) -> str | None:
+    """What the pilot is flying in this sample, by its sticks: None before arming or without them."""
+    if not real.armed:
+        return None
+    values = real.values
+    sticks = {}
+    for name in ("pilot_throttle", "pilot_yaw", "pilot_forward", "pilot_lateral"):
+        reading = values.get(name)
+        if reading is None:
+            return None
+        sticks[name] = reading.value - 1500.0
+    vertical = sticks["pilot_throttle"]
+    if abs(sticks["pilot_yaw"]) > STICK_US:
+        return "yaw turn"
+    if abs(sticks["pilot_forward"]) > STICK_US:
+        return "forward/reverse"
+    if abs(sticks["pilot_lateral"]) > STICK_US:
+        return "strafe"
+    if vertical < -STICK_US:
+        return "descent"
+    if vertical > STICK_US:
+        return "climb"
+    return "hover"
+
+
+def coverage(pairs: Sequence[tuple[Any, Any]]) -> dict[str, float]:
+    """Minutes of each manoeuvre over the samples (at the telemetry's rate)."""
+    counts: Counter[str] = Counter()
+    last_t = None
+    for real, _ in pairs:
+        what = manoeuvre(real)
+        if what is not None and last_t is not None and 0.0 < real.t - last_t < 1.0:
+            counts[what] += real.t - last_t
+        last_t = real.t
+    return {k: round(v / 60.0, 2) for k, v in sorted(counts.items())}
+
+
+def still_needed(seen: dict[str, float]) -> list[str]:
+    return [f"fly {need - seen.get(what, 0.0):.1f} more minutes of {what}"
+            for what, need in NEEDED_MIN.items() if seen.get(what, 0.0) < need]
+
+
+def current_sensor(pairs: Sequence[tuple[Any, Any]], frame: str) -> Any:
+    """reported = offset + scale * table, by least squares over samples with fresh current, voltage and outputs;
+    None when the logs do not vary the draw enough to tell the scale from the offset."""
+    import numpy as np
+
+    from aura.common.channels import FRAME_THRUSTERS, SERVO_CHANNELS
+    from aura.common.profile import CurrentSensor
+    from aura.common.thruster import draw
+    from aura.services.detector.anomaly import DRAW_MAX_AGE_S
+
+    outputs = SERVO_CHANNELS[:FRAME_THRUSTERS[frame]]
+    rows = []
+    for real, _ in pairs:
+        fresh = [r.value for name in ("battery_current", "battery_voltage", *outputs)
+                 if (r := real.values.get(name)) is not None and r.age <= DRAW_MAX_AGE_S and math.isfinite(r.value)]
+        if len(fresh) == len(outputs) + 2 and real.armed:
+            current, voltage, *pwm = fresh
+            rows.append((draw(pwm, voltage), current))
+    if len(rows) < MIN_CURRENT_SAMPLES:
+        return None
+    table, reported = np.asarray(rows).T
+    if float(np.std(table)) < MIN_DRAW_SPREAD_A:
+        return None
+    scale, offset = np.polyfit(table, reported, 1)
+    rms = float(np.sqrt(np.mean(np.square(reported - (offset + scale * table)))))
+    return CurrentSensor(offset_a=round(float(offset), 3), scale=round(float(scale), 4), rms_a=round(rms, 3),
+                         samples=len(rows))
+
+
+def _windows(samples: Sequence[Any], seconds: float, window: float = FIT_WINDOW_S) -> list[Any]:
+    """At most `seconds` of the samples, in windows spread evenly over them (the fit re-anchors at each gap)."""
+    if not samples:
+        return []
+    span = samples[-1].t - samples[0].t
+    if span <= seconds:
+        return list(samples)
+    stride = span / max(1, math.floor(seconds / window))
+    t0 = samples[0].t
+    return [s for s in samples if ((s.t - t0) % stride) < window]
+
+
+@dataclass
+class Commissioned:
+    """What `commission` made, before it is written."""
+
+    params: Any  # VehicleParams
+    model: Any  # NormativeModel
+    profile: Any  # VehicleProfile
+    report: Any  # the twin's FitReport
+    lines: list[str] = field(default_factory=list)
+
+
+def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, params: str | None = None,
+               fit_seconds: float = FIT_SECONDS, max_evaluations: int = MAX_EVALUATIONS,
+               holdout: float = HOLDOUT, command: str = "") -> Commissioned:
+    """Identify the twin, build the detector's model, check both on the held-out part, as one profile."""
+    import msgspec
+
+    from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version, residual_rows
+    from aura.common.profile import FitSummary, Knob, Provenance, VehicleProfile
+    from aura.common.vehicle import load_params
+    from aura.pipeline import replay
+    from aura.services.detector.detector import POOLED, Detector
+    from aura.services.detector.model import Accumulator
+    from aura.services.detector.model import Provenance as ModelProvenance
+    from aura.services.detector.model import fit as fit_model
+    from aura.services.detector.residuals import default_channels
+    from aura.services.twin.config import TwinSettings
+    from aura.services.twin.core import Twin
+    from aura.services.twin.fit import KNOBS as ALL_KNOBS
+    from aura.services.twin.fit import fit
+    from aura.services.twin.tlog import read_tlog
+
+    if not logs:
+        raise ValueError("give at least one nominal log")
+    read = [read_tlog(str(p)) for p in logs]
+    seen_frame = next((s.frame for log in read for s in log.samples if s.frame), None)
+    frame = frame or seen_frame or "vectored"
+    if seen_frame is not None and seen_frame != frame:
+        raise ValueError(f"the logs are of frame {seen_frame}, not {frame}")
+    from aura.calibrate import _params_for
+
+    base_name = params or _params_for(frame)
+    start = load_params(base_name)
+    if start.frame != frame:
+        raise ValueError(f"parameter set {base_name} is frame {start.frame}, not {frame}")
+    twin_overrides: dict[str, Any] = {"input": "servo"}
+    settings = msgspec.convert(twin_overrides, TwinSettings)
+    cut = [(log.samples[-1].t - holdout * (log.samples[-1].t - log.samples[0].t)) if log.samples else math.inf
+           for log in read]
+    fit_part = [_windows([s for s in log.samples if s.t < c], fit_seconds) for log, c in zip(read, cut, strict=True)]
+    if not any(fit_part):
+        raise ValueError("no usable samples in the logs (are they empty, or of another vehicle?)")
+    report = fit([p for p in fit_part if p], start, settings=settings, knobs=KNOBS, max_evaluations=max_evaluations)
+    fitted = report.params
+    policy = Twin(fitted, settings).policy
+    channels = default_channels(frame, settings.input)
+    with _Quiet():
+        pairs = []
+        for path in logs:
+            pairs.append(list(replay(str(path), params=_save_tmp(fitted), twin=twin_overrides)))
+    # Vehicle time of each log's cut: the Assembler's t and ATTITUDE.time_boot_ms are the same clock.
+    train = [[(a, b) for a, b in p if a.t < c] for p, c in zip(pairs, cut, strict=True)]
+    held = [[(a, b) for a, b in p if a.t >= c] for p, c in zip(pairs, cut, strict=True)]
+    import numpy as np
+
+    accs: dict[str, Accumulator] = {POOLED: Accumulator(len(channels))}
+    for part in train:
+        rows, regimes = residual_rows(iter(part), channels, heading=HEADING)
+        accs[POOLED].add(rows)
+        labels = np.asarray(regimes)
+        for regime in set(regimes) - {POOLED}:
+            accs.setdefault(regime, Accumulator(len(channels))).add(rows[labels == regime])
+    pooled = accs.pop(POOLED)
+    if pooled.n < 10 * len(channels):
+        raise ValueError(f"only {pooled.n} usable residual samples in the logs: too few to model the residuals "
+                         "(were they armed and submerged?)")
+    prov = ModelProvenance(source="logs", command=command, logs=[str(p) for p in logs], rate_hz=10.0,
+                           vehicles=f"{name}: twin {base_name} fitted ({', '.join(KNOBS)}), driven by SERVO_OUTPUT_RAW",
+                           aura_version=_version())
+    model = fit_model(pooled, channels, frame=frame, twin_mode=settings.input, reanchor=policy, provenance=prov,
+                      regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES,
+                      heading=HEADING)
+    # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls.
+    samples = exceed = events = 0
+    held_s = 0.0
+    for part in held:
+        if not part:
+            continue
+        det = Detector(model)
+        held_s += part[-1][0].t - part[0][0].t
+        for real, twin in part:
+            result = det.step(real, twin)
+            if result.md2 is not None:
+                samples += 1
+                exceed += bool(result.exceed)
+            events += result.anomaly is not None
+    seen = coverage([pair for p in pairs for pair in p])
+    knobs = {k: Knob(value=round(v, 4), std=round(report.std.get(k, math.nan), 4), unit=ALL_KNOBS[k].unit,
+                     at_bound=k in report.at_bound,
+                     determined=k not in report.at_bound and math.isfinite(report.std.get(k, math.nan))
+                     and report.std.get(k, math.inf) <= 0.25 * ALL_KNOBS[k].span)
+             for k, v in report.knobs.items()}
+    summary = FitSummary(
+        knobs=knobs, notes=list(report.notes), holdout_rms_before=report.before, holdout_rms_after=report.after,
+        holdout_samples=samples, holdout_exceed_share=round(exceed / samples, 5) if samples else 0.0,
+        holdout_events=events, holdout_minutes=round(held_s / 60.0, 2), coverage_min=seen, needs=still_needed(seen),
+    )  # fmt: skip
+    profile = VehicleProfile(
+        name=name, frame=frame, twin=twin_overrides, current=current_sensor([p for part in pairs for p in part], frame),
+        provenance=Provenance(logs=[str(p) for p in logs], command=command, aura_version=_version(),
+                              created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"), base_params=base_name),
+        fit=summary,
+    )  # fmt: skip
+    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report))
+
+
+def _lines(profile: Any, report: Any) -> list[str]:
+    f = profile.fit
+    out = [f"vehicle {profile.name} ({profile.frame}); twin driven by {profile.twin.get('input', 'pilot')}"]
+    for name, k in f.knobs.items():
+        flag = " AT ITS BOUND" if k.at_bound else ("" if k.determined else " ill-determined")
+        out.append(f"  {name:16s} {k.value:+.4g} +- {k.std:.2g} ({k.unit}){flag}")
+    out += [f"  note: {n}" for n in f.notes]
+    out.append(f"  twin held-out normalised cost {report.cost_before:.4g} -> {report.cost_after:.4g}")
+    out.append(f"  detector on the held-out {f.holdout_minutes:.1f} min: {f.holdout_events} events, "
+               f"{100 * f.holdout_exceed_share:.2f}% of {f.holdout_samples} samples over the threshold")
+    c = profile.current
+    out.append("  battery current: " + (f"reported = {c.offset_a:+.2f} A + {c.scale:.3f} x the T200 table "
+                                        f"(rms {c.rms_a:.2f} A)" if c is not None else
+                                        "not learnt (the logs do not vary the draw enough): draw cues left out"))
+    out.append("  seen: " + ", ".join(f"{v:.1f} min {k}" for k, v in f.coverage_min.items()))
+    out += [f"  still needed: {n}" for n in f.needs] or ["  every manoeuvre seen long enough"]
+    return out
+
+
+def write(made: Commissioned, folder: Path) -> Path:
+    from aura.common.profile import MODEL_FILE, TWIN_FILE, save_profile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    made.params.save(folder / TWIN_FILE)
+    made.model.save(folder / MODEL_FILE)
+    return save_profile(folder, made.profile)
+
+
+_TMP: list[Any] = []
+
+
+def _save_tmp(params: Any) -> str:
+    """The fitted set as a file the replay's twin loads (it loads parameters by name or path)."""
+    import tempfile
+
+    handle = tempfile.NamedTemporaryFile(prefix="aura-commission-", suffix=".toml", delete=False)  # noqa: SIM115
+    handle.close()
+    params.save(handle.name)
+    _TMP.append(handle.name)
+    return handle.name
+
+
+class _Quiet:
+    """The twin's per-kind warnings were said once already by the fit."""
+
+    def __enter__(self) -> None:
+        import logging
+
+        self._log = logging.getLogger("aura.twin")
+        self._level = self._log.level
+        self._log.setLevel(logging.ERROR)
+
+    def __exit__(self, *_: object) -> None:
+        self._log.setLevel(self._level)
+        for name in _TMP:
+            Path(name).unlink(missing_ok=True)
+        _TMP.clear()
+
+
+def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False) -> Any:
+    """A bench's Setup (`aura bench logs`) on a vehicle commissioned on these recordings."""
+    import tempfile
+
+    from aura.bench_logs import Setup
+    from aura.common.profile import load_profile
+    from aura.services.detector.model import load_model
+
+    made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
+                      fit_seconds=60.0 if quick else FIT_SECONDS, max_evaluations=15 if quick else MAX_EVALUATIONS,
+                      command="aura bench logs")
+    with tempfile.TemporaryDirectory(prefix="aura-profile-") as tmp:
+        write(made, Path(tmp) / name)
+        loaded = load_profile(str(Path(tmp) / name))
+        keep = Path(tempfile.mkdtemp(prefix="aura-profile-")) / "twin.toml"
+        keep.write_bytes(Path(loaded.twin_params).read_bytes())
+        model = load_model(loaded.model)
+    return Setup(name, str(keep), model, twin=dict(loaded.profile.twin),
+                 detector=_detector_overrides(loaded.profile), profile=loaded.profile)
+
+
+def _detector_overrides(profile: Any) -> dict[str, Any]:
+    del profile
+    return {}
+
+
+def commission_command(  # noqa: PLR0917 (a typer command: one parameter per option)
+    logs: Annotated[list[Path], typer.Argument(help="Nominal .tlog logs of the vehicle, armed and submerged.")],
+    name: Annotated[str, typer.Option("--name", help="The vehicle's name (its profile's folder).")] = "rov1",
+    out_dir: Annotated[Path | None, typer.Option(
+        "--dir", help="Where profiles live [default: the config's [vehicle] dir].")] = None,
+    frame: Annotated[str | None, typer.Option(
+        "--frame", help="vectored or vectored_6dof [default: the logs'].")] = None,
+    params: Annotated[str | None, typer.Option("--params", help="The parameter set to start the fit from.")] = None,
+    fit_seconds: Annotated[float, typer.Option(
+        "--fit-seconds", min=10.0, help="At most this much of each log enters the twin fit.")] = FIT_SECONDS,
+    max_evaluations: Annotated[int, typer.Option("--max-evaluations", min=1, help="Twin runs the fit may take.")] = (
+        MAX_EVALUATIONS),
+    config: ConfigOption = None,
+    log_level: LogLevelOption = "WARNING",
+) -> None:
+    """Commission a vehicle: fit its twin, model its residuals, check both, write one profile."""
+    from aura.common.config import ConfigError, load_section
+    from aura.common.logs import setup_logging
+    from aura.common.profile import VehicleSettings
+    from aura.services.detector.model import ModelError
+    from aura.services.twin.fit import FitError
+
+    setup_logging(log_level)
+    for path in logs:
+        if not path.is_file():
+            raise typer.BadParameter(f"no such log file: {path}", param_hint="LOGS")
+    try:
+        settings = load_section("vehicle", VehicleSettings, file=config)
+        made = commission(logs, name, frame=frame, params=params, fit_seconds=fit_seconds,
+                          max_evaluations=max_evaluations, command=" ".join(["aura", *sys.argv[1:]]))
+        where = write(made, (out_dir or Path(settings.dir)) / name)
+    except (ConfigError, FitError, ModelError, ValueError, OSError) as exc:
+        typer.echo(f"aura commission: {exc}", err=True)
+        raise typer.Exit(2) from None
+    for line in made.lines:
+        typer.echo(line)
+    typer.echo(f"wrote {where.parent} (load it with --vehicle {name} or [vehicle] profile = \"{name}\")")
