@@ -305,7 +305,7 @@ def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False) -> A
     import tempfile
 
     from aura.bench_logs import Setup
-    from aura.common.profile import load_profile
+    from aura.common.profile import detector_settings, load_profile
     from aura.services.detector.model import load_model
 
     made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
@@ -317,13 +317,8 @@ def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False) -> A
         keep = Path(tempfile.mkdtemp(prefix="aura-profile-")) / "twin.toml"
         keep.write_bytes(Path(loaded.twin_params).read_bytes())
         model = load_model(loaded.model)
-    return Setup(name, str(keep), model, twin=dict(loaded.profile.twin),
-                 detector=_detector_overrides(loaded.profile), profile=loaded.profile)
-
-
-def _detector_overrides(profile: Any) -> dict[str, Any]:
-    del profile
-    return {}
+    detector = {k: v for k, v in detector_settings(loaded).items() if k not in ("model", "frame")}
+    return Setup(name, str(keep), model, twin=dict(loaded.profile.twin), detector=detector, profile=loaded.profile)
 
 
 def commission_command(  # noqa: PLR0917 (a typer command: one parameter per option)

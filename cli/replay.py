@@ -22,9 +22,11 @@ HOST = ("memory", "agent-a", "agent-b")
 def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     log_file: Annotated[Path, typer.Argument(help="A MAVLink telemetry log (.tlog) of a past dive.")],
     replay_speed: Annotated[str, typer.Option("--replay-speed", help="N times real time, or max.")] = "1",
-    params: Annotated[
-        str, typer.Option("--params", help="The vehicle's parameter set (bluerov2, heavy_..., or a TOML file).")
-    ] = "bluerov2",
+    params: Annotated[str | None, typer.Option(
+        "--params", help="The vehicle's parameter set (bluerov2, heavy_..., or a TOML file) [default: the config's "
+        "[twin] params, else bluerov2].")] = None,
+    vehicle: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): twin and detector load it.")] = None,
     config: ConfigOption = None,
     connect: ConnectOption = None,
     log_level: LogLevelOption = "WARNING",
@@ -33,7 +35,6 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     from aura.common.bus import free_port, open_bus
     from aura.common.config import BusConfig
     from aura.common.logs import setup_logging
-    from aura.common.vehicle import load_params
     from aura.demo import run_once, supervised, wait_alive
     from aura.up import build_commands
 
@@ -41,14 +42,9 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     if not log_file.is_file():
         raise typer.BadParameter(f"no such log file: {log_file}", param_hint="LOG_FILE")
     try:
-        frame = load_params(params).frame
+        service_commands = edge_commands(log_file, replay_speed, params=params, vehicle=vehicle, config=config)
     except (OSError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--params") from None
-    service_commands: dict[str, tuple[str, ...]] = {name: (name,) for name in (*EDGE, *HOST)} | {
-        "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
-        "twin": ("twin", "--params", params),
-        "detector": ("detector", "--frame", frame),
-    }
     if connect:
         # The topside runs elsewhere: only the vehicle side here, joining the given endpoints.
         commands = build_commands(EDGE, config=config, connect=connect, log_level=log_level,
@@ -73,6 +69,27 @@ def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
             code = subprocess.call(operator)
     if code:
         raise typer.Exit(code)
+
+
+def edge_commands(log_file: Path, replay_speed: str, *, params: str | None, vehicle: str | None,
+                  config: Path | None) -> dict[str, tuple[str, ...]]:
+    """Each service's command line for the replay. The twin reads the config's `[twin] params` itself unless
+    `--params` is given (a flag not given has no default of its own), and the detector takes the frame of the
+    parameters the twin flies; a `--vehicle` profile gives both theirs."""
+    from aura.common.config import load_section
+    from aura.common.profile import for_service
+    from aura.common.vehicle import load_params
+    from aura.services.twin.config import TwinSettings
+
+    profile = for_service(config, vehicle)
+    chosen = params or (profile.twin_params if profile else load_section("twin", TwinSettings, file=config).params)
+    frame = load_params(chosen).frame
+    with_vehicle = ("--vehicle", vehicle) if vehicle else ()
+    return {name: (name,) for name in (*EDGE, *HOST)} | {
+        "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
+        "twin": ("twin", *(("--params", params) if params else ()), *with_vehicle),
+        "detector": ("detector", *with_vehicle) if profile else ("detector", "--frame", frame),
+    }
 
 
 def _at_least_info(argv: list[str]) -> list[str]:

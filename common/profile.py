@@ -139,3 +139,20 @@ def from_settings(settings: VehicleSettings, override: str | None = None) -> Loa
     """The profile a service runs with: `--vehicle` first, then `[vehicle] profile`; None without one."""
     name = override or settings.profile
     return load_profile(name, settings.dir) if name else None
+
+
+def detector_settings(loaded: Loaded) -> dict[str, Any]:
+    """The `[detector]` settings a profile makes: its model, commissioned, and its current sensor (or no draw cues)."""
+    current = loaded.profile.current
+    out: dict[str, Any] = {"model": loaded.model, "frame": loaded.profile.frame, "commissioned": True,
+                           "draw": current is not None}
+    if current is not None and current.scale > 0:
+        out["current_scale"] = current.scale
+    return out
+
+
+def for_service(config: str | Path | None, vehicle: str | None) -> Loaded | None:
+    """The profile a service's entry point runs with (`--vehicle`, else the config's `[vehicle] profile`)."""
+    from aura.common.config import load_section
+
+    return from_settings(load_section("vehicle", VehicleSettings, file=config), vehicle)

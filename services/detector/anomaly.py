@@ -55,7 +55,7 @@ def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float],
 
 
 def draw_entry(
-    window: Sequence[tuple[Telemetry, Telemetry]], onset_t: float, frame: str | None
+    window: Sequence[tuple[Telemetry, Telemetry]], onset_t: float, frame: str | None, current_scale: float = 1.0
 ) -> SignatureEntry | None:
     """The battery current since onset against what the thruster outputs ask of it by the T200 table.
 
@@ -63,7 +63,9 @@ def draw_entry(
     still commanded; a pull from outside leaves every thruster drawing what its output asks. The table
     knows neither the electronics' own draw nor how far off the vehicle's current sensor reads, so the
     expected value carries the offset the vehicle showed before onset, and leaves out what the sensor's gain
-    error could make of a change of the draw since. None without the readings.
+    error could make of a change of the draw since. None without the readings. A sensor whose scale against
+    the table commissioning learnt (`current_scale`: reported = offset + scale x table) is read in the table's
+    units, its readings divided by that scale, so that a missing draw compares with a thruster's.
     """
     n = FRAME_THRUSTERS.get(frame or "")
     if n is None:
@@ -77,6 +79,7 @@ def draw_entry(
         if len(fresh) < n + 2:
             continue
         current, voltage, *pwm = fresh
+        current /= current_scale
         table = draw(pwm, voltage)
         if real.t < onset_t - DRAW_BASELINE_GAP_S:
             before.append((current - table, table))
@@ -125,10 +128,12 @@ def build_anomaly(
     max_window: int,
     share: float,
     held: HeldVelocity | None = None,
+    current_scale: float | None = 1.0,
 ) -> Anomaly:
+    """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known)."""
     kept = _decimate(window, max_window)
     entries = signature(real, twin, contributions, share)
-    drawn = draw_entry(window, onset_t, frame or real.frame)
+    drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
     if drawn is not None:
         entries.append(drawn)
     return Anomaly(

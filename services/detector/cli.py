@@ -3,12 +3,15 @@
 `aura detector model [FILE]` shows what a normative model was made for and how.
 """
 
+import logging
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from aura.common.cli import ConfigOption, ConnectOption, ListenOption, LogLevelOption, ZenohOption
+
+log = logging.getLogger("aura.detector")
 
 app = typer.Typer(
     help="Residual statistics: twin vs vehicle onto <root>/anomaly (the bare command serves).",
@@ -26,6 +29,8 @@ def detector(
     commissioned: Annotated[bool | None, typer.Option(
         "--commissioned", help="The twin was fitted to this vehicle (`aura twin fit`): the shipped model for "
         "fitted twins.")] = None,
+    vehicle: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): its model and current sensor.")] = None,
     state_file: Annotated[Path | None, typer.Option(
         "--state-file", help="Where the adapted mean and covariance survive a restart.")] = None,
     false_alarm_probability: Annotated[float | None, typer.Option(
@@ -41,10 +46,11 @@ def detector(
     from aura.common.cli import bus_from_flags
     from aura.common.config import ConfigError, load_section
     from aura.common.logs import setup_logging
+    from aura.common.profile import ProfileError, detector_settings, for_service
     from aura.common.service import shutdown_on_signals
     from aura.services.detector.config import DetectorSettings
     from aura.services.detector.detector import Detector
-    from aura.services.detector.model import ModelError, default_model, load_model
+    from aura.services.detector.model import ModelError, default_model, default_model_path, load_model
     from aura.services.detector.service import serve
 
     setup_logging(log_level.upper())
@@ -52,16 +58,25 @@ def detector(
                  "state_file": str(state_file) if state_file else None,
                  "false_alarm_probability": false_alarm_probability}
     try:
+        profile = for_service(config, vehicle)
+        if profile is not None:
+            overrides = {**detector_settings(profile), **{k: v for k, v in overrides.items() if v is not None}}
         settings = load_section("detector", DetectorSettings, file=config, overrides=overrides)
         bus = bus_from_flags(config, zenoh, connect, listen)
+        path = settings.model or str(default_model_path(settings.frame, settings.commissioned))
         normative = load_model(settings.model) if settings.model else default_model(settings.frame,
                                                                                   settings.commissioned)
+        log.info("model %s (%s; %s; frame %s, twin %s); battery current %s", path,
+                 f"commissioned: vehicle {profile.profile.name}" if profile is not None else
+                 "commissioned: a fitted twin" if settings.commissioned else "not commissioned: the shipped default",
+                 f"made from {normative.provenance.source}", normative.frame, normative.twin_mode,
+                 f"read at {settings.current_scale:g}x the T200 table" if settings.draw else "left out (draw cues off)")
         det = Detector(normative, settings, vehicle=bus.vehicle)
         if settings.state_file:
             det.load_state(settings.state_file)
         with shutdown_on_signals() as stop:
             serve(bus, det, stop)
-    except (ConfigError, ModelError, ValueError) as exc:
+    except (ConfigError, ModelError, ProfileError, ValueError) as exc:
         typer.echo(f"aura detector: {exc}", err=True)
         raise typer.Exit(2) from None
 

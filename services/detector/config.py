@@ -18,6 +18,11 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # What the model must have been calibrated for; None accepts what the file says.
     twin_mode: str | None = None
     reanchor: str | None = None
+    # The battery current's entry in an anomaly (the draw cues): the reading against the T200 table's draw of
+    # the outputs. A real vehicle's sensor reads off the table by a scale (ArduSub SITL: 2.7x) that
+    # `aura commission` learns; draw = false leaves the entry out where it is not known.
+    draw: bool = True
+    current_scale: Positive = 1.0
     # Per-sample false-alarm probability of the chi-squared threshold.
     false_alarm_probability: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 1e-8
     # k of the last n samples must exceed the threshold before an event is raised.

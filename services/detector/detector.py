@@ -414,6 +414,7 @@ class Detector:
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
+            current_scale=s.current_scale if s.draw else None,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:

@@ -31,6 +31,8 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     input_mode: InputOption = None,
     frame: FrameOption = None,
     reanchor_period: PeriodOption = None,
+    profile_name: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): its parameters and drive.")] = None,
     config: ConfigOption = None,
     zenoh: ZenohOption = None,
     connect: ConnectOption = None,
@@ -42,14 +44,19 @@ def main(  # noqa: PLR0917 (a typer command: one parameter per option)
         return
     from aura.common.cli import exit_on, serve_setup
     from aura.common.config import ConfigError
+    from aura.common.profile import ProfileError, for_service
     from aura.common.service import shutdown_on_signals
     from aura.common.vehicle import load_params
     from aura.services.twin.config import TwinSettings
     from aura.services.twin.service import serve
 
-    settings, bus = serve_setup("aura twin", "twin", TwinSettings, log_level=log_level, config=config, overrides={
-        "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period},
-        zenoh=zenoh, connect=connect, listen=listen)
+    flags = {"params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period}
+    with exit_on("aura twin", ConfigError, ProfileError):
+        profile = for_service(config, profile_name)
+    if profile is not None:
+        flags = {**profile.twin_settings(), **{k: v for k, v in flags.items() if v is not None}}
+    settings, bus = serve_setup("aura twin", "twin", TwinSettings, log_level=log_level, config=config,
+                                overrides=flags, zenoh=zenoh, connect=connect, listen=listen)
     with exit_on("aura twin", ValueError):  # ConfigError and bad parameter files alike
         vehicle = load_params(settings.params)
         if settings.frame is not None and settings.frame != vehicle.frame:

@@ -30,3 +30,25 @@ def test_the_replayed_telemetry_says_at_least_what_it_replayed() -> None:
     assert _at_least_info(quiet) == ["aura", "telemetry", "--log-level", "INFO", "--mavlink", "dive.tlog"]
     chatty = ["aura", "telemetry", "--log-level", "DEBUG"]
     assert _at_least_info(chatty) == chatty  # a level asked lower stays
+
+
+def test_the_twin_reads_the_configs_params_when_no_flag_is_given(tmp_path: Path) -> None:
+    from aura.replay import edge_commands
+
+    config = tmp_path / "aura.toml"
+    config.write_text('[twin]\nparams = "heavy_vonbenzon2022"\n')
+    log = tmp_path / "dive.tlog"
+    commands = edge_commands(log, "max", params=None, vehicle=None, config=config)
+    assert commands["twin"] == ("twin",)  # no --params default of its own over the config's
+    assert commands["detector"] == ("detector", "--frame", "vectored_6dof")
+    flagged = edge_commands(log, "max", params="bluerov2", vehicle=None, config=config)
+    assert flagged["twin"] == ("twin", "--params", "bluerov2")
+    assert flagged["detector"] == ("detector", "--frame", "vectored")
+
+
+def test_an_unknown_vehicle_profile_is_refused(tmp_path: Path) -> None:
+    log = tmp_path / "dive.tlog"
+    log.write_bytes(b"")
+    result = runner.invoke(app, ["replay", str(log), "--vehicle", str(tmp_path / "nobody")])
+    assert result.exit_code == 2
+    assert "no vehicle profile" in result.output
