@@ -66,12 +66,14 @@ def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, olla
             **run(quick, seed, scenarios, choice, commissioned=commissioned)}
 
 
-def measure_logs(quick: bool, folder: Path | None, commission: str | None, shipped: bool) -> dict[str, Any]:
+def measure_logs(quick: bool, folder: Path | None, commission: str | None, shipped: bool,
+                 profiles: Path | None = None) -> dict[str, Any]:
     from aura.bench_logs import RecordingError, run
 
     names = [n.strip() for n in commission.split(",") if n.strip()] if commission else None
     try:
-        return {"bench": "logs", "quick": quick, **run(quick, 0, folder, commission=names, shipped_only=shipped)}
+        return {"bench": "logs", "quick": quick, **run(quick, 0, folder, commission=names, shipped_only=shipped,
+                                                       profiles=profiles)}
     except RecordingError as exc:
         raise typer.BadParameter(str(exc)) from None
 
@@ -115,14 +117,16 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     commission: Annotated[str | None, typer.Option(
         "--commission", help="logs: the nominal recordings to commission on, comma-separated [default: all].")] = None,
     shipped: Annotated[bool, typer.Option("--shipped", help="logs: out of the box only, no commissioning.")] = False,
+    profiles: Annotated[Path | None, typer.Option(
+        "--profiles", help="logs: keep the profiles commissioned here; reuse those made from the same logs.")] = None,
 ) -> None:
     """Run a benchmark and print what it measured."""
     if name != "paper" and (scenarios or llm != "rules"):
         raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
-    if name != "logs" and (folder or commission or shipped):
-        raise typer.BadParameter("a folder, --commission and --shipped belong to `aura bench logs`")
+    if name != "logs" and (folder or commission or shipped or profiles):
+        raise typer.BadParameter("a folder, --commission, --shipped and --profiles belong to `aura bench logs`")
     if name == "logs":
-        result = measure_logs(quick, folder, commission, shipped)
+        result = measure_logs(quick, folder, commission, shipped, profiles)
     else:
         result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned)
                   if name == "paper" else measure(name, quick, seed, commissioned, adapted))

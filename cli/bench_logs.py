@@ -387,7 +387,7 @@ def _frame(recording: Recording) -> str:
 
 
 def run(quick: bool, seed: int, folder: Path | None = None, *, commission: Sequence[str] | None = None,
-        shipped_only: bool = False) -> dict[str, Any]:
+        shipped_only: bool = False, profiles: Path | None = None) -> dict[str, Any]:
     """The bench entry point: `folder` (by default the development recordings beside the checkout)."""
     del seed  # the recordings are what they are
     from rich.console import Console
@@ -396,16 +396,16 @@ def run(quick: bool, seed: int, folder: Path | None = None, *, commission: Seque
     if folder is None:
         raise RecordingError("give the folder of recordings (no development set found beside the checkout)")
     console = Console(stderr=True)
-    commissioner = None if shipped_only else _commissioner(quick)
+    commissioner = None if shipped_only else _commissioner(quick, profiles)
     only = ("F1", "F4", "N2", "N3") if quick and (folder / "F1.tlog").is_file() else None
     return bench_logs(folder, commission=commission, commissioner=commissioner, only=only,
                       progress=console.log)
 
 
-def _commissioner(quick: bool) -> Commissioner:
+def _commissioner(quick: bool, profiles: Path | None) -> Commissioner:
     from aura.commission import setup_for
 
-    return lambda logs, name: setup_for(logs, name, quick=quick)
+    return lambda logs, name: setup_for(logs, name, quick=quick, keep=profiles)
 
 
 def default_folder() -> Path | None:

@@ -300,25 +300,30 @@ class _Quiet:
         _TMP.clear()
 
 
-def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False) -> Any:
-    """A bench's Setup (`aura bench logs`) on a vehicle commissioned on these recordings."""
+def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep: Path | None = None) -> Any:
+    """A bench's Setup (`aura bench logs`) on a vehicle commissioned on these recordings. With `keep`, the profile
+    is kept in that folder under `name`, and one already there made from the same logs is used as it is."""
     import tempfile
 
     from aura.bench_logs import Setup
-    from aura.common.profile import detector_settings, load_profile
+    from aura.common.profile import ProfileError, detector_settings, load_profile
     from aura.services.detector.model import load_model
 
-    made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
-                      fit_seconds=60.0 if quick else FIT_SECONDS, max_evaluations=15 if quick else MAX_EVALUATIONS,
-                      command="aura bench logs")
-    with tempfile.TemporaryDirectory(prefix="aura-profile-") as tmp:
-        write(made, Path(tmp) / name)
-        loaded = load_profile(str(Path(tmp) / name))
-        keep = Path(tempfile.mkdtemp(prefix="aura-profile-")) / "twin.toml"
-        keep.write_bytes(Path(loaded.twin_params).read_bytes())
-        model = load_model(loaded.model)
+    folder = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix="aura-profile-"))
+    logs = [str(r.path) for r in recordings]
+    try:
+        loaded = load_profile(name, folder)
+        if loaded.profile.provenance.logs != logs:
+            raise ProfileError("made from other logs")
+    except ProfileError:
+        made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
+                          fit_seconds=60.0 if quick else FIT_SECONDS,
+                          max_evaluations=15 if quick else MAX_EVALUATIONS, command="aura bench logs")
+        write(made, folder / name)
+        loaded = load_profile(name, folder)
     detector = {k: v for k, v in detector_settings(loaded).items() if k not in ("model", "frame")}
-    return Setup(name, str(keep), model, twin=dict(loaded.profile.twin), detector=detector, profile=loaded.profile)
+    return Setup(name, loaded.twin_params, load_model(loaded.model), twin=dict(loaded.profile.twin),
+                 detector=detector, profile=loaded.profile)
 
 
 def commission_command(  # noqa: PLR0917 (a typer command: one parameter per option)

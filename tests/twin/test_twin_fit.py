@@ -168,3 +168,22 @@ def test_reversed_motors_are_read_off_a_manual_log() -> None:
     assert directions == reversed_.motor_direction
     assert notes and "1:+1 2:-1 3:-1" in notes[0]
     assert detect_directions([samples], reversed_) == (reversed_.motor_direction, [])
+
+
+def test_a_knob_at_its_bound_or_untold_is_named() -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from aura.services.twin.fit import KNOBS, _uncertainty
+
+    # Two knobs: the first told well by the residuals (a steep column), the second barely (a flat one) and at +1.
+    jac = np.array([[10.0, 0.01], [9.0, 0.0], [11.0, 0.02], [10.0, 0.01]])
+    result = SimpleNamespace(jac=jac, cost=0.5 * 4 * 0.1, x=np.array([0.2, 0.99]))
+    std, at_bound, ill = _uncertainty(result, ["damping_surge", "buoyancy"])
+    assert at_bound == ["buoyancy"]
+    assert std["damping_surge"] < 0.05 * KNOBS["damping_surge"].span
+    assert ill == []  # the untold knob is reported at its bound, not twice
+    result.x = np.array([0.2, 0.1])
+    _, at_bound, ill = _uncertainty(result, ["damping_surge", "buoyancy"])
+    assert at_bound == [] and ill == ["buoyancy"]
