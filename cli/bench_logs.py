@@ -112,12 +112,16 @@ class Setup:
     profile: Any = None  # the VehicleProfile a commissioned setup came from
 
 
-def shipped(frame: str) -> Setup:
-    """The twin and detector AURA ships for the frame: what a vehicle gets out of the box."""
+def shipped(frame: str, drive: str = "servo") -> Setup:
+    """The twin and detector AURA ships for the frame: what a real vehicle gets out of the box (deploy/aura.toml:
+    the twin driven by its SERVO_OUTPUT_RAW, no draw cues), or with `drive` pilot what the simulator's get."""
     from aura.calibrate import _params_for
-    from aura.services.detector.model import default_model
+    from aura.services.detector.model import default_model, default_model_path
 
-    return Setup("shipped", _params_for(frame), default_model(frame))
+    if drive == "servo" and default_model_path(frame, twin_mode="servo").is_file():
+        return Setup("shipped", _params_for(frame), default_model(frame, twin_mode="servo"), twin={"input": "servo"},
+                     detector={"draw": False})
+    return Setup("shipped_pilot", _params_for(frame), default_model(frame))
 
 
 @dataclass

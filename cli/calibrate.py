@@ -266,9 +266,13 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
     commissioned: Annotated[bool, typer.Option(
         "--commissioned", help="Simulated: fit each run's twin to its vehicle's nominal logs first, for a "
         "detector whose twin was fitted with `aura twin fit`.")] = False,
+    twin_input: Annotated[str, typer.Option(
+        "--twin-input", help="Simulated: the twin driven by pilot commands or by the servo outputs.")] = "pilot",
+    widen: Annotated[float, typer.Option(
+        "--widen", min=1.0, help="Scale every covariance by this (a shipped default for vehicles never seen).")] = 1.0,
 ) -> None:
     """Calibrate the detector's normative residual model (mean and regularised covariance)."""
-    from aura.services.detector.model import ModelError, load_model
+    from aura.services.detector.model import ModelError, load_model, widened
 
     try:
         if from_log:
@@ -279,7 +283,10 @@ def calibrate(  # noqa: PLR0917 (a typer command: one parameter per option)
             model = model_from_logs(from_log, params=params or _params_for(frame), refine=base, shrinkage=shrinkage)
         else:
             model = build_model(runs=runs, seed=seed, frame=frame, params=params, duration=duration, jobs=jobs,
-                                shrinkage=shrinkage, commission_s=COMMISSION_S if commissioned else None)
+                                shrinkage=shrinkage, commission_s=COMMISSION_S if commissioned else None,
+                                twin={"input": twin_input} if twin_input != "pilot" else None)
+        if widen != 1.0:
+            model = widened(model, widen)
     except (ModelError, ValueError) as exc:
         typer.echo(f"calibration failed: {exc}", err=True)
         raise typer.Exit(1) from None

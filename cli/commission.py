@@ -146,6 +146,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     from aura.common.profile import FitSummary, Knob, Provenance, VehicleProfile
     from aura.common.vehicle import load_params
     from aura.pipeline import replay
+    from aura.services.detector.config import DetectorSettings
     from aura.services.detector.detector import POOLED, Detector
     from aura.services.detector.model import Accumulator
     from aura.services.detector.model import Provenance as ModelProvenance
@@ -213,7 +214,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     for part in held:
         if not part:
             continue
-        det = Detector(model)
+        det = Detector(model, DetectorSettings(frame=frame))
         held_s += part[-1][0].t - part[0][0].t
         for real, twin in part:
             result = det.step(real, twin)

@@ -63,9 +63,10 @@ def detector(
             overrides = {**detector_settings(profile), **{k: v for k, v in overrides.items() if v is not None}}
         settings = load_section("detector", DetectorSettings, file=config, overrides=overrides)
         bus = bus_from_flags(config, zenoh, connect, listen)
-        path = settings.model or str(default_model_path(settings.frame, settings.commissioned))
+        twin_mode = settings.twin_mode or "pilot"
+        path = settings.model or str(default_model_path(settings.frame, settings.commissioned, twin_mode))
         normative = load_model(settings.model) if settings.model else default_model(settings.frame,
-                                                                                  settings.commissioned)
+                                                                                  settings.commissioned, twin_mode)
         log.info("model %s (%s; %s; frame %s, twin %s); battery current %s", path,
                  f"commissioned: vehicle {profile.profile.name}" if profile is not None else
                  "commissioned: a fitted twin" if settings.commissioned else "not commissioned: the shipped default",

@@ -261,14 +261,30 @@ def parse_model(data: bytes, where: str = "model") -> NormativeModel:
         raise ModelError(f"{where} is not a usable normative model: {exc}") from None
 
 
-def default_model_path(frame: str, commissioned: bool = False) -> Path:
-    name = f"normative_{frame}_commissioned.json" if commissioned else f"normative_{frame}.json"
+def widened(model: NormativeModel, factor: float) -> NormativeModel:
+    """The model with every covariance scaled by `factor` (standard deviations by its square root): the spread of
+    a twin against vehicles it was never fitted to, which its simulated calibration vehicles understate."""
+    if not factor > 0.0:
+        raise ModelError("a model is widened by a positive factor")
+    regimes = {name: msgspec.structs.replace(rs, covariance=(np.asarray(rs.covariance) * factor).tolist())
+               for name, rs in model.regimes.items()}
+    prov = msgspec.structs.replace(model.provenance, command=f"{model.provenance.command} --widen {factor:g}".strip())
+    return msgspec.structs.replace(model, covariance=(model.sigma * factor).tolist(), regimes=regimes, provenance=prov)
+
+
+def default_model_path(frame: str, commissioned: bool = False, twin_mode: str = "pilot") -> Path:
+    if twin_mode == "servo":
+        # For a twin driven by a real autopilot's outputs, on a vehicle not commissioned yet.
+        name = f"normative_{frame}_servo.json"
+    else:
+        name = f"normative_{frame}_commissioned.json" if commissioned else f"normative_{frame}.json"
     return Path(str(files("aura.services.detector") / "data" / name))
 
 
-def default_model(frame: str, commissioned: bool = False) -> NormativeModel:
-    """The shipped model for `frame`; `commissioned`: the one made for a twin fitted to its vehicle."""
-    path = default_model_path(frame, commissioned)
+def default_model(frame: str, commissioned: bool = False, twin_mode: str = "pilot") -> NormativeModel:
+    """The shipped model for `frame`; `commissioned`: the one made for a twin fitted to its vehicle; `twin_mode`
+    servo: the one for a twin driven by the vehicle's SERVO_OUTPUT_RAW (a real autopilot not yet commissioned)."""
+    path = default_model_path(frame, commissioned, twin_mode)
     if not path.is_file():
         what, how = (" and a fitted twin", "aura calibrate --commissioned") if commissioned else ("", "aura calibrate")
         raise ModelError(f"no shipped normative model for frame {frame!r}{what} ({path}); run `{how}`")

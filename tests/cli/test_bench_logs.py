@@ -81,12 +81,15 @@ def test_poisson_upper_bound() -> None:
 
 
 @needs_dev
-def test_a_real_autopilot_buoyancy_loss_is_caught_after_its_onset() -> None:
+def test_a_real_autopilot_thruster_fault_is_caught_after_its_onset_out_of_the_box() -> None:
     assert DEV is not None
-    rec = read_sidecar(DEV / "F4.tlog")
+    rec = read_sidecar(DEV / "F2.tlog")
+    setup = shipped("vectored")
+    assert setup.twin == {"input": "servo"} and setup.detector == {"draw": False}
     with Topside() as parts:
-        out = measure_run(rec, shipped("vectored"), parts)
+        out = measure_run(rec, setup, parts)
     assert out["detected"], out
     assert 0.0 <= out["delay_s"] <= 5.0
-    assert out["log_s"] == pytest.approx(71.6, abs=1.0)
+    assert out["false_alarms"] == 0
+    assert out["log_s"] == pytest.approx(83.4, abs=1.0)
     assert out["agent_b_first"] is not None and out["turns"] is not None
