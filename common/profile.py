@@ -66,6 +66,10 @@ class FitSummary(msgspec.Struct, kw_only=True):
     # Minutes armed and submerged of each manoeuvre, and what the vehicle should still fly.
     coverage_min: dict[str, float] = {}
     needs: list[str] = []
+    # The detector's model was widened by this factor in variance until the held-out part raised no event.
+    widened: float = 1.0
+    holdout_events_unwidened: int = 0
+    version: int = 1  # of the commissioning that made it
 
 
 class Provenance(msgspec.Struct, kw_only=True):
