@@ -33,10 +33,13 @@ def _deviation(ch: Channel, expected: float, observed: float) -> float:
     return observed - expected
 
 
-def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float], share: float) -> list[SignatureEntry]:
+def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float], share: float,
+              baseline: dict[str, float] | None = None) -> list[SignatureEntry]:
     """Expected (twin) against observed (real) for the paper's channels and the big contributors.
 
-    Entries come by share of MD², largest first; a channel absent on either side is left out.
+    Entries come by share of MD², largest first; a channel absent on either side is left out, except that a
+    channel the twin does not predict (the outputs, for a twin driven by them) is expected at its `baseline`,
+    what the vehicle showed before onset: an autopilot compensating a fault moves its outputs from there.
     """
     names = [c for c, v in sorted(contributions.items(), key=lambda kv: -kv[1]) if v >= share]
     names += [c for c in PAPER_CHANNELS if c not in names]
@@ -44,6 +47,8 @@ def signature(real: Telemetry, twin: Telemetry, contributions: dict[str, float],
     for name in names:
         ch = CHANNELS.get(name)
         a, b = real.get(name), twin.get(name)
+        if b is None and baseline:
+            b = baseline.get(name)
         if ch is None or a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
             continue
         expected, observed = ch.as_mavlink(b), ch.as_mavlink(a)
@@ -99,6 +104,20 @@ def draw_entry(
                           expected=expected, observed=observed, deviation=observed - expected)
 
 
+def _before(window: Sequence[tuple[Telemetry, Telemetry]], onset_t: float, frame: str | None) -> dict[str, float]:
+    """Each thruster output's median before onset, where the twin does not predict it (a servo-driven twin)."""
+    outputs = SERVO_CHANNELS[:FRAME_THRUSTERS.get(frame or "", 0)]
+    seen: dict[str, list[float]] = {}
+    for real, twin in window:
+        if real.t >= onset_t - DRAW_BASELINE_GAP_S:
+            break
+        for name in outputs:
+            value = real.get(name)
+            if twin.get(name) is None and value is not None and math.isfinite(value):
+                seen.setdefault(name, []).append(value)
+    return {name: statistics.median(values) for name, values in seen.items()}
+
+
 def _decimate(items: Sequence[tuple[Telemetry, Telemetry]], limit: int) -> list[tuple[Telemetry, Telemetry]]:
     if len(items) <= limit:
         return list(items)
@@ -132,7 +151,7 @@ def build_anomaly(
 ) -> Anomaly:
     """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known)."""
     kept = _decimate(window, max_window)
-    entries = signature(real, twin, contributions, share)
+    entries = signature(real, twin, contributions, share, baseline=_before(window, onset_t, frame or real.frame))
     drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
     if drawn is not None:
         entries.append(drawn)

@@ -96,3 +96,29 @@ def test_a_simulated_dead_thruster_lacks_its_draw_and_a_sideways_pull_does_not(f
         assert _missing(entry) > 2.0 and read["draw_lost"] > 0.9
     else:
         assert abs(_missing(entry)) < 0.3 and read["draw_lost"] == 0.0
+
+
+def test_a_sensor_read_at_its_learnt_scale_shows_a_dead_thruster_as_one() -> None:
+    one = draw([TRANSIT[0]], VOLTAGE)
+    window = _window(dead=None, gain=2.7)
+    for real, _ in window:
+        if real.t >= ONSET:
+            real.values["battery_current"].value -= 2.7 * one  # the sensor reads the lost draw at its scale too
+    dead = draw_entry(window, ONSET, "vectored", current_scale=2.7)
+    assert _missing(dead) == pytest.approx(one, abs=0.25)  # in the table's units, one thruster's draw
+    assert _missing(draw_entry(window, ONSET, "vectored")) > 2.0 * one  # read as it is: more than one draws
+
+
+def test_outputs_a_servo_driven_twin_does_not_predict_are_expected_at_their_level_before_onset() -> None:
+    from aura.services.detector.anomaly import _before, signature
+
+    window = _window(dead=None)
+    for real, _ in window:
+        if real.t >= ONSET:
+            real.values["servo5"].value = 1580.0  # the autopilot compensating
+    base = _before(window, ONSET, "vectored")
+    assert base["servo5"] == 1500.0
+    real, twin = window[-1]
+    entries = {e.channel: e for e in signature(real, twin, {}, 0.05, baseline=base)}
+    assert (entries["servo5"].expected, entries["servo5"].observed) == (1500.0, 1580.0)
+    assert "servo5" not in {e.channel for e in signature(real, twin, {}, 0.05)}
