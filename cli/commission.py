@@ -35,8 +35,11 @@ FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the t
 FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
-PROFILE_VERSION = 2
+PROFILE_VERSION = 3
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
+# ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
+# 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
+MAX_EXCEED_SHARE = 1e-3
 # Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
 NEEDED_MIN = {"hover": 1.0, "forward/reverse": 1.0, "strafe": 0.5, "yaw turn": 1.0, "descent": 0.5, "climb": 0.5}
 STICK_US = 25.0  # a stick further off neutral than this is commanded
@@ -221,7 +224,8 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                       heading=HEADING)
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
-    # event, the model is widened (variance x2, x4, ...) until it raises none, and the profile says by how much.
+    # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
+    # none, and the profile says by how much.
     def check(candidate: Any) -> tuple[int, int, int, float]:
         samples = exceed = events = 0
         held_s = 0.0
@@ -243,7 +247,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     widen = 1.0
     base = model
     for factor in WIDENING:
-        if events == 0:
+        if events == 0 and exceed <= MAX_EXCEED_SHARE * samples:
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)

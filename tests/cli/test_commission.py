@@ -86,3 +86,19 @@ def test_commissioning_a_real_autopilot_log_writes_a_profile_every_part_loads(tm
     assert loaded.profile.current is not None and loaded.profile.current.scale > 1.5
     assert detector_settings(loaded)["draw"] is True
     assert any(line.startswith("  seen:") for line in made.lines)
+
+
+def test_the_command_refuses_a_missing_log(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from aura.app import app
+
+    result = CliRunner().invoke(app, ["commission", str(tmp_path / "none.tlog"), "--dir", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "no such log file" in result.output
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    result = CliRunner().invoke(app, ["commission", str(empty), "--dir", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "aura commission:" in result.output
+    assert not (tmp_path / "rov1").exists()  # nothing half-written
