@@ -86,7 +86,7 @@ def coverage(pairs: Sequence[tuple[Any, Any]]) -> dict[str, float]:
 
 
 def still_needed(seen: dict[str, float]) -> list[str]:
-    return [f"fly {need - seen.get(what, 0.0):.1f} more minutes of {what}"
+    return [f"fly {math.ceil(10.0 * (need - seen.get(what, 0.0))) / 10.0:.1f} more minutes of {what}"
             for what, need in NEEDED_MIN.items() if seen.get(what, 0.0) < need]
 
 
