@@ -282,8 +282,10 @@ def _lines(profile: Any, report: Any) -> list[str]:
     if math.isfinite(report.cost_before):
         out.append(f"  twin held-out normalised cost {report.cost_before:.4g} -> {report.cost_after:.4g}")
     if f.widened != 1.0:
-        out.append(f"  the detector's model raised {f.holdout_events_unwidened} events on the held-out part: its "
-                   f"variance widened {f.widened:g}x (fly longer nominal logs to narrow it)")
+        out.append(f"  the detector's model raised {f.holdout_events_unwidened} events on the held-out part, or had "
+                   f"more "
+                   f"than {100 * MAX_EXCEED_SHARE:g}% of its samples over the threshold: its variance widened "
+                   f"{f.widened:g}x (longer nominal logs narrow it)")
     out.append(f"  detector on the held-out {f.holdout_minutes:.1f} min: {f.holdout_events} events, "
                f"{100 * f.holdout_exceed_share:.2f}% of {f.holdout_samples} samples over the threshold")
     c = profile.current
