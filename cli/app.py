@@ -35,6 +35,8 @@ COMMANDS: dict[str, Entry] = {
                              "spread or on the cases a memory holds."),
     "replay": Entry("aura.replay", "replay",
                     "Replay a recorded .tlog through telemetry, twin and detector, and talk with the agents about it."),
+    "commission": Entry("aura.commission", "commission_command",
+                        "Commission a vehicle: fit its twin, model its residuals, check both, write one profile."),
     "bench": Entry("aura.lab.bench.cli", "bench", "Run a benchmark and print what it measured."),
     "sim": Entry("aura.sim.cli", "app",
                  "A simulated BlueROV2 speaking ArduSub MAVLink 2 (the bare command flies it)."),

@@ -27,12 +27,14 @@ GIVE_UP_S = 60.0
 
 
 @session_options
-def replay(
+def replay(  # noqa: PLR0917 (a typer command: one parameter per option)
     log_file: Annotated[Path, typer.Argument(help="A MAVLink telemetry log (.tlog) of a past dive.")],
     replay_speed: Annotated[str, typer.Option("--replay-speed", help="N times real time, or max.")] = "1",
-    params: Annotated[
-        str, typer.Option("--params", help="The vehicle's parameter set (bluerov2, heavy_..., or a TOML file).")
-    ] = "bluerov2",
+    params: Annotated[str | None, typer.Option(
+        "--params", show_default="the config's [twin] params, else bluerov2",
+        help="The vehicle's parameter set (bluerov2, heavy_..., or a TOML file).")] = None,
+    vehicle: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): twin and detector load it.")] = None,
     no_dialog: Annotated[bool, typer.Option(
         "--no-dialog", help="Unattended: no dialog; when the log is over, a JSON report of the anomalies, Agent A's "
         "suspected causes and Agent B's leading hypotheses on stdout.")] = False,
@@ -47,7 +49,6 @@ def replay(
     from aura.common.bus import free_port, open_bus
     from aura.common.config import BusConfig, ConfigError
     from aura.common.logs import setup_logging
-    from aura.common.vehicle import load_params
     from aura.demo import run_once, supervised, wait_alive
     from aura.services.telemetry.config import parse_replay_speed
     from aura.settings import check_settings, merged_toml
@@ -60,7 +61,8 @@ def replay(
     from aura.services.telemetry.survey import survey
 
     try:
-        frame = load_params(params).frame
+        service_commands = edge_commands(log_file, replay_speed, params=params, vehicle=vehicle,
+                                        config=session.config)
     except (OSError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--params") from None
     with exit_on("aura replay", ConfigError, ValueError):
@@ -82,11 +84,6 @@ def replay(
     except OSError as exc:
         typer.echo(f"aura replay: cannot use --data-dir {workdir}: {exc}", err=True)
         raise typer.Exit(2) from None
-    service_commands: dict[str, tuple[str, ...]] = {name: (name,) for name in (*EDGE, *HOST)} | {
-        "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
-        "twin": ("twin", "--params", params),
-        "detector": ("detector", "--frame", frame),
-    }
     connect = list(session.connect)
     if connect and not session.listen:
         # The topside runs elsewhere: only the vehicle side here, joining the given endpoints.
@@ -203,6 +200,27 @@ class Report:
     def result(self, log_file: Path, workdir: Path) -> dict[str, Any]:
         return {"log": str(log_file), "data_dir": str(workdir), "anomalies": list(self.anomalies.values()),
                 "diagnoses": list(self.diagnoses.values())}
+
+
+def edge_commands(log_file: Path, replay_speed: str, *, params: str | None, vehicle: str | None,
+                  config: Path | None) -> dict[str, tuple[str, ...]]:
+    """Each service's command line for the replay. The twin reads the config's `[twin] params` itself unless
+    `--params` is given (a flag not given has no default of its own), and the detector takes the frame of the
+    parameters the twin flies; a `--vehicle` profile gives both theirs."""
+    from aura.common.config import load_section
+    from aura.common.profile import for_service
+    from aura.common.vehicle import load_params
+    from aura.services.twin.config import TwinSettings
+
+    profile = for_service(config, vehicle)
+    chosen = params or (profile.twin_params if profile else load_section("twin", TwinSettings, file=config).params)
+    frame = load_params(chosen).frame
+    with_vehicle = ("--vehicle", vehicle) if vehicle else ()
+    return {name: (name,) for name in (*EDGE, *HOST)} | {
+        "telemetry": ("telemetry", "--mavlink", str(log_file.resolve()), "--replay-speed", replay_speed),
+        "twin": ("twin", *(("--params", params) if params else ()), *with_vehicle),
+        "detector": ("detector", *with_vehicle) if profile else ("detector", "--frame", frame),
+    }
 
 
 def _at_least_info(argv: list[str]) -> list[str]:

@@ -23,6 +23,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "paper": ("aura.lab.bench.paper",),
     "demo": ("aura.lab.bench.demo",),
     "learning": ("aura.lab.bench.learning",),
+    "logs": ("aura.lab.bench.logs",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).
@@ -66,6 +67,18 @@ def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, olla
             **run(quick, seed, scenarios, choice, commissioned=commissioned)}
 
 
+def measure_logs(quick: bool, folder: Path | None, commission: str | None, shipped: bool,
+                 profiles: Path | None = None) -> dict[str, Any]:
+    from aura.lab.bench.logs import RecordingError, run
+
+    names = [n.strip() for n in commission.split(",") if n.strip()] if commission else None
+    try:
+        return {"bench": "logs", "quick": quick, **run(quick, 0, folder, commission=names, shipped_only=shipped,
+                                                       profiles=profiles)}
+    except RecordingError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
 def flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     """Nested figures as (dotted name, value) rows for the table."""
     rows: list[tuple[str, str]] = []
@@ -100,12 +113,24 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     adapted: Annotated[bool, typer.Option(
         "--adapted", help="detect: on vehicles whose detector adapted first in a dive the operator marked nominal "
         "(every profile for two minutes, each event marked a false alarm).")] = False,
+    folder: Annotated[Path | None, typer.Argument(
+        help="logs: the folder of .tlog recordings with their sidecars [default: the development set].")] = None,
+    commission: Annotated[str | None, typer.Option(
+        "--commission", help="logs: the nominal recordings to commission on, comma-separated [default: all].")] = None,
+    shipped: Annotated[bool, typer.Option("--shipped", help="logs: out of the box only, no commissioning.")] = False,
+    profiles: Annotated[Path | None, typer.Option(
+        "--profiles", help="logs: keep the profiles commissioned here; reuse those made from the same logs.")] = None,
 ) -> None:
     """Run a benchmark and print what it measured."""
     if name != "paper" and (scenarios or llm != "rules"):
         raise typer.BadParameter("--scenarios and --llm belong to `aura bench paper`")
-    result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned) if name == "paper"
-              else measure(name, quick, seed, commissioned, adapted))
+    if name != "logs" and (folder or commission or shipped or profiles):
+        raise typer.BadParameter("a folder, --commission, --shipped and --profiles belong to `aura bench logs`")
+    if name == "logs":
+        result = measure_logs(quick, folder, commission, shipped, profiles)
+    else:
+        result = (measure_paper(quick, seed, scenarios, llm, ollama_host, commissioned=commissioned)
+                  if name == "paper" else measure(name, quick, seed, commissioned, adapted))
     if as_json:
         typer.echo(json.dumps(result, default=str))
         return

@@ -3,12 +3,15 @@
 `aura detector model [FILE]` shows what a normative model was made for and how.
 """
 
+import logging
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from aura.common.cli import Session, session_options
+
+log = logging.getLogger("aura.detector")
 
 app = typer.Typer(
     help="Residual statistics: twin vs vehicle onto <root>/anomaly (the bare command serves).",
@@ -29,6 +32,8 @@ def detector(
     commissioned: Annotated[bool | None, typer.Option(
         "--commissioned", help="The twin was fitted to this vehicle (`aura twin fit`): the shipped model for "
         "fitted twins.")] = None,
+    vehicle: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): its model and current sensor.")] = None,
     state_file: Annotated[Path | None, typer.Option(
         "--state-file", help="Where the adapted mean and covariance survive a restart.")] = None,
     false_alarm_probability: Annotated[float | None, typer.Option(
@@ -38,19 +43,31 @@ def detector(
     if ctx.invoked_subcommand is not None:
         return
     from aura.common.cli import exit_on
+    from aura.common.profile import ProfileError, detector_settings, for_service
     from aura.common.service import shutdown_on_signals
     from aura.services.detector.config import DetectorSettings
     from aura.services.detector.detector import Detector
-    from aura.services.detector.model import ModelError, default_model, load_model
+    from aura.services.detector.model import ModelError, default_model, default_model_path, load_model
     from aura.services.detector.service import serve
 
     overrides = {"model": str(model) if model else None, "frame": frame, "commissioned": commissioned,
                  "state_file": str(state_file) if state_file else None,
                  "false_alarm_probability": false_alarm_probability}
+    with exit_on("aura detector", ProfileError, ValueError):
+        profile = for_service(session.config, vehicle)
+    if profile is not None:
+        overrides = {**detector_settings(profile), **{k: v for k, v in overrides.items() if v is not None}}
     settings, bus = session.setup("aura detector", "detector", DetectorSettings, overrides)
     with exit_on("aura detector", ModelError, ValueError):
+        twin_mode = settings.twin_mode or "pilot"
+        path = settings.model or str(default_model_path(settings.frame, settings.commissioned, twin_mode))
         normative = load_model(settings.model) if settings.model else default_model(settings.frame,
-                                                                                  settings.commissioned)
+                                                                                  settings.commissioned, twin_mode)
+        log.info("model %s (%s; %s; frame %s, twin %s); battery current %s", path,
+                 f"commissioned: vehicle {profile.profile.name}" if profile is not None else
+                 "commissioned: a fitted twin" if settings.commissioned else "not commissioned: the shipped default",
+                 f"made from {normative.provenance.source}", normative.frame, normative.twin_mode,
+                 f"read at {settings.current_scale:g}x the T200 table" if settings.draw else "left out (draw cues off)")
         det = Detector(normative, settings, vehicle=bus.vehicle)
         if settings.state_file:
             det.load_state(settings.state_file)

@@ -30,12 +30,14 @@ PeriodOption = Annotated[
 
 @app.callback(invoke_without_command=True)
 @session_options
-def main(
+def main(  # noqa: PLR0917 (a typer command: one parameter per option)
     ctx: typer.Context,
     params: ParamsOption = None,
     input_mode: InputOption = None,
     frame: FrameOption = None,
     reanchor_period: PeriodOption = None,
+    profile_name: Annotated[str | None, typer.Option(
+        "--vehicle", help="A commissioned vehicle profile (`aura commission`): its parameters and drive.")] = None,
     *,
     session: Session,
 ) -> None:
@@ -44,13 +46,18 @@ def main(
         return
     from aura.common.cli import exit_on
     from aura.common.config import ConfigError
+    from aura.common.profile import ProfileError, for_service
     from aura.common.service import shutdown_on_signals
     from aura.common.vehicle import load_params
     from aura.services.twin.config import TwinSettings
     from aura.services.twin.service import serve
 
-    settings, bus = session.setup("aura twin", "twin", TwinSettings, {
-        "params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period})
+    flags = {"params": params, "input": input_mode, "frame": frame, "reanchor_period": reanchor_period}
+    with exit_on("aura twin", ConfigError, ProfileError):
+        profile = for_service(session.config, profile_name)
+    if profile is not None:
+        flags = {**profile.twin_settings(), **{k: v for k, v in flags.items() if v is not None}}
+    settings, bus = session.setup("aura twin", "twin", TwinSettings, flags)
     with exit_on("aura twin", ValueError):  # ConfigError and bad parameter files alike
         vehicle = load_params(settings.params)
         if settings.frame is not None and settings.frame != vehicle.frame:
