@@ -16,8 +16,10 @@ from typing import Any
 
 import zenoh
 
+from aura.common import delivery
 from aura.common.config import BusConfig, ConfigError
 from aura.common.keys import Keys
+from aura.common.logs import Throttled
 from aura.common.schemas import Envelope, encode
 
 log = logging.getLogger("aura.bus")
@@ -70,11 +72,13 @@ class Message:
 
 
 class Inbox:
-    """A bounded channel from Zenoh's threads to the service loop; the oldest sample goes when full."""
+    """A bounded channel from Zenoh's threads to the service loop; the oldest sample goes when full, counted
+    and logged (at most one line per interval)."""
 
     def __init__(self, capacity: int = 4096) -> None:
         self._queue: queue.Queue[Message] = queue.Queue(maxsize=capacity)
         self.dropped = 0
+        self._warn = Throttled(log)
 
     def put(self, message: Message) -> None:
         while True:
@@ -83,8 +87,10 @@ class Inbox:
                 return
             except queue.Full:
                 with contextlib.suppress(queue.Empty):
-                    self._queue.get_nowait()
+                    lost = self._queue.get_nowait()
                     self.dropped += 1
+                    self._warn.warning("inbox-full", "the service fell behind: dropped the oldest waiting sample "
+                                       "(on %s; %d dropped so far)", lost.key, self.dropped)
 
     def get(self, timeout: float | None) -> Message | None:
         try:
@@ -117,8 +123,11 @@ class Bus:
     service: str
     vehicle: str
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
-    _publishers: dict[str, zenoh.Publisher] = field(default_factory=dict)
+    _publishers: dict[str, Any] = field(default_factory=dict)
     _seq: Iterator[int] = field(default_factory=lambda: itertools.count(1))
+    history: int = 32
+    heartbeat_s: float = 1.0
+    misses: delivery.Misses = field(default_factory=delivery.Misses)  # events seen missed and not recovered
 
     def next_seq(self) -> int:
         return next(self._seq)
@@ -126,17 +135,28 @@ class Bus:
     def put(self, key: str, payload: Envelope) -> None:
         publisher = self._publishers.get(key)
         if publisher is None:
-            publisher = self._stack.enter_context(self.session.declare_publisher(key))
+            if delivery.is_event(self.keys, key):
+                declared = delivery.event_publisher(self.session, key, self.history, self.heartbeat_s)
+            else:
+                declared = self.session.declare_publisher(key)
+            publisher = self._stack.enter_context(declared)
             self._publishers[key] = publisher
-        publisher.put(encode(payload))
+        publisher.put(delivery.wire(encode(payload)))
 
     def subscribe(self, key: str, inbox: Inbox, tag: str | None = None) -> None:
+        """Samples on ``key`` into ``inbox``; on an event key, also what its publishers still hold from before
+        this subscriber started or from a gap (so a service that was down catches up)."""
         label = tag or key
 
         def on_sample(sample: zenoh.Sample) -> None:
             inbox.put(Message(label, str(sample.key_expr), _payload_bytes(sample.payload)))
 
-        self._stack.enter_context(self.session.declare_subscriber(key, on_sample))
+        if delivery.is_event(self.keys, key):
+            subscriber, listener = delivery.event_subscriber(self.session, key, on_sample, self.misses)
+            self._stack.enter_context(subscriber)
+            self._stack.enter_context(listener)
+        else:
+            self._stack.enter_context(self.session.declare_subscriber(key, on_sample))
 
     def serve(self, key: str, inbox: Inbox, tag: str | None = None) -> None:
         """Declare a queryable; each query arrives in ``inbox`` and is answered with :func:`reply`."""
@@ -150,7 +170,7 @@ class Bus:
     def ask(self, key: str, payload: Envelope, timeout: float = 2.0) -> list[bytes]:
         """Send a query and collect the payloads of the replies that came within ``timeout`` seconds."""
         answers: list[bytes] = []
-        for reply in self.session.get(key, payload=encode(payload), timeout=timeout):
+        for reply in self.session.get(key, payload=delivery.wire(encode(payload)), timeout=timeout):
             if reply.ok is not None:
                 answers.append(_payload_bytes(reply.ok.payload))
             else:
@@ -184,7 +204,7 @@ class Bus:
 
 
 def reply(query: zenoh.Query, payload: Envelope) -> None:
-    query.reply(query.key_expr, encode(payload))
+    query.reply(query.key_expr, delivery.wire(encode(payload)))
 
 
 @contextlib.contextmanager
@@ -192,7 +212,7 @@ def open_bus(config: BusConfig, service: str, **_: Any) -> Iterator[Bus]:
     """A Zenoh session for ``service`` with its liveliness token ``<root>/health/<service>``."""
     keys = Keys(config.root)
     with zenoh.open(zenoh_config(config)) as session:
-        bus = Bus(session, keys, service, config.vehicle)
+        bus = Bus(session, keys, service, config.vehicle, history=config.history, heartbeat_s=config.heartbeat_s)
         try:
             with session.liveliness().declare_token(keys.health(service)):
                 yield bus

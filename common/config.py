@@ -33,6 +33,8 @@ class BusConfig(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     scouting: bool = False  # multicast scouting stays off unless asked for
     root: str = "aura"
     vehicle: str = "rov1"
+    history: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 32  # events each publisher keeps for late joiners
+    heartbeat_s: Annotated[float, msgspec.Meta(gt=0.0)] = 1.0  # how often an event publisher says its last seq
 
 
 def config_file(explicit: str | Path | None, environ: Mapping[str, str] | None = None) -> Path | None:

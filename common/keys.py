@@ -73,6 +73,12 @@ class Keys:
     def knowledge_search(self) -> str:
         return f"{self.root}/knowledge/search"
 
+    @property
+    def events(self) -> tuple[str, ...]:
+        """The keys whose samples are events, each published once and never to be lost (aura.common.delivery)."""
+        return (self.anomaly, self.characterisation, self.dialog_agent("*"), self.dialog_operator("*"),
+                self.diagnosis, self.diagnosis_ack_all, self.detector_control)
+
     def health(self, service: str) -> str:
         if service not in SERVICES:
             raise ValueError(f"unknown service {service!r}; known: {', '.join(SERVICES)}")

@@ -6,6 +6,7 @@ Fields may be added within a major version: readers ignore fields they do not kn
 """
 
 import math
+import zlib
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgspec
@@ -342,8 +343,30 @@ def encode(payload: Envelope) -> bytes:
     return _encoder.encode(payload)
 
 
+# What a compressed payload may inflate to: well above any AURA payload, far below what would hurt a service.
+MAX_INFLATED = 16 * 1024 * 1024
+
+
+def inflated(data: bytes) -> bytes:
+    """A payload as msgpack: zlib-compressed on the wire above a few kB (aura.common.delivery), or as it came.
+
+    An AURA payload is a msgpack map, which never starts with zlib's first byte (0x78).
+    """
+    if not data or data[0] != 0x78:
+        return data
+    inflater = zlib.decompressobj()
+    try:
+        out = inflater.decompress(data, MAX_INFLATED)
+    except zlib.error as exc:
+        raise PayloadError(f"not an AURA payload (neither msgpack nor zlib-compressed msgpack): {exc}") from None
+    if inflater.unconsumed_tail:
+        raise PayloadError(f"a compressed payload inflates past {MAX_INFLATED} bytes: refused")
+    return out
+
+
 def schema_of(data: bytes) -> str:
     """The ``schema`` field of a payload, or PayloadError if it has none."""
+    data = inflated(data)
     try:
         return _head_decoder.decode(data).schema
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
@@ -352,6 +375,7 @@ def schema_of(data: bytes) -> str:
 
 def decode(data: bytes, payload_type: type[E]) -> E:
     """Read ``data`` as ``payload_type``, or raise PayloadError saying exactly what is wrong."""
+    data = inflated(data)
     found = schema_of(data)
     name, _, major = found.rpartition("/")
     want_name, _, want_major = payload_type.SCHEMA.rpartition("/")

@@ -20,4 +20,9 @@ class AgentBSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     search_timeout: Positive = 2.0  # seconds to wait for the knowledge queryable
     resend_initial: Positive = 1.0  # first wait before a diagnosis is sent again (s, wall clock)
     resend_max: Positive = 30.0  # the backoff's ceiling
+    # One fault, one session (agent_b.joining): a later anomaly joins an open session only if this alike to it
+    # (reasoning.similarity; 0.6 is where memory's past case counts as the same fault) and the session has not
+    # been quiet (no operator turn) for longer than join_quiet_s of vehicle time.
+    join_similarity: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.6
+    join_quiet_s: Positive = 120.0
     answer_noise: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 0.1  # chance an operator misses a sign

@@ -34,6 +34,7 @@ from aura.common.schemas import (
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.agent_b import ranking
 from aura.services.agent_b.backend import Reasoner, TextKind
+from aura.services.agent_b.joining import JoinRule, session_to_join
 from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
 
@@ -187,8 +188,10 @@ class Dialogs:
 
     def __init__(self, taxonomy: Taxonomy, reasoner: Reasoner, search: Searcher, store: SessionStore, *,
                  noise: float = 0.1, knowledge_k: int = 3, max_queries: int = 4,
-                 attach: Callable[[Characterisation, str], list[str]] | None = None) -> None:
+                 attach: Callable[[Characterisation, str], list[str]] | None = None,
+                 join: JoinRule | None = None) -> None:
         self.taxonomy = taxonomy
+        self.join = join or JoinRule()
         self.attach = attach  # files worth looking at for a new anomaly, e.g. its residual picture
         self.reasoner = reasoner
         self.search = search
@@ -208,9 +211,13 @@ class Dialogs:
 
     # --- queries over the state --------------------------------------------------------------------
 
-    def open_session_for(self, vehicle: str) -> Session | None:
+    def open_sessions_for(self, vehicle: str) -> list[Session]:
+        return sorted((s for s in self.sessions.values() if s.is_open and s.vehicle == vehicle), key=lambda s: s.t)
+
+    def session_holding(self, anomaly_id: str, vehicle: str) -> Session | None:
+        """The session (open or concluded) this anomaly already belongs to."""
         for session in self.sessions.values():
-            if session.is_open and session.vehicle == vehicle:
+            if session.vehicle == vehicle and anomaly_id in session.anomaly_ids:
                 return session
         return None
 
@@ -242,15 +249,21 @@ class Dialogs:
 
     def on_characterisation(self, c: Characterisation) -> Outbox:
         self._learn_from_cases(c)
-        named = self.sessions.get(c.session) if c.session else None  # the session Agent A saw open
-        current = named if named is not None and named.is_open else self.open_session_for(c.vehicle)
-        if current is not None:
-            if c.anomaly.id in current.anomaly_ids:
-                return Outbox()  # the same characterisation again: nothing new
-            return self._join(current, c)
+        holding = self.session_holding(c.anomaly.id, c.vehicle)
+        if holding is not None:
+            # The same characterisation again (a republish, or a cache replayed to a restarted service).
+            log.debug("anomaly %s is already in session %s", c.anomaly.id, holding.session)
+            return Outbox()
         sid = session_id(c.vehicle, c.anomaly.id)
         if sid in self.sessions:
-            return Outbox()  # this anomaly's session was already concluded
+            log.info("anomaly %s: its session %s was concluded already", c.anomaly.id, sid)
+            return Outbox()
+        current, passed = session_to_join(self.open_sessions_for(c.vehicle), c, self.join, named=c.session)
+        if current is not None:
+            log.info("anomaly %s joins session %s", c.anomaly.id, current.session)
+            return self._join(current, c)
+        for why in passed:
+            log.info("anomaly %s opens a session of its own: %s", c.anomaly.id, why)
         groundings, backend = self._ground(c, [c])
         rank, rank_backend = self.reasoner.rank([c], groundings, self.taxonomy)
         session = Session(session=sid, vehicle=c.vehicle, t=c.t, characterisations=[c], groundings=groundings,

@@ -30,6 +30,7 @@ from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_b.backend import Reasoner
 from aura.services.agent_b.config import AgentBSettings
 from aura.services.agent_b.dialog import Dialogs, Outbox, session_id
+from aura.services.agent_b.joining import JoinRule
 from aura.services.agent_b.store import FileStore
 
 log = logging.getLogger("aura.agent_b")
@@ -107,7 +108,8 @@ class AgentB:
         self.dialogs = Dialogs(load_taxonomy(), reasoner, KnowledgeSearch(bus, settings.search_timeout),
                                FileStore(settings.state_dir), noise=settings.answer_noise,
                                knowledge_k=settings.knowledge_k, max_queries=settings.max_queries,
-                               attach=picture if settings.plots else None)
+                               attach=picture if settings.plots else None,
+                               join=JoinRule(settings.join_similarity, settings.join_quiet_s))
         self.resender = Resender(settings.resend_initial, settings.resend_max)
         now = time.monotonic()
         for diagnosis in self.dialogs.unacked():

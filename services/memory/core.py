@@ -15,7 +15,7 @@ from typing import Any
 import msgspec
 
 from aura.common.logs import Throttled
-from aura.common.schemas import Diagnosis, DiagnosisAck, SearchQuery, SearchResult
+from aura.common.schemas import Diagnosis, DiagnosisAck, PayloadError, SearchQuery, SearchResult, inflated
 from aura.common.taxonomy import load_taxonomy
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
@@ -179,8 +179,8 @@ class Memory:
     def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
         """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
         try:
-            raw = msgspec.msgpack.decode(data)
-        except msgspec.DecodeError:
+            raw = msgspec.msgpack.decode(inflated(data))
+        except (msgspec.DecodeError, PayloadError):
             return None
         session = raw.get("session") if isinstance(raw, dict) else None
         if not isinstance(session, str) or not session:

@@ -238,8 +238,8 @@ def test_a_characterisation_for_an_open_session_joins_it() -> None:
 
 def test_a_characterisation_naming_its_session_joins_that_one() -> None:
     dialogs = make()
-    sid = dialogs.on_characterisation(characterisation_for("tether_snag", TAX, seed=1, vehicle="rov1")).turns[0].session
-    other = characterisation_for("water_current", TAX, seed=2, vehicle="rov2")
+    sid = dialogs.on_characterisation(characterisation_for("tether_snag", TAX, seed=1, vehicle="rov2")).turns[0].session
+    other = characterisation_for("tether_snag", TAX, seed=2, vehicle="rov2")
     out = dialogs.on_characterisation(msgspec.structs.replace(other, session=sid))
     assert out.turns[0].session == sid and len(dialogs.sessions) == 1
     stale = msgspec.structs.replace(characterisation_for("water_current", TAX, seed=3, vehicle="rov2"),
