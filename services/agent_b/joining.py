@@ -14,7 +14,7 @@ real fault that follows, and its ranking never dominates the real fault's.
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 from aura.common import reasoning
 from aura.common.schemas import Anomaly, Characterisation, DialogTurn
@@ -26,6 +26,9 @@ class OpenSession(Protocol):
     session: str
     characterisations: list[Characterisation]
     transcript: list[DialogTurn]
+
+
+S = TypeVar("S", bound=OpenSession)
 
 
 @dataclass(frozen=True)
@@ -64,12 +67,12 @@ def verdict(session: OpenSession, c: Characterisation, rule: JoinRule) -> Verdic
     return Verdict(True, f"alike ({alike:.2f}) and the session is active", alike)
 
 
-def session_to_join(candidates: Iterable[OpenSession], c: Characterisation, rule: JoinRule,
-                    named: str | None = None) -> tuple[OpenSession | None, list[str]]:
+def session_to_join(candidates: Iterable[S], c: Characterisation, rule: JoinRule,
+                    named: str | None = None) -> tuple[S | None, list[str]]:
     """The open session ``c`` joins (the one Agent A named if it qualifies, else the most alike), or None; and
     why each candidate was passed over."""
     passed: list[str] = []
-    best: tuple[float, OpenSession] | None = None
+    best: tuple[float, S] | None = None
     for session in candidates:
         v = verdict(session, c, rule)
         if not v.joins:
