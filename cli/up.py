@@ -43,7 +43,7 @@ IDENTITIES: dict[str, str] = {
     "telemetry": "vehicle",
     "twin": "vehicle",
     "detector": "vehicle",
-    "memory": "topside",
+    "memory": "memory",  # only memory may acknowledge diagnoses and answer searches
     "agent-a": "topside",
     "agent-b": "agent_b",  # only agent_b may publish diagnoses, so it has a certificate of its own
 }
@@ -353,7 +353,7 @@ def up(
     edge: telemetry, twin, detector; host: memory, agent-a, agent-b; all six by default.
     Without --zenoh or --connect the services meet at a Zenoh router that `aura up` starts on --listen
     (default tcp/127.0.0.1:7447); otherwise the flags go to every service. A --zenoh folder (/etc/aura)
-    gives each service its identity's file there: vehicle.json5, topside.json5 or agent_b.json5.
+    gives each service its identity's file there: vehicle.json5, topside.json5, memory.json5 or agent_b.json5.
     """
     from aura.common.logs import setup_logging
 

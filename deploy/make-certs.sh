@@ -5,7 +5,7 @@
 #
 # Each NAME becomes a certificate's common name (CN), which the router's access control matches
 # (deploy/zenoh/router.json5). NAME defaults to the identities of deploy/zenoh: router, vehicle
-# (telemetry, twin, detector), topside (memory, agent_a), agent_b and operator. The router's
+# (telemetry, twin, detector), topside (agent_a), agent_b, memory and operator. The router's
 # certificate also carries the names and addresses that clients dial, because a client checks the
 # router against them: ROUTER_HOSTS, comma-separated, default localhost,127.0.0.1,192.168.2.2.
 # An existing CA in OUTDIR is reused, so certificates can be added later for a new operator laptop.
@@ -24,7 +24,7 @@ out=$1
 shift
 names=("$@")
 if [[ ${#names[@]} -eq 0 ]]; then
-    names=(router vehicle topside agent_b operator)
+    names=(router vehicle topside agent_b memory operator)
 fi
 days=${DAYS:-825}
 router_hosts=${ROUTER_HOSTS:-localhost,127.0.0.1,192.168.2.2}

@@ -122,9 +122,10 @@ def test_dialable(endpoint: str, expected: str) -> None:
 
 
 def test_a_zenoh_folder_gives_each_service_its_identity(tmp_path: Path) -> None:
-    commands = build_commands(["twin", "agent-a", "agent-b"], python="py", zenoh=tmp_path)
+    commands = build_commands(["twin", "agent-a", "agent-b", "memory"], python="py", zenoh=tmp_path)
     assert [c[c.index("--zenoh") + 1] for c in commands.values()] == [
-        str(tmp_path / "vehicle.json5"), str(tmp_path / "topside.json5"), str(tmp_path / "agent_b.json5")]
+        str(tmp_path / "vehicle.json5"), str(tmp_path / "topside.json5"), str(tmp_path / "agent_b.json5"),
+        str(tmp_path / "memory.json5")]
 
 
 def test_every_service_has_an_identity_with_a_shipped_config() -> None:
