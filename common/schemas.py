@@ -223,6 +223,9 @@ class DialogTurn(Envelope, kw_only=True):
     confirm: Confirmation | None = None
     backend: str | None = None
     attachments: list[str] = []  # files worth looking at, e.g. the residual plot
+    # The anomaly ids an agent turn brings into its session (the one it opens on, or one joining it): every
+    # anomaly published is accounted for in some session's turns.
+    anomalies: list[str] = []
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -270,7 +270,7 @@ class Dialogs:
                           ranking=rank, backend=_worst(backend, rank_backend))
         self.sessions[sid] = session
         opening = f"Anomaly {c.anomaly.id}: Agent A ({c.backend}) reports: {c.text}"
-        return self._agent_turn(session, opening, self._attachments(c, sid))
+        return self._agent_turn(session, opening, self._attachments(c, sid), anomalies=[c.anomaly.id])
 
     def _join(self, session: Session, c: Characterisation) -> Outbox:
         session.characterisations.append(c)
@@ -281,7 +281,7 @@ class Dialogs:
         session.ranking = rank
         session.backend = _worst(backend, rank_backend)
         return self._agent_turn(session, f"New evidence joins this session: anomaly {c.anomaly.id}: {c.text}",
-                                self._attachments(c, session.session))
+                                self._attachments(c, session.session), anomalies=[c.anomaly.id])
 
     def _attachments(self, c: Characterisation, sid: str) -> list[str]:
         if self.attach is None:
@@ -448,7 +448,8 @@ class Dialogs:
                                     test=ranking.confirming_check(label, self.taxonomy, asked)))
         return found
 
-    def _agent_turn(self, session: Session, preface: str, attachments: Sequence[str] = ()) -> Outbox:
+    def _agent_turn(self, session: Session, preface: str, attachments: Sequence[str] = (),
+                    anomalies: Sequence[str] = ()) -> Outbox:
         belief = self.belief(session)
         check_id, _gain = ranking.best_check(belief, self.taxonomy, self.noise, session.asked)
         hyps = self.hypotheses(session)
@@ -456,7 +457,8 @@ class Dialogs:
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
                           turn=len(session.transcript), who="agent",
                           kind="question" if check_id else "hypotheses", text=text, hypotheses=hyps,
-                          check=check_id, backend=session.backend, attachments=list(attachments))
+                          check=check_id, backend=session.backend, attachments=list(attachments),
+                          anomalies=list(anomalies))
         session.transcript.append(turn)
         self.store.save(session)
         return Outbox(turns=[turn])
