@@ -22,6 +22,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "agents": ("aura.services.agent_a.bench", "aura.services.agent_b.bench"),
     "paper": ("aura.bench_paper",),
     "demo": ("aura.bench_demo",),
+    "reliability": ("aura.bench_reliability",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).

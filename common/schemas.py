@@ -347,7 +347,7 @@ def encode(payload: Envelope) -> bytes:
 
 
 # What a compressed payload may inflate to: well above any AURA payload, far below what would hurt a service.
-MAX_INFLATED = 16 * 1024 * 1024
+MAX_INFLATED = 2 * 1024 * 1024
 
 
 def inflated(data: bytes) -> bytes:
