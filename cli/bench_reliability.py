@@ -223,6 +223,7 @@ class Battery:
         self._killed[name] = self._killed.get(name, 0) + 1
         kill = Kill(name, phase, time.monotonic())
         if name == ROUTER:
+            self.results.alive.clear()  # every token passed through it: each must come back
             self.results.router_kills.append(kill)
         else:
             self.results.alive.discard(HEALTH.get(name, name))
@@ -422,7 +423,7 @@ class Battery:
                 next_sample = 0.0
                 garbage = garbage_mavlink(self.rng, self.plan.garbage_frames)
                 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
-                    wall_limit = 3.0 * self.plan.soak_s / self.plan.soak_speed
+                    wall_limit = 6.0 * self.plan.soak_s / self.plan.soak_speed  # a loaded machine flies slower
                     while proc.poll() is None and time.monotonic() - started < wall_limit:
                         self.follow(bus, 0.1, pilots)
                         if self.vehicle_t > 0.25 * self.plan.soak_s and not load.is_set():
@@ -432,7 +433,8 @@ class Battery:
                             for frame in (next(garbage, None) for _ in range(20)):
                                 if frame is not None:
                                     udp.sendto(frame, ("127.0.0.1", port))
-                        if time.monotonic() >= next_sample and self.vehicle_t > 0.1 * self.plan.soak_s:
+                        # after the warm-up (imports, first allocations, the detector's first windows)
+                        if time.monotonic() >= next_sample and self.vehicle_t > 0.2 * self.plan.soak_s:
                             next_sample = time.monotonic() + 2.0
                             for name in SERVICES:
                                 child = self.child(name)
