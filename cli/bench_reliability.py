@@ -134,6 +134,7 @@ class Kill:
     phase: str
     at: float  # monotonic
     recovered_s: float | None = None
+    gone: bool = False  # its token was seen missing since
 
 
 @dataclass
@@ -180,6 +181,7 @@ class Battery:
         self.vehicle_t = 0.0
         self._supervisors: list[Any] = []
         self._killed: dict[str, int] = {}
+        self._next_ask = 0.0
         self._restarts = 0  # every exit the supervisors saw, the battery's kills included
         self._rss: float | None = None
 
@@ -237,7 +239,10 @@ class Battery:
             with contextlib.suppress(PayloadError):  # the battery's own malformed payloads echo back here
                 self.handle(bus, message, pilots, dive)
             message = self.inbox.get(timeout=0)
-        self.recoveries()
+        if not self.all_recovered() and time.monotonic() >= self._next_ask:
+            # the tokens present now, asked of the router: a liveliness event can go missing across its restart
+            self._next_ask = time.monotonic() + 0.25
+            self.recoveries(bus.alive(timeout=0.5))
 
     def handle(self, bus: Bus, m: Message, pilots: dict[str, Any], dive: "DiveState | None") -> None:
         r = self.results
@@ -297,15 +302,23 @@ class Battery:
     def session_anomalies(self, turn: DialogTurn) -> list[Anomaly]:
         return [self.results.anomalies[a] for a in turn.anomalies if a in self.results.anomalies]
 
-    def recoveries(self) -> None:
+    def recoveries(self, present: set[str]) -> None:
+        """A kill is recovered once its service's token was seen gone and then back (every token, for the router)."""
         now = time.monotonic()
         for kill in self.results.kills:
-            if kill.recovered_s is None and HEALTH.get(kill.service, kill.service) in self.results.alive:
-                kill.recovered_s = now - kill.at
+            name = HEALTH.get(kill.service, kill.service)
+            if kill.recovered_s is None:
+                if name not in present:
+                    kill.gone = True
+                elif kill.gone:
+                    kill.recovered_s = now - kill.at
         everyone = {HEALTH.get(s, s) for s in SERVICES if self.child(s) is not None}
         for kill in self.results.router_kills:
-            if kill.recovered_s is None and everyone and everyone <= self.results.alive:
-                kill.recovered_s = now - kill.at
+            if kill.recovered_s is None:
+                if not everyone <= present:
+                    kill.gone = True
+                elif kill.gone:
+                    kill.recovered_s = now - kill.at
 
     # --- the run ----------------------------------------------------------------------------------------
 
@@ -338,6 +351,7 @@ class Battery:
         end = time.monotonic() + timeout
         while not wanted <= self.results.alive and time.monotonic() < end:
             self.follow(bus, 0.2, {})
+            self.results.alive |= bus.alive(timeout=0.5)
         if not wanted <= self.results.alive:
             raise RuntimeError(f"services never came up: {sorted(wanted - self.results.alive)}")
 
@@ -586,6 +600,5 @@ class DiveState:
 
 def run(quick: bool, seed: int) -> dict[str, Any]:
     plan = QUICK if quick else FULL
-    with tempfile.TemporaryDirectory(prefix="aura-reliability-") as tmp:
-        battery = Battery(Path(tmp), plan, seed)
-        return battery.run()
+    workdir = Path(tempfile.mkdtemp(prefix="aura-reliability-"))  # kept: the services' logs are worth a look
+    return {**Battery(workdir, plan, seed).run(), "logs": str(workdir / "services.log")}
