@@ -430,7 +430,9 @@ class Battery:
         self.vehicle_t = 0.0
         started = time.monotonic()
         load = threading.Event()
+        unload = threading.Event()
         loaded: list[int] = [0]
+        flood: threading.Thread | None = None
         with self.supervised(self.edge_commands(config, port)):
             self.wait_up(bus, SERVICES, 120.0)
             with run_once(sim, self.log) as proc:
@@ -442,7 +444,8 @@ class Battery:
                         self.follow(bus, 0.1, pilots)
                         if self.vehicle_t > 0.25 * self.plan.soak_s and not load.is_set():
                             load.set()
-                            threading.Thread(target=self.saturate, args=(bus, loaded), daemon=True).start()
+                            flood = threading.Thread(target=self.saturate, args=(bus, loaded, unload), daemon=True)
+                            flood.start()
                         if self.vehicle_t > 0.1 * self.plan.soak_s:
                             for frame in (next(garbage, None) for _ in range(20)):
                                 if frame is not None:
@@ -454,6 +457,9 @@ class Battery:
                                 child = self.child(name)
                                 if child is not None and (mb := rss_mb(child.pid)) is not None:
                                     samples.setdefault(f"{name}:{child.pid}", []).append((self.vehicle_t, mb))
+                unload.set()
+                if flood is not None:
+                    flood.join(timeout=30.0)
         soaked = self.vehicle_t
         growth = [_slope(points) * 3600.0 for points in samples.values() if len(points) >= 5]
         self.results.tried["soak"] = {"vehicle_s": round(soaked, 1), "telemetry_hz": 50,
@@ -464,17 +470,19 @@ class Battery:
                                                      for k, v in samples.items() if len(v) >= 5}
         self._rss = max(growth) if growth else None
 
-    def saturate(self, bus: Bus, loaded: list[int]) -> None:
-        """As much as the bus takes for a while, on a key of its own, with a subscriber at the far end."""
+    def saturate(self, bus: Bus, loaded: list[int], unload: threading.Event) -> None:
+        """As much as the bus takes for 20 s (or until the soak ends), on a key of its own, with a subscriber at
+        the far end."""
         payload = self.rng.randbytes(256 * 1024)
-        end = time.monotonic() + 20.0
+        started = time.monotonic()
+        end = started + 20.0
         with open_bus(BusConfig(connect=[self.hub]), "twin") as far, contextlib.ExitStack() as stack:
             stack.enter_context(far.session.declare_subscriber(f"{far.keys.root}/load/**", lambda _s: None))
             with bus.session.declare_publisher(f"{bus.keys.root}/load/flood") as publisher:
-                while time.monotonic() < end:
+                while time.monotonic() < end and not unload.is_set():
                     publisher.put(payload)
                     loaded[0] += len(payload)
-        self.results.tried["bus_load_mb_s"] = round(loaded[0] / 20.0 / 1e6, 1)
+        self.results.tried["bus_load_mb_s"] = round(loaded[0] / max(1e-3, time.monotonic() - started) / 1e6, 1)
 
     def settle(self, bus: Bus) -> dict[str, Any]:
         """Let the last dialogs finish, then count what was lost."""
