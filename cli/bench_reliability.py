@@ -428,7 +428,6 @@ class Battery:
         samples: dict[str, list[tuple[float, float]]] = {}
         pilots: dict[str, Any] = {}
         self.vehicle_t = 0.0
-        started = time.monotonic()
         load = threading.Event()
         unload = threading.Event()
         loaded: list[int] = [0]
@@ -436,38 +435,43 @@ class Battery:
         with self.supervised(self.edge_commands(config, port)):
             self.wait_up(bus, SERVICES, 120.0)
             with run_once(sim, self.log) as proc:
+                started = time.monotonic()
                 next_sample = 0.0
                 garbage = garbage_mavlink(self.rng, self.plan.garbage_frames)
                 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
-                    wall_limit = 6.0 * self.plan.soak_s / self.plan.soak_speed  # a loaded machine flies slower
-                    while proc.poll() is None and time.monotonic() - started < wall_limit:
+                    # on the wall clock: the garbage frames' clock jumps may stop the telemetry's vehicle time
+                    expected = self.plan.soak_s / self.plan.soak_speed
+                    wall_limit = 6.0 * expected  # a loaded machine flies slower
+                    while proc.poll() is None and (elapsed := time.monotonic() - started) < wall_limit:
                         self.follow(bus, 0.1, pilots)
-                        if self.vehicle_t > 0.25 * self.plan.soak_s and not load.is_set():
+                        if elapsed > 0.25 * expected and not load.is_set():
                             load.set()
                             flood = threading.Thread(target=self.saturate, args=(bus, loaded, unload), daemon=True)
                             flood.start()
-                        if self.vehicle_t > 0.1 * self.plan.soak_s:
+                        if elapsed > 0.1 * expected:
                             for frame in (next(garbage, None) for _ in range(20)):
                                 if frame is not None:
                                     udp.sendto(frame, ("127.0.0.1", port))
                         # after the warm-up (imports, first allocations, the detector's first windows)
-                        if time.monotonic() >= next_sample and self.vehicle_t > 0.2 * self.plan.soak_s:
+                        if time.monotonic() >= next_sample and elapsed > 0.2 * expected:
                             next_sample = time.monotonic() + 2.0
                             for name in SERVICES:
                                 child = self.child(name)
                                 if child is not None and (mb := rss_mb(child.pid)) is not None:
-                                    samples.setdefault(f"{name}:{child.pid}", []).append((self.vehicle_t, mb))
+                                    samples.setdefault(f"{name}:{child.pid}", []).append((elapsed, mb))
+                    flown = self.plan.soak_s + 10.0 if proc.poll() == 0 else None  # its --duration, if it got there
+                    wall = time.monotonic() - started
                 unload.set()
                 if flood is not None:
                     flood.join(timeout=30.0)
-        soaked = self.vehicle_t
-        growth = [_slope(points) * 3600.0 for points in samples.values() if len(points) >= 5]
-        self.results.tried["soak"] = {"vehicle_s": round(soaked, 1), "telemetry_hz": 50,
-                                      "wall_s": round(time.monotonic() - started, 1),
+        # MB per hour of vehicle time: the slope on the wall clock, times wall seconds per vehicle second
+        per_vehicle_h = 3600.0 * wall / flown if flown else None
+        growth = [_slope(points) * per_vehicle_h for points in samples.values() if len(points) >= 5 and per_vehicle_h]
+        self.results.tried["soak"] = {"vehicle_s": flown, "telemetry_hz": 50, "wall_s": round(wall, 1),
                                       "garbage_mavlink_frames": self.plan.garbage_frames,
                                       "bus_load_bytes": loaded[0]}
-        self.results.tried["rss_growth_mb_per_h"] = {k.split(":")[0]: round(_slope(v) * 3600.0, 2)
-                                                     for k, v in samples.items() if len(v) >= 5}
+        self.results.tried["rss_growth_mb_per_h"] = {k.split(":")[0]: round(_slope(v) * per_vehicle_h, 2)
+                                                     for k, v in samples.items() if len(v) >= 5 and per_vehicle_h}
         self._rss = max(growth) if growth else None
 
     def saturate(self, bus: Bus, loaded: list[int], unload: threading.Event) -> None:
