@@ -27,6 +27,7 @@ from aura.services.agent_b.examples import characterisation_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 DOWN_S = 1.6  # how long the service stays dead, as in the issue's test
+HEALTH_NAMES = {"agent-a": "agent_a", "agent-b": "agent_b"}
 
 
 @contextmanager
@@ -57,6 +58,16 @@ def first(inbox: Inbox, tag: str, kind: type[Any], wait_for: Callable[..., None]
 Aura = Callable[..., AbstractContextManager["Popen[bytes]"]]
 
 
+def down_when_published(aura: Aura, service: list[str], bus: Bus, *, env: dict[str, str], log: Path,
+                        wait_serving: Any, key: str, payload: Any) -> None:
+    """Start the service, kill it with SIGKILL, publish its input while it is dead, and let 1.6 s pass."""
+    with aura(service, env=env, log=log) as proc:
+        wait_serving(bus, proc, log, HEALTH_NAMES.get(service[0], service[0]))
+        killed(proc)
+    bus.put(key, payload)  # nobody hears it now
+    time.sleep(DOWN_S)
+
+
 def test_agent_b_killed_at_the_characterisation_opens_the_session_on_restart(
         tmp_path: Path, free_port: Any, bus_root: str, aura: Aura, wait_serving: Any, wait_for: Any) -> None:
     port = free_port()
@@ -67,11 +78,8 @@ def test_agent_b_killed_at_the_characterisation_opens_the_session_on_restart(
     with hub(port, bus_root, "agent_a") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.dialog_agent("*"), inbox, tag="turn")
-        with aura(args, env=env, log=log) as proc:
-            wait_serving(bus, proc, log, "agent_b")
-            killed(proc)
-        bus.put(bus.keys.characterisation, c)  # nobody hears it now
-        time.sleep(DOWN_S)
+        down_when_published(aura, args, bus, env=env, log=log, wait_serving=wait_serving, key=bus.keys.characterisation,
+                            payload=c)
         with aura(args, env=env, log=log) as proc:
             wait_serving(bus, proc, log, "agent_b")
             turn = first(inbox, "turn", DialogTurn, wait_for, "the session's opening turn")
@@ -89,11 +97,8 @@ def test_agent_a_killed_at_the_anomaly_characterises_it_on_restart(
     with hub(port, bus_root, "detector") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.characterisation, inbox, tag="c")
-        with aura(args, env=env, log=log) as proc:
-            wait_serving(bus, proc, log, "agent_a")
-            killed(proc)
-        bus.put(bus.keys.anomaly, anomaly)
-        time.sleep(DOWN_S)
+        down_when_published(aura, args, bus, env=env, log=log, wait_serving=wait_serving, key=bus.keys.anomaly,
+                            payload=anomaly)
         with aura(args, env=env, log=log) as proc:
             wait_serving(bus, proc, log, "agent_a")
             c = first(inbox, "c", Characterisation, wait_for, "the characterisation")
@@ -113,11 +118,8 @@ def test_memory_killed_at_the_diagnosis_stores_it_on_restart(
     with hub(port, bus_root, "agent_b") as bus:
         inbox = Inbox()
         bus.subscribe(bus.keys.diagnosis_ack_all, inbox, tag="ack")
-        with aura(args, env=env, log=log) as proc:
-            wait_serving(bus, proc, log, "memory")
-            killed(proc)
-        bus.put(bus.keys.diagnosis, diagnosis)  # once: no resend, so only the cache can bring it
-        time.sleep(DOWN_S)
+        down_when_published(aura, args, bus, env=env, log=log, wait_serving=wait_serving, key=bus.keys.diagnosis,
+                            payload=diagnosis)
         with aura(args, env=env, log=log) as proc:
             wait_serving(bus, proc, log, "memory")
             ack = first(inbox, "ack", DiagnosisAck, wait_for, "memory's acknowledgement")
@@ -131,11 +133,9 @@ def test_the_detector_killed_at_a_nominal_mark_applies_it_on_restart(
     env = {"AURA_BUS__ROOT": bus_root}
     log = tmp_path / "detector.log"
     with hub(port, bus_root, "operator") as bus:
-        with aura(args, env=env, log=log) as proc:
-            wait_serving(bus, proc, log, "detector")
-            killed(proc)
-        bus.put(bus.keys.detector_control, Control(command="nominal", nominal=True, by="operator"))
-        time.sleep(DOWN_S)
+        mark = Control(command="nominal", nominal=True, by="operator")
+        down_when_published(aura, args, bus, env=env, log=log, wait_serving=wait_serving,
+                            key=bus.keys.detector_control, payload=mark)
         heard = log.read_text().count("nominal running on")
         with aura(args, env=env, log=log) as proc:
             wait_serving(bus, proc, log, "detector")
