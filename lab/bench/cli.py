@@ -24,6 +24,7 @@ BENCHES: dict[str, tuple[str, ...]] = {
     "demo": ("aura.lab.bench.demo",),
     "learning": ("aura.lab.bench.learning",),
     "logs": ("aura.lab.bench.logs",),
+    "reliability": ("aura.lab.bench.reliability",),
 }
 
 # The benches that can run on vehicles commissioned first (twins fitted to their nominal logs).

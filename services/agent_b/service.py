@@ -31,6 +31,7 @@ from aura.common.taxonomy import load_taxonomy
 from aura.services.agent_b.backend import Reasoner
 from aura.services.agent_b.config import AgentBSettings
 from aura.services.agent_b.dialog import Dialogs, Outbox
+from aura.services.agent_b.joining import JoinRule
 from aura.services.agent_b.store import FileStore
 
 log = logging.getLogger("aura.agent_b")
@@ -80,7 +81,8 @@ class AgentB:
         self.dialogs = Dialogs(load_taxonomy(), reasoner, KnowledgeSearch(bus, settings.search_timeout),
                                FileStore(settings.state_dir), noise=settings.answer_noise,
                                knowledge_k=settings.knowledge_k, max_queries=settings.max_queries,
-                               attach=picture if settings.plots else None)
+                               attach=picture if settings.plots else None,
+                               join=JoinRule(settings.join_similarity, settings.join_quiet_s))
         # each unacknowledged diagnosis: sent at once, then again after a doubling wait
         self.resender: Retries[str] = Retries(Backoff(settings.resend_initial, 2.0, settings.resend_max))
         now = time.monotonic()

@@ -15,7 +15,16 @@ from typing import Any
 import msgspec
 
 from aura.common.logs import Throttled
-from aura.common.schemas import RESERVED_LABELS, Diagnosis, DiagnosisAck, LabelModel, SearchQuery, SearchResult
+from aura.common.schemas import (
+    RESERVED_LABELS,
+    Diagnosis,
+    DiagnosisAck,
+    LabelModel,
+    PayloadError,
+    SearchQuery,
+    SearchResult,
+    inflated,
+)
 from aura.common.taxonomy import load_taxonomy
 from aura.reasoning.label_models import prepare
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
@@ -195,8 +204,8 @@ class Memory:
     def ack_for_unreadable(self, data: bytes, error: str) -> DiagnosisAck | None:
         """A negative acknowledgement for a diagnosis that cannot be read, when its session id can."""
         try:
-            who = _who.decode(data)
-        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):  # no map, or nested past reason
+            who = _who.decode(inflated(data))
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError, PayloadError):  # no map, or too deep
             return None
         if not who.session:
             return None

@@ -3,9 +3,9 @@
 from collections import Counter
 
 from aura.common.taxonomy import load_taxonomy
-from aura.common.vehicle import OUTSIDE_TAXONOMY, parse_fault
 from aura.lab.bench.learning import OUTSIDE, Dive, season, summary
 from aura.lab.bench.paper import Outcome
+from aura.sim.faults import OUTSIDE_TAXONOMY, parse_fault
 
 
 def test_a_season_meets_every_cause_anew_each_time_and_two_outside_the_taxonomy() -> None:

@@ -7,8 +7,8 @@ import pytest
 
 from aura.lab.bench.logs import (
     NOMINAL,
+    EmptyTopside,
     RecordingError,
-    Topside,
     default_folder,
     discover,
     measure_run,
@@ -86,7 +86,7 @@ def test_a_real_autopilot_thruster_fault_is_caught_after_its_onset_out_of_the_bo
     rec = read_sidecar(DEV / "F2.tlog")
     setup = shipped("vectored")
     assert setup.twin == {"input": "servo"} and setup.detector == {"draw": False}
-    with Topside() as parts:
+    with EmptyTopside() as parts:
         out = measure_run(rec, setup, parts)
     assert out["detected"], out
     assert 0.0 <= out["delay_s"] <= 5.0
