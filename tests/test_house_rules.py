@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {"cli": "aura", "common": "aura.common", "lab": "aura.lab", "reasoning": "aura.reasoning",
             "services": "aura.services", "sim": "aura.sim"}
 # The bus adapters that may import zenoh; besides them, the CLI wiring (cli/, services/*/cli.py) and the lab.
-ZENOH_ADAPTERS = {"common/bus.py", "services/operator/client.py"}
+ZENOH_ADAPTERS = {"common/bus.py", "common/delivery.py", "services/operator/client.py"}
 
 
 def sources() -> Iterator[Path]:

@@ -71,9 +71,12 @@ def mavproxy_texts(tlog: Path) -> list[tuple[float, str]]:
     log = mavutil.mavlogfile(str(tlog))
     pending: dict[int, dict[int, str]] = {}
     out: list[tuple[float, str]] = []
-    while (m := log.recv_match(type="STATUSTEXT")) is not None:
-        if (whole := join(pending, m)) is not None:
-            out.append((m._timestamp, whole))
+    try:
+        while (m := log.recv_match(type="STATUSTEXT")) is not None:
+            if (whole := join(pending, m)) is not None:
+                out.append((m._timestamp, whole))
+    finally:
+        log.close()
     return out
 
 
