@@ -10,9 +10,8 @@ import statistics
 import threading
 import time
 import uuid
-from typing import Any
+from typing import Any, TypedDict
 
-import msgspec
 from rich.progress import track
 
 from aura.common.bus import free_port
@@ -41,7 +40,31 @@ def _anomaly(rng: random.Random, n: int) -> tuple[Anomaly, list[RetrievedCase]]:
     return build(rows, anomaly_id=f"bench-{n}", shares=rng.random() < 0.8), cases
 
 
-def rules_latency(n: int, seed: int) -> dict[str, float]:
+class RulesLatency(TypedDict):
+    agent_a_ms_p50: float
+    agent_a_ms_p95: float
+    agent_a_ms_max: float
+
+
+class LLMLatency(TypedDict):
+    agent_a_llm_overhead_ms_p95: float
+
+
+class FallbackFigures(TypedDict):
+    fallback_s: float
+    fallback_s_mean: float
+    fallback_total_s: float
+    fallback_timeout_s: float
+
+
+class AgentAFigures(RulesLatency, LLMLatency, FallbackFigures):
+    """What `aura bench agents` measures of Agent A (figures in ms and s, to 4 decimals)."""
+
+    agent_a_samples: int
+    agent_a_targets: dict[str, float]
+
+
+def rules_latency(n: int, seed: int) -> RulesLatency:
     rng = random.Random(seed)
     taxonomy = load_taxonomy()
     settings = AgentASettings()
@@ -52,10 +75,11 @@ def rules_latency(n: int, seed: int) -> dict[str, float]:
         start = time.perf_counter()
         characterise(anomaly, cases, None, settings=settings, taxonomy=taxonomy)
         ms.append((time.perf_counter() - start) * 1000.0)
-    return {"agent_a_ms_p50": statistics.median(ms), "agent_a_ms_p95": _p95(ms), "agent_a_ms_max": max(ms)}
+    return {"agent_a_ms_p50": round(statistics.median(ms), 4), "agent_a_ms_p95": round(_p95(ms), 4),
+            "agent_a_ms_max": round(max(ms), 4)}
 
 
-def llm_latency(n: int, seed: int) -> dict[str, float]:
+def llm_latency(n: int, seed: int) -> LLMLatency:
     """The ollama path's own overhead: the real client against the fake server answering at once."""
     rng = random.Random(seed)
     ms = []
@@ -68,7 +92,7 @@ def llm_latency(n: int, seed: int) -> dict[str, float]:
                 raise RuntimeError(f"the fake server's answer was not used: {result.backend}")
             ms.append(result.elapsed_ms)
         chat.close()
-    return {"agent_a_llm_overhead_ms_p95": _p95(ms)}
+    return {"agent_a_llm_overhead_ms_p95": round(_p95(ms), 4)}
 
 
 def _heard(bus: Any, inbox: Any, anomaly: Anomaly, timeout_s: float) -> bool:
@@ -89,7 +113,7 @@ def _heard(bus: Any, inbox: Any, anomaly: Anomaly, timeout_s: float) -> bool:
     return False
 
 
-def fallback_on_bus(timeout_s: float, runs: int, seed: int) -> dict[str, float]:
+def fallback_on_bus(timeout_s: float, runs: int, seed: int) -> FallbackFigures:
     """Anomaly published → characterisation received, the LLM never answering; minus the LLM's timeout.
 
     Agent A's service runs in this process on a real Zenoh session; a stand-in memory answers at once
@@ -148,16 +172,12 @@ def fallback_on_bus(timeout_s: float, runs: int, seed: int) -> dict[str, float]:
             stop.set()
             worker.join(timeout=10.0)
             chat.close()
-    return {"fallback_s": max(overshoot), "fallback_s_mean": statistics.fmean(overshoot),
-            "fallback_total_s": max(totals), "fallback_timeout_s": timeout_s}
+    return {"fallback_s": round(max(overshoot), 4), "fallback_s_mean": round(statistics.fmean(overshoot), 4),
+            "fallback_total_s": round(max(totals), 4), "fallback_timeout_s": round(timeout_s, 4)}
 
 
-def run(quick: bool, seed: int) -> dict[str, object]:
-    out: dict[str, Any] = {}
+def run(quick: bool, seed: int) -> AgentAFigures:
     n = 200 if quick else 2000
-    out.update(rules_latency(n, seed))
-    out.update(llm_latency(20 if quick else 200, seed))
-    out.update(fallback_on_bus(timeout_s=0.5 if quick else 2.0, runs=2 if quick else 5, seed=seed))
-    out["agent_a_samples"] = n
-    out["agent_a_targets"] = {"agent_a_ms_p95": 50.0, "fallback_s": 1.0}
-    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in msgspec.to_builtins(out).items()}
+    return {**rules_latency(n, seed), **llm_latency(20 if quick else 200, seed),
+            **fallback_on_bus(timeout_s=0.5 if quick else 2.0, runs=2 if quick else 5, seed=seed),
+            "agent_a_samples": n, "agent_a_targets": {"agent_a_ms_p95": 50.0, "fallback_s": 1.0}}

@@ -1,6 +1,6 @@
 """`aura bench NAME`: every benchmark the project keeps, as a table for people or one JSON object.
 
-Each benchmark is a module with `run(quick: bool, seed: int) -> dict` (those in COMMISSIONED also take
+Each benchmark is a module with `run(quick: bool, seed: int)` returning a TypedDict (those in COMMISSIONED also take
 `commissioned=True`, those in ADAPTED `adapted=True`); this module only finds it, runs it and prints what it
 measured.
 """
@@ -32,7 +32,7 @@ COMMISSIONED = ("detect", "paper")
 # The benches that can run on vehicles whose detector adapted in a marked-nominal dive first.
 ADAPTED = ("detect",)
 
-Runner = Callable[..., dict[str, Any]]
+Runner = Callable[..., Mapping[str, object]]
 
 
 def runners(name: str) -> list[Runner]:

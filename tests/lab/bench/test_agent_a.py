@@ -13,5 +13,5 @@ def test_quick_bench_reports_its_figures() -> None:
     for name in ("agent_a_ms_p95", "agent_a_llm_overhead_ms_p95", "fallback_s", "fallback_total_s"):
         value = figures[name]
         assert isinstance(value, float) and math.isfinite(value), name
-    assert figures["fallback_total_s"] >= figures["fallback_timeout_s"]  # type: ignore[operator]
+    assert figures["fallback_total_s"] >= figures["fallback_timeout_s"]
     assert figures["agent_a_samples"] == 200
