@@ -27,6 +27,7 @@ import gc
 import math
 import time
 from collections.abc import Iterator
+from typing import TypedDict
 
 import msgspec
 import numpy as np
@@ -59,6 +60,58 @@ def _stream(params: VehicleParams, seconds: float, seed: int, faults: tuple[str,
             yield tel
 
 
+class Fitted(TypedDict):
+    start: float
+    true: float
+    fitted: float
+
+
+class FitFigures(TypedDict):
+    log_s: float
+    knobs: dict[str, float]
+    net_buoyancy_n: Fitted
+    surge_speed_at_20n: Fitted
+    heldout_cost_before: float
+    heldout_cost_after: float
+    twin_runs: int
+
+
+class DeadThrusterFigures(TypedDict):
+    fault: str
+    onset_s: float
+    residual_rms: dict[str, float]
+    nominal_rms_before_onset: dict[str, float]
+    ratio: dict[str, float | None]  # None where the nominal residual is zero
+
+
+class TwinFigures(TypedDict):
+    """What `aura bench twin` measures (see the module's docstring)."""
+
+    quick: bool
+    seed: int
+    vehicle: str
+    real_vehicle: str
+    input: str
+    reanchor_policy: str
+    physics_hz: int
+    control_hz: int
+    mission_s: float
+    samples: int
+    real_time_factor: float
+    real_time_factor_wall: float
+    latency_p50_ms: float
+    latency_p99_ms: float
+    latency_cpu_p99_ms: float
+    nominal_residual_rms: dict[str, list[float]]  # per channel, one per quarter of the mission
+    nominal_growth_q4_over_q1: dict[str, float | None]
+    reanchors_per_min: float
+    reanchors: dict[str, int]
+    servo_input_residual_rms: dict[str, float]
+    servo_input_s: float
+    fit: FitFigures
+    dead_thruster: DeadThrusterFigures
+
+
 def _diff(name: str, twin: float, real: float) -> float:
     d = twin - real
     return wrap_angle(d) if CHANNELS[name].angle else d
@@ -74,7 +127,7 @@ def _rms(xs: list[float]) -> float:
     return math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else math.nan
 
 
-def run(quick: bool, seed: int) -> dict[str, object]:
+def run(quick: bool, seed: int) -> TwinFigures:
     base = load_params("bluerov2")
     real = base.randomised(np.random.default_rng(seed))
     settings = TwinSettings()

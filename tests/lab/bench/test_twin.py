@@ -16,6 +16,6 @@ def test_quick_bench_reports_the_figures() -> None:
     fault = result["dead_thruster"]
     assert isinstance(fault, dict)
     # The reference fault stands out of the nominal residual where ArduSub says it shows.
-    assert fault["ratio"]["servo1"] > 2.0
-    assert fault["ratio"]["yaw_rate"] > 2.0
-    assert 5.0 <= float(result["reanchors_per_min"]) <= 10.0  # type: ignore[arg-type]
+    assert (fault["ratio"]["servo1"] or 0.0) > 2.0  # None: no nominal residual to compare with
+    assert (fault["ratio"]["yaw_rate"] or 0.0) > 2.0
+    assert 5.0 <= float(result["reanchors_per_min"]) <= 10.0
