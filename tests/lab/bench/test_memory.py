@@ -20,7 +20,7 @@ def test_the_quick_bench_reports_every_figure() -> None:
     result = run(quick=True, seed=3)
     assert result["primed_cases"] == 4
     recall = result["recall_at_3"]
-    assert recall is None or 0.0 <= float(recall) <= 1.0  # type: ignore[arg-type]
+    assert recall is None or 0.0 <= float(recall) <= 1.0
     p95 = result["query_p95_ms"]
     assert isinstance(p95, dict) and set(p95) == {"200"} and p95["200"] > 0
     lexical = result["lexical_p95_ms"]
