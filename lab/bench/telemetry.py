@@ -26,7 +26,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal, TypedDict
 
 import numpy as np
 from rich.console import Console
@@ -55,7 +55,32 @@ def _record_log(path: Path, seconds: float, seed: int) -> None:
                 out.write(struct.pack(">Q", stamp) + link.encode(msg))
 
 
-def ingest(log: Path, limit: int | None) -> dict[str, Any]:
+class IngestFigures(TypedDict):
+    messages_per_s: float
+    ingest_messages: int
+    ingest_samples: int
+
+
+class LatencyFigures(TypedDict):
+    latency_p50_ms: float
+    latency_p99_ms: float
+    latency_max_ms: float
+    latency_samples: int
+
+
+class TelemetryFigures(IngestFigures, LatencyFigures):
+    """What `aura bench telemetry` measures (see the module's docstring)."""
+
+    ingest_log: str
+    sim_real_time_factor: float
+    sim_real_time_factor_heavy: float
+    baseline_udp_hop_p99_ms: float
+    load_average_1min: float
+    cpu_count: int | None
+    targets: dict[str, str]
+
+
+def ingest(log: Path, limit: int | None) -> IngestFigures:
     """Read, assemble and encode a log at full speed in this one thread: messages per second."""
     from aura.services.telemetry.assembler import Assembler
     from aura.services.telemetry.config import TelemetrySettings
@@ -139,7 +164,7 @@ def subscribe(endpoint: str, out_path: str, seconds: float) -> None:
             out.write(json.dumps([arrived, sample.t, sample.link]) + "\n")
 
 
-def latency(vehicle_seconds: float, speed: float, seed: int) -> dict[str, Any]:
+def latency(vehicle_seconds: float, speed: float, seed: int) -> LatencyFigures:
     """A simulated vehicle on a UDP socket → `aura telemetry` (a process) → Zenoh → a subscriber process.
 
     Both ends stamp with the same monotonic clock (CLOCK_MONOTONIC, shared by the processes of a host).
@@ -233,23 +258,28 @@ def udp_baseline(n: int, period: float) -> float:
     return float(np.percentile(hops, 99))
 
 
-def run(quick: bool, seed: int) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def run(quick: bool, seed: int) -> TelemetryFigures:
     with tempfile.TemporaryDirectory() as tmp:
         log = REAL_LOG
         if not log.is_file():
             log = Path(tmp) / "sim.tlog"
             _record_log(log, 20.0 if quick else 120.0, seed)
-        out["ingest_log"] = "ardusub small.tlog (real)" if log == REAL_LOG else "recorded from aura sim"
-        out.update(ingest(log, 5000 if quick else None))
+        ingest_log = "ardusub small.tlog (real)" if log == REAL_LOG else "recorded from aura sim"
+        ingested = ingest(log, 5000 if quick else None)
     seconds = 10.0 if quick else 120.0
-    out["sim_real_time_factor"] = sim_speed("vectored", seconds, seed)
-    out["sim_real_time_factor_heavy"] = sim_speed("vectored_6dof", seconds, seed)
+    sim_rtf = sim_speed("vectored", seconds, seed)
+    sim_rtf_heavy = sim_speed("vectored_6dof", seconds, seed)
     # Ten times real time: 100 samples a second, every one of them timed.
-    out.update(latency(20.0 if quick else 300.0, 10.0, seed))
-    # The host is shared: a latency tail mostly measures how long a runnable process waits for a core.
-    out["baseline_udp_hop_p99_ms"] = udp_baseline(200 if quick else 1000, 0.01)
-    out["load_average_1min"] = os.getloadavg()[0]
-    out["cpu_count"] = os.cpu_count()
-    out["targets"] = {"messages_per_s": ">= 5000", "sim_real_time_factor": ">= 50", "latency_p99_ms": "< 5"}
-    return out
+    timed = latency(20.0 if quick else 300.0, 10.0, seed)
+    return {
+        "ingest_log": ingest_log,
+        **ingested,
+        "sim_real_time_factor": sim_rtf,
+        "sim_real_time_factor_heavy": sim_rtf_heavy,
+        **timed,
+        # The host is shared: a latency tail mostly measures how long a runnable process waits for a core.
+        "baseline_udp_hop_p99_ms": udp_baseline(200 if quick else 1000, 0.01),
+        "load_average_1min": os.getloadavg()[0],
+        "cpu_count": os.cpu_count(),
+        "targets": {"messages_per_s": ">= 5000", "sim_real_time_factor": ">= 50", "latency_p99_ms": "< 5"},
+    }
