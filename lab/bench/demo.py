@@ -17,7 +17,7 @@ import time
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import NotRequired, TypedDict
 
 from aura.demo import Console, DiveResult, run_demo
 
@@ -63,7 +63,33 @@ def _timed(step: str, argv: Sequence[str], cwd: Path, timeout: float, env: Mappi
     return time.perf_counter() - started
 
 
-def fresh_setup(root: Path, workdir: Path) -> dict[str, float]:
+class FreshSetup(TypedDict):
+    install_s: float
+    demo_s: float
+    total_s: float
+
+
+class DiveFigures(TypedDict):
+    title: str
+    seconds: float
+    turns: int
+    diagnosis: str | None
+    stored: bool
+    agent_a_suspected: str | None
+    cases_retrieved: list[str]
+    case_stored: str | None
+
+
+class DemoFigures(TypedDict):
+    """What `aura bench demo` measures; `fresh` in a full run only ({"skipped": why} or {"error": what} if untimed)."""
+
+    demo_s: float
+    dives: list[DiveFigures]
+    learned: bool
+    fresh: NotRequired[FreshSetup | dict[str, str]]
+
+
+def fresh_setup(root: Path, workdir: Path) -> FreshSetup:
     """Clone ``root``'s HEAD under ``workdir`` and time the README's install command, then its demo command."""
     clone = workdir / "aura"
     _timed("git clone", ["git", "clone", "-q", str(root), str(clone)], workdir, 120.0)
@@ -75,9 +101,9 @@ def fresh_setup(root: Path, workdir: Path) -> dict[str, float]:
     return {"install_s": round(install, 1), "demo_s": round(demo, 1), "total_s": round(install + demo, 1)}
 
 
-def dive_figures(results: Sequence[DiveResult]) -> list[dict[str, Any]]:
+def dive_figures(results: Sequence[DiveResult]) -> list[DiveFigures]:
     """What each dive showed: its cause as diagnosed, the turns it took, and the past cases Agent A used."""
-    figures = []
+    figures: list[DiveFigures] = []
     for result in results:
         root = result.diagnosis.root_cause if result.diagnosis else None
         suspected = result.characterisation.suspected if result.characterisation else None
@@ -92,7 +118,7 @@ def dive_figures(results: Sequence[DiveResult]) -> list[dict[str, Any]]:
     return figures
 
 
-def run(quick: bool, seed: int) -> dict[str, Any]:
+def run(quick: bool, seed: int) -> DemoFigures:
     del seed  # the demo's dives carry their own seeds
     print("bench demo: running aura demo, both dives", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="aura-bench-demo-") as tmp:
@@ -101,7 +127,7 @@ def run(quick: bool, seed: int) -> dict[str, Any]:
         seconds = time.perf_counter() - started
     dives = dive_figures(results)
     first_case = dives[0]["case_stored"] if dives else None
-    out: dict[str, Any] = {
+    out: DemoFigures = {
         "demo_s": round(seconds, 1),
         "dives": dives,
         "learned": bool(first_case) and all(first_case in d["cases_retrieved"] for d in dives[1:]),
