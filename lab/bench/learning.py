@@ -15,10 +15,10 @@ import random
 import statistics
 import tempfile
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import msgspec
 
@@ -102,6 +102,58 @@ def season(seed: int, per_cause: int, causes: Sequence[str] = tuple(VARIANTS)) -
     return out
 
 
+class DiveRecord(TypedDict):
+    """One dive of the season: with the season's memory, and (`_empty`) with an empty one."""
+
+    fault: str
+    profile: str
+    truth: str
+    encounter: int
+    detected: bool
+    css: int
+    turns: int
+    confirmed: str | None
+    suspected: tuple[str, float] | None
+    cases: list[tuple[str, float]]
+    css_empty: int
+    turns_empty: int
+    suspected_empty: tuple[str, float] | None
+
+
+class EncounterFigures(TypedDict):
+    css: float | None  # None: no detected run at this encounter
+    turns: float | None
+    css_empty: float | None
+    turns_empty: float | None
+    n: int
+
+
+class LaterFigures(TypedDict):
+    css: float | None
+    turns: float | None
+    n: int
+
+
+class LearningSummary(TypedDict):
+    by_encounter: dict[str, EncounterFigures]  # by ENCOUNTERS
+    by_encounter_catalogued: dict[str, EncounterFigures]
+    by_encounter_outside: dict[str, EncounterFigures]
+    from_second: LaterFigures
+    harm_rate: float | None
+    harmed: list[str]
+    undetected: list[str]
+    undiagnosed: list[str]
+    dives: int
+    runs: list[DiveRecord]
+
+
+class LearningFigures(TypedDict):
+    """What `aura bench learning` measures, and where it drew the curve (None without matplotlib)."""
+
+    learning: LearningSummary
+    plot: str | None
+
+
 @dataclass
 class Dive:
     spec: ScenarioSpec
@@ -118,7 +170,7 @@ class Dive:
         m, e = self.with_memory, self.empty
         return m.css_agent_a < e.css_agent_a or m.turns > e.turns
 
-    def record(self) -> dict[str, Any]:
+    def record(self) -> DiveRecord:
         m, e = self.with_memory, self.empty
         return {"fault": self.spec.fault, "profile": self.spec.profile, "truth": self.spec.true_cause(),
                 "encounter": self.encounter, "detected": m.detected, "css": m.css_agent_a, "turns": m.turns,
@@ -169,9 +221,9 @@ def _mean(values: Sequence[float]) -> float | None:
     return round(statistics.fmean(values), 3) if values else None
 
 
-def curve(dives: Sequence[Dive], outside: frozenset[str] = frozenset()) -> dict[str, Any]:
+def curve(dives: Sequence[Dive], outside: frozenset[str] = frozenset()) -> dict[str, EncounterFigures]:
     """CSS and turns by encounter over the detected runs, with the memory and with an empty one."""
-    out: dict[str, Any] = {}
+    out: dict[str, EncounterFigures] = {}
     for index in ENCOUNTERS:
         chosen = [d for d in dives if d.index == index and d.with_memory.detected
                   and (not outside or d.spec.true_cause() in outside)]
@@ -182,7 +234,7 @@ def curve(dives: Sequence[Dive], outside: frozenset[str] = frozenset()) -> dict[
     return out
 
 
-def summary(dives: Sequence[Dive]) -> dict[str, Any]:
+def summary(dives: Sequence[Dive]) -> LearningSummary:
     taxonomy = load_taxonomy()
     detected = [d for d in dives if d.with_memory.detected and d.empty.detected]
     outside = frozenset(d.spec.true_cause() for d in dives if d.spec.true_cause() not in taxonomy.faults)
@@ -206,7 +258,7 @@ def summary(dives: Sequence[Dive]) -> dict[str, Any]:
     }
 
 
-def plot(result: dict[str, Any], path: Path) -> str | None:
+def plot(result: Mapping[str, Any], path: Path) -> str | None:
     """The curve as a picture beside the JSON; None when matplotlib is not installed."""
     try:
         import matplotlib
@@ -233,7 +285,7 @@ def plot(result: dict[str, Any], path: Path) -> str | None:
     return str(path)
 
 
-def run(quick: bool, seed: int) -> dict[str, Any]:
+def run(quick: bool, seed: int) -> LearningFigures:
     """The bench entry point: every cause met four times (quick: four causes, two of them outside, twice each)."""
     causes = ("thruster_failure", "water_current", "ballast_lost", "thruster_reversed") if quick else tuple(VARIANTS)
     specs = season(seed, 2 if quick else 4, causes)
