@@ -24,7 +24,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NotRequired, TypedDict, cast
 
 import msgspec
 
@@ -135,6 +135,14 @@ class LLMChoice:
 # --- one scenario ----------------------------------------------------------------------------------
 
 
+# One run as the report shows it ("class" is a keyword: the functional form).
+RunRecord = TypedDict("RunRecord", {
+    "phase": str, "fault": str, "profile": str, "class": str, "truth": str, "detected": bool,
+    "css_agent_a": int, "css_agent_b": int, "turns": int, "confirmed": str | None,
+    "suspected": tuple[str, float] | None, "check": str | None, "cases": list[tuple[str, float]],
+    "agent_b_lead": tuple[str, float] | None})
+
+
 @dataclass
 class Outcome:
     spec: ScenarioSpec
@@ -157,7 +165,7 @@ class Outcome:
     def diagnosed(self) -> bool:
         return self.confirmed == self.spec.true_cause()
 
-    def record(self, taxonomy: Taxonomy) -> dict[str, Any]:
+    def record(self, taxonomy: Taxonomy) -> RunRecord:
         """The run as the report shows it: what the agents made of it, beside what was injected."""
         return {"phase": self.phase, "fault": self.spec.fault, "profile": self.spec.profile,
                 "class": self.spec.class_in(taxonomy), "truth": self.spec.true_cause(), "detected": self.detected,
@@ -265,7 +273,32 @@ def mean_sd(values: Sequence[float]) -> tuple[float, float]:
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
 
 
-def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
+class ClassRow(TypedDict):
+    """One row of Table I: means (and SDs) over the runs the detector raised, `_all_runs` over every run."""
+
+    css_first: float
+    css_first_sd: float
+    css_agent_b_first: float
+    turns_first: float
+    turns_first_sd: float
+    diagnosed_first: int
+    n_first: int
+    css_first_all_runs: float
+    turns_first_all_runs: float
+    undetected_first: int
+    css_post: float
+    css_post_sd: float
+    css_agent_b_post: float
+    turns_post: float
+    turns_post_sd: float
+    diagnosed_post: int
+    n_post: int
+    css_post_all_runs: float
+    turns_post_all_runs: float
+    undetected_post: int
+
+
+def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, ClassRow]:
     groups: dict[str, dict[str, list[Outcome]]] = defaultdict(lambda: defaultdict(list))
     for outcome in outcomes:
         if outcome.phase == "priming":
@@ -273,7 +306,7 @@ def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
         cls = outcome.spec.class_in(taxonomy)
         groups[cls][outcome.phase].append(outcome)
         groups["overall"][outcome.phase].append(outcome)
-    rows: dict[str, Any] = {}
+    rows: dict[str, ClassRow] = {}
     for cls in (*PAPER_CLASSES, "overall"):
         if cls not in groups:
             continue
@@ -293,7 +326,7 @@ def table(outcomes: Sequence[Outcome], taxonomy: Taxonomy) -> dict[str, Any]:
                     f"css_{phase}_all_runs": round(mean_sd([o.css_agent_a for o in everyone])[0], 2),
                     f"turns_{phase}_all_runs": round(mean_sd([o.turns for o in everyone])[0], 2),
                     f"undetected_{phase}": len(everyone) - len(chosen)}
-        rows[cls] = row
+        rows[cls] = cast(ClassRow, row)  # its keys are made per phase above
     return rows
 
 
@@ -319,7 +352,7 @@ def unprimed(outcomes: Sequence[Outcome]) -> str | None:
             f"measured with {len(priming) - len(missing)}: {why}")
 
 
-def print_table(rows: dict[str, Any]) -> None:
+def print_table(rows: dict[str, ClassRow]) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -339,8 +372,49 @@ def print_table(rows: dict[str, Any]) -> None:
     Console(stderr=True).print(out)
 
 
+class PrimingRun(TypedDict):
+    fault: str
+    confirmed: str | None
+    turns: int
+    case: str | None
+
+
+class UndetectedRun(TypedDict):
+    phase: str
+    fault: str
+    profile: str
+    truth: str
+
+
+class CommissionedVehicle(TypedDict):
+    seed: int
+    fitted: dict[str, float]
+
+
+class PaperFigures(TypedDict):
+    """What `aura bench paper` measures: Table I (`classes`), the overall row's means on top (None: no run)."""
+
+    css_first: float | None
+    css_post: float | None
+    turns_first: float | None
+    turns_post: float | None
+    classes: dict[str, ClassRow]
+    priming: list[PrimingRun]
+    unprimed: str | None
+    missed_detections: list[str]
+    undetected: list[UndetectedRun]
+    undiagnosed: list[str]
+    runs: list[RunRecord]
+    llm: str
+    backend_share: dict[str, float]
+    llm_table: bool
+    truth_leaks: list[str]
+    seconds: float
+    vehicle: NotRequired[CommissionedVehicle]  # with --commissioned
+
+
 def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progress: bool = True,
-             vehicle: Vehicle | None = None) -> dict[str, Any]:
+             vehicle: Vehicle | None = None) -> PaperFigures:
     taxonomy = load_taxonomy()
     total = len(scenarios.priming) + 2 * len(scenarios.validation)
     with tempfile.TemporaryDirectory(prefix="aura-bench-paper-") as tmp, _Progress(total, show_progress) as advance:
@@ -351,10 +425,11 @@ def evaluate(scenarios: Scenarios, *, llm: LLMChoice = LLMChoice(), show_progres
     warning = unprimed(outcomes)
     leaks = sorted({leak for o in outcomes for leak in o.leaks})
     shares = backend_shares(outcomes)
-    overall = rows.get("overall", {})
-    result: dict[str, Any] = {
-        "css_first": overall.get("css_first"), "css_post": overall.get("css_post"),
-        "turns_first": overall.get("turns_first"), "turns_post": overall.get("turns_post"),
+    overall = rows.get("overall")
+    result: PaperFigures = {
+        "css_first": overall["css_first"] if overall else None, "css_post": overall["css_post"] if overall else None,
+        "turns_first": overall["turns_first"] if overall else None,
+        "turns_post": overall["turns_post"] if overall else None,
         "classes": rows,
         "priming": [{"fault": o.spec.fault, "confirmed": o.confirmed, "turns": o.turns, "case": o.case_id}
                     for o in outcomes if o.phase == "priming"],
@@ -412,7 +487,7 @@ def quick_scenarios(scenarios: Scenarios) -> Scenarios:
 
 
 def run(quick: bool, seed: int, scenarios_file: Path | None = None, llm: LLMChoice = LLMChoice(), *,
-        commissioned: bool = False) -> dict[str, Any]:
+        commissioned: bool = False) -> PaperFigures:
     """The bench entry point: the default scenarios (or a file), the full protocol (or one per class);
     `commissioned`: every scenario on one vehicle whose twin was fitted to its nominal running first."""
     del seed  # the scenarios carry their own seeds, so that anyone reproduces the same runs

@@ -30,12 +30,15 @@ def test_a_primed_memory_makes_the_second_encounter_more_specific(tmp_path: Path
     assert result["unprimed"] is None
     row = result["classes"]["vertical_motion"]
     assert row["n_first"] == row["n_post"] == 1
-    assert result["css_post"] >= result["css_first"]
-    assert result["turns_post"] <= result["turns_first"]
+    css_first, css_post = result["css_first"], result["css_post"]
+    assert css_first is not None and css_post is not None and css_post >= css_first
+    turns_first, turns_post = result["turns_first"], result["turns_post"]
+    assert turns_first is not None and turns_post is not None and turns_post <= turns_first
     assert result["backend_share"] == {"rules": 1.0}
     first, post = (r for r in result["runs"] if r["phase"] != "priming")
     assert first["cases"] == [] and post["cases"][0][0] == "buoyancy_loss"  # the primed case, retrieved
-    assert post["suspected"][0] == "buoyancy_loss" and post["turns"] == row["turns_post"]
+    assert post["suspected"] is not None and post["suspected"][0] == "buoyancy_loss"
+    assert post["turns"] == row["turns_post"]
     assert row["undetected_post"] == 0 and row["css_post_all_runs"] == row["css_post"]
     assert result["undetected"] == []
 
