@@ -30,7 +30,7 @@ import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import msgspec
 import zenoh
@@ -150,6 +150,35 @@ class Results:
     alive: set[str] = field(default_factory=set)
     dives: list[dict[str, Any]] = field(default_factory=list)
     tried: dict[str, Any] = field(default_factory=dict)
+
+
+class LostFigures(TypedDict):
+    """What the battery tried (`tried`: each dive, the kills, and the flood's, soak's and load's own figures),
+    and what was lost or crashed on the way."""
+
+    tried: dict[str, Any]
+    anomalies: int
+    sessions_concluded: int
+    operator_turns: int
+    lost_anomalies: int
+    lost_operator_turns: int
+    lost_diagnoses: int
+    crashed_services: int
+    tracebacks: int
+    rss_growth_mb_per_h: float | None
+    recovery_s_p50: float | None
+    recovery_s_p95: float | None
+    unrecovered: int
+
+
+class BatteryFigures(LostFigures):
+    seconds: float
+
+
+class ReliabilityFigures(BatteryFigures):
+    """What `aura bench reliability` measures, and where the services' logs were kept."""
+
+    logs: str
 
 
 def _percentile(values: Sequence[float], q: float) -> float | None:
@@ -322,7 +351,7 @@ class Battery:
 
     # --- the run ----------------------------------------------------------------------------------------
 
-    def run(self) -> dict[str, Any]:
+    def run(self) -> BatteryFigures:
         from aura.up import build_commands
 
         plan = self.plan
@@ -343,8 +372,7 @@ class Battery:
             self.flood(bus)
             self.soak(bus)
             lost = self.settle(bus)
-        lost["seconds"] = round(time.monotonic() - started, 1)
-        return lost
+        return {**lost, "seconds": round(time.monotonic() - started, 1)}
 
     def wait_up(self, bus: Bus, names: Sequence[str], timeout: float) -> None:
         wanted = {HEALTH.get(n, n) for n in names}
@@ -488,7 +516,7 @@ class Battery:
                     loaded[0] += len(payload)
         self.results.tried["bus_load_mb_s"] = round(loaded[0] / max(1e-3, time.monotonic() - started) / 1e6, 1)
 
-    def settle(self, bus: Bus) -> dict[str, Any]:
+    def settle(self, bus: Bus) -> LostFigures:
         """Let the last dialogs finish, then count what was lost."""
         r = self.results
         end = time.monotonic() + 30.0
@@ -610,7 +638,7 @@ class DiveState:
                 and not self.pending)
 
 
-def run(quick: bool, seed: int) -> dict[str, Any]:
+def run(quick: bool, seed: int) -> ReliabilityFigures:
     plan = QUICK if quick else FULL
     workdir = Path(tempfile.mkdtemp(prefix="aura-reliability-"))  # kept: the services' logs are worth a look
     return {**Battery(workdir, plan, seed).run(), "logs": str(workdir / "services.log")}
