@@ -27,10 +27,10 @@ import statistics
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict, cast
 
 from aura.common.schemas import Anomaly, DialogTurn
 
@@ -215,7 +215,55 @@ def _recording_operator(truth: str, taxonomy: Any, leads: Leads) -> Any:
     return Recorded(truth, taxonomy)
 
 
-def diagnose(anomaly: Anomaly, truth: str, parts: Any) -> dict[str, Any]:
+Lead = tuple[str, float]  # a cause and its confidence or probability
+
+
+class Diagnosed(TypedDict):
+    agent_a: Lead | None
+    agent_b_first: Lead | None
+    agent_b_after_check: Lead | None
+    agent_b_leads: list[Lead]
+    max_wrong_probability: float
+    confirmed: str | None
+    turns: int | None  # None unless the dialog confirmed the truth
+
+
+class CaughtAnomaly(TypedDict):
+    test: str
+    mode: str | None
+    md2: float
+    threshold: float
+    channels: list[Lead]
+
+
+class RunFigures(TypedDict):
+    """One recording's figures; a fault's detection (and, with the agents, their `Diagnosed` figures) after
+    its onset; a recording that could not be commissioned has only the first keys and a `note`."""
+
+    run: str
+    label: str
+    setup: str | None
+    frame: NotRequired[str]
+    log_s: float
+    nominal_s: float
+    replay_x: float | None
+    false_alarms: int
+    false_alarm_at_s: NotRequired[list[float]]
+    false_alarm_channels: NotRequired[list[list[Lead]]]
+    detected: NotRequired[bool | None]
+    delay_s: NotRequired[float | None]
+    anomaly: NotRequired[CaughtAnomaly | None]
+    agent_a: NotRequired[Lead | None]
+    agent_b_first: NotRequired[Lead | None]
+    agent_b_after_check: NotRequired[Lead | None]
+    agent_b_leads: NotRequired[list[Lead]]
+    max_wrong_probability: NotRequired[float]
+    confirmed: NotRequired[str | None]
+    turns: NotRequired[int | None]
+    note: NotRequired[str]
+
+
+def diagnose(anomaly: Anomaly, truth: str, parts: Any) -> Diagnosed:
     """Agent A's characterisation and Agent B's dialog with the scripted operator, as the report shows them."""
     characterisation = parts.characterise(anomaly)
     suspected = characterisation.suspected
@@ -244,7 +292,7 @@ def _top(anomaly: Anomaly, k: int = 3) -> list[tuple[str, float]]:
     return [(c, round(v, 2)) for c, v in sorted(anomaly.contributions.items(), key=lambda kv: -kv[1])[:k]]
 
 
-def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool = True) -> dict[str, Any]:
+def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool = True) -> RunFigures:
     """One recording: its false alarms (nominal running before any onset), and for a fault its detection,
     delay and what the agents made of it."""
     flight = fly(recording, setup)
@@ -255,7 +303,7 @@ def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool 
         # Only the running before the fault counts as nominal.
         end = flight.vehicle_t(0.0) + flight.log_s
         nominal_s = max(0.0, flight.armed_s - max(0.0, end - onset))
-    out: dict[str, Any] = {
+    out: RunFigures = {
         "run": recording.name, "label": recording.label, "setup": setup.name, "frame": setup.model.frame,
         "log_s": round(flight.log_s, 1), "nominal_s": round(nominal_s, 1),
         "replay_x": round(flight.log_s / flight.wall_s, 1) if flight.wall_s > 0 else None,
@@ -271,10 +319,15 @@ def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool 
     if caught is None:
         return out
     out["delay_s"] = round(caught.detected_t - onset, 2)
-    out["anomaly"] = {"test": caught.test, "mode": caught.mode, "md2": round(caught.md2, 1),
-                      "threshold": round(caught.threshold, 1), "channels": _top(caught)}
+    anomaly: CaughtAnomaly = {"test": caught.test, "mode": caught.mode, "md2": round(caught.md2, 1),
+                              "threshold": round(caught.threshold, 1), "channels": _top(caught)}
+    out["anomaly"] = anomaly
     if agents:
-        out |= diagnose(caught, recording.label, parts)
+        d = diagnose(caught, recording.label, parts)
+        # key by key: mypy takes no other TypedDict as a part of this one
+        out |= {"agent_a": d["agent_a"], "agent_b_first": d["agent_b_first"],
+                "agent_b_after_check": d["agent_b_after_check"], "agent_b_leads": d["agent_b_leads"],
+                "max_wrong_probability": d["max_wrong_probability"], "confirmed": d["confirmed"], "turns": d["turns"]}
     return out
 
 
@@ -285,7 +338,39 @@ def poisson_upper(count: int, level: float = 0.95) -> float:
     return float(chi2.ppf(level, 2 * (count + 1)) / 2.0)
 
 
-def summarise(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+class LogsSummary(TypedDict):
+    false_alarms: int
+    nominal_hours: float
+    false_alarms_per_hour: float | None  # None: no nominal running
+    false_alarms_per_hour_95_upper: float | None
+    nominal_runs_with_false_alarm: list[str]
+    faults: int
+    detected_share: float | None  # None: no fault recording
+    median_delay_s: float | None
+    max_delay_s: float | None
+    top1_share: float | None
+    top1_share_agent_a: float | None
+    top1_share_after_check: float | None
+    wrong_held_at_0_9: list[str]
+    turns_mean: float | None
+    real_time_factor: float | None
+
+
+class SetupFigures(LogsSummary):
+    runs: list[RunFigures]
+
+
+class LogsFigures(SetupFigures):
+    """What `aura bench logs` measures: out of the box and (unless --shipped) commissioned; the last of the
+    two also at the top, named by `setup`."""
+
+    folder: str
+    shipped: SetupFigures
+    commissioned: NotRequired[SetupFigures]
+    setup: str
+
+
+def summarise(runs: Sequence[Mapping[str, Any]]) -> LogsSummary:
     """The figures over runs: false alarms per hour of nominal running (with the 95% upper bound), the share
     detected, their median and worst delay, top-1 shares, turns, and the replay's real-time factor."""
     hours = sum(r["nominal_s"] for r in runs) / 3600.0
@@ -338,7 +423,7 @@ Commissioner = Callable[[Sequence[Recording], str], Setup]
 
 def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commissioner: Commissioner | None = None,
                only: Sequence[str] | None = None, agents: bool = True,
-               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+               progress: Callable[[str], None] | None = None) -> LogsFigures:
     """Every recording out of the box and, with a commissioner, on vehicles commissioned on the nominal ones
     (`commission`: their names; by default every nominal recording of the same frame)."""
     recordings = discover(folder)
@@ -349,7 +434,6 @@ def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commiss
     chosen = [r for r in recordings if not only or r.name in only]
     names = set(commission) if commission else {r.name for r in recordings if r.nominal}
     pool = [r for r in recordings if r.name in names]
-    result: dict[str, Any] = {"folder": str(folder)}
     with EmptyTopside() as parts:
         frames = {r.name: _frame(r) for r in chosen}
         shipped_runs = []
@@ -357,11 +441,12 @@ def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commiss
             if progress:
                 progress(f"shipped {r.name}")
             shipped_runs.append(measure_run(r, shipped(frames[r.name]), parts, agents=agents))
-        result["shipped"] = {**summarise(shipped_runs), "runs": shipped_runs}
+        out_of_box: SetupFigures = {**summarise(shipped_runs), "runs": shipped_runs}
         if commissioner is None:
-            return {**result, **{k: v for k, v in result["shipped"].items()}, "setup": "shipped"}
+            # no "commissioned" key in the figures spread at the top: mypy cannot see it, hence the cast
+            return cast(LogsFigures, {"folder": str(folder), "shipped": out_of_box, **out_of_box, "setup": "shipped"})
         cache: dict[tuple[str, ...], Setup] = {}
-        runs = []
+        runs: list[RunFigures] = []
         for r in chosen:
             basis = tuple(sorted(p.name for p in pool if p.name != r.name and frames.get(p.name, _frame(p)) ==
                                  frames[r.name]))
@@ -377,8 +462,9 @@ def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commiss
             if progress:
                 progress(f"commissioned {r.name}")
             runs.append(measure_run(r, cache[basis], parts, agents=agents))
-        result["commissioned"] = {**summarise([r for r in runs if r.get("setup")]), "runs": runs}
-    return {**result, **{k: v for k, v in result["commissioned"].items()}, "setup": "commissioned"}
+        commissioned: SetupFigures = {**summarise([r for r in runs if r.get("setup")]), "runs": runs}
+    return {"folder": str(folder), "shipped": out_of_box, "commissioned": commissioned, **commissioned,
+            "setup": "commissioned"}
 
 
 def _frame(recording: Recording) -> str:
@@ -391,7 +477,7 @@ def _frame(recording: Recording) -> str:
 
 
 def run(quick: bool, seed: int, folder: Path | None = None, *, commission: Sequence[str] | None = None,
-        shipped_only: bool = False, profiles: Path | None = None) -> dict[str, Any]:
+        shipped_only: bool = False, profiles: Path | None = None) -> LogsFigures:
     """The bench entry point: `folder` (by default the development recordings beside the checkout)."""
     del seed  # the recordings are what they are
     from rich.console import Console

@@ -89,7 +89,7 @@ def test_a_real_autopilot_thruster_fault_is_caught_after_its_onset_out_of_the_bo
     with EmptyTopside() as parts:
         out = measure_run(rec, setup, parts)
     assert out["detected"], out
-    assert 0.0 <= out["delay_s"] <= 5.0
+    assert out["delay_s"] is not None and 0.0 <= out["delay_s"] <= 5.0
     assert out["false_alarms"] == 0
     assert out["log_s"] == pytest.approx(83.4, abs=1.0)
     assert out["agent_b_first"] is not None and out["turns"] is not None
