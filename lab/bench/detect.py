@@ -39,7 +39,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal, NotRequired, TypedDict, cast
 
 import msgspec
 import numpy as np
@@ -63,7 +63,7 @@ from aura.sim.sensors import Noise
 
 HORIZON_S = 30.0
 SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
-DETECTORS = ("chi2", "fixed_threshold", "cusum")
+DETECTORS: tuple[Literal["chi2", "fixed_threshold", "cusum"], ...] = ("chi2", "fixed_threshold", "cusum")
 UNADAPTED = "chi2_unadapted"  # with --adapted: the chi-squared detector on the same runs from the model alone
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
@@ -193,6 +193,107 @@ def _commission_job(job: tuple[int, int, str, float]) -> tuple[int, str, dict[st
     return vehicle_seed, fitted, report.knobs, gain
 
 
+class CommissioningSummary(TypedDict):
+    vehicles: int
+    seconds_per_profile: float
+    knobs: list[str]
+    held_out_cost_ratio_median: float  # before / after the fit
+    fitted: dict[str, dict[str, float]]  # by vehicle seed
+
+
+class AdaptationSummary(TypedDict):
+    vehicles: int
+    seconds_per_profile: float
+    updates_median: float
+    false_alarms_marked: int
+
+
+class DetectorFigures(TypedDict):
+    """One detector's figures (None: nothing to measure it on)."""
+
+    detection_rate: float | None
+    detection_rate_by_label: dict[str, float]
+    detection_rate_observable: float | None
+    median_delay_s: dict[str, float | None]
+    dead_thruster_manoeuvre_median_delay_s: float | None
+    tether_snag_median_delay_s: float | None
+    detection_rate_vs_magnitude: dict[str, dict[str, float]]  # by label, then "0.5x"
+    false_alarms: int
+    false_alarms_per_hour: float | None
+    false_alarms_per_hour_95_upper: float | None
+
+
+class Chi2Figures(DetectorFigures):
+    samples_per_s: int
+    samples_per_s_in_runs: int | None
+
+
+class HoldFigures(TypedDict):
+    sigma: float
+    nominal_sigma: float | None
+    watched_share: float | None
+    raised_share_by_label: dict[str, float | None]
+
+
+class OracleFigures(TypedDict):
+    observable_share: float | None
+    observable_share_by_label: dict[str, float | None]
+    median_delay_s: dict[str, float | None]
+    sigmas: float
+    samples: int
+    ceiling: float | None
+    traceless_by_label: dict[str, int]
+
+
+class ModelInfo(TypedDict):
+    frame: str
+    twin_mode: str
+    reanchor: str
+    seed: int | None
+    runs: int
+    command: str
+
+
+class SettingsInfo(TypedDict):
+    false_alarm_probability: float
+    persistence: str
+    rearm_s: float
+    settling_s: float
+
+
+class RunsInfo(TypedDict):
+    fault: int
+    nominal: int
+    tuning: int
+    profiles: list[str]
+    seed_base: int
+
+
+class DetectFigures(TypedDict):
+    """What `aura bench detect` measures: each detector's figures by its name (DETECTORS, UNADAPTED), the
+    chi-squared detector's also on top."""
+
+    model: ModelInfo
+    settings: SettingsInfo
+    runs: RunsInfo
+    nominal_hours: float
+    baseline_tuning: dict[str, float]  # alarm_fraction, tuning_samples, and each baseline's threshold
+    commissioning: NotRequired[CommissioningSummary]  # with --commissioned
+    adaptation: NotRequired[AdaptationSummary]  # with --adapted
+    oracle: OracleFigures
+    hold: HoldFigures
+    chi2: Chi2Figures
+    fixed_threshold: DetectorFigures
+    cusum: DetectorFigures
+    chi2_unadapted: NotRequired[DetectorFigures]  # with --adapted
+    detection_rate: float | None
+    detection_rate_observable: float | None
+    median_delay_s: dict[str, float | None]
+    false_alarms_per_hour: float | None
+    samples_per_s: int
+    dead_thruster_manoeuvre_median_delay_s: float | None
+
+
 Pool = list[tuple[int, str | None]]  # each pool vehicle's seed, and its fitted twin's parameter file if any
 
 
@@ -209,7 +310,7 @@ def on_pool(pool: Pool, *groups: list[DetectRun]) -> list[list[DetectRun]]:
 
 def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning: list[DetectRun], *, quick: bool,
                       seed: int, folder: str, workers: int
-                      ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], dict[str, Any]]:
+                      ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], CommissioningSummary]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     base = seed_base(seed)
     seconds = 30.0 if quick else COMMISSION_S
@@ -218,7 +319,7 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
     pool: Pool = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
     faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
     gains = sorted(g for _, _, _, g in fitted)
-    summary = {
+    summary: CommissioningSummary = {
         "vehicles": len(pool), "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
         "held_out_cost_ratio_median": round(statistics.median(gains), 3),  # before / after the fit
         "fitted": {str(v): {k: round(x, 3) for k, x in knobs.items()} for v, _, knobs, _ in fitted},
@@ -251,14 +352,14 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
 
 
 def adapted_states(pool: Pool, model: Any, *, quick: bool, seed: int, workers: int) -> tuple[dict[int, Any],
-                                                                                             dict[str, Any]]:
+                                                                                             AdaptationSummary]:
     """Each pool vehicle's adapted detector state after its adaptation dive, and a summary of the dives."""
     base = seed_base(seed)
     seconds = 30.0 if quick else ADAPT_S
     jobs = [(v, params, base + 97_000 + 10 * i, model, seconds) for i, (v, params) in enumerate(pool)]
     done = list(pool_map(_adapt_job, jobs, workers, "adaptation: each vehicle's marked-nominal dive"))
     states = {v: state for v, state, _ in done}
-    summary = {"vehicles": len(pool), "seconds_per_profile": seconds,
+    summary: AdaptationSummary = {"vehicles": len(pool), "seconds_per_profile": seconds,
                "updates_median": statistics.median(state.updates for _, state, _ in done),
                "false_alarms_marked": sum(m for _, _, m in done)}
     return states, summary
@@ -401,7 +502,7 @@ def throughput(model: Any, seconds: float = 120.0) -> float:
     return len(stream) / (time.perf_counter() - start)
 
 
-def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = False) -> dict[str, Any]:
+def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = False) -> DetectFigures:
     """The benchmark; with `commissioned`, on a pool of vehicles whose twins were fitted first; with `adapted`,
     on a pool of vehicles whose detector adapted in a marked-nominal dive first."""
     folder = tempfile.TemporaryDirectory(prefix="aura-commission-") if commissioned else contextlib.nullcontext()
@@ -409,17 +510,17 @@ def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = F
         return _run(quick, seed, commission_folder, adapted)
 
 
-def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = False) -> dict[str, Any]:
+def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = False) -> DetectFigures:
     settings = DetectorSettings(commissioned=commission_folder is not None)
     model = default_model(settings.frame, settings.commissioned)
     workers = 2
     faults, nominal, tuning = cases(quick, seed)
-    commissioning: dict[str, Any] | None = None
+    commissioning: CommissioningSummary | None = None
     if commission_folder is not None:
         faults, nominal, tuning, commissioning = commissioned_pool(faults, nominal, tuning, quick=quick, seed=seed,
                                                             folder=commission_folder, workers=workers)
     states: dict[int, Any] = {}
-    adaptation: dict[str, Any] | None = None
+    adaptation: AdaptationSummary | None = None
     if adapted:
         # the commissioned pool if there is one, else a pool of vehicles against the shipped twin
         pool: Pool = sorted({(v, c.twin_params) for c in faults if (v := c.vehicle_seed) is not None},
@@ -438,8 +539,8 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
     n_tune = sum(n for _, n, _ in tuned)
     exceed = sum(e for _, _, e in tuned)
     fraction = exceed / n_tune if exceed else settings.false_alarm_probability
-    thresholds = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
-                  for name in DETECTORS[1:]}
+    thresholds: dict[str, float] = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
+                                   for name in DETECTORS[1:]}
 
     outcomes = list(pool_map(_run_job, [(c, model, thresholds, state(c)) for c in [*faults, *nominal]], workers,
                               "fault and nominal runs"))
@@ -473,10 +574,10 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
                 "samples_per_s"):
         result[key] = result["chi2"][key]
     result["dead_thruster_manoeuvre_median_delay_s"] = result["chi2"]["dead_thruster_manoeuvre_median_delay_s"]
-    return result
+    return cast(DetectFigures, result)  # built key by key above, the detectors' by name
 
 
-def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours: float) -> dict[str, Any]:
+def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours: float) -> DetectorFigures:
     at_min = [o for o in fault_out if o.case.scale == 1.0]
     detected = [o for o in at_min if o.delay[name] is not None]
     by_label: dict[str, list[Outcome]] = {}
@@ -509,7 +610,7 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
     }
 
 
-def _hold(sigma: float, outcomes: list[Outcome], fault_out: list[Outcome]) -> dict[str, Any]:
+def _hold(sigma: float, outcomes: list[Outcome], fault_out: list[Outcome]) -> HoldFigures:
     """The hold test: its spread in nominal running (what `hold_sigma` should be: MD² averages 2 when it is
     right), how much of the running it watches, and which faults it raised first."""
     n = sum(o.hold_samples for o in outcomes)
@@ -527,7 +628,7 @@ def _hold(sigma: float, outcomes: list[Outcome], fault_out: list[Outcome]) -> di
     }
 
 
-def _oracle(fault_out: list[Outcome]) -> dict[str, Any]:
+def _oracle(fault_out: list[Outcome]) -> OracleFigures:
     """What the oracle sees of the faults at the smallest magnitudes."""
     by_label: dict[str, list[Outcome]] = {}
     for o in fault_out:

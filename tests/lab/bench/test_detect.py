@@ -10,6 +10,12 @@ from aura.lab.bench.detect import DETECTORS, cases, fault_spec
 from aura.sim.faults import parse_fault
 
 
+def given(figure: float | None) -> float:
+    """A figure the quick bench measures (None: nothing to measure it on, a failure here)."""
+    assert figure is not None
+    return figure
+
+
 def test_cases_cover_the_taxonomy_on_seeds_clear_of_calibration() -> None:
     import numpy as np
 
@@ -37,18 +43,18 @@ def test_quick_bench_reports_every_figure() -> None:
     assert result["samples_per_s"] > 0
     for name in DETECTORS:
         figures = result[name]
-        assert 0.0 <= figures["detection_rate"] <= 1.0
+        assert 0.0 <= given(figures["detection_rate"]) <= 1.0
         assert set(figures["median_delay_s"]) == set(load_taxonomy().labels)
-        assert figures["false_alarms_per_hour"] >= 0.0
-        assert figures["false_alarms_per_hour_95_upper"] > figures["false_alarms_per_hour"]
+        assert given(figures["false_alarms_per_hour"]) >= 0.0
+        assert given(figures["false_alarms_per_hour_95_upper"]) > given(figures["false_alarms_per_hour"])
         assert all(0.0 <= v <= 1.0 for curve in figures["detection_rate_vs_magnitude"].values()
                    for v in curve.values())
     assert result["detection_rate"] == result["chi2"]["detection_rate"]
     # the hold test watched some of the nominal running, and its measured spread is of the order it assumes
     hold = result["hold"]
-    assert 0.0 < hold["watched_share"] < 1.0
-    assert 0.3 * hold["sigma"] < hold["nominal_sigma"] < 2.0 * hold["sigma"]
-    assert all(0.0 <= v <= 1.0 for v in hold["raised_share_by_label"].values())
+    assert 0.0 < given(hold["watched_share"]) < 1.0
+    assert 0.3 * hold["sigma"] < given(hold["nominal_sigma"]) < 2.0 * hold["sigma"]
+    assert all(0.0 <= given(v) <= 1.0 for v in hold["raised_share_by_label"].values())
 
 
 @pytest.mark.slow
@@ -112,9 +118,9 @@ def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_
     result = run(True, 1, commissioned=True)
     assert "--commissioned" in result["model"]["command"]
     assert result["commissioning"]["vehicles"] == 1
-    assert 0.0 <= result["detection_rate"] <= 1.0
-    assert 0.0 < result["oracle"]["observable_share"] <= 1.0
-    assert result["detection_rate_observable"] >= result["detection_rate"]
+    assert 0.0 <= given(result["detection_rate"]) <= 1.0
+    assert 0.0 < given(result["oracle"]["observable_share"]) <= 1.0
+    assert given(result["detection_rate_observable"]) >= given(result["detection_rate"])
 
 
 def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off() -> None:
