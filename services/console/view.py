@@ -7,7 +7,6 @@ again only when its revision moved, and :func:`changes` says what a page that ha
 
 import html
 import math
-import re
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from importlib.resources import files
@@ -17,6 +16,7 @@ from aura.common.channels import CHANNELS
 from aura.common.plots import top_channels, trace_threshold
 from aura.common.schemas import Anomaly, Characterisation, Diagnosis, DialogTurn, Telemetry
 from aura.common.taxonomy import Taxonomy
+from aura.common.text import printable
 from aura.services.console.state import ConsoleState
 
 # What the page shows of each part.
@@ -24,12 +24,12 @@ EVIDENCE = 4  # evidence lines under a hypothesis bar
 HYPOTHESES = 6  # bars
 SHARES = 4  # channels named with their share of MD²
 
-_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
 
 
 def esc(text: object) -> str:
-    """Text from the bus as HTML: markup escaped and control characters (terminal escapes among them) dropped."""
-    return html.escape(_CONTROL.sub("", str(text)), quote=True)
+    """Text from the bus as HTML: markup escaped and control characters (terminal escapes among them) shown as
+    escapes, as the terminal clients show them."""
+    return html.escape(printable(text), quote=True)
 
 
 def page() -> str:
