@@ -369,7 +369,7 @@ class Follower:
 
     def poll(self) -> None:
         """The pilot's line for the question waiting, if one came; the loop calls this between payloads."""
-        from aura.services.operator.commands import parse_command
+        from aura.common.commands import parse_command
 
         turn, lines = self.pending, self.lines
         if turn is None or lines is None:

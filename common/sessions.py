@@ -4,6 +4,7 @@ sent and is not answered yet. Pure: the clients move the payloads on and off the
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from aura.common.backoff import Backoff, Retries
 from aura.common.schemas import DialogTurn
 
 
@@ -56,7 +57,6 @@ class Sessions:
 class Pending:
     turn: DialogTurn
     since: float
-    next_send: float
     told: bool = False  # the operator was told it is slow
 
 
@@ -65,32 +65,32 @@ class Unanswered:
     or the session closes (the agent counts a repeated turn once); past ``slow`` s the operator is told, once."""
 
     def __init__(self, every: float = 2.0, slow: float = 60.0) -> None:
-        self.every = every
         self.slow = slow
         self.items: list[Pending] = []
+        self.resends: Retries[tuple[str, int]] = Retries(Backoff(every, factor=1.0))  # (session, turn)
 
     def add(self, turn: DialogTurn, now: float) -> None:
-        self.items.append(Pending(turn, since=now, next_send=now + self.every))
+        self.items.append(Pending(turn, since=now))
+        self.resends.add((turn.session, turn.turn), now, first_at=now + self.resends.backoff.initial)
 
     def __len__(self) -> int:
         return len(self.items)
 
     def due(self, sessions: Sessions, now: float) -> tuple[list[DialogTurn], list[DialogTurn]]:
         """What to send again now, and what has just become slow (to be said to the operator once)."""
-        resend: list[DialogTurn] = []
         slow: list[DialogTurn] = []
         still = []
         for item in self.items:
             if answered(sessions, item.turn) or not sessions.is_open(item.turn.session):
+                self.resends.done((item.turn.session, item.turn.turn))
                 continue
             if now - item.since > self.slow and not item.told:
                 item.told = True
                 slow.append(item.turn)
-            if now >= item.next_send:
-                resend.append(item.turn)
-                item.next_send = now + self.every
             still.append(item)
         self.items = still
+        by_key = {(item.turn.session, item.turn.turn): item.turn for item in still}
+        resend = [by_key[key] for key in self.resends.due(now)]
         return resend, slow
 
 

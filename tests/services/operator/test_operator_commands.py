@@ -121,7 +121,6 @@ def test_the_view_keeps_each_turn_once_in_order() -> None:
 
 def test_reserved_labels_and_oversized_replies_are_refused_before_sending() -> None:
     from aura.common.schemas import OPERATOR_TEXT_MAX
-    from aura.services.operator.commands import Problem, Say, parse, to_turn
 
     taxonomy = load_taxonomy()
     for line in ("confirm new false_alarm", 'confirm new "unknown"', "confirm new False Alarm"):
