@@ -89,6 +89,10 @@ class DiveResult:
 
     @property
     def turns(self) -> int:
+        """The pilot's replies the diagnosis was reached on, as agent_b counts them: a reply to a question that
+        new evidence re-asked, sent while the conclusion was on its way, is not one of them."""
+        if self.diagnosis is not None:
+            return self.diagnosis.turns
         return sum(1 for turn in self.transcript if turn.who == "operator")
 
 

@@ -163,3 +163,23 @@ def test_the_console_says_each_paragraph_once_numbers_replies_and_never_wraps_th
     assert all(label in printed for label in labels)
     assert "north speed 92%, east speed 8%" in printed and "0.35 m/s" in printed and "cm/s" not in printed
     assert all(line.startswith(("anomaly", "   ", "Agent", "operator")) for line in printed.splitlines())
+
+
+def test_a_reply_to_a_question_re_asked_while_the_conclusion_was_on_its_way_is_not_counted() -> None:
+    # New evidence joined the session and agent_b asked again just before the pilot's first confirm reached it:
+    # the pilot answered both questions, but the diagnosis was reached on one reply.
+    bus = RecordingBus()
+    result = DiveResult(Dive("a dive", "tether_snag:force=40,azimuth=160", fault_at=25.0))
+    follower = Follower(result, Console(io.StringIO()), bus, interactive=False)  # type: ignore[arg-type]
+    fault = _anomaly("rov1-fault", onset=25.1)
+    follower.handle("anomaly", encode(fault))
+    asked = _agent_turn(fault)
+    follower.handle("dialog", encode(asked))
+    follower.handle("dialog", encode(DialogTurn(t=asked.t, session=asked.session, turn=2, who="agent",
+                                                kind="question", text="new evidence joins", check="tether_tension",
+                                                hypotheses=asked.hypotheses)))
+    assert result.turns == 2  # both replies sent, no diagnosis yet
+    confirmed = Diagnosis(session=asked.session, anomaly=fault, turns=1,
+                          root_cause=RootCause(label="tether_snag", text="confirmed"))
+    follower.handle("diagnosis", encode(confirmed))
+    assert result.diagnosis is not None and result.turns == 1
