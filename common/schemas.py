@@ -108,6 +108,7 @@ class HeldVelocity(msgspec.Struct, kw_only=True):
     sway_now: float
     outputs_before: dict[str, float] = {}
     outputs_now: dict[str, float] = {}
+    outputs_spread: dict[str, float] = {}  # each output's standard deviation over the baseline (µs)
 
 
 class Gate(msgspec.Struct, kw_only=True):

@@ -70,6 +70,12 @@ def ramp(x: float, bounds: tuple[float, float]) -> float:
 # Under held sticks the horizontal outputs of a healthy vehicle wander by a few µs (their 1 s mean by about
 # 2 µs); the heading controller answering a new turning moment moves them by tens.
 HELD_OUTPUTS_US = (5.0, 10.0)  # RMS change at which the cue starts and saturates
+# A real autopilot's outputs may be far quieter (ArduSub SITL in a held turn: its answer to a dead thruster is
+# 6 µs on every horizontal output, against 1.4 µs of wander over the baseline), so the change also counts in units of
+# the outputs' own wander over the baseline, never finer than SERVO_OUTPUT_RAW's 1 µs: at the simulator's
+# wander of 2.5 µs these bounds are the ones above.
+HELD_OUTPUTS_WANDER = (2.0, 4.0)
+OUTPUT_RESOLUTION_US = 1.0
 
 
 def output_steps(held: HeldVelocity) -> dict[str, float]:
@@ -83,4 +89,9 @@ def held_outputs(held: HeldVelocity) -> float:
     if not steps:
         return 0.0
     rms = math.sqrt(sum(d * d for d in steps.values()) / len(steps))
-    return ramp(rms, HELD_OUTPUTS_US)
+    absolute = ramp(rms, HELD_OUTPUTS_US)
+    spread = held.outputs_spread
+    if not all(math.isfinite(spread.get(n, math.nan)) for n in steps):
+        return absolute
+    wander = math.sqrt(sum((d / max(spread[n], OUTPUT_RESOLUTION_US)) ** 2 for n, d in steps.items()) / len(steps))
+    return max(absolute, ramp(wander, HELD_OUTPUTS_WANDER))

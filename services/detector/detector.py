@@ -407,8 +407,10 @@ class Detector:
         else:
             m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
             before, now = self.hold.outputs() if self.hold is not None else ({}, {})
+            spread = self.hold.spread() if self.hold is not None else {}
             payload = HeldVelocity(surge_before=held.before[0], sway_before=held.before[1],
-                                   surge_now=held.now[0], sway_now=held.now[1], outputs_before=before, outputs_now=now)
+                                   surge_now=held.now[0], sway_now=held.now[1], outputs_before=before, outputs_now=now,
+                                   outputs_spread=spread)
         return build_anomaly(
             event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,

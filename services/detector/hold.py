@@ -116,6 +116,14 @@ class _Window:
             return {}
         return {name: sum(row[3][i] for row in self.rows) / len(self.rows) for i, name in enumerate(HORIZONTAL_SERVOS)}
 
+    def spread_outputs(self) -> dict[str, float]:
+        """The horizontal outputs' standard deviations: how much they wander of themselves."""
+        if not self.rows:
+            return {}
+        means = self.mean_outputs()
+        return {name: math.sqrt(sum((row[3][i] - means[name]) ** 2 for row in self.rows) / len(self.rows))
+                for i, name in enumerate(HORIZONTAL_SERVOS)}
+
 
 class HoldTest:
     def __init__(self, settings: HoldSettings = HoldSettings(), max_age_s: float = 1.0) -> None:
@@ -175,3 +183,7 @@ class HoldTest:
         if not self._outputs:
             return {}, {}
         return self._before.mean_outputs(), self._now.mean_outputs()
+
+    def spread(self) -> dict[str, float]:
+        """The horizontal outputs' standard deviations over the baseline; empty as `outputs` is."""
+        return self._before.spread_outputs() if self._outputs else {}

@@ -81,7 +81,8 @@ def _finite_held(held: HeldVelocity | None) -> HeldVelocity | None:
                                                           held.sway_now)):
         return None
     return msgspec.structs.replace(held, outputs_before=_finite_values(held.outputs_before),
-                                   outputs_now=_finite_values(held.outputs_now))
+                                   outputs_now=_finite_values(held.outputs_now),
+                                   outputs_spread=_finite_values(held.outputs_spread))
 
 
 def _finite_values(values: dict[str, float]) -> dict[str, float]:

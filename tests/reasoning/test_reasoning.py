@@ -355,6 +355,21 @@ def _held(outputs_step: float, *, reported: bool = True) -> Anomaly:
     return msgspec.structs.replace(build([("vn", 1.2, 1.15, 0.6), ("ve", 0.0, 0.15, 0.4)]), test="hold", held=held)
 
 
+def test_a_small_step_of_quiet_outputs_counts_against_their_own_wander() -> None:
+    """ArduSub SITL answers a dead thruster in a held turn with 6 µs on outputs that wandered by 0.3 µs."""
+    def quiet(step: float, spread: float) -> Anomaly:
+        event = _held(step)
+        assert event.held is not None
+        held = msgspec.structs.replace(event.held, outputs_spread=dict.fromkeys(event.held.outputs_before, spread))
+        return msgspec.structs.replace(event, held=held)
+
+    assert reasoning.cues(_held(6.0))["held_outputs"] == pytest.approx(0.2)  # in µs alone: barely
+    assert reasoning.cues(quiet(6.0, 0.3))["held_outputs"] == 1.0
+    # never finer than SERVO_OUTPUT_RAW's 1 µs, and a vehicle that wanders as far as it stepped says nothing new
+    assert reasoning.cues(quiet(1.5, 0.01))["held_outputs"] == 0.0
+    assert reasoning.cues(quiet(6.0, 5.0))["held_outputs"] == pytest.approx(0.2)
+
+
 def test_outputs_that_move_under_held_sticks_point_at_a_thruster_not_a_current() -> None:
     moved, steady, unreported = _held(15.0), _held(1.0), _held(15.0, reported=False)
     assert reasoning.cues(moved)["held_outputs"] == 1.0

@@ -163,6 +163,7 @@ def test_the_hold_test_keeps_the_horizontal_outputs_over_the_same_spans() -> Non
     test = HoldTest()
     rng = np.random.default_rng(8)
     changes = []
+    spreads = []
     for i in range(120):
         t = i * DT
         real = _sample(t, 0.7 if t < 8.0 else 0.6, noise=0.01, rng=rng)
@@ -171,11 +172,16 @@ def test_the_hold_test_keeps_the_horizontal_outputs_over_the_same_spans() -> Non
             real.values[f"servo{n}"] = Reading(value=out + sign * step, msg="SERVO_OUTPUT_RAW",  # type: ignore[attr-defined]
                                                field=f"servo{n}_raw", unit="us")
         changes.append((test.update(real, 0.0), test.outputs()))  # type: ignore[arg-type]
+        spreads.append(test.spread())
     (early, (early_before, early_now)), (after, (before, now)) = changes[79], changes[92]
     assert early is not None and after is not None  # t = 7.9 s, before the change; 9.2 s, its baseline wholly before
     assert early_now == pytest.approx(early_before) and early_now["servo1"] == pytest.approx(1300.0)
     moved = {n: now[n] - before[n] for n in now}
     assert moved == pytest.approx({"servo1": -20.0, "servo2": 20.0, "servo3": 20.0, "servo4": -20.0})
+    # the outputs held still over that baseline (the rules read the step against their wander); the last baseline
+    # holds the step itself
+    assert spreads[92] == pytest.approx(dict.fromkeys(("servo1", "servo2", "servo3", "servo4"), 0.0))
+    assert min(spreads[-1].values()) > 5.0
     # a vehicle that does not report its outputs: the change is stated without them
     plain = HoldTest()
     assert _fly(plain, [0.7] * 80)[-1] is not None and plain.outputs() == ({}, {})
