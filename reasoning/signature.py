@@ -2,6 +2,7 @@
 of MD², and the held-stick output changes both the facts and the cues read."""
 
 import math
+import statistics
 
 from aura.common.channels import CHANNELS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
@@ -47,15 +48,45 @@ DRAW_CHANNEL = "battery_current"  # the detector's entry: the current since onse
 
 
 def shares(anomaly: Anomaly) -> dict[str, float]:
-    """Each channel's share of MD²: the payload's own, else the scaled squared deviations."""
+    """Each channel's share of MD²: the payload's own, else the scaled squared deviations. Thruster outputs the
+    twin did not predict (a twin driven by them) join with the part they would have had as residuals of their own."""
     finite = {k: v for k, v in anomaly.contributions.items() if math.isfinite(v) and v > 0.0}
     total = sum(finite.values())
     if total > 0.0:
-        return {k: v / total for k, v in finite.items()}
+        own = {k: v / total for k, v in finite.items()}
+        extra = unpredicted_outputs(anomaly)
+        if not extra or not math.isfinite(anomaly.md2) or anomaly.md2 <= 0.0:
+            return own
+        whole = anomaly.md2 + sum(extra.values())
+        return {**{k: v * anomaly.md2 / whole for k, v in own.items()}, **{k: v / whole for k, v in extra.items()}}
     raw = {e.channel: (e.deviation / SCALES.get(e.unit, 1.0)) ** 2 for e in anomaly.signature
            if math.isfinite(e.deviation) and significant(e) and e.channel != DRAW_CHANNEL}
     total = sum(raw.values())
     return {k: v / total for k, v in raw.items()} if total > 0.0 else {}
+
+
+# The outputs' level before onset is read this long before it and earlier (the detector's draw baseline does
+# the same): a fault that began a little before the estimated onset must not enter it.
+BEFORE_ONSET_GAP_S = 1.0
+
+
+def unpredicted_outputs(anomaly: Anomaly) -> dict[str, float]:
+    """Each significant thruster output's move from its level before onset, squared in units of its own wander then
+    (never finer than SERVO_OUTPUT_RAW's 1 µs), for the outputs the twin does not predict: what a residual of
+    its own would add to MD². A real autopilot's answer to a fault it compensates shows there, and nowhere else."""
+    twin = anomaly.window_twin[-1] if anomaly.window_twin else None
+    if twin is None:
+        return {}
+    out = {}
+    for e in anomaly.signature:
+        if (not e.channel.startswith("servo") or e.channel in anomaly.contributions or twin.get(e.channel) is not None
+                or not significant(e)):
+            continue
+        before = [v for tm in anomaly.window_real if tm.t < anomaly.onset_t - BEFORE_ONSET_GAP_S
+                  and (v := tm.get(e.channel)) is not None and math.isfinite(v)]
+        if len(before) >= 2:
+            out[e.channel] = (si(e) / max(statistics.pstdev(before), OUTPUT_RESOLUTION_US)) ** 2
+    return out
 
 
 def clamp(x: float) -> float:

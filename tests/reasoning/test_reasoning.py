@@ -355,6 +355,31 @@ def _held(outputs_step: float, *, reported: bool = True) -> Anomaly:
     return msgspec.structs.replace(build([("vn", 1.2, 1.15, 0.6), ("ve", 0.0, 0.15, 0.4)]), test="hold", held=held)
 
 
+def test_outputs_the_twin_does_not_predict_weigh_as_residuals_of_their_own() -> None:
+    """A twin driven by the real outputs predicts none of them: the autopilot's answer to a fault it compensates
+    (a vertical output 37 µs up against its 2 µs of wander before onset) weighs in the shares the cues read."""
+    from aura.common.schemas import Reading, Telemetry
+
+    base = build([("roll", 0.0, 0.05, 1.0)])
+    servo = [entry("servo5", 1530.0, 1567.0), entry("servo6", 1531.0, 1535.0)]  # servo6: below the 20 µs floor
+
+    def sample(t: float, value: float | None) -> Telemetry:
+        values = {} if value is None else {"servo5": Reading(value=value, msg="SERVO_OUTPUT_RAW", field="servo5_raw",
+                                                             unit="us")}
+        return Telemetry(t=t, values=values)
+
+    before = [sample(base.onset_t - 3.0 + 0.1 * i, 1528.0 + 4.0 * (i % 2)) for i in range(19)]
+    driven = msgspec.structs.replace(base, signature=[*base.signature, *servo], window_real=before,
+                                     window_twin=[sample(base.t, None)])
+    shares = reasoning.shares(driven)
+    assert shares["servo5"] == pytest.approx(18.5**2 / (40.0 + 18.5**2), rel=0.01) and "servo6" not in shares
+    assert shares["roll"] + shares["servo5"] == pytest.approx(1.0)
+    assert reasoning.cues(driven)["servo_vertical"] > 0.8 > reasoning.cues(base)["servo_vertical"]
+    # a twin that predicts the outputs has them in MD² already: nothing is added
+    predicted = msgspec.structs.replace(driven, window_twin=[sample(base.t, 1530.0)])
+    assert reasoning.shares(predicted) == {"roll": 1.0}
+
+
 def test_a_small_step_of_quiet_outputs_counts_against_their_own_wander() -> None:
     """ArduSub SITL answers a dead thruster in a held turn with 6 µs on outputs that wandered by 0.3 µs."""
     def quiet(step: float, spread: float) -> Anomaly:
