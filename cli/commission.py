@@ -35,7 +35,7 @@ FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the t
 FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
-PROFILE_VERSION = 3
+PROFILE_VERSION = 4  # 4: each log held out of a model of the others (aura.crosscheck), said in the profile
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
@@ -151,9 +151,10 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     is, with its fit report; the residual model and the checks are made again."""
     import msgspec
 
-    from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version, residual_rows
+    from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version
     from aura.common.profile import FitSummary, Knob, Provenance, VehicleProfile
     from aura.common.vehicle import load_params
+    from aura.crosscheck import accumulate, cross_check, merged
     from aura.pipeline import replay
     from aura.services.detector.config import DetectorSettings
     from aura.services.detector.detector import POOLED, Detector
@@ -203,15 +204,8 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     # Vehicle time of each log's cut: the Assembler's t and ATTITUDE.time_boot_ms are the same clock.
     train = [[(a, b) for a, b in p if a.t < c] for p, c in zip(pairs, cut, strict=True)]
     held = [[(a, b) for a, b in p if a.t >= c] for p, c in zip(pairs, cut, strict=True)]
-    import numpy as np
-
-    accs: dict[str, Accumulator] = {POOLED: Accumulator(len(channels))}
-    for part in train:
-        rows, regimes = residual_rows(iter(part), channels, heading=HEADING)
-        accs[POOLED].add(rows)
-        labels = np.asarray(regimes)
-        for regime in set(regimes) - {POOLED}:
-            accs.setdefault(regime, Accumulator(len(channels))).add(rows[labels == regime])
+    per_log = [accumulate(part, channels, HEADING) for part in train]
+    accs: dict[str, Accumulator] = merged(per_log)
     pooled = accs.pop(POOLED)
     if pooled.n < 10 * len(channels):
         raise ValueError(f"only {pooled.n} usable residual samples in the logs: too few to model the residuals "
@@ -219,17 +213,21 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     prov = ModelProvenance(source="logs", command=command, logs=[str(p) for p in logs], rate_hz=10.0,
                            vehicles=f"{name}: twin {base_name} fitted ({', '.join(KNOBS)}), driven by SERVO_OUTPUT_RAW",
                            aura_version=_version())
-    model = fit_model(pooled, channels, frame=frame, twin_mode=settings.input, reanchor=policy, provenance=prov,
-                      regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES,
-                      heading=HEADING)
+    def make_model(sums: dict[str, Accumulator]) -> Any:
+        rest = dict(sums)
+        return fit_model(rest.pop(POOLED), channels, frame=frame, twin_mode=settings.input, reanchor=policy,
+                         provenance=prov, regimes=rest, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US,
+                         phase_edges=PHASE_EDGES, heading=HEADING)
+
+    model = make_model({POOLED: pooled, **accs})
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
     # none, and the profile says by how much.
-    def check(candidate: Any) -> tuple[int, int, int, float]:
+    def check(candidate: Any, parts: Sequence[Sequence[tuple[Any, Any]]] | None = None) -> tuple[int, int, int, float]:
         samples = exceed = events = 0
         held_s = 0.0
-        for part in held:
+        for part in held if parts is None else parts:
             if not part:
                 continue
             det = Detector(candidate, DetectorSettings(frame=frame))
@@ -251,6 +249,12 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
+    def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
+        n, over, raised, _ = check(candidate, [part])
+        return raised == 0 and over <= MAX_EXCEED_SHARE * n
+
+    across = cross_check([Path(p).stem for p in logs], per_log, pairs, make_model=make_model, passes=passes,
+                         factors=WIDENING)
     seen = coverage([pair for p in pairs for pair in p])
     knobs = {k: Knob(value=round(v, 4), std=round(report.std.get(k, math.nan), 4), unit=ALL_KNOBS[k].unit,
                      at_bound=k in report.at_bound,
@@ -262,6 +266,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
         holdout_samples=samples, holdout_exceed_share=round(exceed / samples, 5) if samples else 0.0,
         holdout_events=events, holdout_minutes=round(held_s / 60.0, 2), coverage_min=seen, needs=still_needed(seen),
         widened=widen, holdout_events_unwidened=first_events, version=PROFILE_VERSION,
+        across_logs_widened=across.widened if across else None, across_logs=across.folds if across else {},
     )  # fmt: skip
     profile = VehicleProfile(
         name=name, frame=frame, twin=twin_overrides, current=current_sensor([p for part in pairs for p in part], frame),
@@ -288,6 +293,13 @@ def _lines(profile: Any, report: Any) -> list[str]:
                    f"{f.widened:g}x (longer nominal logs narrow it)")
     out.append(f"  detector on the held-out {f.holdout_minutes:.1f} min: {f.holdout_events} events, "
                f"{100 * f.holdout_exceed_share:.2f}% of {f.holdout_samples} samples over the threshold")
+    if f.across_logs:
+        folds = ", ".join(f"{k} {'more than ' + format(WIDENING[-1], 'g') if v is None else format(v, 'g')}x"
+                          for k, v in f.across_logs.items())
+        out.append(f"  each log held out of a model of the others needed its variance widened by: {folds}"
+                   + ("" if f.across_logs_widened is not None and f.across_logs_widened <= f.widened else
+                      f" (this profile: {f.widened:g}x): a dive unlike these logs may raise false alarms; "
+                      "commission on more dives"))
     c = profile.current
     out.append("  battery current: " + (f"reported = {c.offset_a:+.2f} A + {c.scale:.3f} x the T200 table "
                                         f"(rms {c.rms_a:.2f} A)" if c is not None else

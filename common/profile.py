@@ -69,6 +69,10 @@ class FitSummary(msgspec.Struct, kw_only=True):
     # The detector's model was widened by this factor in variance until the held-out part raised no event.
     widened: float = 1.0
     holdout_events_unwidened: int = 0
+    # Each log held out of a model made from the others (aura.crosscheck): the widening each needed (None: more than
+    # any tried), and the largest of them; empty with one log.
+    across_logs: dict[str, float | None] = {}
+    across_logs_widened: float | None = None
     version: int = 1  # of the commissioning that made it
 
 

@@ -86,6 +86,7 @@ def test_commissioning_a_real_autopilot_log_writes_a_profile_every_part_loads(tm
     assert loaded.profile.current is not None and loaded.profile.current.scale > 1.5
     assert detector_settings(loaded)["draw"] is True
     assert any(line.startswith("  seen:") for line in made.lines)
+    assert fit.across_logs == {} and fit.across_logs_widened is None  # one log: none to hold out of the others
 
 
 def test_the_command_refuses_a_missing_log(tmp_path: Path) -> None:
