@@ -17,12 +17,28 @@ The simulator (faults, pilot, sensors, the simulation loop, the link model) is `
 imports it.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from aura.common.thruster import T200
 from aura.common.vehicle.controller import MODE_NUMBERS, MODES, NEUTRAL_RC, Controller, Gains, Measured
 from aura.common.vehicle.effects import Effects, Tether
 from aura.common.vehicle.mixer import FRAMES, Mixer, output_to_pwm
-from aura.common.vehicle.model import Plant, TrueState, build_mjcf
 from aura.common.vehicle.params import BUILTIN_SETS, GRAVITY, VehicleParams, load_params
+
+if TYPE_CHECKING:
+    from aura.common.vehicle.model import Plant, TrueState, build_mjcf
+
+# The MuJoCo plant, imported when first asked for: the telemetry service needs only MODE_NUMBERS of this package,
+# and importing mujoco would add about a second to its start (and so to its recovery after a crash).
+_LAZY = {"Plant", "TrueState", "build_mjcf"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from aura.common.vehicle import model
+
+        return getattr(model, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "BUILTIN_SETS",

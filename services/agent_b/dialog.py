@@ -37,6 +37,7 @@ from aura.services.agent_b.backend import Reasoner, TextKind
 from aura.services.agent_b.joining import JoinRule, session_to_join
 from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
+from aura.services.agent_b.settled import settled
 
 log = logging.getLogger("aura.agent_b")
 
@@ -196,7 +197,7 @@ class Dialogs:
         self._seq: Iterator[int] = itertools.count(1)
         self._warn = Throttled(log)
         for session in store.load_all():
-            self.sessions[session.session] = session
+            self.sessions[session.session] = settled(session)
             for label, description in self._learned(session).items():
                 self.taxonomy = self.taxonomy.with_label(label, description)
             for c in session.characterisations:
@@ -423,6 +424,7 @@ class Dialogs:
         session.acked = True
         session.case_id = ack.case_id
         self.store.save(session)
+        self.sessions[session.session] = settled(session)  # never written again: its raw windows can go
         return True
 
     # --- building turns -----------------------------------------------------------------------------

@@ -41,16 +41,18 @@ POOLED = "pooled"
 _REFRESH_EVERY = 20  # adapted updates between re-inversions of Σ
 
 
+# scipy.special's chi-squared functions, the ones scipy.stats.chi2 calls: importing scipy.stats takes 2-3 s of a
+# restarted detector's start on a loaded 2-core machine, scipy.special a tenth of that.
 def chi2_threshold(p: float, dof: int) -> float:
-    from scipy.stats import chi2
+    from scipy.special import chdtri
 
-    return float(chi2.isf(p, dof))
+    return float(chdtri(dof, p))
 
 
 def chi2_sf(x: float, dof: int) -> float:
-    from scipy.stats import chi2
+    from scipy.special import chdtrc
 
-    return float(chi2.sf(x, dof))
+    return float(chdtrc(dof, x))
 
 
 @dataclass
