@@ -53,3 +53,25 @@ def test_without_matplotlib_a_picture_is_refused_with_how_to_add_it(tmp_path: Pa
     with pytest.raises(plots.PlotsUnavailableError, match=r"pip install 'aura-rov\[plots\]'"):
         plots.render_anomaly(anomaly(), tmp_path / "a.png")
     assert not (tmp_path / "a.png").exists()
+
+
+def _rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    raise AssertionError("no VmRSS")
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="resident memory read from /proc")
+def test_pictures_after_the_first_do_not_grow_the_process(tmp_path: Path) -> None:
+    from aura.common.plots import _malloc_trim
+
+    if _malloc_trim() is None:
+        pytest.skip("not glibc: the heap is the allocator's own business")
+    for i in range(2):  # matplotlib, its fonts and caches: loaded once
+        render_anomaly(anomaly(), tmp_path / f"warm{i}.png")
+    before = _rss_mb()
+    for i in range(8):
+        render_anomaly(anomaly(), tmp_path / f"{i}.png")
+    # without the trim glibc kept each figure's freed buffers: +10 MB over the 2nd to 5th pictures
+    assert _rss_mb() - before < 4.0
