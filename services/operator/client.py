@@ -21,7 +21,7 @@ from rich.markup import escape
 from aura.common.bus import Bus, Inbox
 from aura.common.commands import Command, Local, Nominal, Problem, Say, parse, to_control, to_turn
 from aura.common.logs import Throttled
-from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode, encode
+from aura.common.schemas import DialogTurn, Envelope, PayloadError, decode
 from aura.common.sessions import Sessions, Unanswered, answered
 from aura.common.taxonomy import Taxonomy
 from aura.common.text import printable
@@ -94,13 +94,15 @@ class OperatorClient:
         self.bus.put(self.keys.dialog_operator(turn.session), turn)
 
     def put_when_heard(self, key: str, payload: Envelope, wait: float) -> bool:
-        """Publish once a subscriber is known to match (a fresh peer's first put would go nowhere)."""
-        with self.bus.session.declare_publisher(key) as publisher:
+        """Publish once a subscriber is known to match (a fresh peer's first put would go nowhere), on the bus's
+        event publisher like every other event: reliable, blocking, and cached for a subscriber that comes back
+        while this client runs. The plain publisher only asks Zenoh whether anyone listens; it never puts."""
+        with self.bus.session.declare_publisher(key) as probe:
             deadline = time.monotonic() + wait
-            while not _matching(publisher) and time.monotonic() < deadline:
+            while not _matching(probe) and time.monotonic() < deadline:
                 time.sleep(0.02)
-            publisher.put(encode(payload))
-            return _matching(publisher)
+            self.bus.put(key, payload)
+            return _matching(probe)
 
     def nominal(self, on: bool, wait: float = 0.0) -> bool:
         """Tell the detector; with ``wait``, first wait up to that long for it to be listening."""
