@@ -117,4 +117,7 @@ app.callback()(_root)
 
 
 def main() -> None:
+    from aura.standby import gate
+
+    gate()  # a warm spare of `aura up --standby` waits here, its imports done, until it is promoted
     app()

@@ -346,6 +346,10 @@ def up(
     stop_timeout: Annotated[
         float, typer.Option("--stop-timeout", help="Seconds between SIGINT and SIGTERM when stopping.")
     ] = 10.0,
+    standby: Annotated[
+        bool, typer.Option("--standby", help="Keep a warm spare of each service, promoted when it exits: a restart "
+                                              "within a second, for the memory of a second process each.")
+    ] = False,
     session: Session,
 ) -> None:
     """Run several services under one supervisor; a crashed one is restarted, Ctrl-C stops all.
@@ -361,21 +365,30 @@ def up(
     names = GROUPS[only] if only else (*GROUPS[Only.edge], *GROUPS[Only.host])
     commands = build_commands(names, config=session.config, zenoh=session.zenoh, connect=session.connect,
                               listen=session.listen, log_level=session.log_level)
-    supervise(commands, stop_timeout=stop_timeout)
+    supervise(commands, stop_timeout=stop_timeout, standby=standby)
 
 
-def supervise(commands: Mapping[str, Sequence[str]], *, stop_timeout: float = 10.0, kill_timeout: float = 3.0) -> None:
-    """Supervise ``commands`` (name → argv) until SIGINT, SIGTERM or SIGHUP, then stop them all."""
+def supervise(commands: Mapping[str, Sequence[str]], *, stop_timeout: float = 10.0, kill_timeout: float = 3.0,
+              standby: bool = False) -> None:
+    """Supervise ``commands`` (name → argv) until SIGINT, SIGTERM or SIGHUP, then stop them all; ``standby``:
+    with a warm spare of each (aura.standby)."""
     from aura.common.service import shutdown_on_signals
+    from aura.standby import Spares, popen
+
+    spares = Spares(lambda argv, spare: popen(argv, spare, process_group=0, preexec_fn=_die_with_parent
+                                              if sys.platform == "linux" else None)) if standby else None
 
     log.info("supervising %s", ", ".join(commands))
     with shutdown_on_signals() as stop:
         # A closed terminal hangs up the supervisor; the children, in groups of their own, would not hear it.
         previous = signal.signal(signal.SIGHUP, lambda _signum, _frame: stop.set())
         try:
-            Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout, last=(ROUTER,)).run(stop)
+            Supervisor(commands, stop_timeout=stop_timeout, kill_timeout=kill_timeout, last=(ROUTER,),
+                       spawn=spares or spawn_in_own_group).run(stop)
         finally:
             signal.signal(signal.SIGHUP, previous)
+            if spares is not None:
+                spares.close()
     log.info("all stopped")
 
 

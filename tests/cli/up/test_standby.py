@@ -1,0 +1,105 @@
+"""Warm spares (aura.standby): a spare imports, waits unpromoted, and starts at once when its service dies."""
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import pytest
+
+from aura.common.bus import open_bus
+from aura.standby import ENV, Spares, command_of, gate, popen
+from aura.up import Supervisor, build_commands
+
+
+class FakeProc:
+    def __init__(self, argv: Sequence[str], standby: bool) -> None:
+        self.argv, self.standby = list(argv), standby
+        self.pid = id(self)
+        self.stdin: io.BytesIO | None = io.BytesIO() if standby else None
+        self.code: int | None = None
+
+    def poll(self) -> int | None:
+        return self.code
+
+    def wait(self, timeout: float | None = None) -> int:
+        return self.code or 0
+
+
+def test_each_start_after_the_first_is_a_promotion_and_a_new_spare_waits_behind_it() -> None:
+    started: list[FakeProc] = []
+
+    def start(argv: Sequence[str], standby: bool) -> Any:
+        started.append(FakeProc(argv, standby))
+        return started[-1]
+
+    spares = Spares(start)
+    argv = ["python", "-m", "aura", "memory", "--connect", "tcp/127.0.0.1:1"]
+    first = spares(argv)
+    assert [p.standby for p in started] == [False, True] and first is started[0]
+    spare = started[1]
+    second = spares(argv)  # the service died: its spare takes over
+    assert second is spare and spare.stdin is not None and spare.stdin.closed
+    assert spares.promoted == 1 and spares.cold == 1 and started[2].standby
+    started[2].code = 1  # a spare that died on its own is not promoted: a cold start instead
+    third = spares(argv)
+    assert third is started[3] and not started[3].standby and spares.cold == 2
+    assert command_of(["python", "-m", "aura.up", "router"]) is None
+    spares(["python", "-m", "aura.up", "router"])  # no spare for what WARM does not know
+    assert not started[-1].standby
+
+
+def test_the_gate_does_nothing_outside_a_spare_and_waits_for_its_line_in_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(ENV, raising=False)
+    gate(["agent-a"], io.StringIO(""))  # not a spare: returns at once, whatever stdin holds
+    monkeypatch.setenv(ENV, "1")
+    gate(["agent-a"], io.StringIO("go\n"))
+    assert "aura.services.agent_a.service" in sys.modules and ENV not in os.environ
+    monkeypatch.setenv(ENV, "1")
+    with pytest.raises(SystemExit) as stopped:
+        gate(["agent-a"], io.StringIO(""))  # stdin closed unpromoted: the supervisor is gone
+    assert stopped.value.code == 0
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_killed_service_is_replaced_by_its_spare(tmp_path: Any, free_port: Any, bus_root: str, peer: Any,
+                                                    zenoh_session: Any) -> None:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = {**os.environ, "AURA_BUS__ROOT": bus_root}
+    env.pop("AURA_CONFIG", None)
+    log = (tmp_path / "services.log").open("ab")
+    spares = Spares(lambda argv, standby: popen(argv, standby, process_group=0, env=env, stdout=log,
+                                                stderr=subprocess.STDOUT))
+    commands = build_commands(["agent-a"], connect=[endpoint])
+    supervisor = Supervisor(commands, spawn=spares, poll_interval=0.05)
+    try:
+        with zenoh_session(listen=[endpoint]), open_bus(peer(bus_root, port), "operator") as bus:
+            supervisor.step()
+            end = time.monotonic() + 60.0
+            while "agent_a" not in bus.alive(timeout=0.3) and time.monotonic() < end:
+                supervisor.step()
+            assert "agent_a" in bus.alive(timeout=1.0)
+            spare = spares.spares[tuple(commands["agent-a"])]
+            time.sleep(3.0)  # let the spare finish its imports, as it has long done in a running system
+            assert spare.poll() is None  # waiting, not serving: only one token
+            os.killpg(supervisor.children["agent-a"].pid, signal.SIGKILL)
+            killed = time.monotonic()
+            while "agent_a" in bus.alive(timeout=0.3):
+                supervisor.step()
+            while "agent_a" not in bus.alive(timeout=0.3) and time.monotonic() < killed + 30.0:
+                supervisor.step()
+            back = time.monotonic() - killed
+            assert "agent_a" in bus.alive(timeout=1.0)
+            assert supervisor.children["agent-a"] is spare and spares.promoted == 1
+            assert back < 10.0, back
+            print(f"agent_a back {back:.2f} s after SIGKILL, from its spare")
+    finally:
+        supervisor.stop_all()
+        spares.close()
+        log.close()
