@@ -260,6 +260,9 @@ class DialogTurn(Envelope, kw_only=True):
     # The anomaly ids an agent turn brings into its session (the one it opens on, or one joining it): every
     # anomaly published is accounted for in some session's turns.
     anomalies: list[str] = []
+    # An agent turn that answers an operator turn it could not take (unreadable, for an unknown or a concluded
+    # session): that turn's number, so that its sender stops resending it; the text says why.
+    refused: Count | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -95,5 +95,8 @@ class Unanswered:
 
 
 def answered(sessions: Sessions, sent: DialogTurn) -> bool:
+    """The agent spoke after ``sent``, or said it could not take it (``refused``)."""
     last = sessions.last_agent(sent.session)
-    return last is not None and last.turn > sent.turn
+    if last is not None and last.turn > sent.turn:
+        return True
+    return any(t.who == "agent" and t.refused == sent.turn for t in sessions.ordered(sent.session))

@@ -35,6 +35,7 @@ from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.reasoning import label_models
 from aura.services.agent_b.backend import Reasoner, TextKind
 from aura.services.agent_b.joining import JoinRule, session_to_join
+from aura.services.agent_b.refusals import Refusals, closed_reply, sender_of
 from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
 from aura.services.agent_b.settled import settled
@@ -196,6 +197,7 @@ class Dialogs:
         self.sessions: dict[str, Session] = {}
         self._seq: Iterator[int] = itertools.count(1)
         self._warn = Throttled(log)
+        self.refusals = Refusals()
         for session in store.load_all():
             self.sessions[session.session] = settled(session)
             for label, description in self._learned(session).items():
@@ -306,7 +308,7 @@ class Dialogs:
         session = self.sessions.get(sid)
         if session is None:
             self._warn.warning("no-session", "operator message for unknown session %r ignored", sid)
-            return Outbox()
+            return self._refuse_closed(sid, turn.turn, self._no_session(sid), vehicle=turn.vehicle, t=turn.t)
         if turn.who != "operator":
             return Outbox()
         key = _operator_key(turn)
@@ -316,7 +318,9 @@ class Dialogs:
             return Outbox()  # the client resent a message we already have
         if not session.is_open:
             self._warn.warning("closed", "operator message for concluded session %s ignored", sid)
-            return Outbox()
+            return self._refuse_closed(sid, turn.turn, f"session {sid} was concluded "
+                                       f"({session.status.replace('_', ' ')}) before it arrived",
+                                       vehicle=session.vehicle, t=session.t, session=session)
         session.operator_keys.append(key)
         session.t = max(session.t, turn.t)
         recorded = msgspec.structs.replace(turn, session=sid, turn=len(session.transcript), vehicle=session.vehicle,
@@ -324,6 +328,40 @@ class Dialogs:
         session.transcript.append(recorded)
         self.store.save(session)  # on disk before the (perhaps slow) reply: a crash now loses nothing said
         return self._reply(session, recorded)
+
+    def refuse(self, session_key: str | None, data: bytes, error: str) -> Outbox:
+        """An operator turn on ``session_key`` that could not be read, answered with why (aura.services.agent_b
+        .refusals), so that its sender stops resending it."""
+        sender = sender_of(data)
+        sid = session_key or sender.session
+        if not sid or sender.who == "agent":
+            return Outbox()
+        why = f"it could not be read ({error[:300]})"
+        session = self.sessions.get(sid)
+        vehicle = session.vehicle if session else (sender.vehicle or "rov1")[:200]
+        if session is None:
+            return self._refuse_closed(sid, sender.turn, f"{why}, and {self._no_session(sid)}", vehicle=vehicle, t=0.0)
+        if not session.is_open:
+            return self._refuse_closed(sid, sender.turn, f"{why}, and session {sid} is concluded", vehicle=vehicle,
+                                       t=session.t, session=session)
+        if not self.refusals.allow(sid, sender.turn, len(session.operator_keys)):  # until the operator moves on
+            return Outbox()
+        which = f"your turn {sender.turn}" if sender.turn is not None else "your last message"
+        return self._agent_turn(session, f"I could not take {which}: {why}; please send it again.",
+                                refused=sender.turn)
+
+    def _no_session(self, sid: str) -> str:
+        open_ids = [s.session for s in self.sessions.values() if s.is_open]
+        return f"there is no session {sid!r} here (open: {', '.join(open_ids[-5:]) or 'none'})"
+
+    def _refuse_closed(self, sid: str, refused: int | None, why: str, *, vehicle: str, t: float,
+                       session: Session | None = None) -> Outbox:
+        """A refusal for a session with no dialog to add it to (unknown or concluded): sent, not recorded."""
+        state = len(session.transcript) if session else 0
+        if len(sid) > 200 or not self.refusals.allow(sid, refused, state):
+            return Outbox()
+        number = max(state, (refused if refused is not None else -1) + 1)
+        return Outbox(turns=[closed_reply(sid, number, refused, why, vehicle=vehicle, t=t)])
 
     def resume(self) -> Outbox:
         """After a restart: reply to what the operator said just before the agent stopped."""
@@ -445,7 +483,7 @@ class Dialogs:
         return found
 
     def _agent_turn(self, session: Session, preface: str, attachments: Sequence[str] = (),
-                    anomalies: Sequence[str] = ()) -> Outbox:
+                    anomalies: Sequence[str] = (), refused: int | None = None) -> Outbox:
         belief = self.belief(session)
         check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
         hyps = self.hypotheses(session)
@@ -454,7 +492,7 @@ class Dialogs:
                           turn=len(session.transcript), who="agent",
                           kind="question" if check_id else "hypotheses", text=text, hypotheses=hyps,
                           check=check_id, backend=session.backend, attachments=list(attachments),
-                          anomalies=list(anomalies))
+                          anomalies=list(anomalies), refused=refused)
         session.transcript.append(turn)
         self.store.save(session)
         return Outbox(turns=[turn])

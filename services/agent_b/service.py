@@ -106,7 +106,12 @@ class AgentB:
             self.publish(self.dialogs.on_characterisation(c))
         elif message.tag == "operator":
             session = self.keys.session_of(message.key)
-            self.publish(self.dialogs.on_operator(decode(message.payload, DialogTurn), session))
+            try:
+                turn = decode(message.payload, DialogTurn)
+            except PayloadError as exc:
+                self.publish(self.dialogs.refuse(session, message.payload, str(exc)))  # its sender learns why
+                raise
+            self.publish(self.dialogs.on_operator(turn, session))
         elif message.tag == "ack":
             ack = decode(message.payload, DiagnosisAck)
             session = self.keys.session_of(message.key) or ack.session

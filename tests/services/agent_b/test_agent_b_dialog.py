@@ -221,7 +221,10 @@ def test_false_alarm_tells_the_detector_with_the_anomaly_id() -> None:
     assert control.command == "false_alarm" and control.anomaly_id == c.anomaly.id
     assert out.diagnoses[0].false_alarm
     assert not dialogs.sessions[sid].is_open
-    assert not dialogs.on_operator(op(sid, "context", "anything"))  # concluded: nothing more happens
+    held = len(dialogs.sessions[sid].transcript)
+    later = dialogs.on_operator(op(sid, "context", "anything"))  # concluded: nothing more happens but a refusal
+    assert not later.diagnoses and not later.controls and [t.refused for t in later.turns] == [99]
+    assert len(dialogs.sessions[sid].transcript) == held
 
 
 def test_a_characterisation_for_an_open_session_joins_it() -> None:

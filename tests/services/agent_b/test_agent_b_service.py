@@ -75,7 +75,10 @@ def test_bad_payloads_give_one_line_and_no_crash(tmp_path: Path, caplog: pytest.
     a.handle(Message("ack", "t/aura/diagnosis/ack/x", b""))
     lines = [r for r in caplog.records if "ignored a payload" in r.getMessage()]
     assert len(lines) == 3  # once per kind, not once per bad payload
-    assert bus.sent == []
+    # the one on an operator key is answered: its sender learns why (aura.services.agent_b.refusals)
+    [(key, refusal)] = bus.sent
+    assert key == "t/aura/dialog/x/agent" and isinstance(refusal, DialogTurn) and refusal.kind == "conclusion"
+    assert "could not be read" in refusal.text and "no session 'x'" in refusal.text
 
 
 def test_a_turn_a_diagnosis_resent_until_ack_and_history(tmp_path: Path) -> None:
