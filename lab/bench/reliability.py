@@ -13,7 +13,9 @@ bus. It reports what was tried and:
 - ``lost_diagnoses``: sessions the pilot concluded whose diagnosis memory never acknowledged as stored;
 - ``crashed_services``: exits the battery did not cause; ``tracebacks``: in the services' logs;
 - ``rss_growth_mb_per_h``: the fastest-growing service's resident memory over the soak, per hour of vehicle time;
-- ``recovery_s_p95``: from a kill to the service's liveliness token back (every service's, after the router's).
+- ``recovery_s_p95``: from a kill to the service back and serving, as the operator would find it: its liveliness
+  token back, and for telemetry and the twin their samples flowing again, for memory a search answered from its
+  store (for the router: every service's token back). ``token_s`` in ``tried`` is the token alone.
 """
 
 import contextlib
@@ -37,7 +39,16 @@ import zenoh
 
 from aura.common.bus import Bus, Inbox, Message, free_port, open_bus
 from aura.common.config import BusConfig
-from aura.common.schemas import Anomaly, DiagnosisAck, DialogTurn, PayloadError, Telemetry, decode
+from aura.common.schemas import (
+    Anomaly,
+    DiagnosisAck,
+    DialogTurn,
+    PayloadError,
+    SearchQuery,
+    SearchResult,
+    Telemetry,
+    decode,
+)
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 
 HOST = ("memory", "agent-a", "agent-b")
@@ -47,7 +58,11 @@ HEALTH = {"agent-a": "agent_a", "agent-b": "agent_b"}
 PHASES = ("before_fault", "at_anomaly", "mid_dialog", "after_confirmation", "during_distillation")
 ROUTER = "router"
 CLOCK_STEP_S = 5.0  # the most the vehicle's clock may move between two samples the battery hears
-EARLY_S = 1.0  # an anomaly whose onset leads the fault's by more than this is a false alarm to the pilot
+# Services whose token alone does not say they serve: telemetry and the twin publish samples, memory answers from
+# its store (its token is declared before the store opens); the others declare theirs once subscribed and loaded.
+SERVING = ("telemetry", "twin", "memory")
+EARLY_S = 1.0
+WARM_AFTER_STORED_S = 10.0  # an anomaly whose onset leads the fault's by more than this is a false alarm to the pilot
 
 
 @dataclass(frozen=True)
@@ -133,7 +148,8 @@ class Kill:
     service: str
     phase: str
     at: float  # monotonic
-    recovered_s: float | None = None
+    recovered_s: float | None = None  # back and serving
+    token_s: float | None = None  # its liveliness token back
     gone: bool = False  # its token was seen missing since
 
 
@@ -213,20 +229,25 @@ class Battery:
         self._next_ask = 0.0
         self._restarts = 0  # every exit the supervisors saw, the battery's kills included
         self._rss: float | None = None
+        self._spares: list[Any] = []  # every supervisor's (aura.standby.Spares): its promotions counted
 
     # --- processes ------------------------------------------------------------------------------------
 
     @contextlib.contextmanager
     def supervised(self, commands: dict[str, list[str]]) -> Iterator[Any]:
+        from aura.standby import Spares, popen
         from aura.up import RestartPolicy, Supervisor
 
-        def spawn(argv: Sequence[str]) -> "subprocess.Popen[bytes]":
+        def start(argv: Sequence[str], standby: bool) -> "subprocess.Popen[bytes]":
             with self.log.open("ab") as out:
-                return subprocess.Popen(list(argv), process_group=0, stdout=out, stderr=subprocess.STDOUT)
+                return popen(argv, standby, process_group=0, stdout=out, stderr=subprocess.STDOUT)
 
+        # as `aura up --standby` runs them: each service with a warm spare
+        spares = Spares(start)
+        self._spares.append(spares)
         # restarted at once: the battery measures how fast a service catches up, not the backoff
         supervisor = Supervisor(commands, policy=RestartPolicy(initial=0.2, maximum=1.0, stable_after=3.0),
-                                stop_timeout=5.0, kill_timeout=2.0, spawn=spawn, last=(ROUTER,))
+                                stop_timeout=5.0, kill_timeout=2.0, spawn=spares, last=(ROUTER,))
         stop = threading.Event()
         thread = threading.Thread(target=supervisor.run, args=(stop,), daemon=True)
         thread.start()
@@ -236,6 +257,7 @@ class Battery:
         finally:
             stop.set()
             thread.join(timeout=20.0)
+            spares.close()
             self._supervisors.remove(supervisor)
             self._restarts += sum(state.restarts for state in supervisor.plan.states.values())
 
@@ -271,7 +293,7 @@ class Battery:
         if not self.all_recovered() and time.monotonic() >= self._next_ask:
             # the tokens present now, asked of the router: a liveliness event can go missing across its restart
             self._next_ask = time.monotonic() + 0.25
-            self.recoveries(bus.alive(timeout=0.5))
+            self.recoveries(bus, bus.alive(timeout=0.5))
 
     def handle(self, bus: Bus, m: Message, pilots: dict[str, Any], dive: "DiveState | None") -> None:
         r = self.results
@@ -281,7 +303,10 @@ class Battery:
                 r.alive.add(name)
             else:
                 r.alive.discard(name)
-        elif m.tag == "telemetry":
+        elif m.tag in ("telemetry", "twin"):
+            self.serving("telemetry" if m.tag == "telemetry" else "twin")
+            if m.tag == "twin":
+                return
             t = decode(m.payload, Telemetry).t
             # the vehicle's clock as the simulator keeps it: the garbage frames' jumps are not time passing
             if self.vehicle_t == 0.0 or 0.0 <= t - self.vehicle_t <= CLOCK_STEP_S:
@@ -331,23 +356,45 @@ class Battery:
     def session_anomalies(self, turn: DialogTurn) -> list[Anomaly]:
         return [self.results.anomalies[a] for a in turn.anomalies if a in self.results.anomalies]
 
-    def recoveries(self, present: set[str]) -> None:
-        """A kill is recovered once its service's token was seen gone and then back (every token, for the router)."""
+    def serving(self, service: str) -> None:
+        """``service`` was seen doing its work: a kill whose token is back is recovered."""
+        now = time.monotonic()
+        for kill in self.results.kills:
+            if kill.service == service and kill.token_s is not None and kill.recovered_s is None:
+                kill.recovered_s = now - kill.at
+
+    def recoveries(self, bus: Bus, present: set[str]) -> None:
+        """A kill is recovered once its service's token was seen gone and then back (every token, for the router),
+        and the service serves again (:data:`SERVING`)."""
         now = time.monotonic()
         for kill in self.results.kills:
             name = HEALTH.get(kill.service, kill.service)
-            if kill.recovered_s is None:
+            if kill.token_s is None:
                 if name not in present:
                     kill.gone = True
                 elif kill.gone:
-                    kill.recovered_s = now - kill.at
+                    kill.token_s = now - kill.at
+                    if kill.service not in SERVING:
+                        kill.recovered_s = kill.token_s
+            if kill.token_s is not None and kill.recovered_s is None and kill.service == "memory" \
+                    and self.memory_answers(bus):
+                kill.recovered_s = time.monotonic() - kill.at
         everyone = {HEALTH.get(s, s) for s in SERVICES if self.child(s) is not None}
         for kill in self.results.router_kills:
             if kill.recovered_s is None:
                 if not everyone <= present:
                     kill.gone = True
                 elif kill.gone:
-                    kill.recovered_s = now - kill.at
+                    kill.recovered_s = kill.token_s = now - kill.at
+
+    def memory_answers(self, bus: Bus) -> bool:
+        """Whether memory answers a search from its store (not with "store unavailable")."""
+        query = SearchQuery(vehicle=bus.vehicle, text="thruster", k=1)
+        for raw in bus.ask(bus.keys.memory_search, query, timeout=0.5):
+            with contextlib.suppress(PayloadError):
+                if decode(raw, SearchResult).error is None:
+                    return True
+        return False
 
     # --- the run ----------------------------------------------------------------------------------------
 
@@ -362,7 +409,7 @@ class Battery:
             bus.watch_health(self.inbox)
             for key, tag in ((keys.anomaly, "anomaly"), (keys.dialog_agent("*"), "turn"),
                              (keys.diagnosis_ack_all, "ack"), (keys.diagnosis, "diagnosis"),
-                             (keys.telemetry_real, "telemetry")):
+                             (keys.telemetry_real, "telemetry"), (keys.telemetry_twin, "twin")):
                 bus.subscribe(key, self.inbox, tag=tag)
             self.wait_up(bus, HOST, 120.0)
             from aura.demo import DIVES
@@ -460,6 +507,8 @@ class Battery:
         unload = threading.Event()
         loaded: list[int] = [0]
         flood: threading.Thread | None = None
+        stored_before = len(self.results.acked)
+        warm_at: float | None = None  # wall seconds into the soak when its first session was stored
         with self.supervised(self.edge_commands(config, port)):
             self.wait_up(bus, SERVICES, 120.0)
             with run_once(sim, self.log) as proc:
@@ -472,6 +521,8 @@ class Battery:
                     wall_limit = 6.0 * expected  # a loaded machine flies slower
                     while proc.poll() is None and (elapsed := time.monotonic() - started) < wall_limit:
                         self.follow(bus, 0.1, pilots)
+                        if warm_at is None and len(self.results.acked) > stored_before:
+                            warm_at = elapsed
                         if elapsed > 0.25 * expected and not load.is_set():
                             load.set()
                             flood = threading.Thread(target=self.saturate, args=(bus, loaded, unload), daemon=True)
@@ -494,7 +545,15 @@ class Battery:
                     flood.join(timeout=30.0)
         # MB per hour of vehicle time: the slope on the wall clock, times wall seconds per vehicle second
         per_vehicle_h = 3600.0 * wall / flown if flown else None
+        # After the warm-up: a service's first session loads matplotlib and its fonts (+60 MB, once: measured
+        # in-process, flat from the 2nd picture on), so the slope starts once the soak's first session is stored
+        # and memory has had time to draw its picture (the painter runs after the acknowledgement).
+        warm = max(0.2 * expected, (warm_at or 0.0) + WARM_AFTER_STORED_S)
+        samples = {k: [p for p in v if p[0] >= warm] for k, v in samples.items()}
         growth = [_slope(points) * per_vehicle_h for points in samples.values() if len(points) >= 5 and per_vehicle_h]
+        self.results.tried["rss_mb"] = {k.split(":")[0]: [round(v[0][1], 1), round(v[-1][1], 1)]
+                                        for k, v in samples.items() if v}
+        self.results.tried["rss_from_wall_s"] = round(warm, 1)
         self.results.tried["soak"] = {"vehicle_s": flown, "telemetry_hz": 50, "wall_s": round(wall, 1),
                                       "garbage_mavlink_frames": self.plan.garbage_frames,
                                       "bus_load_bytes": loaded[0]}
@@ -532,7 +591,10 @@ class Battery:
             "tried": {"dives": r.dives, "kills": len(r.kills), "router_restarts": len(r.router_kills),
                       "kill_phases": sorted({f"{k.service}@{k.phase}" for k in r.kills}),
                       "recoveries_s": {f"{k.service}@{k.phase}#{i}": _round(k.recovered_s)
-                                       for i, k in enumerate([*r.kills, *r.router_kills])}, **r.tried},
+                                       for i, k in enumerate([*r.kills, *r.router_kills])},
+                      "token_s": {f"{k.service}@{k.phase}#{i}": _round(k.token_s)
+                                  for i, k in enumerate([*r.kills, *r.router_kills])},
+                      "restarts_from_a_spare": sum(s.promoted for s in self._spares), **r.tried},
             "anomalies": len(r.anomalies), "sessions_concluded": len(r.concluded),
             "operator_turns": sum(len(v) for v in r.sent.values()),
             "lost_anomalies": len(set(r.anomalies) - r.accounted),
