@@ -15,6 +15,7 @@ from collections.abc import Callable
 from aura.common.bus import Inbox, Message, open_bus
 from aura.common.config import BusConfig
 from aura.common.logs import Throttled
+from aura.common.outbox import DiskOutbox
 from aura.common.schemas import Anomaly, Control, PayloadError, Telemetry, decode
 from aura.common.service import run_loop
 from aura.services.detector.detector import Detector
@@ -130,16 +131,26 @@ def _top(anomaly: Anomaly, n: int = 3) -> str:
 def serve(bus_config: BusConfig, detector: Detector, stop: threading.Event) -> None:
     """Run the detector until `stop` is set; its adapted state is saved on the way out."""
     inbox = Inbox()
+    state_file = detector.settings.state_file
+    # beside the state: an anomaly outlives a detector killed before anyone heard it (aura.common.outbox)
+    outbox = DiskOutbox(f"{state_file}.outbox", keep=bus_config.history) if state_file else None
     with open_bus(bus_config, SERVICE) as bus:
 
         def publish(anomaly: Anomaly) -> None:
             anomaly.seq = bus.next_seq()
+            if outbox is not None:
+                outbox.add(anomaly)  # on disk before it is on the bus
             bus.put(bus.keys.anomaly, anomaly)
 
         handler = Handler(detector, publish)
         bus.subscribe(bus.keys.telemetry_real, inbox, tag="real")
         bus.subscribe(bus.keys.telemetry_twin, inbox, tag="twin")
         bus.subscribe(bus.keys.detector_control, inbox, tag="control")
+        if outbox is not None and (recent := outbox.recent(Anomaly)):
+            for anomaly in recent:  # into the fresh cache, for the subscribers that come back
+                bus.put(bus.keys.anomaly, anomaly)
+            log.info("put again the %d anomalies of the last %.0f s from %s", len(recent), outbox.replay_s,
+                     outbox.directory)
         m = detector.model
         log.info("detector on %s + %s → %s: %d channels, frame %s, twin %s, re-anchoring %s, p_fa %g, %d of %d",
                  bus.keys.telemetry_real, bus.keys.telemetry_twin, bus.keys.anomaly, len(m.channels), m.frame,
