@@ -35,6 +35,9 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return port
 
 
+RECONNECT = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+
+
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
     """Zenoh's config: the user's JSON5 file if any, then the explicit mode and endpoints on top.
 
@@ -60,6 +63,10 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     if not bus.zenoh or bus.scouting:
         # A file decides scouting for itself; otherwise peers meet only through explicit endpoints.
         insert("scouting/multicast/enabled", bus.scouting, "scouting")
+    if bus.connect and not bus.zenoh:
+        # Back to a restarted router within a second of its return: Zenoh's default retries at 1, 2, then every 4 s
+        # (a session reconnected 1.1-3.1 s after a router restart, 0.8-1.8 s with this; measured on loopback).
+        insert("connect/retry", RECONNECT, "connect")
     return conf
 
 

@@ -4,14 +4,11 @@ One PNG per session: the channels that carry most of MD² (real against twin) an
 threshold, around onset. Rendered off-screen with matplotlib's Agg backend.
 """
 
-import ctypes
-import ctypes.util
-import functools
 import gc
 import importlib.util
-from collections.abc import Callable
 from pathlib import Path
 
+from aura.common import heap
 from aura.common.schemas import Anomaly
 
 # Pictures are an extra: an edge computer runs without matplotlib.
@@ -85,24 +82,8 @@ def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
     figure.savefig(partial, format="png", dpi=90)
     plt.close(figure)
     partial.replace(path)
-    if (trim := _malloc_trim()) is not None:
+    if heap.available():
         del figure, axes
         gc.collect()  # a figure is a web of reference cycles: freed only by the collector, and then trimmed
-        trim(0)
+        heap.give_back()  # else the 2nd to 5th pictures grew the process by another 10 MB (measured)
     return path
-
-
-@functools.cache
-def _malloc_trim() -> Callable[[int], int] | None:
-    """glibc's malloc_trim, which gives the heap a picture freed back to the system; None elsewhere.
-
-    Without it, glibc keeps the freed buffers of each figure: a process's resident memory grew by another 10 MB
-    over its 2nd to 5th pictures before it levelled (measured; Python's own objects stayed at 3 MB throughout).
-    """
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name)
-        trim: Callable[[int], int] = libc.malloc_trim
-    except (OSError, AttributeError):  # not glibc (musl, macOS): its allocator is left as it is
-        return None
-    return trim

@@ -12,11 +12,13 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
 
+from aura.common import heap
 from aura.common.bus import Inbox, Message
 from aura.common.logs import Throttled
 from aura.common.schemas import PayloadError
 
 TALLY_EVERY = 60.0  # s of wall time between the lines that count what a service dropped
+TRIM_EVERY = 10.0  # s of wall time between hand-backs of freed heap memory (aura.common.heap): a few ms each
 
 
 @contextmanager
@@ -82,6 +84,7 @@ def run_loop(
     start = Throttled.tally()  # what other loops of this process counted before is theirs
     reported: Counter[str] = Counter()
     next_tally = time.monotonic() + TALLY_EVERY
+    next_trim = time.monotonic() + TRIM_EVERY
     next_tick = time.monotonic() + tick_interval
     try:
         while not stop.is_set():
@@ -117,6 +120,9 @@ def run_loop(
             if now >= next_tally:
                 next_tally = now + TALLY_EVERY
                 reported = _say_tally(log, start, reported, inbox)
+            if now >= next_trim:
+                next_trim = now + TRIM_EVERY
+                heap.give_back()
     finally:
         _say_tally(log, start, reported, inbox, final=True)
 

@@ -187,3 +187,9 @@ def test_cli_flags_reach_the_bus_config(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert seen[-1].listen == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
     assert seen[-1].root == "fleet/rov3"
+
+
+def test_a_session_told_where_to_connect_retries_every_second_at_most_unless_its_file_says() -> None:
+    conf = zenoh_config(BusConfig(connect=["tcp/127.0.0.1:7447"]))
+    assert get(conf, "connect/retry")["period_max_ms"] == 1000  # back within a second of a restarted router
+    assert get(zenoh_config(BusConfig()), "connect/retry") is None  # nowhere to connect: Zenoh's own

@@ -64,9 +64,9 @@ def _rss_mb() -> float:
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="resident memory read from /proc")
 def test_pictures_after_the_first_do_not_grow_the_process(tmp_path: Path) -> None:
-    from aura.common.plots import _malloc_trim
+    from aura.common import heap
 
-    if _malloc_trim() is None:
+    if not heap.available():
         pytest.skip("not glibc: the heap is the allocator's own business")
     for i in range(2):  # matplotlib, its fonts and caches: loaded once
         render_anomaly(anomaly(), tmp_path / f"warm{i}.png")
