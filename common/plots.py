@@ -4,9 +4,11 @@ One PNG per session: the channels that carry most of MD² (real against twin) an
 threshold, around onset. Rendered off-screen with matplotlib's Agg backend.
 """
 
+import gc
 import importlib.util
 from pathlib import Path
 
+from aura.common import heap
 from aura.common.schemas import Anomaly
 
 # Pictures are an extra: an edge computer runs without matplotlib.
@@ -80,4 +82,8 @@ def render_anomaly(anomaly: Anomaly, path: Path) -> Path:
     figure.savefig(partial, format="png", dpi=90)
     plt.close(figure)
     partial.replace(path)
+    if heap.available():
+        del figure, axes
+        gc.collect()  # a figure is a web of reference cycles: freed only by the collector, and then trimmed
+        heap.give_back()  # else the 2nd to 5th pictures grew the process by another 10 MB (measured)
     return path
