@@ -145,6 +145,18 @@ def real_samples(scenario: Scenario) -> Iterator[Telemetry]:
     return _real_model(scenario, sim)
 
 
+def record_tlog(scenario: Scenario, path: str | Path, epoch: float = 0.0) -> None:
+    """The scenario's vehicle recorded as a ground station's .tlog, AURA's link joined (its stream rates asked for)
+    first: a simulated log `aura commission` takes as it takes a real one."""
+    from aura.sim.run import record
+
+    sim = _simulation(scenario)
+    vlink = VehicleLink(sim)
+    for request in stream_requests(_telemetry_settings(scenario), vlink.system_id, vlink.component_id):
+        vlink.handle(request)
+    record(vlink, Path(path), scenario.duration, epoch)
+
+
 def pairs(scenario: Scenario) -> Iterator[tuple[Telemetry, Telemetry]]:
     """The scenario's (real, twin) pairs on the same `t`, at the telemetry's publish rate."""
     settings = twin_settings(scenario)

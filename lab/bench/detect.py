@@ -20,9 +20,11 @@ fault-free run's to the last bit, the fault left no trace at all: the share of f
 is the detection rate that no detector, however good its reference, can exceed (`oracle.ceiling`).
 
 `aura bench detect --commissioned` runs the same cases as a team that has commissioned its vehicle:
-a pool of vehicles, each flown through every profile in operator-vouched nominal running first and its
-twin fitted to those logs (`pipeline.commission`), and every case then run on one of the pool's vehicles
-against its fitted twin, with the shipped model made for fitted twins (`aura calibrate --commissioned`).
+a pool of vehicles, each flown through every profile in nominal running first, recorded, and commissioned
+on those logs alone by `aura commission`'s own path (lab/bench/commissioning.py: the twin identified and
+driven by the outputs, the detector's model made from the logs' own residuals, one vehicle profile); every
+case then runs on one of the pool's vehicles with that vehicle's profile, unadapted, and the same runs are
+scored against the shipped twin and model too (`chi2_shipped`), on the same telemetry.
 
 `aura bench detect --adapted` runs them as a team that has dived its vehicle once with the operator watching
 (the paper's adaptation): a pool of vehicles, each flown through every profile with running marked nominal
@@ -43,20 +45,23 @@ from typing import Any, Literal, NotRequired, TypedDict, cast
 
 import msgspec
 import numpy as np
-from scipy.stats import chi2
 
 from aura.calibrate import BENCH_SEED_BASE
 from aura.common.channels import wrap_angle
 from aura.common.pool import pool_map
 from aura.common.schemas import Control
 from aura.common.taxonomy import load_taxonomy
-from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S, Scenario, commission, pairs, real_samples
+from aura.common.vehicle import load_params
+from aura.lab.bench.commissioning import commission_vehicle, profile_model, profile_settings, twin_overrides
+from aura.lab.bench.logs import poisson_upper
+from aura.pipeline import COMMISSION_S, Scenario, pairs, real_samples, twin_settings
 from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold, tune
 from aura.services.detector.baselines import statistics as baseline_stats
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector
 from aura.services.detector.model import default_model
 from aura.services.detector.residuals import Pairer
+from aura.services.twin.core import Twin
 from aura.sim.faults import fault_spec as write_spec
 from aura.sim.pilot import PROFILES, profile
 from aura.sim.sensors import Noise
@@ -65,6 +70,7 @@ HORIZON_S = 30.0
 SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
 DETECTORS: tuple[Literal["chi2", "fixed_threshold", "cusum"], ...] = ("chi2", "fixed_threshold", "cusum")
 UNADAPTED = "chi2_unadapted"  # with --adapted: the chi-squared detector on the same runs from the model alone
+SHIPPED = "chi2_shipped"  # with --commissioned: the chi-squared detector on the same telemetry, shipped twin and model
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
 POOL_VEHICLES = 30  # the commissioned or adapted pool
@@ -85,14 +91,14 @@ class DetectRun:
     manoeuvre: bool
     duration: float
     vehicle_seed: int | None = None  # a pool's vehicle; None: the case's own
-    twin_params: str | None = None  # the twin's parameter file fitted to that vehicle (commissioned)
+    profile: str | None = None  # that vehicle's profile folder (commissioned): its twin, drive and model
 
     def scenario(self) -> Scenario:
         run = Scenario(pilot=self.pilot, faults=(self.spec,) if self.spec else (), fault_at=self.onset,
                        seed=self.seed, duration=self.duration, vehicle_seed=self.vehicle_seed)
-        if self.vehicle_seed is None or self.twin_params is None:
+        if self.vehicle_seed is None or self.profile is None:
             return run
-        return run.on_commissioned(self.vehicle_seed, self.twin_params)
+        return run.with_(twin={**run.twin, **twin_overrides(self.profile)})
 
 
 @dataclass
@@ -100,8 +106,8 @@ class Outcome:
     case: DetectRun
     samples: int = 0
     seconds_pre_onset: float = 0.0  # evaluated (ungated) nominal time before onset
-    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED), 0))
-    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED)))
+    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED, SHIPPED), 0))
+    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED, SHIPPED)))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
     leaves_trace: bool = False  # some channel after onset differs from the same run without the fault
@@ -109,6 +115,8 @@ class Outcome:
     hold_samples: int = 0
     samples_pre_onset: int = 0
     raised_by: str | None = None  # the test that raised the chi-squared detector's first event after onset
+    # The chi-squared detector's false alarms: (t, the test, the channel with the largest share of MD²).
+    alarms: list[tuple[float, str, str]] = field(default_factory=list)
 
 
 def fault_spec(label: str, scale: float, rng: Any, n_thrusters: int) -> str:
@@ -184,20 +192,22 @@ def cases(quick: bool, seed: int) -> tuple[list[DetectRun], list[DetectRun], lis
     return faults, nominal, tune
 
 
-def _commission_job(job: tuple[int, int, str, float]) -> tuple[int, str, dict[str, float], float]:
-    """Fit the twin to one pool vehicle's commissioning logs: (vehicle seed, fitted file, knobs, held-out gain)."""
+def _commission_job(job: tuple[int, int, str, float, bool]) -> Any:
+    """One pool vehicle's nominal dives recorded and commissioned (`aura commission`): what its profile says."""
     _quiet()
-    vehicle_seed, log_seed, folder, seconds = job
-    report, fitted = commission(vehicle_seed, log_seed, folder, seconds)
-    gain = report.cost_before / report.cost_after if report.cost_after > 0 else math.inf
-    return vehicle_seed, fitted, report.knobs, gain
+    vehicle_seed, log_seed, folder, seconds, quick = job
+    return commission_vehicle(vehicle_seed, log_seed, folder, seconds, quick=quick)
 
 
 class CommissioningSummary(TypedDict):
     vehicles: int
     seconds_per_profile: float
     knobs: list[str]
-    held_out_cost_ratio_median: float  # before / after the fit
+    widened_median: float  # the profiles' model variance widening, in commissioning's own held-out check
+    holdout_events_unwidened: int  # over the pool, before that widening
+    at_bound: int  # knobs at a bound, over the pool
+    ill_determined: int
+    wall_s: float
     fitted: dict[str, dict[str, float]]  # by vehicle seed
 
 
@@ -286,15 +296,18 @@ class DetectFigures(TypedDict):
     fixed_threshold: DetectorFigures
     cusum: DetectorFigures
     chi2_unadapted: NotRequired[DetectorFigures]  # with --adapted
+    chi2_shipped: NotRequired[DetectorFigures]  # with --commissioned
+    bounds: NotRequired["Bounds"]  # with --commissioned
     detection_rate: float | None
     detection_rate_observable: float | None
     median_delay_s: dict[str, float | None]
     false_alarms_per_hour: float | None
+    false_alarms_per_hour_95_upper: float | None
     samples_per_s: int
     dead_thruster_manoeuvre_median_delay_s: float | None
 
 
-Pool = list[tuple[int, str | None]]  # each pool vehicle's seed, and its fitted twin's parameter file if any
+Pool = list[tuple[int, str | None]]  # each pool vehicle's seed, and its vehicle profile's folder if commissioned
 
 
 def pool_vehicles(quick: bool, seed: int) -> list[int]:
@@ -304,7 +317,7 @@ def pool_vehicles(quick: bool, seed: int) -> list[int]:
 
 def on_pool(pool: Pool, *groups: list[DetectRun]) -> list[list[DetectRun]]:
     """Each group's cases spread over the pool's vehicles in turn."""
-    return [[replace(c, vehicle_seed=pool[i % len(pool)][0], twin_params=pool[i % len(pool)][1])
+    return [[replace(c, vehicle_seed=pool[i % len(pool)][0], profile=pool[i % len(pool)][1])
              for i, c in enumerate(group)] for group in groups]
 
 
@@ -313,16 +326,21 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
                       ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], CommissioningSummary]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     base = seed_base(seed)
-    seconds = 30.0 if quick else COMMISSION_S
-    jobs = [(v, base + 95_000 + 10 * i, folder, seconds) for i, v in enumerate(pool_vehicles(quick, seed))]
-    fitted = list(pool_map(_commission_job, jobs, workers, "commissioning: fitting each vehicle's twin"))
-    pool: Pool = [(vehicle_seed, path) for vehicle_seed, path, _, _ in fitted]
+    seconds = 60.0 if quick else COMMISSION_S
+    start = time.perf_counter()
+    jobs = [(v, base + 95_000 + 10 * i, folder, seconds, quick) for i, v in enumerate(pool_vehicles(quick, seed))]
+    made = list(pool_map(_commission_job, jobs, workers, "commissioning: each vehicle's dives, `aura commission`"))
+    pool: Pool = [(m["vehicle_seed"], m["profile"]) for m in made]
     faults, nominal, tuning = on_pool(pool, faults, nominal, tuning)
-    gains = sorted(g for _, _, _, g in fitted)
     summary: CommissioningSummary = {
-        "vehicles": len(pool), "seconds_per_profile": seconds, "knobs": list(COMMISSION_KNOBS),
-        "held_out_cost_ratio_median": round(statistics.median(gains), 3),  # before / after the fit
-        "fitted": {str(v): {k: round(x, 3) for k, x in knobs.items()} for v, _, knobs, _ in fitted},
+        "vehicles": len(pool), "seconds_per_profile": seconds, "knobs": sorted(made[0]["knobs"]),
+        "widened_median": statistics.median(m["widened"] for m in made),
+        "holdout_events_unwidened": sum(m["holdout_events_unwidened"] for m in made),
+        "at_bound": sum(len(m["at_bound"]) for m in made),
+        "ill_determined": sum(len(m["ill_determined"]) for m in made),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "fitted": {str(m["vehicle_seed"]): {k: round(x, 3) for k, x in m["knobs"].items()} | {"widened": m["widened"]}
+                   for m in made},
     }
     return faults, nominal, tuning, summary
 
@@ -333,14 +351,14 @@ def _adapt_job(job: tuple[int, str | None, int, Any, float]) -> tuple[int, Any, 
     Every profile is flown with running marked nominal, one flight after another as one detector would see
     them across restarts, and the operator marks every event a false alarm (the vehicle is healthy)."""
     _quiet()
-    vehicle_seed, twin_params, flight_seed, model, seconds = job
+    vehicle_seed, profile, flight_seed, model, seconds = job
     state = None
     marked = 0
     for i, pilot in enumerate(PROFILES):
-        det = _detector(model, state)
-        det.control(Control(command="nominal", nominal=True, by="bench"))
         flight = DetectRun("adaptation", "", 0.0, pilot, flight_seed + i, math.inf, False, seconds,
-                      vehicle_seed=vehicle_seed, twin_params=twin_params)
+                      vehicle_seed=vehicle_seed, profile=profile)
+        det = _detector(model, state, profile)
+        det.control(Control(command="nominal", nominal=True, by="bench"))
         for real, twin in _pairs(flight):
             step = det.step(real, twin)
             if step.anomaly is not None:
@@ -369,9 +387,15 @@ def _pairs(case: DetectRun) -> Iterator[Any]:
     return pairs(case.scenario())
 
 
-def _detector(model: Any, state: Any) -> Any:
-    """The detector a case runs: the model's, or a pool vehicle's adapted one."""
-    det = Detector(model)
+def _model(case: DetectRun, model: Any) -> Any:
+    """The model a case's detector runs: its vehicle profile's, else the bench's."""
+    return profile_model(case.profile) if case.profile is not None else model
+
+
+def _detector(model: Any, state: Any, profile: str | None = None) -> Any:
+    """The detector a case runs: the model's (with a vehicle profile, the profile's, as a service loads it), or a
+    pool vehicle's adapted one."""
+    det = Detector(profile_model(profile), profile_settings(profile)) if profile is not None else Detector(model)
     if state is not None:
         det.restore(state)
     return det
@@ -380,7 +404,8 @@ def _detector(model: Any, state: Any) -> Any:
 def _tuning_job(job: tuple[DetectRun, Any, Any]) -> tuple[Any, int, int]:
     """Residuals of one tuning run, and how many samples the chi-squared detector saw exceed."""
     case, model, state = job
-    det = _detector(model, state)
+    det = _detector(model, state, case.profile)
+    model = det.model
     rows, exceed = [], 0
     for real, twin in _pairs(case):
         step = det.step(real, twin)
@@ -398,14 +423,17 @@ def _quiet() -> None:
 def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
     _quiet()
     case, model, thresholds, state = job
-    det = _detector(model, state)
-    unadapted = _detector(model, None) if state is not None else None
+    det = _detector(model, state, case.profile)
+    unadapted = _detector(model, None, case.profile) if state is not None else None
+    # Beside a commissioned vehicle's detector, the shipped twin and model on the same telemetry.
+    shipped = (Detector(model), Twin(load_params("bluerov2"), twin_settings(Scenario()))) if case.profile else None
     s = det.settings
     k, n, rearm = s.persistence_k, s.persistence_n, s.rearm_s
+    own = det.model
     baselines: dict[str, Baseline] = {
-        "fixed_threshold": FixedThreshold(model.mu, model.sigma, threshold=thresholds["fixed_threshold"], k=k, n=n,
+        "fixed_threshold": FixedThreshold(own.mu, own.sigma, threshold=thresholds["fixed_threshold"], k=k, n=n,
                                           rearm_s=rearm),
-        "cusum": Cusum(model.mu, model.sigma, threshold=thresholds["cusum"], k=k, n=n, rearm_s=rearm),
+        "cusum": Cusum(own.mu, own.sigma, threshold=thresholds["cusum"], k=k, n=n, rearm_s=rearm),
     }
     out = Outcome(case)
     onset = case.onset
@@ -415,6 +443,8 @@ def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
     for real, twin in _pairs(case):
         if case.spec and real.t >= onset:
             after_onset[real.t] = real
+        if shipped is not None and (shipped_twin := shipped[1].predict(real)) is not None:
+            _score(out, SHIPPED, real.t, onset, shipped[0].step(real, shipped_twin).anomaly is not None)
         t0 = time.perf_counter()
         step = det.step(real, twin)
         spent += time.perf_counter() - t0
@@ -429,6 +459,9 @@ def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
                 out.hold_samples += 1
         last_t = t
         _score(out, "chi2", t, onset, step.anomaly is not None)
+        if step.anomaly is not None and t < onset:
+            top = max(step.anomaly.contributions.items(), key=lambda kv: kv[1], default=("", 0.0))[0]
+            out.alarms.append((round(t, 1), step.anomaly.test, top))
         if step.anomaly is not None and out.raised_by is None and out.delay["chi2"] is not None:
             out.raised_by = step.anomaly.test
         if unadapted is not None:
@@ -484,11 +517,6 @@ def _score(out: Outcome, name: str, t: float, onset: float, raised: bool) -> Non
         out.delay[name] = t - onset
 
 
-def _poisson_upper(count: int, conf: float = 0.95) -> float:
-    """The one-sided upper confidence bound of a Poisson mean after `count` events."""
-    return float(chi2.ppf(conf, 2 * (count + 1)) / 2.0)
-
-
 def throughput(model: Any, seconds: float = 120.0) -> float:
     """Pairs per second through the online detector alone (pairing, residuals, MD², persistence), one core."""
     stream = list(pairs(Scenario(pilot="mission", seed=BENCH_SEED_BASE - 1, duration=seconds)))
@@ -511,19 +539,23 @@ def run(quick: bool, seed: int, *, commissioned: bool = False, adapted: bool = F
 
 
 def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = False) -> DetectFigures:
-    settings = DetectorSettings(commissioned=commission_folder is not None)
-    model = default_model(settings.frame, settings.commissioned)
+    # Commissioned vehicles run their own profiles' models; the bench's model is then the shipped one beside them.
+    settings = DetectorSettings()
+    model = default_model(settings.frame)
     workers = 2
     faults, nominal, tuning = cases(quick, seed)
     commissioning: CommissioningSummary | None = None
     if commission_folder is not None:
+        # The figure is at the taxonomy's smallest magnitudes (every profile): the plain bench's cases there, the
+        # same seeds; the magnitude curve stays the plain bench's, which keeps this run to about an hour.
+        faults = [c for c in faults if c.scale == 1.0]
         faults, nominal, tuning, commissioning = commissioned_pool(faults, nominal, tuning, quick=quick, seed=seed,
                                                             folder=commission_folder, workers=workers)
     states: dict[int, Any] = {}
     adaptation: AdaptationSummary | None = None
     if adapted:
         # the commissioned pool if there is one, else a pool of vehicles against the shipped twin
-        pool: Pool = sorted({(v, c.twin_params) for c in faults if (v := c.vehicle_seed) is not None},
+        pool: Pool = sorted({(v, c.profile) for c in faults if (v := c.vehicle_seed) is not None},
                             key=lambda vehicle: vehicle[0])
         if not pool:
             pool = [(v, None) for v in pool_vehicles(quick, seed)]
@@ -535,12 +567,16 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
 
     # Baselines: thresholds at the chi-squared detector's per-sample alarm fraction on the tuning runs.
     tuned = list(pool_map(_tuning_job, [(c, model, state(c)) for c in tuning], workers, "tuning baselines"))
-    runs = [r for r, _, _ in tuned]
     n_tune = sum(n for _, n, _ in tuned)
     exceed = sum(e for _, _, e in tuned)
     fraction = exceed / n_tune if exceed else settings.false_alarm_probability
-    thresholds: dict[str, float] = {name: tune(baseline_stats(name, model.mu, model.sigma, runs), fraction)
-                                   for name in DETECTORS[1:]}
+    # Each run's residuals against its own detector's model (a commissioned vehicle's profile, or the bench's).
+    models = [_model(c, model) for c in tuning]
+    thresholds: dict[str, float] = {
+        name: tune(np.concatenate([baseline_stats(name, m.mu, m.sigma, [r]) for m, (r, _, _) in zip(models, tuned,
+                                                                                                   strict=True)]),
+                   fraction)
+        for name in DETECTORS[1:]}
 
     outcomes = list(pool_map(_run_job, [(c, model, thresholds, state(c)) for c in [*faults, *nominal]], workers,
                               "fault and nominal runs"))
@@ -564,14 +600,16 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
         result["adaptation"] = adaptation
     result["oracle"] = _oracle(fault_out)
     result["hold"] = _hold(settings.hold_sigma, outcomes, fault_out)
-    for name in (*DETECTORS, UNADAPTED) if adapted else DETECTORS:
+    for name in (*DETECTORS, *((UNADAPTED,) if adapted else ()), *((SHIPPED,) if commissioning else ())):
         result[name] = _figures(name, fault_out, outcomes, hours)
+    if commissioning is not None:
+        result["bounds"] = bounds(fault_out, outcomes)
     det_time = sum(o.detector_s for o in outcomes)
     result["chi2"]["samples_per_s"] = round(throughput(model, 60.0 if quick else 300.0))
     result["chi2"]["samples_per_s_in_runs"] = round(samples / det_time) if det_time > 0 else None
     # Top-level figures are the chi-squared detector's, as the issue names them.
     for key in ("detection_rate", "detection_rate_observable", "median_delay_s", "false_alarms_per_hour",
-                "samples_per_s"):
+                "false_alarms_per_hour_95_upper", "samples_per_s"):
         result[key] = result["chi2"][key]
     result["dead_thruster_manoeuvre_median_delay_s"] = result["chi2"]["dead_thruster_manoeuvre_median_delay_s"]
     return cast(DetectFigures, result)  # built key by key above, the detectors' by name
@@ -606,7 +644,7 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
         "detection_rate_vs_magnitude": curve,
         "false_alarms": count,
         "false_alarms_per_hour": round(count / hours, 4) if hours > 0 else None,
-        "false_alarms_per_hour_95_upper": round(_poisson_upper(count) / hours, 4) if hours > 0 else None,
+        "false_alarms_per_hour_95_upper": round(poisson_upper(count) / hours, 4) if hours > 0 else None,
     }
 
 
@@ -652,3 +690,41 @@ def _share(flags: list[bool]) -> float | None:
 def _median(values: list[float | None]) -> float | None:
     got = [v for v in values if v is not None]
     return round(statistics.median(got), 3) if got else None
+
+
+class Bounds(TypedDict):
+    """What keeps the commissioned detector from its figure: the faults the oracle sees that it misses, and where
+    its false alarms come from."""
+
+    missed_observable: dict[str, int]  # "label/profile/scale": faults seen by the oracle, not detected
+    observable: dict[str, int]  # the same keys: faults seen by the oracle
+    false_alarms_by_profile: dict[str, int]
+    false_alarms_by_vehicle: dict[str, int]
+    false_alarms_by_channel: dict[str, int]  # the test, and the channel with the largest share of MD²
+    false_alarms_in_fault_runs: int  # before onset
+
+
+def bounds(fault_out: list[Outcome], outcomes: list[Outcome]) -> Bounds:
+    seen: dict[str, int] = {}
+    missed: dict[str, int] = {}
+    for o in fault_out:
+        if o.observable is None:
+            continue
+        key = f"{o.case.label}/{o.case.pilot}/{o.case.scale:g}x"
+        seen[key] = seen.get(key, 0) + 1
+        if o.delay["chi2"] is None:
+            missed[key] = missed.get(key, 0) + 1
+    by_profile: dict[str, int] = {}
+    by_vehicle: dict[str, int] = {}
+    by_channel: dict[str, int] = {}
+    for o in outcomes:
+        for _, test, channel in o.alarms:
+            by_profile[o.case.pilot] = by_profile.get(o.case.pilot, 0) + 1
+            by_vehicle[str(o.case.vehicle_seed)] = by_vehicle.get(str(o.case.vehicle_seed), 0) + 1
+            what = "hold" if test == "hold" else channel
+            by_channel[what] = by_channel.get(what, 0) + 1
+    return {"missed_observable": dict(sorted(missed.items())), "observable": dict(sorted(seen.items())),
+            "false_alarms_by_profile": dict(sorted(by_profile.items())),
+            "false_alarms_by_vehicle": dict(sorted(by_vehicle.items(), key=lambda kv: -kv[1])),
+            "false_alarms_by_channel": dict(sorted(by_channel.items(), key=lambda kv: -kv[1])),
+            "false_alarms_in_fault_runs": sum(len(o.alarms) for o in fault_out)}

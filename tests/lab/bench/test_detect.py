@@ -58,22 +58,29 @@ def test_quick_bench_reports_every_figure() -> None:
 
 
 @pytest.mark.slow
-def test_commissioning_fits_each_pool_vehicle_and_runs_every_case_on_one(tmp_path: Path) -> None:
+def test_commissioning_makes_each_pool_vehicle_a_profile_from_its_own_logs(tmp_path: Path) -> None:
+    from aura.common.profile import load_profile
     from aura.common.vehicle import load_params
+    from aura.lab.bench.commissioning import profile_model
     from aura.lab.bench.detect import commissioned_pool
 
     faults, nominal, tuning = cases(quick=True, seed=1)
     faults2, nominal2, tuning2, summary = commissioned_pool(faults, nominal, tuning, quick=True, seed=1,
                                                      folder=str(tmp_path), workers=1)
-    assert summary["vehicles"] == 1 and summary["held_out_cost_ratio_median"] > 0
+    assert summary["vehicles"] == 1 and summary["widened_median"] >= 1.0
+    assert "buoyancy" in summary["knobs"]
     vehicles = {c.vehicle_seed for c in [*faults2, *nominal2, *tuning2]}
     assert len(vehicles) == 1 and None not in vehicles
     assert [c.seed for c in faults2] == [c.seed for c in faults]  # the same runs, on the pool's vehicle
-    fitted = load_params(faults2[0].twin_params or "")
-    assert fitted != load_params("bluerov2")
+    profile = load_profile(faults2[0].profile or "")
+    assert load_params(profile.twin_params) != load_params("bluerov2")
+    # The profile as `aura commission` writes it: the twin on the outputs, the model from the logs' residuals.
     scenario = faults2[0].scenario()
-    assert scenario.twin == {"params": faults2[0].twin_params}
+    assert scenario.twin == {"input": "servo", "params": profile.twin_params}
     assert scenario.vehicle_seed == faults2[0].vehicle_seed
+    model = profile_model(profile.folder)
+    assert model.provenance.source == "logs" and model.twin_mode == "servo"
+    assert len(model.provenance.logs) == 5 and "--commissioned" in model.provenance.command
 
 
 def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> None:
@@ -112,15 +119,26 @@ def test_only_the_benches_that_fly_vehicles_take_commissioned() -> None:
 
 
 @pytest.mark.slow
-def test_the_quick_commissioned_bench_flies_fitted_twins_against_the_model_made_for_them() -> None:
+def test_the_quick_commissioned_bench_scores_each_vehicle_profile_beside_the_shipped_twin() -> None:
     from aura.lab.bench.detect import run
 
     result = run(True, 1, commissioned=True)
-    assert "--commissioned" in result["model"]["command"]
     assert result["commissioning"]["vehicles"] == 1
     assert 0.0 <= given(result["detection_rate"]) <= 1.0
     assert 0.0 < given(result["oracle"]["observable_share"]) <= 1.0
     assert given(result["detection_rate_observable"]) >= given(result["detection_rate"])
+    assert given(result["false_alarms_per_hour_95_upper"]) > given(result["false_alarms_per_hour"])
+    shipped = result["chi2_shipped"]
+    assert 0.0 <= given(shipped["detection_rate_observable"]) <= 1.0
+    assert given(shipped["false_alarms_per_hour_95_upper"]) > 0.0
+    # Every fault case is at the taxonomy's smallest magnitude; the bounds count the oracle's faults missed.
+    assert set(result["chi2"]["detection_rate_vs_magnitude"]["water_current"]) == {"1x"}
+    bounds = result["bounds"]
+    seen = sum(bounds["observable"].values())
+    assert seen > 0 and all(bounds["missed_observable"].get(k, 0) <= n for k, n in bounds["observable"].items())
+    missed = sum(bounds["missed_observable"].values())
+    assert round(1.0 - missed / seen, 3) == result["detection_rate_observable"]
+    assert sum(bounds["false_alarms_by_profile"].values()) == result["chi2"]["false_alarms"]
 
 
 def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off() -> None:
