@@ -104,7 +104,8 @@ class Loaded(msgspec.Struct, kw_only=True):
 
     def twin_settings(self) -> dict[str, Any]:
         """The `[twin]` settings this profile makes: its parameters and drive."""
-        return {**self.profile.twin, "params": self.twin_params}
+        # A commissioned twin flies on its own attitude (deploy/aura.toml follows the vehicle's until then).
+        return {"follow": [], **self.profile.twin, "params": self.twin_params}
 
 
 def resolve(name: str, folder: str | Path = DEFAULT_DIR) -> Path:
@@ -153,7 +154,7 @@ def detector_settings(loaded: Loaded) -> dict[str, Any]:
     """The `[detector]` settings a profile makes: its model, commissioned, and its current sensor (or no draw cues)."""
     current = loaded.profile.current
     out: dict[str, Any] = {"model": loaded.model, "frame": loaded.profile.frame, "commissioned": True,
-                           "draw": current is not None}
+                           "draw": current is not None, "leave_out": []}
     if current is not None and current.scale > 0:
         out["current_scale"] = current.scale
     return out

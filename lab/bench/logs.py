@@ -112,15 +112,21 @@ class Setup:
     profile: Any = None  # the VehicleProfile a commissioned setup came from
 
 
+# What deploy/aura.toml has a vehicle not commissioned take from its own attitude instead of testing it.
+UNCOMMISSIONED_ATTITUDE = ("roll", "pitch", "roll_rate", "pitch_rate")
+
+
 def shipped(frame: str, drive: str = "servo") -> Setup:
     """The twin and detector AURA ships for the frame: what a real vehicle gets out of the box (deploy/aura.toml:
-    the twin driven by its SERVO_OUTPUT_RAW, no draw cues), or with `drive` pilot what the simulator's get."""
+    the twin driven by its SERVO_OUTPUT_RAW on the vehicle's own attitude, which is not tested; no draw cues),
+    or with `drive` pilot what the simulator's get."""
     from aura.calibrate import _params_for
     from aura.services.detector.model import default_model, default_model_path
 
     if drive == "servo" and default_model_path(frame, twin_mode="servo").is_file():
-        return Setup("shipped", _params_for(frame), default_model(frame, twin_mode="servo"), twin={"input": "servo"},
-                     detector={"draw": False})
+        return Setup("shipped", _params_for(frame), default_model(frame, twin_mode="servo"),
+                     twin={"input": "servo", "follow": list(UNCOMMISSIONED_ATTITUDE)},
+                     detector={"draw": False, "leave_out": list(UNCOMMISSIONED_ATTITUDE)})
     return Setup("shipped_pilot", _params_for(frame), default_model(frame))
 
 

@@ -22,6 +22,10 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # the outputs. A real vehicle's sensor reads off the table by a scale (ArduSub SITL: 2.7x) that
     # `aura commission` learns; draw = false leaves the entry out where it is not known.
     draw: bool = True
+    # Channels of the model the detector does not test (the marginal of the rest): what the twin cannot know
+    # on this vehicle. deploy/aura.toml leaves out the attitude a vehicle not commissioned is followed in
+    # (`[twin] follow`); empty: every channel of the model.
+    leave_out: list[str] = []
     current_scale: Positive = 1.0
     # Per-sample false-alarm probability of the chi-squared threshold.
     false_alarm_probability: Annotated[float, msgspec.Meta(gt=0.0, lt=0.5)] = 1e-8

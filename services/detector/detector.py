@@ -30,7 +30,7 @@ from aura.services.detector.config import DetectorSettings
 from aura.services.detector.debounce import Debouncer
 from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
-from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise
+from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise, without
 from aura.services.detector.regimes import RegimeTracker
 from aura.services.detector.residuals import ResidualBuilder
 
@@ -200,6 +200,7 @@ class Detector:
     ) -> None:
         self.settings = s = settings or DetectorSettings()
         model.check(frame=s.frame, twin_mode=s.twin_mode, reanchor=s.reanchor)
+        model = without(model, s.leave_out)
         self.model = model
         self.vehicle = vehicle
         self.channels = tuple(model.channels)

@@ -272,6 +272,32 @@ def widened(model: NormativeModel, factor: float) -> NormativeModel:
     return msgspec.structs.replace(model, covariance=(model.sigma * factor).tolist(), regimes=regimes, provenance=prov)
 
 
+def without(model: NormativeModel, channels: Sequence[str]) -> NormativeModel:
+    """The model on its other channels (the marginal of each Gaussian): what a detector tests when it is told
+    not to trust `channels`, a twin that cannot know them on this vehicle being no alarm on them."""
+    drop = set(channels)
+    unknown = drop - set(model.channels)
+    if unknown:
+        raise ModelError(f"leave_out: channels {sorted(unknown)} are not in the model ({', '.join(model.channels)})")
+    keep = [i for i, c in enumerate(model.channels) if c not in drop]
+    if not keep:
+        raise ModelError("leave_out would leave the model no channel")
+    if len(keep) == len(model.channels):
+        return model
+
+    def sub(mean: list[float], cov: list[list[float]]) -> tuple[list[float], list[list[float]]]:
+        return [mean[i] for i in keep], [[cov[i][j] for j in keep] for i in keep]
+
+    mean, cov = sub(model.mean, model.covariance)
+    regimes = {}
+    for name, rs in model.regimes.items():
+        rmean, rcov = sub(rs.mean, rs.covariance)
+        regimes[name] = msgspec.structs.replace(rs, mean=rmean, covariance=rcov)
+    return msgspec.structs.replace(
+        model, channels=[model.channels[i] for i in keep], mean=mean, covariance=cov, regimes=regimes,
+        min_std={c: v for c, v in model.min_std.items() if c not in drop})
+
+
 def default_model_path(frame: str, commissioned: bool = False, twin_mode: str = "pilot") -> Path:
     if twin_mode == "servo":
         # For a twin driven by a real autopilot's outputs, on a vehicle not commissioned yet.

@@ -6,6 +6,8 @@ import msgspec
 
 # The real channels a re-anchor may adopt.
 ANCHOR_CHANNELS = ("roll", "pitch", "yaw", "roll_rate", "pitch_rate", "yaw_rate", "depth", "climb", "vn", "ve", "vd")
+# The real channels the twin may follow at every sample.
+FOLLOW_CHANNELS = frozenset({"roll", "pitch", "roll_rate", "pitch_rate"})
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 
@@ -30,6 +32,11 @@ class TwinSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     # The real channels the twin adopts when it re-anchors (leave out velocities a vehicle without a DVL
     # only dead-reckons); vd falls back to -climb.
     anchor: list[str] = msgspec.field(default_factory=lambda: list(ANCHOR_CHANNELS))
+    # The real channels the twin takes at every sample, not only when it re-anchors (roll, pitch and their
+    # rates): on a vehicle not commissioned its attitude dynamics (where the centres of mass and buoyancy sit
+    # against the thrusters) are not known, so the twin flies on the vehicle's own attitude instead of its
+    # own, and the detector leaves them out (its `leave_out`). Empty: the twin's own attitude.
+    follow: list[str] = []
     # A real value older than this (s) is not used to re-anchor.
     max_age: Positive = 1.0
     # Real samples further apart than this (s) are a gap: the twin re-anchors instead of predicting across.
@@ -46,6 +53,9 @@ class TwinSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         unknown = set(self.anchor) - set(ANCHOR_CHANNELS)
         if unknown:
             raise ValueError(f"anchor: unknown channels {sorted(unknown)}; valid: {', '.join(ANCHOR_CHANNELS)}")
+        if set(self.follow) - FOLLOW_CHANNELS:
+            raise ValueError(f"follow: unknown channels {sorted(set(self.follow) - FOLLOW_CHANNELS)}; "
+                             f"valid: {', '.join(sorted(FOLLOW_CHANNELS))}")
         if self.max_gap < self.reanchor_min_interval:
             # A gap re-anchors; keeping it above the minimum interval keeps gaps from storming.
             raise ValueError("max_gap must be at least reanchor_min_interval")

@@ -193,7 +193,10 @@ class Twin:
             adopted = self._retarget(real, self._released(inputs))
         self.inputs = inputs
         servo = self._control_now()
-        return self._telemetry(real, servo, reanchored=reason is not None, adopted=adopted)
+        out = self._telemetry(real, servo, reanchored=reason is not None, adopted=adopted)
+        if self.settings.follow:
+            self._follow(real)
+        return out
 
     # --- inputs ---------------------------------------------------------------------------------------
 
@@ -299,6 +302,24 @@ class Twin:
         self.last_anchor = real.t
         self._unanchored = frozenset(name for name in self._anchor if self._fresh(real, name) is None)
         self.stats[f"reanchor:{reason}"] += 1
+
+    def _follow(self, real: Telemetry) -> None:
+        """Take the real attitude channels of `settings.follow` (after the prediction was sent: the twin flies on
+        from them, its other state its own)."""
+        s = self.plant.state()
+        if not self._finite(s):
+            return
+
+        def pick(name: str, twin: float) -> float:
+            reading = real.values.get(name)
+            if name not in self.settings.follow or reading is None or reading.age > self.settings.max_age:
+                return twin
+            v = self._value(real, name)
+            return twin if v is None else v
+        self.plant.set_state(
+            north=s.north, east=s.east, depth=s.depth, roll=pick("roll", s.roll), pitch=pick("pitch", s.pitch),
+            yaw=s.yaw, rates=(pick("roll_rate", s.p), pick("pitch_rate", s.q), s.r), velocity_ned=(s.vn, s.ve, s.vd),
+        )  # fmt: skip
 
     def _move_targets(self, yaw_shift: float, depth_shift: float) -> None:
         """The controller's held heading and depth targets move with the state the twin adopts."""

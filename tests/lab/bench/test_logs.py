@@ -85,7 +85,7 @@ def test_a_real_autopilot_thruster_fault_is_caught_after_its_onset_out_of_the_bo
     assert DEV is not None
     rec = read_sidecar(DEV / "F2.tlog")
     setup = shipped("vectored")
-    assert setup.twin == {"input": "servo"} and setup.detector == {"draw": False}
+    assert setup.twin["input"] == "servo" and setup.detector["draw"] is False
     with EmptyTopside() as parts:
         out = measure_run(rec, setup, parts)
     assert out["detected"], out
