@@ -68,6 +68,9 @@ def detector(
                  "commissioned: a fitted twin" if settings.commissioned else "not commissioned: the shipped default",
                  f"made from {normative.provenance.source}", normative.frame, normative.twin_mode,
                  f"read at {settings.current_scale:g}x the T200 table" if settings.draw else "left out (draw cues off)")
+        if settings.leave_out:
+            log.info("not testing %s ([detector] leave_out: not known on this vehicle until it is commissioned)",
+                     ", ".join(settings.leave_out))
         det = Detector(normative, settings, vehicle=bus.vehicle)
         if settings.state_file:
             det.load_state(settings.state_file)
