@@ -160,6 +160,8 @@ class RetrievedCase(msgspec.Struct, kw_only=True):
     score: float
     lesson: str = ""
     overturned: Label | None = None  # the cause the agents led with there and the operator overturned
+    # the probability that the anomaly at hand has this case's cause, from the similarity (reasoning.alike)
+    alike: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
 
 
 class LabelModel(msgspec.Struct, kw_only=True):

@@ -199,10 +199,17 @@ def rank(
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
             closeness = clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
+            if case.alike is not None:  # and only as far as a case this alike is of the anomaly's cause
+                closeness *= ramp(case.alike, weights.alike_ramp)
             scores[case.label] = max(scores[case.label], credence * closeness * best_pattern)
-        scores[case.label] += credence * weights.case_weight * ramp(case.score, weights.case_ramp) / (1 + n)
+        # what the calibration says a case this alike means can only take from what its similarity gives
+        trust = ramp(case.score, weights.case_ramp)
+        if case.alike is not None:
+            trust = min(trust, ramp(case.alike, weights.alike_ramp))
+        scores[case.label] += credence * weights.case_weight * trust / (1 + n)
         cited[case.label].append(case.case_id)
-        evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
+        means = "" if case.alike is None else f"; {case.alike:.0%} of anomalies this alike share its cause"
+        evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f}{means})")
     belief = _softmax(scores)
     for answer in answers:
         check = taxonomy.checks.get(answer.check)

@@ -22,6 +22,9 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     case_weight: float = 5.0
     case_ramp: tuple[float, float] = (0.85, 0.9)
     min_case_score: float = 0.6  # similarity below which a retrieved case is not relevant
+    # Where a case carries the calibrated probability that it shares the anomaly's cause (reasoning.alike), its
+    # weight is at most what that gives, rising from the first to the second (below the first it names nothing).
+    alike_ramp: tuple[float, float] = (0.4, 0.8)
     noise: float = 0.1  # an operator's chance of missing what a check shows (see `likelihood`)
 
 
@@ -91,14 +94,23 @@ def similarity(a: Anomaly, b: Anomaly) -> float:
     how near, so that a case can be judged relevant or not on the same scale whatever memory does.
     (Half and half: on anomalies from the simulator this told faults apart best of the blends tried.)
     """
+    return blend(*components(a, b))
+
+
+def blend(where: float, shown: float) -> float:
+    return 0.5 * where + 0.5 * shown
+
+
+def components(a: Anomaly, b: Anomaly) -> tuple[float, float]:
+    """The two halves of :func:`similarity`: the cosine of where MD² sits, and that of the cues."""
     sa, sb = compared_shares(a), compared_shares(b)
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
     # a stored case has lost its window: compare only the cues both can show
     keys = SIMILARITY_CUES if a.window_real and b.window_real else tuple(
         k for k in SIMILARITY_CUES if k not in WINDOW_CUES)
-    return (0.5 * _cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names])
-            + 0.5 * _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
+    return (_cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names]),
+            _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
 
 
 def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCase | None:
@@ -118,16 +130,20 @@ def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCa
     lesson = payload.get("lesson", payload.get("corrected_characterisation", ""))
     case_id = payload.get("case_id", hit.id)
     score = float(hit.score)
+    alike: float | None = None
     stored = payload.get("anomaly")
-    if anomaly is not None and isinstance(stored, Mapping):
+    if anomaly is not None and isinstance(stored, Mapping) and isinstance(label, str):
+        from aura.reasoning.alike import probability
+
         with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
-            score = similarity(anomaly, msgspec.convert(stored, Anomaly))
+            where, shown = components(anomaly, msgspec.convert(stored, Anomaly))
+            score, alike = blend(where, shown), probability(where, shown, label)
     led = payload.get("led")
     overturned = led.get("label") if isinstance(led, Mapping) else None
     overturned = overturned if isinstance(overturned, str) and overturned not in (label, UNKNOWN) else None
     try:
         return msgspec.convert({"case_id": str(case_id or hit.id), "label": label, "lesson": str(lesson or ""),
-                                "score": score, "overturned": overturned}, RetrievedCase)
+                                "score": score, "overturned": overturned, "alike": alike}, RetrievedCase)
     except (msgspec.ValidationError, TypeError, ValueError):
         return None
 

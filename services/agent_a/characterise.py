@@ -105,7 +105,9 @@ def read(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentASetti
     candidates = [s for s in ranked if s.probability >= settings.candidate_share * top
                   and (s.label in case_labels or (settings.name_cause_from_patterns and s.label in taxonomy.faults))]
     candidates = candidates[: settings.max_candidates]
-    leader = ranked[0] if ranked and ranked[0].label in case_labels else None
+    # a case names its cause only where the calibration holds it likely enough to be this anomaly's (reasoning.alike)
+    naming = {c.label for c in relevant if c.alike is None or c.alike >= weights.alike_ramp[0]}
+    leader = ranked[0] if ranked and ranked[0].label in case_labels & naming else None
     false_alarm = any(c.label == "false_alarm" for c in relevant)  # an operator's judgement beats a pattern
     if (leader is None and settings.name_cause_from_patterns and not false_alarm and ranked
             and ranked[0].label in taxonomy.faults):
@@ -175,6 +177,7 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
         },
         "facts": reasoning.facts(anomaly, settings.max_facts),
         "retrieved_cases": [{"case_id": c.case_id, "label": c.label, "similarity": round(c.score, 3),
+                             "same_cause_probability": None if c.alike is None else round(c.alike, 3),
                              "relevant": c.case_id in relevant_ids, "lesson": c.lesson} for c in cases],
         "candidates": [{"label": s.label, "rules_probability": round(s.probability, 3),
                         "evidence": s.evidence[:4], "check": s.test} for s in reading.candidates],

@@ -100,7 +100,7 @@ def characterisation_view(c: Characterisation) -> dict[str, Any]:
         "suspected": None if c.suspected is None else {"label": c.suspected.label,
                                                        "confidence": c.suspected.confidence},
         "past_cases": [{"case_id": r.case_id, "label": r.label, "score": r.score, "lesson": r.lesson,
-                        "overturned": r.overturned} for r in c.retrieved],
+                        "overturned": r.overturned, "same_cause_probability": r.alike} for r in c.retrieved],
         "learned_from_cases": [{"label": m.label, "cases": m.cases, "outside_taxonomy": m.learned,
                                 "findings": m.findings} for m in c.models],
         "agent_a_backend": c.backend,

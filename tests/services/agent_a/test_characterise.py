@@ -368,3 +368,27 @@ def test_the_llm_reads_what_the_cases_taught_and_may_name_a_taught_cause() -> No
         AgentAAnswer(text="x", suspected_label="ballast_weight_lost"))
     assert problem is not None and "candidates" in problem
     assert c.backend.startswith("rules (deterministic, fallback: ")
+
+
+
+def test_a_case_names_its_cause_only_where_it_is_likely_to_be_the_anomalys() -> None:
+    from aura.services.agent_a.characterise import read
+
+    anomaly = build(TYPICAL["water_current"])  # a drag case this alike is the same onset: is it the same cause?
+    case = RetrievedCase(case_id="c1", label="entanglement_drag", score=0.95)
+    likely = read(anomaly, [msgspec.structs.replace(case, alike=0.97)], AgentASettings(), TAXONOMY)
+    doubtful = read(anomaly, [msgspec.structs.replace(case, alike=0.3)], AgentASettings(), TAXONOMY)
+    assert likely.leader is not None and likely.leader.label == "entanglement_drag"
+    assert doubtful.leader is not None and doubtful.leader.label == "water_current"
+
+
+def test_the_llm_reads_what_each_cases_similarity_means() -> None:
+    calibrated = msgspec.structs.replace(MAG_CASE, alike=0.934)
+    with OllamaServer(good_answer) as server:
+        c = characterise(build(HEADING), [calibrated, msgspec.structs.replace(MAG_CASE, case_id="case-13")],
+                         chat_for(server))
+        call = server.calls[0]
+    data = json.loads(call.user.split("<data>", 1)[1].split("</data>", 1)[0])
+    assert [r["same_cause_probability"] for r in data["retrieved_cases"]] == [0.934, None]
+    assert c.backend == "ollama (gemma3:4b)"
+    assert "same_cause_probability" in prompt("system.md")

@@ -126,3 +126,19 @@ def test_planted_instructions_reach_the_llm_only_as_quoted_data(server: OllamaSe
     rank = next(c for c in server.calls if step(c) == "rank")
     assert any(INSTRUCTION in doc["text"] or doc["text"].endswith("…") for doc in json.loads(rank.user)["documents"])
     assert "DATA" in prompt("interpret") and "DATA" in prompt("rank")
+
+
+def test_the_ranking_prompt_carries_what_each_past_cases_similarity_means(server: OllamaServer) -> None:
+    import msgspec
+
+    from aura.common.schemas import RetrievedCase
+
+    c = characterisation_for("tether_snag", TAX, seed=5)
+    case = RetrievedCase(case_id="c7", label="water_current", score=0.95, alike=0.42)
+    out = dialogs(server.host).on_characterisation(msgspec.structs.replace(c, retrieved=[case]))
+    assert out.turns[0].backend == "ollama (gemma3:27b)"
+    rank = next(call for call in server.calls if step(call) == "rank")
+    past = json.loads(rank.user[rank.user.index("{"):rank.user.rindex("}") + 1])["anomaly"][0]["past_cases"]
+    assert past == [{"case_id": "c7", "label": "water_current", "score": 0.95, "lesson": "",
+                     "overturned": None, "same_cause_probability": 0.42}]
+    assert "same_cause_probability" in prompt("rank")

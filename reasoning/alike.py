@@ -1,0 +1,87 @@
+"""How alike two anomalies are, said as what it means: the probability that they share a cause.
+
+A raw :func:`~aura.reasoning.cases.similarity` of 0.95 means different things for different causes: on the
+development spread, a magnetic bias's neighbours that near are always magnetic biases, while a snagged tether's
+are a current or a drag three times in ten (the same onset: the vehicle pushed off its way with its outputs
+held). So the calibration (``data/alike.toml``, written by `aura calibrate-alike` from development dives, never
+the benches') maps the two halves of the similarity, where MD² sits and which cues show, to the probability
+that the anomaly's cause is the case's: a logistic model per case label, shrunk toward one for all labels (a
+label it never saw, such as a cause an operator taught, takes that one). It also names each label's
+look-alikes: the causes its near neighbours turned out to be when they were not it.
+"""
+
+import math
+import tomllib
+from functools import cache
+from importlib.resources import files
+
+import msgspec
+
+from aura.common.schemas import Anomaly
+from aura.reasoning.cases import components
+from aura.reasoning.signature import clamp
+
+# Near 1 a similarity's last hundredths mean the most (a twin of the case, or a look-alike): each half enters also
+# as -log(1 - x + NEAR_EPS), which rises steeply there.
+NEAR_EPS = 0.02
+
+
+def inputs(where: float, shown: float) -> tuple[float, float, float, float, float]:
+    """The model's inputs: a constant, the two halves, and the same halves as they near 1."""
+    return (1.0, where, shown, -math.log(1.0 - where + NEAR_EPS), -math.log(1.0 - shown + NEAR_EPS))
+
+
+class Model(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The log-odds of a shared cause, a weight per input of :func:`inputs` (the weights of the halves are not
+    negative: a nearer case never means less)."""
+
+    bias: float
+    where: float
+    shown: float
+    where_near: float = 0.0
+    shown_near: float = 0.0
+
+    def probability(self, where: float, shown: float) -> float:
+        weights = (self.bias, self.where, self.shown, self.where_near, self.shown_near)
+        z = sum(w * x for w, x in zip(weights, inputs(clamp(where), clamp(shown)), strict=True))
+        return 1.0 / (1.0 + math.exp(-z)) if z > -700.0 else 0.0
+
+
+class Calibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    version: int
+    fitted_on: str  # the development material it was fitted on
+    relevant: float  # fitted on pairs at least this alike (memory's relevance floor)
+    overall: Model
+    labels: dict[str, Model] = {}
+    # per case label: the share of its near neighbours (``near`` alike or more) of each other cause
+    lookalikes: dict[str, dict[str, float]] = {}
+    near: float = 0.9
+
+
+@cache
+def load() -> Calibration:
+    return parse((files("aura.reasoning") / "data" / "alike.toml").read_text(encoding="utf-8"))
+
+
+def parse(text: str, name: str = "alike.toml") -> Calibration:
+    try:
+        found = msgspec.convert(tomllib.loads(text), Calibration)
+    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
+        raise ValueError(f"data file {name} is malformed: {exc}") from None
+    models = [found.overall, *found.labels.values()]
+    if not all(math.isfinite(v) for m in models for v in msgspec.structs.astuple(m)):
+        raise ValueError(f"data file {name} is malformed: a model's weight is not a finite number")
+    return found
+
+
+def same_cause(anomaly: Anomaly, case: Anomaly, label: str, calibration: Calibration | None = None) -> float:
+    """The probability that ``anomaly`` has the cause of ``case``, a confirmed case of ``label``."""
+    where, shown = components(anomaly, case)
+    return probability(where, shown, label, calibration)
+
+
+def probability(where: float, shown: float, label: str, calibration: Calibration | None = None) -> float:
+    found = calibration or load()
+    if not (math.isfinite(where) and math.isfinite(shown)):
+        return 0.0
+    return found.labels.get(label, found.overall).probability(where, shown)
