@@ -16,7 +16,9 @@ a lesson or a document that tries to give orders changes nothing here.
    (and how much closer than any case of another cause), so that a learned cause (or one the patterns miss)
    is not outweighed by the pattern the operator already overruled. What memory's cases taught of each cause
    (its models, :mod:`~aura.reasoning.label_models`) adds to the patterns, and a case of a cause the patterns
-   rule out loses its weight unless it is a twin of the anomaly.
+   rule out loses its weight unless it is a twin of the anomaly. Where a case says how likely it is to share the
+   anomaly's cause (:mod:`~aura.reasoning.alike`, calibrated on development dives), ``r`` and the credit are
+   at most what that gives (``alike_ramp``).
 3. An answer to a catalogue check updates the belief with Bayes' rule (:mod:`~aura.reasoning.belief`), the
    catalogue's ``expect`` table being the likelihood (an operator misses a sign more often than they report
    one that is not there). The next check is the one expected to shrink the belief's entropy the most.
