@@ -48,3 +48,14 @@ def test_pairs_are_the_anomalies_against_the_cases_as_memory_stores_them() -> No
     same = [p.raw for p in found if p.same]
     other = [p.raw for p in found if not p.same]
     assert min(same) > max(other)
+
+
+def test_the_command_wants_three_different_development_seeds() -> None:
+    from typer.testing import CliRunner
+
+    from aura.app import app
+
+    same = CliRunner().invoke(app, ["calibrate-alike", "--seed", "11", "--other-seed", "11"])
+    assert same.exit_code != 0 and "must differ" in same.output
+    bench = CliRunner().invoke(app, ["calibrate-alike", "--seed", "1000", "--other-seed", "12", "--check-seed", "13"])
+    assert bench.exit_code != 0 and "below" in bench.output
