@@ -7,17 +7,20 @@ held). So the calibration (``data/alike.toml``, written by `aura calibrate-alike
 the benches') maps the two halves of the similarity, where MD² sits and which cues show, to the probability
 that the anomaly's cause is the case's: a logistic model per case label, shrunk toward one for all labels (a
 label it never saw, such as a cause an operator taught, takes that one). It also names each label's
-look-alikes: the causes its near neighbours turned out to be when they were not it.
+look-alikes: the causes its near neighbours turned out to be when they were not it. Where the patterns lead with
+one of them, a case that is no twin and not surely of its own cause is held level with that leader
+(:func:`held_to_look_alikes`): near-identical signatures of two causes become a question, not a confident lead.
 """
 
 import math
 import tomllib
+from collections.abc import Mapping, Sequence
 from functools import cache
 from importlib.resources import files
 
 import msgspec
 
-from aura.common.schemas import Anomaly
+from aura.common.schemas import Anomaly, RetrievedCase
 from aura.reasoning.cases import components
 from aura.reasoning.signature import clamp
 
@@ -85,3 +88,29 @@ def probability(where: float, shown: float, label: str, calibration: Calibration
     if not (math.isfinite(where) and math.isfinite(shown)):
         return 0.0
     return found.labels.get(label, found.overall).probability(where, shown)
+
+
+# A case less likely than this to share the anomaly's cause does not lift its label past the cause the patterns
+# lead with, where the calibration lists that cause among the label's look-alikes: the two share an onset, and a
+# check must tell them apart. Chosen on the development seasons (EVALUATION.md).
+AMBIGUOUS = 0.9
+
+
+def held_to_look_alikes(scores: Mapping[str, float], cases: Sequence[RetrievedCase], patterns: Mapping[str, float],
+                        twin: float, calibration: Calibration | None = None) -> dict[str, str]:
+    """The labels whose cases may not lift them past the patterns' leader, each with that leader: a case of a
+    label whose near neighbours are often the leader's cause, no twin of the anomaly (``twin`` alike or more) and
+    less than ``AMBIGUOUS`` likely to share its cause."""
+    if not patterns:
+        return {}
+    lead = max(patterns, key=lambda k: patterns[k])
+    looks = (calibration or load()).lookalikes
+    held: dict[str, str] = {}
+    for label in sorted({c.label for c in cases}):
+        mine = [c for c in cases if c.label == label]
+        likely = max((c.alike for c in mine if c.alike is not None), default=None)
+        if (label == lead or label not in scores or lead not in looks.get(label, {}) or likely is None
+                or likely >= AMBIGUOUS or any(c.score >= twin for c in mine)):
+            continue
+        held[label] = lead
+    return held

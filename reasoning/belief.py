@@ -16,7 +16,7 @@ import msgspec
 
 from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, LabelModel, RetrievedCase
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
-from aura.reasoning import label_models
+from aura.reasoning import alike, label_models
 from aura.reasoning.cases import DEFAULT_WEIGHTS, Weights, relevant
 from aura.reasoning.clues import CUE_TEXT, cues
 from aura.reasoning.signature import clamp, ramp
@@ -177,6 +177,7 @@ def rank(
             evidence.setdefault(label, []).append(
                 f"what {taught[label]} confirmed case(s) taught of this cause ({lift:+.1f})")
     best_pattern = max(scores.values(), default=0.0)
+    patterns = {k: v for k, v in scores.items() if k in taxonomy.faults}
     scores[UNKNOWN] = weights.unknown_score
     evidence[UNKNOWN] = []
     cited: dict[str, list[str]] = {}
@@ -210,6 +211,11 @@ def rank(
         cited[case.label].append(case.case_id)
         means = "" if case.alike is None else f"; {case.alike:.0%} of anomalies this alike share its cause"
         evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f}{means})")
+    for label, lead in alike.held_to_look_alikes(scores, [c for c in near if c.label != "false_alarm"], patterns,
+                                                 label_models.TWIN[1]).items():
+        if scores[label] >= scores[lead]:  # held just behind, so the leader stays first and neither is sure
+            scores[label] = scores[lead] - 1e-6
+            evidence[label].append(f"held level with {lead}: its cases this alike are often that cause")
     belief = _softmax(scores)
     for answer in answers:
         check = taxonomy.checks.get(answer.check)

@@ -60,3 +60,22 @@ def test_a_case_counts_as_far_as_it_is_likely_to_be_of_the_anomalys_cause() -> N
     assert uncalibrated > doubtful["tether_snag"]
     # as likely as not or less: it adds nothing to its cause
     assert doubtful["tether_snag"] == pytest.approx(alone["tether_snag"], rel=1e-6)
+
+
+def test_a_look_alike_case_that_is_no_twin_makes_a_question_not_a_confident_lead() -> None:
+    anomaly = build(TYPICAL["entanglement_drag"])
+    assert reasoning.rank(anomaly, TAXONOMY)[0].label == "entanglement_drag"  # the patterns lead with the drag
+    assert "entanglement_drag" in alike.load().lookalikes["tether_snag"]  # and a snag's neighbours are often drags
+    case = RetrievedCase(case_id="c1", label="tether_snag", score=0.95)
+
+    def ranked(c: RetrievedCase) -> list[reasoning.Scored]:
+        return reasoning.rank(anomaly, TAXONOMY, [c])
+
+    doubtful = ranked(msgspec.structs.replace(case, alike=0.8))
+    assert [s.label for s in doubtful[:2]] == ["entanglement_drag", "tether_snag"]
+    assert doubtful[0].probability == pytest.approx(doubtful[1].probability, rel=1e-3)  # ask, do not lead
+    assert any("held level with entanglement_drag" in e for e in doubtful[1].evidence)
+    # a case surely of its own cause, or a twin of this very anomaly, is the operator's reading: it leads
+    assert ranked(msgspec.structs.replace(case, alike=0.95))[0].label == "tether_snag"
+    assert ranked(msgspec.structs.replace(case, alike=0.8, score=0.99))[0].label == "tether_snag"
+    assert alike.held_to_look_alikes({"tether_snag": 1.0}, [case], {}, 0.98) == {}
