@@ -16,7 +16,7 @@ import msgspec
 
 from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, LabelModel, RetrievedCase
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
-from aura.reasoning import label_models
+from aura.reasoning import alike, label_models
 from aura.reasoning.cases import DEFAULT_WEIGHTS, Weights, relevant
 from aura.reasoning.clues import CUE_TEXT, cues
 from aura.reasoning.signature import clamp, ramp
@@ -177,6 +177,7 @@ def rank(
             evidence.setdefault(label, []).append(
                 f"what {taught[label]} confirmed case(s) taught of this cause ({lift:+.1f})")
     best_pattern = max(scores.values(), default=0.0)
+    patterns = {k: v for k, v in scores.items() if k in taxonomy.faults}
     scores[UNKNOWN] = weights.unknown_score
     evidence[UNKNOWN] = []
     cited: dict[str, list[str]] = {}
@@ -199,10 +200,22 @@ def rank(
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
             closeness = clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
+            if case.alike is not None:  # and only as far as a case this alike is of the anomaly's cause
+                closeness *= ramp(case.alike, weights.alike_ramp)
             scores[case.label] = max(scores[case.label], credence * closeness * best_pattern)
-        scores[case.label] += credence * weights.case_weight * ramp(case.score, weights.case_ramp) / (1 + n)
+        # what the calibration says a case this alike means can only take from what its similarity gives
+        trust = ramp(case.score, weights.case_ramp)
+        if case.alike is not None:
+            trust = min(trust, ramp(case.alike, weights.alike_ramp))
+        scores[case.label] += credence * weights.case_weight * trust / (1 + n)
         cited[case.label].append(case.case_id)
-        evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f})")
+        means = "" if case.alike is None else f"; {case.alike:.0%} of anomalies this alike share its cause"
+        evidence[case.label].append(f"operator-confirmed case {case.case_id} (similarity {case.score:.2f}{means})")
+    for label, lead in alike.held_to_look_alikes(scores, [c for c in near if c.label != "false_alarm"], patterns,
+                                                 label_models.TWIN[1]).items():
+        if scores[label] >= scores[lead]:  # held just behind, so the leader stays first and neither is sure
+            scores[label] = scores[lead] - 1e-6
+            evidence[label].append(f"held level with {lead}: its cases this alike are often that cause")
     belief = _softmax(scores)
     for answer in answers:
         check = taxonomy.checks.get(answer.check)

@@ -52,7 +52,7 @@ def verdict(diagnosis: Diagnosis) -> tuple[Verdict, str]:
     return "distilled", ""
 
 
-def _anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
+def anomaly_core(anomaly: Anomaly) -> dict[str, Any]:
     """The anomaly without its raw windows and trace, which stay in the session archive.
 
     What the hold test saw stays: it is a handful of numbers, and the cues read from it (outputs that moved
@@ -123,7 +123,7 @@ def distil(diagnosis: Diagnosis) -> Case | None:
         "confirmed_by": diagnosis.confirmed_by,
         "turns": diagnosis.turns,
         "anomaly_id": anomaly.id,
-        "anomaly": _anomaly_core(anomaly),
+        "anomaly": anomaly_core(anomaly),
         "first_characterisation": None if first is None else to_builtins(first),
         "corrected_characterisation": diagnosis.corrected_characterisation,
         "lesson": lesson_of(diagnosis),
