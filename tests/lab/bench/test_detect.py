@@ -74,9 +74,10 @@ def test_commissioning_makes_each_pool_vehicle_a_profile_from_its_own_logs(tmp_p
     assert [c.seed for c in faults2] == [c.seed for c in faults]  # the same runs, on the pool's vehicle
     profile = load_profile(faults2[0].profile or "")
     assert load_params(profile.twin_params) != load_params("bluerov2")
-    # The profile as `aura commission` writes it: the twin on the outputs, the model from the logs' residuals.
+    # The profile as `aura commission` writes it: the twin on the outputs, flying its own attitude (commissioning
+    # measured it), the model from the logs' residuals.
     scenario = faults2[0].scenario()
-    assert scenario.twin == {"input": "servo", "params": profile.twin_params}
+    assert scenario.twin == {"input": "servo", "params": profile.twin_params, "follow": []}
     assert scenario.vehicle_seed == faults2[0].vehicle_seed
     model = profile_model(profile.folder)
     assert model.provenance.source == "logs" and model.twin_mode == "servo"
