@@ -31,6 +31,7 @@ WARM: Mapping[str, tuple[str, ...]] = {
     "agent-a": ("aura.services.agent_a.service",),
     "agent-b": ("aura.services.agent_b.service",),
     "gcs-bridge": ("aura.services.gcs_bridge.service",),
+    "router": ("zenoh",),  # `python -m aura.up router`: little to import, but a cold start at low priority is slow
 }
 
 

@@ -417,6 +417,9 @@ def router(*, session: Session) -> None:
 
 def main() -> None:
     """``python -m aura.up [up|router] ...`` before (or without) the `aura` program's wiring."""
+    from aura.standby import gate
+
+    gate()  # the hub's warm spare, under `aura up --standby`
     app = typer.Typer(no_args_is_help=True, pretty_exceptions_enable=False)
     app.command("up")(up)
     app.command(ROUTER)(router)

@@ -1,5 +1,5 @@
 """The supervisor of `aura up` as a real process over stand-in children:
-`python stand_in_up.py JSON STOP_TIMEOUT KILL_TIMEOUT`.
+`python stand_in_up.py JSON STOP_TIMEOUT KILL_TIMEOUT [standby]`.
 
 JSON maps each name to its argv; the children are whatever the test wants, the supervision is real.
 """
@@ -12,4 +12,5 @@ from aura.up import supervise
 
 if __name__ == "__main__":
     setup_logging("INFO")
-    supervise(json.loads(sys.argv[1]), stop_timeout=float(sys.argv[2]), kill_timeout=float(sys.argv[3]))
+    supervise(json.loads(sys.argv[1]), stop_timeout=float(sys.argv[2]), kill_timeout=float(sys.argv[3]),
+              standby=sys.argv[4:] == ["standby"])

@@ -1,12 +1,15 @@
 """Warm spares (aura.standby): a spare imports, waits unpromoted, and starts at once when its service dies."""
 
+import contextlib
 import io
+import json
 import os
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -48,8 +51,9 @@ def test_each_start_after_the_first_is_a_promotion_and_a_new_spare_waits_behind_
     started[2].code = 1  # a spare that died on its own is not promoted: a cold start instead
     third = spares(argv)
     assert third is started[3] and not started[3].standby and spares.cold == 2
-    assert command_of(["python", "-m", "aura.up", "router"]) is None
-    spares(["python", "-m", "aura.up", "router"])  # no spare for what WARM does not know
+    assert command_of(["python", "-m", "aura.up", "router"]) == "router"  # the hub has its spare too
+    assert command_of(["python", "-c", "print()"]) is None
+    spares(["python", "-c", "print()"])  # no spare for what WARM does not know
     assert not started[-1].standby
 
 
@@ -103,3 +107,53 @@ def test_a_killed_service_is_replaced_by_its_spare(tmp_path: Any, free_port: Any
         supervisor.stop_all()
         spares.close()
         log.close()
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_aura_up_with_standby_promotes_a_spare_and_leaves_none_behind(
+        tmp_path: Path, free_port: Any, bus_root: str, peer: Any, zenoh_session: Any,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    monkeypatch.setenv("AURA_BUS__ROOT", bus_root)
+    monkeypatch.delenv("AURA_CONFIG", raising=False)
+    commands = build_commands(["agent-a"], connect=[endpoint])
+    here = Path(__file__).parent
+    with zenoh_session(listen=[endpoint]), open_bus(peer(bus_root, port), "operator") as bus, \
+            (tmp_path / "up.log").open("w") as log:
+        up = subprocess.Popen([sys.executable, str(here / "stand_in_up.py"), json.dumps(commands), "5", "2",
+                               "standby"], stderr=log, process_group=0)
+        try:
+            end = time.monotonic() + 60.0
+            while len(_children(up.pid)) < 2 and time.monotonic() < end:  # the service and its spare
+                time.sleep(0.1)
+            while "agent_a" not in bus.alive(timeout=0.3) and time.monotonic() < end:
+                pass
+            first, spare = sorted(_children(up.pid))
+            os.killpg(first, signal.SIGKILL)
+            while time.monotonic() < end and (first in _children(up.pid) or "agent_a" not in bus.alive(timeout=0.3)):
+                time.sleep(0.05)
+            assert "agent_a" in bus.alive(timeout=1.0) and spare in _children(up.pid)  # the spare serves now
+            while len(_children(up.pid)) < 2 and time.monotonic() < end:
+                time.sleep(0.05)
+            running = _children(up.pid)
+            assert len(running) == 2  # the promoted spare, and a new one behind it
+            up.send_signal(signal.SIGINT)
+            assert up.wait(timeout=30.0) == 0
+        finally:
+            if up.poll() is None:
+                os.killpg(up.pid, signal.SIGKILL)
+                up.wait()
+    assert not any(Path(f"/proc/{pid}").exists() for pid in running)  # the spare too: none left behind
+    assert "started" in (tmp_path / "up.log").read_text()
