@@ -34,7 +34,8 @@ COMMANDS: dict[str, Entry] = {
                              "Measure how much a past case should count, on the anomalies of `aura calibrate-cues`' "
                              "spread or on the cases a memory holds."),
     "calibrate-alike": Entry("aura.lab.calibrate.alike", "calibrate_alike",
-                             "Fit what a similarity means (the probability of a shared cause) on the cues' spread."),
+                             "Fit what a similarity means (the probability of a shared cause) on the spread of "
+                             "`aura calibrate-cues`."),
     "replay": Entry("aura.replay", "replay",
                     "Replay a recorded .tlog through telemetry, twin and detector, and talk with the agents about it."),
     "commission": Entry("aura.commission", "commission_command",
