@@ -22,6 +22,7 @@ import numpy as np
 import typer
 
 from aura.common.pool import pool_map
+from aura.crosscheck import accumulate, merged
 from aura.pipeline import COMMISSION_KNOBS, COMMISSION_S, Scenario, commission, pairs, replay, twin_setup
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import POOLED
@@ -174,15 +175,14 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: NormativeModel
         refine.check(channels=channels, frame=frame, twin_mode=twin_mode, reanchor=policy)
         accs = Accumulator.from_model(refine)
         heading = refine.heading  # the logs' residuals are added to the refined model's: built alike
-    acc = accs.setdefault(POOLED, Accumulator(len(channels)))
+    per_log = []
     for path in logs:
-        rows, regimes = residual_rows(replay(str(path), params=params, twin=twin), channels, heading=heading)
-        used = acc.add(rows)
-        labels = np.asarray(regimes)
-        for name in set(regimes) - {POOLED}:
-            accs.setdefault(name, Accumulator(len(channels))).add(rows[labels == name])
-        if used == 0:
+        sums = accumulate(replay(str(path), params=params, twin=twin), channels, heading)
+        if sums[POOLED].n == 0:
             typer.echo(f"{path}: no nominal, ungated residual samples (disarmed or at the surface throughout?)")
+        per_log.append(sums)
+    accs = merged([accs, *per_log])
+    acc = accs.pop(POOLED, Accumulator(len(channels)))
     prov = Provenance(
         source="simulation+logs" if refine is not None else "logs", command=_command(),
         logs=[str(p) for p in logs], aura_version=_version(),
@@ -190,7 +190,6 @@ def model_from_logs(logs: Sequence[Path], *, params: str, refine: NormativeModel
     if refine is not None:
         prov.seed, prov.runs = refine.provenance.seed, refine.provenance.runs
         prov.seconds_per_run, prov.profiles = refine.provenance.seconds_per_run, refine.provenance.profiles
-    accs.pop(POOLED)
     return fit(acc, channels, frame=frame, twin_mode=twin_mode, reanchor=policy, shrinkage=shrinkage, provenance=prov,
                regimes=accs, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US, phase_edges=PHASE_EDGES,
                heading=heading)

@@ -40,6 +40,13 @@ WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, 
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
 MAX_EXCEED_SHARE = 1e-3
+
+
+def quiet(samples: int, exceed: int, events: int) -> bool:
+    """What a model must do on nominal running held out of it: raise no event, and few samples over the threshold."""
+    return events == 0 and exceed <= MAX_EXCEED_SHARE * samples
+
+
 # Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
 NEEDED_MIN = {"hover": 1.0, "forward/reverse": 1.0, "strafe": 0.5, "yaw turn": 1.0, "descent": 0.5, "climb": 0.5}
 STICK_US = 25.0  # a stick further off neutral than this is commanded
@@ -245,13 +252,13 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     widen = 1.0
     base = model
     for factor in WIDENING:
-        if events == 0 and exceed <= MAX_EXCEED_SHARE * samples:
+        if quiet(samples, exceed, events):
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
-        return raised == 0 and over <= MAX_EXCEED_SHARE * n
+        return quiet(n, over, raised)
 
     across = cross_check([Path(p).stem for p in logs], per_log, pairs, make_model=make_model, passes=passes,
                          factors=WIDENING)

@@ -7,7 +7,7 @@ outputs"). Holding out whole logs in turn measures that: the widening each fold 
 team knows how far its logs are from covering the next dive.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,7 +15,7 @@ from aura.services.detector.detector import POOLED
 from aura.services.detector.model import Accumulator, NormativeModel, widened
 
 
-def accumulate(part: Sequence[tuple[Any, Any]], channels: Sequence[str], heading: str) -> dict[str, Accumulator]:
+def accumulate(part: Iterable[tuple[Any, Any]], channels: Sequence[str], heading: str) -> dict[str, Accumulator]:
     """The residual sums of one log's (real, twin) pairs, pooled and per regime."""
     import numpy as np
 
