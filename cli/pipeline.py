@@ -117,6 +117,14 @@ def _real_model(scenario: Scenario, sim: Simulation) -> Iterator[Telemetry]:
             yield out
 
 
+def _joined_link(sim: Simulation, settings: TelemetrySettings) -> VehicleLink:
+    """The simulator's MAVLink link with AURA joined as the telemetry service joins (its stream-rate requests)."""
+    vlink = VehicleLink(sim)
+    for request in stream_requests(settings, vlink.system_id, vlink.component_id):
+        vlink.handle(request)
+    return vlink
+
+
 def _real_mavlink(scenario: Scenario, sim: Simulation) -> Iterator[Telemetry]:
     """The simulator's MAVLink bytes, parsed as a ground station would, through the telemetry Assembler.
 
@@ -124,9 +132,7 @@ def _real_mavlink(scenario: Scenario, sim: Simulation) -> Iterator[Telemetry]:
     Assembler publishes on its own ticks of vehicle time. The simulation clock stands in for wall time.
     """
     settings = _telemetry_settings(scenario)
-    vlink = VehicleLink(sim)
-    for request in stream_requests(settings, vlink.system_id, vlink.component_id):
-        vlink.handle(request)
+    vlink = _joined_link(sim, settings)
     assembler = Assembler(settings, vehicle=scenario.vehicle)
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
@@ -150,10 +156,7 @@ def record_tlog(scenario: Scenario, path: str | Path, epoch: float = 0.0) -> Non
     first: a simulated log `aura commission` takes as it takes a real one."""
     from aura.sim.run import record
 
-    sim = _simulation(scenario)
-    vlink = VehicleLink(sim)
-    for request in stream_requests(_telemetry_settings(scenario), vlink.system_id, vlink.component_id):
-        vlink.handle(request)
+    vlink = _joined_link(_simulation(scenario), _telemetry_settings(scenario))
     record(vlink, Path(path), scenario.duration, epoch)
 
 
