@@ -5,12 +5,13 @@ operator confirmed and the taxonomy did not know are kept by memory and can be a
 :meth:`Taxonomy.with_label`.
 """
 
-import tomllib
 from functools import cache
 from importlib.resources import files
 from typing import Literal
 
 import msgspec
+
+from aura.common.tomlfile import parse_toml
 
 PaperClass = Literal["thruster_disturbance", "rotational_motion", "vertical_motion", "other"]
 PAPER_CLASSES: tuple[str, ...] = ("thruster_disturbance", "rotational_motion", "vertical_motion")
@@ -99,10 +100,7 @@ class Taxonomy(msgspec.Struct, frozen=True):
 
 def _load(name: str, kind: type[msgspec.Struct]) -> msgspec.Struct:
     text = (files("aura.common") / "data" / name).read_bytes()
-    try:
-        return msgspec.convert(tomllib.loads(text.decode()), kind)
-    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
-        raise ValueError(f"data file {name} is malformed: {exc}") from None
+    return parse_toml(text.decode(), kind, f"data file {name}")
 
 
 @cache

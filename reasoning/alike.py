@@ -13,7 +13,6 @@ one of them, a case that is no twin and not surely of its own cause is held leve
 """
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from functools import cache
 from importlib.resources import files
@@ -21,6 +20,7 @@ from importlib.resources import files
 import msgspec
 
 from aura.common.schemas import Anomaly, RetrievedCase
+from aura.common.tomlfile import parse_toml
 from aura.reasoning.cases import components
 from aura.reasoning.signature import clamp
 
@@ -67,10 +67,7 @@ def load() -> Calibration:
 
 
 def parse(text: str, name: str = "alike.toml") -> Calibration:
-    try:
-        found = msgspec.convert(tomllib.loads(text), Calibration)
-    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
-        raise ValueError(f"data file {name} is malformed: {exc}") from None
+    found = parse_toml(text, Calibration, f"data file {name}")
     models = [found.overall, *found.labels.values()]
     if not all(math.isfinite(v) for m in models for v in msgspec.structs.astuple(m)):
         raise ValueError(f"data file {name} is malformed: a model's weight is not a finite number")

@@ -18,7 +18,6 @@ import math
 import statistics
 import tempfile
 import time
-import tomllib
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from aura.common.schemas import (
     SuspectedCause,
 )
 from aura.common.taxonomy import PAPER_CLASSES, Taxonomy, load_taxonomy
+from aura.common.tomlfile import parse_toml
 from aura.lab.evaluation import MAX_TURNS, ScriptedOperator, css
 from aura.lab.topside import MemoryFolder, Recorder, Topside
 from aura.pipeline import COMMISSION_S, Scenario, commission, pairs
@@ -98,10 +98,7 @@ class Scenarios(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
 def load_scenarios(path: Path | None = None) -> Scenarios:
     data = path.read_bytes() if path else (files("aura.lab.bench") / "data" / "paper-default.toml").read_bytes()
     where = str(path) if path else "paper-default.toml"
-    try:
-        scenarios = msgspec.convert(tomllib.loads(data.decode()), Scenarios)
-    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
-        raise ValueError(f"scenario file {where} is malformed: {exc}") from None
+    scenarios = parse_toml(data.decode(), Scenarios, f"scenario file {where}")
     taxonomy = load_taxonomy()
     for spec in (*scenarios.priming, *scenarios.validation):
         parse_fault(spec.fault)  # a clear error for a fault `aura sim` would not take

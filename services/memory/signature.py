@@ -7,7 +7,6 @@ are folded.
 """
 
 import math
-import tomllib
 from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
@@ -16,6 +15,7 @@ import msgspec
 
 from aura.common.channels import CHANNELS
 from aura.common.schemas import Anomaly
+from aura.common.tomlfile import parse_toml
 
 
 class _Group(msgspec.Struct, frozen=True):
@@ -48,10 +48,7 @@ class SignatureSpec(msgspec.Struct, frozen=True):
 @cache
 def load_spec() -> SignatureSpec:
     text = (files("aura.services.memory") / "data" / "signature.toml").read_text()
-    try:
-        return msgspec.convert(tomllib.loads(text), SignatureSpec)
-    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
-        raise ValueError(f"data file signature.toml is malformed: {exc}") from None
+    return parse_toml(text, SignatureSpec, "data file signature.toml")
 
 
 @cache
