@@ -210,11 +210,15 @@ class Twin:
             return None
         return reading.value
 
-    def _fresh(self, real: Telemetry, name: str) -> float | None:
+    def _recent(self, real: Telemetry, name: str) -> float | None:
+        """The real reading of `name` if it is finite and no older than `max_age`."""
         reading = real.values.get(name)
-        if reading is None or reading.age > self.settings.max_age or name not in self._anchor:
+        if reading is None or reading.age > self.settings.max_age:
             return None
         return self._value(real, name)
+
+    def _fresh(self, real: Telemetry, name: str) -> float | None:
+        return self._recent(real, name) if name in self._anchor else None
 
     def _read_inputs(self, real: Telemetry) -> Inputs:
         held = self.inputs
@@ -311,10 +315,7 @@ class Twin:
             return
 
         def pick(name: str, twin: float) -> float:
-            reading = real.values.get(name)
-            if name not in self.settings.follow or reading is None or reading.age > self.settings.max_age:
-                return twin
-            v = self._value(real, name)
+            v = self._recent(real, name) if name in self.settings.follow else None
             return twin if v is None else v
         self.plant.set_state(
             north=s.north, east=s.east, depth=s.depth, roll=pick("roll", s.roll), pitch=pick("pitch", s.pitch),
