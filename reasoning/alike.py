@@ -19,9 +19,8 @@ from importlib.resources import files
 
 import msgspec
 
-from aura.common.schemas import Anomaly, RetrievedCase
+from aura.common.schemas import RetrievedCase
 from aura.common.tomlfile import parse_toml
-from aura.reasoning.cases import components
 from aura.reasoning.signature import clamp
 
 # Near 1 a similarity's last hundredths mean the most (a twin of the case, or a look-alike): each half enters also
@@ -74,13 +73,9 @@ def parse(text: str, name: str = "alike.toml") -> Calibration:
     return found
 
 
-def same_cause(anomaly: Anomaly, case: Anomaly, label: str, calibration: Calibration | None = None) -> float:
-    """The probability that ``anomaly`` has the cause of ``case``, a confirmed case of ``label``."""
-    where, shown = components(anomaly, case)
-    return probability(where, shown, label, calibration)
-
-
 def probability(where: float, shown: float, label: str, calibration: Calibration | None = None) -> float:
+    """The probability that an anomaly has the cause of a confirmed case of ``label``, from the two halves of their
+    similarity (:func:`~aura.reasoning.cases.components`)."""
     found = calibration or load()
     if not (math.isfinite(where) and math.isfinite(shown)):
         return 0.0
