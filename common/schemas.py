@@ -139,8 +139,10 @@ class Anomaly(Envelope, kw_only=True):
     frame: str | None = None
     gated: list[Gate] = []
     # Which test raised it: the twin residual's MD², or the hold test (the settled velocity changed under
-    # unchanged sticks; md2, threshold and dof are then the hold test's, and `held` says what changed).
-    test: Literal["residual", "hold"] = "residual"
+    # unchanged sticks; md2, threshold and dof are then the hold test's, and `held` says what changed), or the
+    # outputs test (the autopilot's thruster outputs stepped from where they settled; md2 and threshold its own,
+    # dof the outputs', the shares the outputs').
+    test: Literal["residual", "hold", "outputs"] = "residual"
     held: HeldVelocity | None = None
     trace: list[TracePoint] = []  # MD² around onset, for plots
     window_real: list[Telemetry] = []

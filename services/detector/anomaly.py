@@ -148,8 +148,10 @@ def build_anomaly(
     share: float,
     held: HeldVelocity | None = None,
     current_scale: float | None = 1.0,
+    by_outputs: bool = False,
 ) -> Anomaly:
-    """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known)."""
+    """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known);
+    `by_outputs`: the outputs test raised it."""
     kept = _decimate(window, max_window)
     entries = signature(real, twin, contributions, share, baseline=_before(window, onset_t, frame or real.frame))
     drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
@@ -160,7 +162,7 @@ def build_anomaly(
         md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
         contributions=contributions, signature=entries,
         mode=real.mode, frame=frame or real.frame, gated=gated,
-        test="hold" if held is not None else "residual", held=held,
+        test="outputs" if by_outputs else "hold" if held is not None else "residual", held=held,
         trace=[TracePoint(t, m) for t, m in trace],
         window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],
     )  # fmt: skip

@@ -31,6 +31,7 @@ from aura.services.detector.debounce import Debouncer
 from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
 from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise, without
+from aura.services.detector.outputs import OutputsSettings, OutputsStep, OutputsTest
 from aura.services.detector.regimes import RegimeTracker
 from aura.services.detector.residuals import ResidualBuilder
 
@@ -70,6 +71,7 @@ class StepResult:
     ended: str | None = None  # the id of an event that re-armed on this sample
     skipped: bool = False  # a re-anchoring twin sample: not evaluated
     hold_md2: float | None = None  # the hold test's statistic, when the sticks have been held long enough
+    outputs_md2: float | None = None  # the outputs test's, likewise
 
 
 class EventRecord(msgspec.Struct, kw_only=True):
@@ -114,6 +116,7 @@ class _Deferred:
     th: float
     dof: int
     held: HoldChange | None
+    stepped: OutputsStep | None = None
 
 
 @dataclass
@@ -222,6 +225,9 @@ class Detector:
         self.debounce = Debouncer(s.persistence_k, s.persistence_n, s.rearm_s)
         self.hold = HoldTest(HoldSettings(sigma=s.hold_sigma), s.max_age_s) if s.hold else None
         self.hold_threshold = self.threshold_for(HOLD_DOF)
+        self.outputs = OutputsTest(model.frame, OutputsSettings(threshold=s.outputs_threshold), s.max_age_s) \
+            if s.outputs else None
+        self.outputs_threshold = s.outputs_threshold**2
         self.nominal = False
         self.updates = 0
         self._pending: deque[tuple[float, str, np.ndarray]] = deque()
@@ -328,8 +334,11 @@ class Detector:
         if reason is not None:
             if self.hold is not None:
                 self.hold.reset()
+            if self.outputs is not None:
+                self.outputs.reset()
             return StepResult(t, None, gated=reason)
         held = self.hold.update(real, self.regimes.held_since) if self.hold is not None else None
+        stepped = self.outputs.update(real) if self.outputs is not None else None
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
             return StepResult(t, None, skipped=True)
@@ -339,17 +348,21 @@ class Detector:
         th = self._thresholds.get(dof) or self.threshold_for(dof)
         exceed = m2 > th
         held_exceeds = held is not None and held.md2 > self.hold_threshold
+        stepped_exceeds = stepped is not None and stepped.md2 > self.outputs_threshold
         self._trace.append((t, m2))
-        alarm = exceed or held_exceeds
-        result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None)
+        alarm = exceed or held_exceeds or stepped_exceeds
+        result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None,
+                            outputs_md2=stepped.md2 if stepped else None)
         was_active = self.debounce.active
         trigger = self.debounce.update(t, alarm)
         if trigger is not None:
             by_hold = held if held_exceeds and not exceed else None
-            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by_hold)
+            by_outputs = stepped if stepped_exceeds and not exceed and by_hold is None else None
+            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by_hold, by_outputs)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
-            result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held)
+            result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held,
+                                         stepped=d.stepped)
         elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -374,6 +387,8 @@ class Detector:
         self.regimes.restart()
         if self.hold is not None:
             self.hold.reset()
+        if self.outputs is not None:
+            self.outputs.reset()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t
@@ -389,8 +404,9 @@ class Detector:
             self._trace.popleft()
 
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
-               m2: float, th: float, dof: int, held: HoldChange | None = None) -> Anomaly:
-        """The event's payload: the residual test's statistic, or the hold test's when it alone raised it."""
+               m2: float, th: float, dof: int, held: HoldChange | None = None,
+               stepped: OutputsStep | None = None) -> Anomaly:
+        """The event's payload: the residual test's statistic, or the hold or outputs test's when it alone raised it."""
         s = self.settings
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
@@ -405,7 +421,10 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
-        if held is None:
+        if stepped is not None:
+            m2, th, dof, contributions, payload = stepped.md2, self.outputs_threshold, len(stepped.now), \
+                stepped.contributions(), None
+        elif held is None:
             contributions, payload = self.contributions(r, self.regime), None
         else:
             m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
@@ -419,7 +438,7 @@ class Detector:
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
-            current_scale=s.current_scale if s.draw else None,
+            current_scale=s.current_scale if s.draw else None, by_outputs=stepped is not None,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:

@@ -200,7 +200,8 @@ def test_a_weak_thruster_moves_the_held_outputs_and_a_current_does_not(fault: st
     from aura.services.detector.model import default_model
 
     scenario = Scenario(pilot="transit", faults=(fault,), fault_at=30.0, seed=seed, duration=36.0, link="model")
-    det = Detector(default_model("vectored"))
+    # the hold event's payload (the outputs test, which reads the same outputs, would raise the weak thruster first)
+    det = Detector(default_model("vectored"), DetectorSettings(outputs=False))
     events = [a for real, twin in pairs(scenario)
               if (a := det.step(real, twin).anomaly) is not None and a.onset_t >= 29.0]
     assert events and events[0].test == "hold" and events[0].held is not None
