@@ -39,9 +39,10 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     hold_sigma: Positive = 0.018
     # The outputs test (services/detector/outputs.py): an event when the autopilot's thruster outputs step away from
     # where they settled under a held mode and unchanged sticks (a fault its controller hides from the motion).
-    # outputs_threshold is on the step's MD in units of the outputs' own wander, set from nominal running.
+    # outputs_threshold is on the step's MD in units of the outputs' own wander (not MD²), set from nominal running:
+    # on ArduSub SITL at most 4.5 in 260 s of held stretches (p99.9 4.4), so 6.0 (EVALUATION.md).
     outputs: bool = True
-    outputs_threshold: Positive = 5.5
+    outputs_threshold: Positive = 6.0
     # After an event, MD² must stay below the threshold this long (vehicle time) to re-arm.
     rearm_s: NonNegative = 5.0
     # No detection this long after arming or a mode change.

@@ -225,7 +225,7 @@ class Detector:
         self.debounce = Debouncer(s.persistence_k, s.persistence_n, s.rearm_s)
         self.hold = HoldTest(HoldSettings(sigma=s.hold_sigma), s.max_age_s) if s.hold else None
         self.hold_threshold = self.threshold_for(HOLD_DOF)
-        self.outputs = OutputsTest(model.frame, OutputsSettings(threshold=s.outputs_threshold), s.max_age_s) \
+        self.outputs = OutputsTest(model.frame, OutputsSettings(), s.max_age_s) \
             if s.outputs else None
         self.outputs_threshold = s.outputs_threshold**2
         self.nominal = False

@@ -17,7 +17,8 @@ sure): MD² = dᵀ (C + floor² I)⁻¹ d. The covariance is what tells the dept
 vertical outputs apart from a differential step between them, which it never makes of itself.
 
 Its MD² is not chi-squared (the covariance is estimated on a few seconds of slow wander), so its threshold is its own,
-set from nominal running (EVALUATION.md). It needs no twin; in MANUAL, where the outputs are the sticks, it is silent.
+set from nominal running (`[detector] outputs_threshold`, EVALUATION.md). It needs no twin; in MANUAL, where the
+outputs are the sticks, it is silent.
 """
 
 import math
@@ -33,7 +34,6 @@ from aura.services.detector.hold import _fresh  # the hold test's reading of fre
 
 @dataclass(frozen=True)
 class OutputsSettings:
-    threshold: float = 5.5  # on MD (the step in units of the outputs' wander), not MD²
     floor_us: float = 1.0
     short_s: float = 0.3
     gap_s: float = 0.5

@@ -13,7 +13,7 @@ from .conftest import telemetry
 
 DT = 0.1
 SETTINGS = OutputsSettings()
-THRESHOLD_MD2 = SETTINGS.threshold**2
+THRESHOLD_MD2 = DetectorSettings().outputs_threshold ** 2
 
 
 def _outputs(t: float, rng: np.random.Generator, *, lost: float = 0.0, heavier: float = 0.0,
