@@ -24,6 +24,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
+from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Anomaly, Control, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
@@ -358,7 +359,9 @@ class Detector:
         if trigger is not None:
             by_hold = held if held_exceeds and not exceed else None
             by_outputs = stepped if stepped_exceeds and not exceed and by_hold is None else None
-            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by_hold, by_outputs)
+            # an outputs event carries the hold test's velocities as they stand (what did not change), if reckoned
+            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof,
+                                       held if by_outputs is not None else by_hold, by_outputs)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
             result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held,
@@ -422,8 +425,13 @@ class Detector:
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
         if stepped is not None:
-            m2, th, dof, contributions, payload = stepped.md2, self.outputs_threshold, len(stepped.now), \
-                stepped.contributions(), None
+            m2, th, dof, contributions = stepped.md2, self.outputs_threshold, len(stepped.now), stepped.contributions()
+            # The horizontal outputs' step as the outputs test reckoned it, beside the velocities that stayed.
+            payload = None if held is None else HeldVelocity(
+                surge_before=held.before[0], sway_before=held.before[1], surge_now=held.now[0], sway_now=held.now[1],
+                outputs_before={k: stepped.before[k] for k in HORIZONTAL_SERVOS},
+                outputs_now={k: stepped.now[k] for k in HORIZONTAL_SERVOS},
+                outputs_spread={k: stepped.spread[k] for k in HORIZONTAL_SERVOS})
         elif held is None:
             contributions, payload = self.contributions(r, self.regime), None
         else:

@@ -131,3 +131,37 @@ def test_the_detector_raises_an_outputs_event_the_twin_residual_does_not_see(mod
     assert event.test == "outputs" and event.md2 > event.threshold == pytest.approx(THRESHOLD_MD2)
     assert event.dof == 6 and event.onset_t >= 30.0 and event.detected_t <= 30.8
     assert max(event.contributions, key=event.contributions.__getitem__) == "servo5"
+
+
+def test_an_outputs_event_carries_the_velocities_that_stayed_and_the_outputs_that_moved(model) -> None:
+    """A dead horizontal thruster in a held STABILIZE turn: ArduSub answers with a few µs on every horizontal output
+    (SITL: 6 µs against 1.4 of wander) before the vehicle's speed shows it; the event says both."""
+    from aura.reasoning.signature import held_outputs
+
+    det = Detector(model)
+    rng = np.random.default_rng(8)
+    events = []
+    for i in range(400):
+        t = i * DT
+        real = _outputs(t, rng, mode="STABILIZE")
+        for n, sign in zip(range(1, 5), (1, -1, -1, 1), strict=True):
+            value = 1500.0 + 60.0 * sign + rng.normal(0.0, 1.0) + (6.0 * sign if t >= 30.0 else 0.0)
+            real.values[f"servo{n}"] = Reading(value=round(value), msg="SERVO_OUTPUT_RAW", field=f"servo{n}_raw",
+                                               unit="us")
+        for name, value in (("vn", 0.3 + rng.normal(0.0, 0.005)), ("ve", rng.normal(0.0, 0.005)), ("yaw", 0.0)):
+            ch = CHANNELS[name]
+            real.values[name] = Reading(value=value, msg=ch.mavlink_msg, field=ch.field, unit=ch.unit)
+        twin = telemetry(t, {name: r.value for name, r in real.values.items()}, source="twin")
+        step = det.step(real, twin)
+        if step.anomaly is not None:
+            events.append(step.anomaly)
+    assert len(events) == 1
+    event = events[0]
+    assert event.test == "outputs" and event.detected_t <= 30.8
+    held = event.held
+    assert held is not None
+    assert held.surge_now == pytest.approx(held.surge_before, abs=0.02)  # the speed has not changed yet
+    assert held.outputs_now["servo1"] - held.outputs_before["servo1"] > 3.0
+    assert held.outputs_now["servo2"] - held.outputs_before["servo2"] < -3.0
+    assert set(held.outputs_spread) == {"servo1", "servo2", "servo3", "servo4"}
+    assert held_outputs(held) > 0.9  # the rules read a turning moment the controller answered
