@@ -48,9 +48,11 @@ def fact(entry: SignatureEntry) -> str:
 
 
 
-def held_fact(held: HeldVelocity) -> str:
-    """What the hold test saw, in plain words."""
-    text = (f"With the sticks unchanged, the vehicle's own speed changed: surge from {held.surge_before:.2f} to "
+def held_fact(held: HeldVelocity, test: str = "hold") -> str:
+    """What the hold test saw, in plain words; under an outputs event (`test` "outputs"), what it saw as the outputs
+    stepped, the speed not (yet) changed."""
+    said = "the vehicle's own speed changed" if test == "hold" else "the thruster outputs stepped; the vehicle's speed"
+    text = (f"With the sticks unchanged, {said}: surge from {held.surge_before:.2f} to "
             f"{held.surge_now:.2f} m/s, sway from {held.sway_before:.2f} to {held.sway_now:.2f} m/s")
     moved = output_steps(held)
     if moved and held_outputs(held) > 0.0:
@@ -63,5 +65,5 @@ def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
     entries = ordered_signature(anomaly)
     if any(e.channel == "heading" for e in entries):
         entries = [e for e in entries if e.channel != "yaw"]  # the same angle twice says nothing new
-    first = [held_fact(anomaly.held)] if anomaly.held is not None else []
+    first = [held_fact(anomaly.held, anomaly.test)] if anomaly.held is not None else []
     return [*first, *(fact(e) for e in entries)][:limit]

@@ -136,6 +136,7 @@ def test_the_detector_raises_an_outputs_event_the_twin_residual_does_not_see(mod
 def test_an_outputs_event_carries_the_velocities_that_stayed_and_the_outputs_that_moved(model) -> None:
     """A dead horizontal thruster in a held STABILIZE turn: ArduSub answers with a few µs on every horizontal output
     (SITL: 6 µs against 1.4 of wander) before the vehicle's speed shows it; the event says both."""
+    from aura.reasoning import facts
     from aura.reasoning.signature import held_outputs
 
     det = Detector(model)
@@ -165,3 +166,8 @@ def test_an_outputs_event_carries_the_velocities_that_stayed_and_the_outputs_tha
     assert held.outputs_now["servo2"] - held.outputs_before["servo2"] < -3.0
     assert set(held.outputs_spread) == {"servo1", "servo2", "servo3", "servo4"}
     assert held_outputs(held) > 0.9  # the rules read a turning moment the controller answered
+    # and say it in words: the outputs stepped, the speed did not
+    said = facts(event)[0]
+    assert said.startswith("With the sticks unchanged, the thruster outputs stepped; the vehicle's speed: "
+                           "surge from 0.30 to 0.30")
+    assert "the horizontal thruster outputs moved meanwhile (servo1 +" in said
