@@ -161,3 +161,14 @@ def test_the_picture_draws_the_channels_that_moved_against_the_twin(anomaly_with
     assert real and twin
     y_real, y_twin = float(real.group(1).split()[-1].split(",")[1]), float(twin.group(1).split()[-1].split(",")[1])
     assert y_real > y_twin + 20  # SVG's y grows downwards: the vehicle is slower than its twin
+
+
+def test_the_card_says_which_test_raised_the_anomaly(anomaly_with_window: Any) -> None:
+    from aura.services.console.view import anomaly_card
+
+    anomaly = anomaly_with_window("thruster_failure", 1, anomaly_id="a1")
+    said = {test: anomaly_card(msgspec.structs.replace(anomaly, test=test), picture=lambda _: "")
+            for test in ("residual", "hold", "outputs")}
+    assert "vehicle and twin parted" in said["residual"]
+    assert "the settled velocity changed under unchanged sticks" in said["hold"]
+    assert "the autopilot's outputs stepped under unchanged sticks" in said["outputs"]
