@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from aura.common.channels import HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_LIFT, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.common.thruster import table as t200
+from aura.reasoning.gyro import heading_off_gyro
 from aura.reasoning.signature import (
     DRAW_CHANNEL,
     FLOORS,
@@ -17,6 +18,7 @@ from aura.reasoning.signature import (
     si,
     significant,
 )
+from aura.reasoning.thrust import thrust_line
 
 CUE_TEXT: dict[str, str] = {
     "heading": "the heading deviates from the twin's",
@@ -50,10 +52,12 @@ CUE_TEXT: dict[str, str] = {
     "draw_lost": "the battery current lacks about one busy thruster's draw (it gives no thrust and draws nothing)",
     "draw_reduced": "the battery current lacks part of one busy thruster's draw (a weak or fouled thruster)",
     "draw_normal": "every horizontal thruster is busy and draws what its output asks (the cause is outside them)",
+    "thrust_line": "surge, sway and yaw parted from the twin's as one front thruster's push would move them",
+    "heading_off_gyro": "the reported heading did not turn as the gyro's yaw rate says the vehicle turned",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
-WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext"})
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "heading_off_gyro"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -121,6 +125,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "draw_lost": lost,
         "draw_reduced": reduced,
         "draw_normal": normal,
+        "thrust_line": thrust_line(anomaly),
+        "heading_off_gyro": heading_off_gyro(anomaly),
     }
 
 

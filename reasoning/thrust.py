@@ -1,0 +1,80 @@
+"""Whether the vehicle's departure from the twin is the push of one horizontal thruster giving other thrust than
+its output asks (less, none, or more and the wrong way, as a miscalibrated ESC gives): a force and a moment along
+that thruster's line, which the mixer's factors give, and not those of a pull where the tether leaves the hull.
+
+A single force F at a point p of the hull turns it by p_x F_y - p_y F_x. A thruster's line is fixed, so its push
+moves the vehicle in surge, sway and yaw with the signs of its (forward, lateral, yaw) mixing factors, one way or
+the other. A tether leaves the hull at the rear: pulled to one side, the nose turns to the other. So a departure
+whose sideways part and yaw go the same way (the nose turns toward where it is pushed) is a push at the front
+half of the hull, which is where two of the four horizontal thrusters sit and no tether does; one whose sideways
+part and yaw go opposite ways fits a rear thruster and a tether alike, and the cue stays silent there.
+"""
+
+import math
+from collections.abc import Sequence
+
+from aura.common.schemas import Anomaly, Telemetry
+from aura.common.vehicle.mixer import FRAMES
+
+# (forward, lateral, yaw) factors of the horizontal thrusters, the same in both frames AURA models.
+HORIZONTAL_AXES: tuple[tuple[float, float, float], ...] = tuple((f[4], f[5], f[2]) for f in FRAMES["vectored"][:4])
+# The departure in each axis at which it starts to count and counts fully: m/s of surge and sway, rad/s of yaw (the
+# signature's own floors for a velocity and a rate, and three times them).
+TRANSLATION_MS = (0.05, 0.15)
+YAW_RAD_S = (0.05, 0.15)
+# The reference is read this long before the estimated onset and earlier, as the outputs' level before onset is.
+BEFORE_ONSET_GAP_S = 1.0
+
+
+def _body(tm: Telemetry) -> tuple[float, float, float] | None:
+    """(surge, sway, yaw rate) of one sample: the north/east velocity turned into the body frame by its own yaw."""
+    vn, ve, yaw, rate = (tm.get(k) for k in ("vn", "ve", "yaw", "yaw_rate"))
+    if vn is None or ve is None or yaw is None or rate is None or not all(map(math.isfinite, (vn, ve, yaw, rate))):
+        return None
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (vn * c + ve * s, -vn * s + ve * c, rate)
+
+
+def departure(anomaly: Anomaly) -> tuple[float, float, float] | None:
+    """How much the vehicle's surge, sway (m/s) and yaw rate (rad/s) parted from the twin's since before onset, each
+    in its own body frame; None when the windows do not hold them."""
+    twin = {tm.t: tm for tm in anomaly.window_twin}
+    pairs = []
+    for real in anomaly.window_real:
+        other = twin.get(real.t)
+        a, b = _body(real), _body(other) if other is not None else None
+        if a is not None and b is not None:
+            pairs.append((real.t, tuple(x - y for x, y in zip(a, b, strict=True))))
+    if len(pairs) < 2:
+        return None
+    before = [d for t, d in pairs if t < anomaly.onset_t - BEFORE_ONSET_GAP_S]
+    ref, end = (before[-1] if before else pairs[0][1]), pairs[-1][1]
+    du, dv, dr = (e - r for e, r in zip(end, ref, strict=True))
+    return du, dv, dr
+
+
+def _ramp(x: float, bounds: tuple[float, float]) -> float:
+    return min(1.0, max(0.0, (x - bounds[0]) / (bounds[1] - bounds[0])))
+
+
+def along_thruster(d: Sequence[float]) -> int | None:
+    """The horizontal thruster (0-3) along whose line a departure (surge, sway, yaw) lies, one way or the other."""
+    signs = [math.copysign(1.0, x) for x in d]
+    for i, axis in enumerate(HORIZONTAL_AXES):
+        products = {s * a for s, a in zip(signs, axis, strict=True)}
+        if len(products) == 1:
+            return i
+    return None
+
+
+def thrust_line(anomaly: Anomaly) -> float:
+    """1 where surge, sway and yaw all departed from the twin's as one horizontal thruster's push would move them,
+    with the nose turning toward the side the vehicle is pushed to (no pull at the rear does that); 0 otherwise."""
+    d = departure(anomaly)
+    if d is None:
+        return 0.0
+    du, dv, dr = d
+    size = min(_ramp(abs(du), TRANSLATION_MS), _ramp(abs(dv), TRANSLATION_MS), _ramp(abs(dr), YAW_RAD_S))
+    if size <= 0.0 or along_thruster(d) is None or dv * dr <= 0.0:
+        return 0.0
+    return size
