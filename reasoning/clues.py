@@ -53,11 +53,12 @@ CUE_TEXT: dict[str, str] = {
     "draw_reduced": "the battery current lacks part of one busy thruster's draw (a weak or fouled thruster)",
     "draw_normal": "every horizontal thruster is busy and draws what its output asks (the cause is outside them)",
     "thrust_line": "surge, sway and yaw parted from the twin's as one front thruster's push would move them",
+    "thrust_beyond": "... and that thruster pushes the way its output asks, harder than asked (or of itself, at rest)",
     "heading_off_gyro": "the reported heading did not turn as the gyro's yaw rate says the vehicle turned",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
-WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "heading_off_gyro"})
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -93,6 +94,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     said = " ".join(st.text.lower() for tm in anomaly.window_real for st in tm.statustext)
     lost, reduced, normal = _draw(entries)
     lift = _lift_departure(entries) * clamp(v_even) if len(vertical) >= 2 else 0.0
+    line, beyond = thrust_line(anomaly)
     return {
         "heading": heading,
         "heading_no_rate": clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,
@@ -125,7 +127,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "draw_lost": lost,
         "draw_reduced": reduced,
         "draw_normal": normal,
-        "thrust_line": thrust_line(anomaly),
+        "thrust_line": line,
+        "thrust_beyond": beyond,
         "heading_off_gyro": heading_off_gyro(anomaly),
     }
 

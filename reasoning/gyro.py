@@ -10,6 +10,7 @@ import itertools
 import math
 
 from aura.common.schemas import Anomaly
+from aura.reasoning.signature import ramp
 
 # Heading minus the yaw rate's integral over the window (rad) at which the cue starts and counts fully: beyond what
 # integrating a 10 Hz window of a turning vehicle's rate misses (a step of 0.9 rad/s costs 0.05 rad at most).
@@ -34,4 +35,4 @@ def heading_off_gyro(anomaly: Anomaly) -> float:
     apart = heading_apart(anomaly)
     if apart is None:
         return 0.0
-    return min(1.0, max(0.0, (abs(apart) - APART_RAD[0]) / (APART_RAD[1] - APART_RAD[0])))
+    return ramp(abs(apart), APART_RAD)

@@ -13,17 +13,19 @@ part and yaw go opposite ways fits a rear thruster and a tether alike, and the c
 import math
 from collections.abc import Sequence
 
+from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Anomaly, Telemetry
-from aura.common.vehicle.mixer import FRAMES
+from aura.common.vehicle.mixer import FRAMES, PWM_NEUTRAL, PWM_RANGE
+from aura.reasoning.signature import BEFORE_ONSET_GAP_S, ramp
 
 # (forward, lateral, yaw) factors of the horizontal thrusters, the same in both frames AURA models.
 HORIZONTAL_AXES: tuple[tuple[float, float, float], ...] = tuple((f[4], f[5], f[2]) for f in FRAMES["vectored"][:4])
-# The departure in each axis at which it starts to count and counts fully: m/s of surge and sway, rad/s of yaw (the
-# signature's own floors for a velocity and a rate, and three times them).
+# The departure in each axis at which it starts to count and counts fully: m/s of surge and sway, rad/s of yaw (from
+# the signature's floor for a rate, and half its floor for a velocity, to three times those).
 TRANSLATION_MS = (0.05, 0.15)
 YAW_RAD_S = (0.05, 0.15)
-# The reference is read this long before the estimated onset and earlier, as the outputs' level before onset is.
-BEFORE_ONSET_GAP_S = 1.0
+# An output this close to neutral asks for no push (inside the T200's deadband): a push along its line is its own.
+AT_REST_OUTPUT = 0.05
 
 
 def _body(tm: Telemetry) -> tuple[float, float, float] | None:
@@ -37,7 +39,8 @@ def _body(tm: Telemetry) -> tuple[float, float, float] | None:
 
 def departure(anomaly: Anomaly) -> tuple[float, float, float] | None:
     """How much the vehicle's surge, sway (m/s) and yaw rate (rad/s) parted from the twin's since before onset, each
-    in its own body frame; None when the windows do not hold them."""
+    in its own body frame (the reference as far before onset as the outputs' level before onset is read); None when
+    the windows do not hold them."""
     twin = {tm.t: tm for tm in anomaly.window_twin}
     pairs = []
     for real in anomaly.window_real:
@@ -53,10 +56,6 @@ def departure(anomaly: Anomaly) -> tuple[float, float, float] | None:
     return du, dv, dr
 
 
-def _ramp(x: float, bounds: tuple[float, float]) -> float:
-    return min(1.0, max(0.0, (x - bounds[0]) / (bounds[1] - bounds[0])))
-
-
 def along_thruster(d: Sequence[float]) -> int | None:
     """The horizontal thruster (0-3) along whose line a departure (surge, sway, yaw) lies, one way or the other."""
     signs = [math.copysign(1.0, x) for x in d]
@@ -67,14 +66,23 @@ def along_thruster(d: Sequence[float]) -> int | None:
     return None
 
 
-def thrust_line(anomaly: Anomaly) -> float:
-    """1 where surge, sway and yaw all departed from the twin's as one horizontal thruster's push would move them,
-    with the nose turning toward the side the vehicle is pushed to (no pull at the rear does that); 0 otherwise."""
+def thrust_line(anomaly: Anomaly) -> tuple[float, float]:
+    """(line, beyond). Line: 1 where surge, sway and yaw all departed from the twin's as one horizontal thruster's
+    push would move them, with the nose turning toward the side the vehicle is pushed to (no pull at the rear does
+    that); 0 otherwise. Beyond: the same, where the push goes the way that thruster's output asks or the output is
+    at rest, so the thruster gives more than asked or pushes of itself, which no dead or weakened one does."""
     d = departure(anomaly)
     if d is None:
-        return 0.0
+        return 0.0, 0.0
     du, dv, dr = d
-    size = min(_ramp(abs(du), TRANSLATION_MS), _ramp(abs(dv), TRANSLATION_MS), _ramp(abs(dr), YAW_RAD_S))
-    if size <= 0.0 or along_thruster(d) is None or dv * dr <= 0.0:
-        return 0.0
-    return size
+    size = min(ramp(abs(du), TRANSLATION_MS), ramp(abs(dv), TRANSLATION_MS), ramp(abs(dr), YAW_RAD_S))
+    thruster = along_thruster(d)
+    if size <= 0.0 or thruster is None or dv * dr <= 0.0:
+        return 0.0, 0.0
+    pwm = anomaly.window_real[-1].get(HORIZONTAL_SERVOS[thruster]) if anomaly.window_real else None
+    if pwm is None or not math.isfinite(pwm):
+        return size, 0.0
+    output = (pwm - PWM_NEUTRAL) / PWM_RANGE
+    sense = math.copysign(1.0, du) * HORIZONTAL_AXES[thruster][0]  # +1: the push is the thruster's positive one
+    beyond = 1.0 if abs(output) < AT_REST_OUTPUT or sense * output > 0.0 else 0.0
+    return size, size * beyond
