@@ -9,7 +9,7 @@ on the vehicle parts the two, as its heading and its rate move together whatever
 import itertools
 import math
 
-from aura.common.schemas import Anomaly
+from aura.common.schemas import Anomaly, Telemetry
 from aura.reasoning.signature import ramp
 
 # Heading minus the yaw rate's integral over the window (rad) at which the cue starts and counts fully: beyond what
@@ -17,10 +17,20 @@ from aura.reasoning.signature import ramp
 APART_RAD = (0.06, 0.15)
 
 
+def _heading_rate(tm: Telemetry) -> float | None:
+    """The heading's rate the body rates give, (q sin(roll) + r cos(roll)) / cos(pitch), or the yaw rate alone
+    where the sample lacks the attitude (the same within 2% at 10 degrees of roll and pitch)."""
+    r = tm.get("yaw_rate")
+    roll, pitch, q = tm.get("roll"), tm.get("pitch"), tm.get("pitch_rate")
+    if r is None or roll is None or pitch is None or q is None or math.cos(pitch) < 0.1:
+        return r
+    return (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)
+
+
 def heading_apart(anomaly: Anomaly) -> float | None:
     """The window's change of the reported heading less the integral of its yaw rate (rad), None without both."""
     samples = [(tm.t, y, r) for tm in anomaly.window_real if (y := tm.get("yaw")) is not None
-               and (r := tm.get("yaw_rate")) is not None and math.isfinite(y) and math.isfinite(r)]
+               and (r := _heading_rate(tm)) is not None and math.isfinite(y) and math.isfinite(r)]
     if len(samples) < 2:
         return None
     turned = integral = 0.0

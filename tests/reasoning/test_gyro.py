@@ -15,9 +15,9 @@ from aura.reasoning.gyro import heading_apart, heading_off_gyro
 DT = 0.1
 
 
-def _sample(t: float, yaw: float, rate: float) -> Telemetry:
-    return Telemetry(t=t, values={"yaw": Reading(value=yaw, msg="ATTITUDE", field="yaw", unit="rad"),
-                                  "yaw_rate": Reading(value=rate, msg="ATTITUDE", field="yawspeed", unit="rad/s")})
+def _sample(t: float, yaw: float, rate: float, **attitude: float) -> Telemetry:
+    values = {"yaw": yaw, "yaw_rate": rate, **attitude}
+    return Telemetry(t=t, values={k: Reading(value=v, msg="ATTITUDE", field=k, unit="") for k, v in values.items()})
 
 
 def _window(yaws: list[float], rates: list[float]) -> Anomaly:
@@ -47,6 +47,17 @@ def test_a_compass_step_with_no_rate_and_a_turn_the_heading_does_not_show_both_c
     assert heading_apart(held) == pytest.approx(-0.195, abs=1e-6)
     # below what integrating a 10 Hz window misses, it stays silent
     assert heading_off_gyro(_window([0.0] * 15 + [0.04] * 15, [0.0] * 30)) == 0.0
+
+
+def test_a_rolled_vehicle_turns_its_heading_by_its_pitch_rate_too() -> None:
+    """Rolled 40 degrees, a body pitch rate of 0.2 rad/s turns the heading by 0.2 sin(40 deg) a second."""
+    base = build([("vn", 0.4, 0.25, 1.0)])
+    roll, q = math.radians(40.0), 0.2
+    real = [_sample(base.onset_t - 2.0 + DT * i, q * math.sin(roll) * DT * i, 0.0, roll=roll, pitch=0.0, pitch_rate=q)
+            for i in range(30)]
+    assert heading_off_gyro(msgspec.structs.replace(base, window_real=real)) == 0.0
+    bare = [_sample(tm.t, tm.values["yaw"].value, 0.0) for tm in real]  # without the attitude: the yaw rate alone
+    assert heading_off_gyro(msgspec.structs.replace(base, window_real=bare)) == 1.0
 
 
 def test_without_both_readings_the_cue_is_silent() -> None:
