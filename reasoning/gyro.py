@@ -20,11 +20,13 @@ APART_RAD = (0.06, 0.15)
 def _heading_rate(tm: Telemetry) -> float | None:
     """The heading's rate the body rates give, (q sin(roll) + r cos(roll)) / cos(pitch), or the yaw rate alone
     where the sample lacks the attitude (the same within 2% at 10 degrees of roll and pitch)."""
-    r = tm.get("yaw_rate")
-    roll, pitch, q = tm.get("roll"), tm.get("pitch"), tm.get("pitch_rate")
-    if r is None or roll is None or pitch is None or q is None or math.cos(pitch) < 0.1:
-        return r
-    return (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)
+    values = tm.values
+    r, roll, pitch, q = (values.get(k) for k in ("yaw_rate", "roll", "pitch", "pitch_rate"))
+    if r is None:
+        return None
+    if roll is None or pitch is None or q is None or (cos_pitch := math.cos(pitch.value)) < 0.1:
+        return r.value
+    return (q.value * math.sin(roll.value) + r.value * math.cos(roll.value)) / cos_pitch
 
 
 def heading_apart(anomaly: Anomaly) -> float | None:

@@ -42,18 +42,26 @@ def departure(anomaly: Anomaly) -> tuple[float, float, float] | None:
     in its own body frame (the reference as far before onset as the outputs' level before onset is read); None when
     the windows do not hold them."""
     twin = {tm.t: tm for tm in anomaly.window_twin}
-    pairs = []
-    for real in anomaly.window_real:
+
+    def apart(real: Telemetry) -> tuple[float, float, float] | None:
         other = twin.get(real.t)
         a, b = _body(real), _body(other) if other is not None else None
-        if a is not None and b is not None:
-            pairs.append((real.t, tuple(x - y for x, y in zip(a, b, strict=True))))
-    if len(pairs) < 2:
+        return None if a is None or b is None else (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+    # Only two samples matter, so they are sought from the end (the cues are read many times over).
+    samples = anomaly.window_real
+    last = next(((i, d) for i in range(len(samples) - 1, -1, -1) if (d := apart(samples[i])) is not None), None)
+    if last is None:
         return None
-    before = [d for t, d in pairs if t < anomaly.onset_t - BEFORE_ONSET_GAP_S]
-    ref, end = (before[-1] if before else pairs[0][1]), pairs[-1][1]
-    du, dv, dr = (e - r for e, r in zip(end, ref, strict=True))
-    return du, dv, dr
+    end_at, end = last
+    cut = anomaly.onset_t - BEFORE_ONSET_GAP_S
+    ref = next((d for i in range(end_at - 1, -1, -1) if samples[i].t < cut and (d := apart(samples[i])) is not None),
+               None)
+    if ref is None:  # nothing that early: the window's first sample
+        ref = next((d for i in range(end_at) if (d := apart(samples[i])) is not None), None)
+    if ref is None:
+        return None
+    return end[0] - ref[0], end[1] - ref[1], end[2] - ref[2]
 
 
 def along_thruster(d: Sequence[float]) -> int | None:
