@@ -6,11 +6,15 @@ season's memory (every case the scripted operator confirmed so far, corrections 
 memory. The season's run is distilled into the season's memory once the operator confirms it. Reported: CSS
 (Agent A's) and operator turns by the encounter of a cause (1st, 2nd, 3rd, later) over the runs the detector
 raised, the same with an empty memory, the runs never raised (apart), and the harm rate: the share of raised
-dives diagnosed worse (lower CSS, or more turns) with the memory than without it.
+dives diagnosed worse (lower CSS, or more turns) with the memory than without it. Where the points are lost
+from the 2nd encounter on (`lost`): each run by what the season's memory held of its cause when it was met (no case,
+its nearest case below `NEAR` alike, or one nearer), with the CSS points and the turns past the first it lost.
 
 The season is drawn from the seed: the bench's is 1000, development uses any other (`--seed 7`).
 """
 
+import contextlib
+import math
 import random
 import statistics
 import tempfile
@@ -22,13 +26,16 @@ from typing import Any, TypedDict
 
 import msgspec
 
-from aura.common.schemas import SuspectedCause
+from aura.common.schemas import Anomaly, SuspectedCause
 from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.lab.bench.paper import Outcome, ScenarioSpec, run_scenario
 from aura.lab.evaluation import css
 from aura.lab.topside import MemoryFolder, Recorder, Topside
 
 ENCOUNTERS = ("1", "2", "3", "later")
+# A case less alike than this carries no weight of its own in the ranking (reasoning.Weights.case_ramp's start).
+NEAR = 0.85
+LOSSES = ("no_case", "far", "near")
 
 # Each cause's variants: the fault's parameters as `aura sim --fault` takes them. A season draws an encounter's
 # parameters and profile without replacement, so no encounter repeats a magnitude, side or profile of its cause.
@@ -118,6 +125,7 @@ class DiveRecord(TypedDict):
     css_empty: int
     turns_empty: int
     suspected_empty: tuple[str, float] | None
+    own_case: tuple[float, float] | None  # the nearest case of its cause in memory: similarity, same-cause probability
 
 
 class EncounterFigures(TypedDict):
@@ -134,11 +142,18 @@ class LaterFigures(TypedDict):
     n: int
 
 
+class LostFigures(TypedDict):
+    runs: int
+    css_lost: int  # CSS points short of 5, summed
+    extra_turns: int  # turns past the first, summed
+
+
 class LearningSummary(TypedDict):
     by_encounter: dict[str, EncounterFigures]  # by ENCOUNTERS
     by_encounter_catalogued: dict[str, EncounterFigures]
     by_encounter_outside: dict[str, EncounterFigures]
     from_second: LaterFigures
+    lost: dict[str, LostFigures]  # by LOSSES, over the detected runs from the 2nd encounter on
     harm_rate: float | None
     harmed: list[str]
     undetected: list[str]
@@ -160,6 +175,7 @@ class Dive:
     encounter: int  # 1: the first time this cause is met in the season
     with_memory: Outcome
     empty: Outcome
+    own: tuple[float, float] | None = None  # the season memory's nearest case of its cause: similarity, probability
 
     @property
     def index(self) -> str:
@@ -175,20 +191,57 @@ class Dive:
         return {"fault": self.spec.fault, "profile": self.spec.profile, "truth": self.spec.true_cause(),
                 "encounter": self.encounter, "detected": m.detected, "css": m.css_agent_a, "turns": m.turns,
                 "confirmed": m.confirmed, "suspected": m.suspected, "cases": m.cases,
-                "css_empty": e.css_agent_a, "turns_empty": e.turns, "suspected_empty": e.suspected}
+                "css_empty": e.css_agent_a, "turns_empty": e.turns, "suspected_empty": e.suspected,
+                "own_case": self.own}
+
+    @property
+    def loss(self) -> str:
+        """What memory held of this dive's cause when it was met (see `LOSSES`)."""
+        return "no_case" if self.own is None else "far" if self.own[0] < NEAR else "near"
+
+
+def _anomaly(recorder: Recorder) -> Anomaly | None:
+    """The anomaly the detector raised in a run, as it went on the (in-process) bus."""
+    for key, text in reversed(recorder.payloads):
+        if key == "aura/anomaly":
+            with contextlib.suppress(msgspec.ValidationError, msgspec.DecodeError):
+                return msgspec.json.decode(text, type=Anomaly)
+    return None
+
+
+def nearest_own(anomaly: Anomaly | None, label: str,
+                taught: Sequence[tuple[str, Anomaly]]) -> tuple[float, float] | None:
+    """The nearest of the confirmed cases ``taught`` (label, stored anomaly) that has ``label``: its similarity to
+    ``anomaly`` and the calibrated probability that the two share a cause; None without one."""
+    from aura.reasoning.alike import probability
+    from aura.reasoning.cases import blend, components
+
+    best: tuple[float, float] | None = None
+    for case_label, case in taught:
+        if anomaly is None or case_label != label:
+            continue
+        where, shown = components(anomaly, case)
+        found = (round(blend(where, shown), 3), round(probability(where, shown, label), 3))
+        if math.isfinite(found[0]) and (best is None or found > best):
+            best = found
+    return best
 
 
 def fly(specs: Sequence[ScenarioSpec], workdir: Path, progress: Callable[[], None] = lambda: None) -> list[Dive]:
+    from aura.lab.calibrate.alike import stored
+
     taxonomy = load_taxonomy()
     met: dict[str, int] = defaultdict(int)
     dives: list[Dive] = []
+    taught_cases: list[tuple[str, Anomaly]] = []  # what the season's memory holds, for `Dive.own`
     memory = MemoryFolder(workdir, "season").open()
     try:
         for n, spec in enumerate(specs):
             met[spec.true_cause()] += 1
             empty = MemoryFolder(workdir, f"empty-{n}").open()
+            recorder = Recorder()
             try:
-                alone = run_scenario(spec, "first", Topside(empty, taxonomy, Recorder()))
+                alone = run_scenario(spec, "first", Topside(empty, taxonomy, recorder))
             finally:
                 empty.close()
             progress()
@@ -199,7 +252,11 @@ def fly(specs: Sequence[ScenarioSpec], workdir: Path, progress: Callable[[], Non
                 raise RuntimeError(f"the injected fault leaked to the agents: {(alone.leaks + taught.leaks)[:5]}")
             for outcome in (alone, taught):
                 outcome.css_agent_a = _css(outcome, spec, taxonomy)
-            dives.append(Dive(spec, met[spec.true_cause()], taught, alone))
+            anomaly = _anomaly(recorder)
+            dives.append(Dive(spec, met[spec.true_cause()], taught, alone,
+                              nearest_own(anomaly, spec.true_cause(), taught_cases)))
+            if anomaly is not None and taught.case_id is not None and taught.confirmed is not None:
+                taught_cases.append((taught.confirmed, stored(anomaly)))
     finally:
         memory.close()
     return dives
@@ -246,6 +303,10 @@ def summary(dives: Sequence[Dive]) -> LearningSummary:
         "by_encounter_outside": curve(dives, outside),
         "from_second": {"css": _mean([d.with_memory.css_agent_a for d in later]),
                         "turns": _mean([d.with_memory.turns for d in later]), "n": len(later)},
+        "lost": {k: {"runs": sum(1 for d in later if d.loss == k and (d.with_memory.css_agent_a < 5
+                                                                      or d.with_memory.turns > 1)),
+                     "css_lost": sum(5 - d.with_memory.css_agent_a for d in later if d.loss == k),
+                     "extra_turns": sum(d.with_memory.turns - 1 for d in later if d.loss == k)} for k in LOSSES},
         "harm_rate": round(sum(d.harmed for d in detected) / len(detected), 4) if detected else None,
         "harmed": [f"{d.spec.fault} ({d.spec.profile}), encounter {d.encounter}: CSS {d.empty.css_agent_a} -> "
                    f"{d.with_memory.css_agent_a}, turns {d.empty.turns} -> {d.with_memory.turns}"

@@ -2,9 +2,12 @@
 
 from collections import Counter
 
+import pytest
+
 from aura.common.taxonomy import load_taxonomy
-from aura.lab.bench.learning import OUTSIDE, Dive, season, summary
+from aura.lab.bench.learning import NEAR, OUTSIDE, Dive, _anomaly, nearest_own, season, summary
 from aura.lab.bench.paper import Outcome
+from aura.lab.topside import Recorder
 from aura.sim.faults import OUTSIDE_TAXONOMY, parse_fault
 
 
@@ -43,3 +46,36 @@ def test_the_curve_counts_raised_runs_by_encounter_and_harm_against_the_empty_me
     assert result["undetected"] == [f"{spec.fault} ({spec.profile})"]
     assert result["harm_rate"] == 0.25 and len(result["harmed"]) == 1
     assert result["from_second"] == {"css": 4.333, "turns": 1.667, "n": 3}
+
+
+def test_a_run_is_placed_by_what_memory_held_of_its_cause_and_the_points_it_lost_are_summed() -> None:
+    from aura.lab.calibrate.alike import stored
+    from aura.lab.fakes.samples import TYPICAL, build
+
+    current, magnetic = build(TYPICAL["water_current"]), build(TYPICAL["magnetic_interference"])
+    taught = [("magnetic_interference", stored(magnetic)), ("water_current", stored(current))]
+    twin = nearest_own(current, "water_current", taught)
+    assert twin is not None and twin[0] == pytest.approx(1.0, abs=1e-3) and 0.0 < twin[1] <= 1.0
+    far = nearest_own(magnetic, "water_current", taught)  # the only current case, not alike at all
+    assert far is not None and far[0] < NEAR
+    assert nearest_own(current, "buoyancy_loss", taught) is None and nearest_own(None, "water_current", taught) is None
+
+    recorder = Recorder()
+    recorder.put("aura/telemetry/real", magnetic)
+    recorder.put("aura/anomaly", current)
+    assert _anomaly(recorder) == current and _anomaly(Recorder()) is None
+
+    spec = season(3, 1, ("water_current",))[0]
+
+    def outcome(css: int, turns: int) -> Outcome:
+        return Outcome(spec, "first", detected=True, css_agent_a=css, turns=turns, confirmed=spec.true_cause())
+
+    dives = [Dive(spec, 1, outcome(2, 3), outcome(2, 3)), Dive(spec, 2, outcome(1, 4), outcome(1, 4)),
+             Dive(spec, 2, outcome(4, 2), outcome(4, 2), far), Dive(spec, 3, outcome(5, 1), outcome(5, 1), twin),
+             Dive(spec, 3, outcome(3, 1), outcome(3, 1), twin)]
+    assert [d.loss for d in dives] == ["no_case", "no_case", "far", "near", "near"]
+    lost = summary(dives)["lost"]  # the 1st encounter is not counted: memory could not have held its cause
+    assert lost == {"no_case": {"runs": 1, "css_lost": 4, "extra_turns": 3},
+                    "far": {"runs": 1, "css_lost": 1, "extra_turns": 1},
+                    "near": {"runs": 1, "css_lost": 2, "extra_turns": 0}}
+    assert summary(dives)["runs"][2]["own_case"] == far
