@@ -11,8 +11,7 @@ characterisation, and both agents add them to the taxonomy's pattern scores in
 
 Measured on the development season (EVALUATION.md), what the fit moves of a cause the taxonomy describes made
 its dialogs worse: its hand-fitted pattern (118 simulated faults a seed) knows more than a handful of cases, so
-``CATALOGUED`` keeps it out and those causes learn by their cases alone; a cause outside the taxonomy is then
-fitted against their patterns as they stand. Two guards keep a case from overriding
+``CATALOGUED`` keeps it out and those causes learn by their cases alone. Two guards keep a case from overriding
 the evidence: a cause whose hand-set pattern speaks against the anomaly (its taxonomy score below ``AGAINST``)
 takes no lift from what was learned, and a retrieved case of a cause the patterns rule out (``RULED_OUT`` nats
 below the best) loses its weight, unless it is a twin of the anomaly (``TWIN``): the operator's reading of this
@@ -130,20 +129,6 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
         return nll + strength * float(((w - w0) ** 2).sum()), grad.ravel()
 
     fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
-    if outside and CATALOGUED == "none":
-        # the ranking adds nothing learned to a catalogued cause, so an outside cause's weights are fitted again
-        # against the catalogued patterns as they stand: what tells it from them must then be in its own weights
-        # (fitted with the others free, a part of it went into lowering them, and was lost). The catalogued
-        # causes keep the first fit's changes, which the LLMs' prompts carry.
-        free = np.zeros_like(w0)
-        free[len(described):] = 1.0
-
-        def own(flat: Any) -> tuple[float, Any]:
-            value, grad = loss(flat)
-            return value, grad * free.ravel()
-
-        alone = minimize(own, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
-        fitted[len(described):] = alone[len(described):]
     counts = {k: sum(1 for e in examples if e.label == k) for k in labels}
     models = []
     for i, label in enumerate(labels):

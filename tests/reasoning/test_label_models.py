@@ -112,21 +112,3 @@ def test_the_models_travel_in_memorys_reply() -> None:
     reply = encode(SearchResult(models=[model]))
     assert label_models.from_replies([b"not msgpack", reply]) == [model]
     assert label_models.from_replies([]) == []
-
-
-def test_a_taught_cause_is_fitted_against_the_patterns_as_they_stand() -> None:
-    # the catalogued causes take nothing learned in the ranking, so what tells the taught cause from them must be in
-    # its own weights: three confirmed cases like a buoyancy loss name the fourth as the taught cause
-    cases = [example("ballast_weight_lost", "buoyancy_loss", s) for s in (1, 2, 3)]
-    models = label_models.fit(cases, TAXONOMY)
-    taxonomy = label_models.with_learned(TAXONOMY, models)
-    anomaly = build(jittered(TYPICAL["buoyancy_loss"], random.Random(9)))
-    assert reasoning.rank(anomaly, TAXONOMY)[0].label == "buoyancy_loss"  # the patterns alone
-    assert reasoning.rank(anomaly, taxonomy, models=models)[0].label == "ballast_weight_lost"
-    # what the first fit moved of the catalogued causes is still carried (the LLMs' prompts show it)
-    assert any(m.label == "buoyancy_loss" and not m.learned and m.weights for m in models)
-    # a confirmed buoyancy loss like them keeps the two shared: neither is sure
-    shared = label_models.fit([*cases, example("buoyancy_loss", "buoyancy_loss", 4)], TAXONOMY)
-    belief = reasoning.belief_of(reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, shared), models=shared))
-    assert max(belief["ballast_weight_lost"], belief["buoyancy_loss"]) < reasoning.CONFIDENT
-    assert belief["ballast_weight_lost"] + belief["buoyancy_loss"] > 0.9
