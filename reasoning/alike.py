@@ -6,9 +6,9 @@ are a current or a drag three times in ten (the same onset: the vehicle pushed o
 held). So the calibration (``data/alike.toml``, written by `aura calibrate-alike` from development dives, never
 the benches') maps the two halves of the similarity, where MD² sits and which cues show, to the probability
 that the anomaly's cause is the case's: a logistic model per case label, shrunk toward one for all labels (a
-label it never saw, such as a cause an operator taught, takes that one). It also names each label's
-look-alikes: the causes its near neighbours turned out to be when they were not it. Where the patterns lead with
-one of them, a case that is no twin and not surely of its own cause is held level with that leader
+label it never saw, such as a cause an operator taught, is trusted as the least reliable label it did see). It also
+names each label's look-alikes: the causes its near neighbours turned out to be when they were not it. Where the
+patterns lead with one of them, a case that is no twin and not surely of its own cause is held level with that leader
 (:func:`held_to_look_alikes`): near-identical signatures of two causes become a question, not a confident lead.
 """
 
@@ -75,11 +75,22 @@ def parse(text: str, name: str = "alike.toml") -> Calibration:
 
 def probability(where: float, shown: float, label: str, calibration: Calibration | None = None) -> float:
     """The probability that an anomaly has the cause of a confirmed case of ``label``, from the two halves of their
-    similarity (:func:`~aura.reasoning.cases.components`)."""
+    similarity (:func:`~aura.reasoning.cases.components`).
+
+    A label the calibration never saw (a cause an operator taught) is trusted as the least reliable label it did
+    see: nothing says its neighbours share its cause, and a taught cause whose signature differs from one case to
+    the next (a thruster spinning backwards, met on another thruster each time) has cases alike to any cause's.
+    Measured on the development seasons (EVALUATION.md, "Where a second encounter loses its points").
+    """
     found = calibration or load()
     if not (math.isfinite(where) and math.isfinite(shown)):
         return 0.0
-    return found.labels.get(label, found.overall).probability(where, shown)
+    model = found.labels.get(label)
+    if model is not None:
+        return model.probability(where, shown)
+    if found.labels:
+        return min(m.probability(where, shown) for m in found.labels.values())
+    return found.overall.probability(where, shown)
 
 
 # A case less likely than this to share the anomaly's cause does not lift its label past the cause the patterns

@@ -21,8 +21,13 @@ def test_the_shipped_calibration_reads_and_says_probabilities() -> None:
     for model in (found.overall, *found.labels.values()):
         ps = [model.probability(s, s) for s in (0.6, 0.8, 1.0)]
         assert all(0.0 <= p <= 1.0 for p in ps)
-    # a label it never saw (a cause an operator taught) takes the model of all labels
-    assert alike.probability(0.9, 0.9, "never_seen") == found.overall.probability(0.9, 0.9)
+    # a label it never saw (a cause an operator taught) is trusted as the least reliable label it did see
+    for s in (0.7, 0.9, 0.97):
+        taught = alike.probability(s, s, "never_seen")
+        assert taught == min(m.probability(s, s) for m in found.labels.values())
+        assert taught < found.overall.probability(s, s) and taught <= alike.probability(s, s, "magnetic_interference")
+    without = msgspec.structs.replace(found, labels={})  # and with no label calibrated, the model of all labels
+    assert alike.probability(0.9, 0.9, "never_seen", without) == found.overall.probability(0.9, 0.9)
     assert alike.probability(math.nan, 0.9, "tether_snag") == 0.0
 
 
