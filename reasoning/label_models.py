@@ -45,6 +45,9 @@ TWIN = (0.95, 0.98)
 # Which learned lifts a cause the taxonomy describes takes: "all", "down" (only what lowers it), or "none" (its
 # hand-fitted pattern stands; the cases still count by similarity, and causes outside the taxonomy are learned).
 CATALOGUED = "none"
+# The fit reads at most this many cases of a cause, the most recent: its cost grows with them (a memory of 5,000
+# cases took 38 s, past the half second Agent A waits for memory), and by then the prior hardly counts.
+PER_CAUSE = 50
 KEEP = 0.01  # weight changes smaller than this are left out of the payload
 NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
 
@@ -55,35 +58,50 @@ class Example(msgspec.Struct, frozen=True):
     answers: dict[str, str] = {}  # what the pilot found on the checks asked in its dialog
 
 
-def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[Example], list[str]]:
-    """Stored case payloads as (label, cues) examples, and what could not be read (one line per case left out).
-
-    A case from an older version may lack its anomaly or carry another shape of it: it is left out of the fit
-    (never out of memory), and said so.
-    """
+def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
+    """A stored case payload as a (label, cues) example; None for a case that names no cause (a false alarm), or
+    why it cannot be read: a case from an older version may lack its anomaly or carry another shape of it, and is
+    left out of the fit (never out of memory)."""
     from aura.reasoning import cues
 
+    label, raw = payload.get("label"), payload.get("anomaly")
+    cid = str(payload.get("case_id", "?"))
+    if not isinstance(label, str) or label in NOT_CAUSES:
+        return None
+    if not isinstance(raw, Mapping):
+        return f"case {cid}: no anomaly to learn from"
+    try:
+        anomaly = from_builtins(dict(raw), Anomaly)
+    except (PayloadError, msgspec.ValidationError, TypeError, ValueError) as exc:
+        return f"case {cid}: its anomaly cannot be read ({exc})"
+    values = {k: v for k, v in cues(anomaly).items() if math.isfinite(v)}
+    answers = payload.get("answers")
+    said = {k: v for k, v in answers.items() if isinstance(k, str) and isinstance(v, str)} if isinstance(
+        answers, Mapping) else {}
+    return Example(label, values, said)
+
+
+def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[Example], list[str]]:
+    """Stored case payloads as examples, and what could not be read (one line per case left out)."""
     found: list[Example] = []
     problems: list[str] = []
     for payload in payloads:
-        label, raw = payload.get("label"), payload.get("anomaly")
-        cid = str(payload.get("case_id", "?"))
-        if not isinstance(label, str) or label in NOT_CAUSES:
-            continue
-        if not isinstance(raw, Mapping):
-            problems.append(f"case {cid}: no anomaly to learn from")
-            continue
-        try:
-            anomaly = from_builtins(dict(raw), Anomaly)
-        except (PayloadError, msgspec.ValidationError, TypeError, ValueError) as exc:
-            problems.append(f"case {cid}: its anomaly cannot be read ({exc})")
-            continue
-        values = {k: v for k, v in cues(anomaly).items() if math.isfinite(v)}
-        answers = payload.get("answers")
-        said = {k: v for k, v in answers.items() if isinstance(k, str) and isinstance(v, str)} if isinstance(
-            answers, Mapping) else {}
-        found.append(Example(label, values, said))
+        example = example_from_payload(payload)
+        if isinstance(example, Example):
+            found.append(example)
+        elif example is not None:
+            problems.append(example)
     return found, problems
+
+
+def latest(dated: Iterable[tuple[float, Example]], per_cause: int | None = None) -> list[Example]:
+    """The ``per_cause`` (``PER_CAUSE``) most recently confirmed examples of each cause, oldest first."""
+    per_cause = PER_CAUSE if per_cause is None else per_cause
+    by_label: dict[str, list[tuple[float, Example]]] = {}
+    for when, example in dated:
+        by_label.setdefault(example.label, []).append((when, example))
+    kept = [d for group in by_label.values() for d in sorted(group, key=lambda d: d[0])[-per_cause:]]
+    return [example for _, example in sorted(kept, key=lambda d: d[0])]
 
 
 def prepare() -> None:

@@ -26,10 +26,10 @@ from aura.common.schemas import (
     inflated,
 )
 from aura.common.taxonomy import load_taxonomy
-from aura.reasoning.label_models import prepare
+from aura.reasoning.label_models import Example, example_from_payload, fit, latest, prepare
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
-from aura.services.memory.distill import case_from_payload, distil, label_models, verdict
+from aura.services.memory.distill import case_from_payload, distil, verdict
 from aura.services.memory.embed import Embedder, make_embedder
 from aura.services.memory.knowledge import index_path, starter_corpus
 from aura.services.memory.signature import signature_of
@@ -60,7 +60,10 @@ class Memory:
         self.store_error: str | None = "not opened yet"
         self._throttle = Throttled(log)
         self._last_attempt = -math.inf
-        self._models: list[LabelModel] | None = None  # fitted on every case; None: to be fitted again
+        # What each stored case teaches (by case id, with when it was confirmed), read once when the store opens
+        # and added to as cases come: reading them all again per fit took seconds on a large memory.
+        self._examples: dict[str, tuple[float, Example]] = {}
+        self._models: list[LabelModel] | None = None  # fitted on the cases' examples; None: to be fitted again
 
     # --- the store's life ----------------------------------------------------------------------------
 
@@ -78,8 +81,8 @@ class Memory:
             self.store_error = str(exc)
             return False
         self.store, self.store_error = store, None
-        self._models = None
         prepare()  # the fit's numerics imported now, not in the first search after a case, which has a deadline
+        self._read_examples(store)
         log.info("memory store open in %s: %d cases, %d knowledge chunks, lexical %s, embedding %s",
                  store.where, store.count("cases"), store.count("knowledge"), store.lexical,
                  self.embedder.name if self.embedder else "none")
@@ -157,7 +160,7 @@ class Memory:
             if learned and self.labels.add(cause.label, description, diagnosis.session, diagnosis.t):
                 log.info("learned a new cause %r: %s", cause.label, description)
             self.store.upsert_cases([case])
-            self._models = None
+            self._learn(case.payload)
         except StoreError as exc:
             self._fail(exc)
             return ack(False, str(exc))
@@ -247,13 +250,29 @@ class Memory:
         return out
 
     def models(self) -> list[LabelModel]:
-        """What all the confirmed cases teach of each cause, fitted again after a case is stored."""
+        """What the confirmed cases teach of each cause (at most ``PER_CAUSE`` of each, the latest)."""
         if self._models is None:
-            assert self.store is not None
-            models, problems = label_models((dict(r.payload or {}) for r in self.store.scroll("cases")),
-                                            load_taxonomy())
-            if problems:
-                self._throttle.warning("unlearnable", "%d case(s) teach no cause model, kept all the same (%s)",
-                                       len(problems), "; ".join(problems[:3]))
-            self._models = models
+            self._models = fit(latest(self._examples.values()), load_taxonomy())
         return self._models
+
+    def _read_examples(self, store: Store) -> None:
+        self._examples.clear()
+        problems = [p for p in (self._learn(dict(r.payload or {}), fit_now=False) for r in store.scroll("cases")) if p]
+        if problems:
+            self._throttle.warning("unlearnable", "%d case(s) teach no cause model, kept all the same (%s)",
+                                   len(problems), "; ".join(problems[:3]))
+        self._models = None
+        self.models()  # fitted now, not in the first search, which has Agent A's deadline
+
+    def _learn(self, payload: dict[str, Any], *, fit_now: bool = True) -> str | None:
+        """Take a stored case into the cause models (refitted now, before the next search needs them); why it
+        teaches nothing if it cannot be read."""
+        example = example_from_payload(payload)
+        if not isinstance(example, Example):
+            return example
+        t = payload.get("t")
+        self._examples[str(payload.get("case_id"))] = (float(t) if isinstance(t, (int, float)) else 0.0, example)
+        if fit_now:
+            self._models = None
+            self.models()
+        return None

@@ -8,15 +8,13 @@ whose last operator word was a rejection.
 
 import math
 import uuid
-from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import msgspec
 
-from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, LabelModel, from_builtins, to_builtins
-from aura.common.taxonomy import UNKNOWN, Taxonomy
-from aura.reasoning.label_models import examples_from_payloads, fit
+from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, from_builtins, to_builtins
+from aura.common.taxonomy import UNKNOWN
 from aura.services.memory.signature import signature_of
 
 Verdict = Literal["distilled", "false_alarm", "rejected", "unknown_cause"]
@@ -158,10 +156,3 @@ def case_from_payload(payload: dict[str, Any]) -> Case:
                          payload.get("label_description") or "", payload["lesson"], signature.text) if x
     )
     return Case(str(payload["case_id"]), payload, signature.vector, document, str(payload["lesson"]))
-
-
-def label_models(payloads: Iterable[Mapping[str, Any]], taxonomy: Taxonomy) -> tuple[list[LabelModel], list[str]]:
-    """What all the confirmed cases teach of each cause (aura.reasoning.label_models.fit), and the cases it could not
-    read (they stay in memory; they only teach nothing)."""
-    examples, problems = examples_from_payloads(payloads)
-    return fit(examples, taxonomy), problems

@@ -112,3 +112,13 @@ def test_the_models_travel_in_memorys_reply() -> None:
     reply = encode(SearchResult(models=[model]))
     assert label_models.from_replies([b"not msgpack", reply]) == [model]
     assert label_models.from_replies([]) == []
+
+
+def test_the_fit_reads_the_latest_cases_of_each_cause() -> None:
+    def example(label: str) -> label_models.Example:
+        return label_models.Example(label, {"heading": 1.0})
+
+    dated = [(5.0, example("a")), (1.0, example("a")), (3.0, example("b")), (4.0, example("a")), (2.0, example("b"))]
+    kept = label_models.latest(dated, per_cause=2)
+    assert [e.label for e in kept] == ["b", "b", "a", "a"]  # a's oldest (t=1) left out; oldest first
+    assert label_models.latest(dated, per_cause=5) == [e for _, e in sorted(dated, key=lambda d: d[0])]

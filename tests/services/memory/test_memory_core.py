@@ -11,6 +11,7 @@ from qdrant_client import models as qm
 
 from aura.common.schemas import SearchQuery, encode
 from aura.lab.fakes import synthetic
+from aura.reasoning import label_models
 from aura.services.memory.archive import SessionRecord
 from aura.services.memory.config import EvidenceWeights, MemorySettings
 from aura.services.memory.core import Memory
@@ -278,10 +279,25 @@ def test_a_case_from_an_older_version_teaches_nothing_and_is_kept(memory: Memory
     old = {"case_id": "old-1", "label": "tether_snag", "lesson": "from an old export", "anomaly": {"id": 1}}
     memory.store.client.upsert(memory.store.collection("cases"), points=[
         qm.PointStruct(id=str(uuid.uuid5(uuid.NAMESPACE_URL, "old-1")), payload=old, vector={})])
-    memory._models = None  # as on a restart after `aura memory import`
+    memory.close()  # a restart after `aura memory import` reads every case again
+    assert memory.open()
+    assert memory.store is not None
     result = memory.search("cases", SearchQuery(text="current", k=5))
     assert result.error is None
     taught = {m.label: m.cases for m in result.models}
     assert taught["water_current"] == 1 and taught.get("tether_snag", 0) == 0  # unreadable: it teaches nothing
     assert "case old-1: its anomaly cannot be read" in caplog.text
     assert memory.store.count("cases") == 2
+
+
+def test_the_cause_models_read_the_latest_cases_of_each_cause_and_are_fitted_before_the_next_search(
+        memory: Memory, make_diagnosis, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(label_models, "PER_CAUSE", 2)
+    for i in range(4):
+        assert memory.on_diagnosis(make_diagnosis("battery_sag", f"s-{i}", new=True, description="sagged",
+                                                  seed=i, pattern="thruster_degradation")).stored
+    fitted = memory._models
+    assert fitted is not None  # fitted when the case was stored, not left to the next search's deadline
+    assert {m.label: m.cases for m in fitted}["battery_sag"] == 2  # 4 stored, the 2 latest taught
+    assert memory.search("cases", SearchQuery(text="sagged", k=1)).models == fitted
+    assert memory._models is fitted  # the search did not fit again
