@@ -24,6 +24,7 @@ from typing import Annotated, Any
 
 import typer
 
+from aura.commission_model import ModelPolicy
 from aura.common.cli import ConfigOption, LogLevelOption
 
 # The knobs a servo-driven twin needs from a real vehicle: per-axis damping (speeds and rates at given outputs),
@@ -40,6 +41,7 @@ WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, 
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
 MAX_EXCEED_SHARE = 1e-3
+POLICY = ModelPolicy()  # how the model is made from the logs' residual sums (aura.commission_model)
 
 
 def quiet(samples: int, exceed: int, events: int) -> bool:
@@ -151,11 +153,13 @@ class Commissioned:
 
 def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, params: str | None = None,
                fit_seconds: float = FIT_SECONDS, max_evaluations: int = MAX_EVALUATIONS,
-               holdout: float = HOLDOUT, command: str = "", reuse: Any = None) -> Commissioned:
+               holdout: float = HOLDOUT, command: str = "", reuse: Any = None,
+               model_policy: Any = None) -> Commissioned:
     """Identify the twin, build the detector's model, check both on the held-out part, as one profile.
 
     `reuse`: a profile already made from the same logs (`common.profile.Loaded`) whose fitted twin is taken as it
-    is, with its fit report; the residual model and the checks are made again."""
+    is, with its fit report; the residual model and the checks are made again. `model_policy`: an
+    `aura.commission_model.ModelPolicy` for the model (None: `POLICY`)."""
     import msgspec
 
     from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version
@@ -227,6 +231,13 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                          phase_edges=PHASE_EDGES, heading=HEADING)
 
     model = make_model({POOLED: pooled, **accs})
+    chosen = POLICY if model_policy is None else model_policy
+    if chosen.prior_samples > 0 or chosen.fold_floor:
+        from aura.commission_model import apply, fold_inflation
+        from aura.services.detector.model import default_model
+
+        model = apply(chosen, model, prior=default_model(frame, twin_mode=settings.input) if chosen.prior_samples
+                      else None, ratios=fold_inflation(per_log, make_model) if chosen.fold_floor else {})
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
@@ -262,6 +273,9 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
     across = cross_check([Path(p).stem for p in logs], per_log, pairs, make_model=make_model, passes=passes,
                          factors=WIDENING)
+    if chosen.across and across is not None and (need := across.widened or WIDENING[-1]) > widen:
+        widen, model = need, widened(base, need)
+        samples, exceed, events, held_s = check(model)
     seen = coverage([pair for p in pairs for pair in p])
     knobs = {k: Knob(value=round(v, 4), std=round(report.std.get(k, math.nan), 4), unit=ALL_KNOBS[k].unit,
                      at_bound=k in report.at_bound,

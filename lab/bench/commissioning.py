@@ -40,6 +40,17 @@ class Commissioned(TypedDict):
     needs: list[str]
 
 
+def record_dives(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float) -> list[Path]:
+    """`seconds` of nominal running of every profile on the vehicle `vehicle_seed` draws (flight j on seed
+    `log_seed + j`), each a .tlog in `folder`."""
+    logs = []
+    for j, pilot in enumerate(PROFILES):
+        path = Path(folder) / f"{pilot}.tlog"
+        record_tlog(Scenario(pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed, duration=seconds), path)
+        logs.append(path)
+    return logs
+
+
 def commission_vehicle(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float, *,
                        quick: bool = False) -> Commissioned:
     """Record `seconds` of nominal running of every profile on the vehicle `vehicle_seed` draws (flight j on seed
@@ -47,11 +58,7 @@ def commission_vehicle(vehicle_seed: int, log_seed: int, folder: str | Path, sec
     logging.getLogger("aura.telemetry").setLevel(logging.ERROR)
     name = f"vehicle_{vehicle_seed}"
     with tempfile.TemporaryDirectory(prefix="aura-dives-") as dives:
-        logs = []
-        for j, pilot in enumerate(PROFILES):
-            path = Path(dives) / f"{pilot}.tlog"
-            record_tlog(Scenario(pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed, duration=seconds), path)
-            logs.append(path)
+        logs = record_dives(vehicle_seed, log_seed, dives, seconds)
         made = commission(logs, name, fit_seconds=60.0 if quick else FIT_SECONDS,
                           max_evaluations=10 if quick else MAX_EVALUATIONS, command=COMMAND)
     where = write(made, Path(folder) / name).parent

@@ -1,0 +1,147 @@
+"""How far a detector model made from a few minutes of one vehicle's logs may be trusted, per regime.
+
+A commissioned model is made from each regime's own residuals, a few hundred to a few thousand samples at 10 Hz
+(strongly correlated ones), and its covariance is tighter than the spread of the next dive's: on simulated
+vehicles commissioned on 2 min per pilot profile it raised 7.7 false alarms per hour where the shipped model,
+made over many vehicles, raised 2.4 (EVALUATION.md, "The detector on commissioned simulated vehicles"). Two
+corrections, each pure and each measured in EVALUATION.md ("Commissioned models that know how little they saw"):
+
+- `toward_prior`: each regime's covariance shrunk toward a prior model's (the shipped one for the same drive) in
+  proportion to how little data it had, Σ = (n S + k P) / (n + k); a regime the logs did not hold takes the
+  prior's covariance instead of falling back to the logs' pooled one.
+- `fold_inflation` / `inflated`: a floor from the check across logs: each log's residuals against the model of
+  the others, per regime, the mean MD² over the channels' count; where held-out logs show more spread than the
+  model claims, the regime's covariance is scaled up by that ratio (never down).
+"""
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import msgspec
+import numpy as np
+
+from aura.services.detector.model import Accumulator, NormativeModel, RegimeStats, widened
+
+POOLED = "pooled"  # the key of the pooled sums (services/detector/detector.POOLED)
+
+
+@dataclass(frozen=True)
+class ModelPolicy:
+    """How commissioning turns the logs' residual sums into the profile's model (the defaults: as made)."""
+
+    prior_samples: float = 0.0  # k: the prior's weight, in samples, against each regime's own
+    fold_floor: bool = False  # scale each regime up to what the logs held out of it show
+    across: bool = False  # widen at least as much as the check across logs asked (cli/crosscheck.py)
+
+    @property
+    def name(self) -> str:
+        parts = [f"prior {self.prior_samples:g}"] if self.prior_samples > 0 else []
+        parts += ["fold floor"] if self.fold_floor else []
+        parts += ["across logs"] if self.across else []
+        return ", ".join(parts) or "as made"
+
+
+def _stats(model: NormativeModel, regime: str) -> tuple[np.ndarray, np.ndarray]:
+    rs = model.regimes.get(regime)
+    if rs is None:
+        return model.mu, model.sigma
+    return np.asarray(rs.mean), np.asarray(rs.covariance)
+
+
+def unwidened(model: NormativeModel) -> NormativeModel:
+    """The model as made, before `services.detector.model.widened` scaled it (that names its factor in the
+    provenance's command, as `--widen F`): the shipped servo-drive model is 25x widened to stay quiet on a vehicle
+    it has never seen, which is no measure of one vehicle's spread."""
+    words = model.provenance.command.split()
+    factor = 1.0
+    for i, word in enumerate(words[:-1]):
+        if word == "--widen":
+            factor *= float(words[i + 1])
+    return model if factor == 1.0 else widened(model, 1.0 / factor)
+
+
+def toward_prior(model: NormativeModel, prior: NormativeModel, pseudo_samples: float) -> NormativeModel:
+    """`model` with each covariance pulled toward `prior`'s for the same regime (its pooled one where it has
+    none) as if the prior were `pseudo_samples` samples more; regimes `prior` has and `model` lacks are added with
+    the prior's covariance about `model`'s pooled mean. Means stay the model's own: a fitted twin's bias is not
+    the shipped twin's."""
+    if list(prior.channels) != list(model.channels):
+        raise ValueError(f"the prior model's channels {prior.channels} are not the model's {model.channels}")
+    if pseudo_samples < 0:
+        raise ValueError("the prior's weight is a number of samples, >= 0")
+    if pseudo_samples == 0:
+        return model
+
+    def pulled(cov: np.ndarray, n: int, target: np.ndarray) -> list[list[float]]:
+        out = (n * cov + pseudo_samples * target) / (n + pseudo_samples)
+        return ((out + out.T) / 2.0).tolist()  # type: ignore[no-any-return]
+
+    regimes: dict[str, RegimeStats] = {}
+    for name in sorted(set(model.regimes) | set(prior.regimes)):
+        own = model.regimes.get(name)
+        target = _stats(prior, name)[1]
+        if own is None:
+            regimes[name] = RegimeStats(mean=list(model.mean), covariance=target.tolist(), samples=0)
+        else:
+            regimes[name] = msgspec.structs.replace(own, covariance=pulled(np.asarray(own.covariance), own.samples,
+                                                                            target))
+    return msgspec.structs.replace(model, covariance=pulled(model.sigma, model.provenance.samples, prior.sigma),
+                                   regimes=regimes)
+
+
+def mean_md2(acc: Accumulator, mu: np.ndarray, sigma: np.ndarray) -> float:
+    """The mean Mahalanobis distance² of the accumulated residuals about (mu, sigma), from their sums alone."""
+    if acc.n == 0:
+        raise ValueError("no samples")
+    m = acc.sum / acc.n
+    second = acc.outer / acc.n - np.outer(m, mu) - np.outer(mu, m) + np.outer(mu, mu)
+    return float(np.trace(np.linalg.solve(sigma, second)))
+
+
+def fold_inflation(per_log: Sequence[Mapping[str, Accumulator]],
+                   make_model: Callable[[dict[str, Accumulator]], NormativeModel]) -> dict[str, float]:
+    """Per regime (and pooled), the mean MD² per channel of each log's residuals against a model of the other
+    logs, pooled over the logs: 1 where held-out logs are as spread as the model says, more where they are not.
+    Empty with fewer than two logs."""
+    if len(per_log) < 2:
+        return {}
+    total: dict[str, float] = {}
+    count: dict[str, int] = {}
+    for i, held in enumerate(per_log):
+        others: dict[str, Accumulator] = {}
+        for j, part in enumerate(per_log):
+            if j != i:
+                for name, acc in part.items():
+                    others.setdefault(name, Accumulator(len(acc.sum))).merge(acc)
+        if POOLED not in others or others[POOLED].n < 2:
+            continue
+        model = make_model(others)
+        dim = len(model.channels)
+        for name, acc in held.items():
+            if acc.n == 0:
+                continue
+            mu, sigma = _stats(model, name) if name != POOLED else (model.mu, model.sigma)
+            total[name] = total.get(name, 0.0) + mean_md2(acc, mu, sigma) * acc.n / dim
+            count[name] = count.get(name, 0) + acc.n
+    return {name: total[name] / count[name] for name in total}
+
+
+def inflated(model: NormativeModel, ratios: Mapping[str, float]) -> NormativeModel:
+    """Each covariance scaled by its regime's ratio where that is above 1 (the pooled one by the pooled ratio; a
+    regime without one by the pooled ratio too)."""
+    pooled = max(1.0, ratios.get(POOLED, 1.0))
+    regimes = {name: msgspec.structs.replace(rs, covariance=(np.asarray(rs.covariance)
+                                                             * max(1.0, ratios.get(name, pooled))).tolist())
+               for name, rs in model.regimes.items()}
+    return msgspec.structs.replace(model, covariance=(model.sigma * pooled).tolist(), regimes=regimes)
+
+
+def apply(policy: ModelPolicy, model: NormativeModel, *, prior: NormativeModel | None,
+          ratios: Mapping[str, float]) -> NormativeModel:
+    """The profile's model under `policy`: the fold floor first (it measures the logs' own model), then the prior."""
+    out = inflated(model, ratios) if policy.fold_floor else model
+    if policy.prior_samples > 0:
+        if prior is None:
+            raise ValueError("a prior weight was given without a prior model")
+        out = toward_prior(out, unwidened(prior), policy.prior_samples)
+    return out
