@@ -44,9 +44,9 @@ MAX_EXCEED_SHARE = 1e-3
 POLICY = ModelPolicy()  # how the model is made from the logs' residual sums (aura.commission_model)
 
 
-def quiet(samples: int, exceed: int, events: int) -> bool:
+def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
     """What a model must do on nominal running held out of it: raise no event, and few samples over the threshold."""
-    return events == 0 and exceed <= MAX_EXCEED_SHARE * samples
+    return events == 0 and exceed <= share * samples
 
 
 # Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
@@ -260,16 +260,17 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
     samples, exceed, events, held_s = check(model)
     first_events = events
+    share = MAX_EXCEED_SHARE if chosen.exceed_share is None else chosen.exceed_share
     widen = 1.0
     base = model
     for factor in WIDENING:
-        if quiet(samples, exceed, events):
+        if quiet(samples, exceed, events, share):
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
-        return quiet(n, over, raised)
+        return quiet(n, over, raised, share)
 
     across = cross_check([Path(p).stem for p in logs], per_log, pairs, make_model=make_model, passes=passes,
                          factors=WIDENING)
@@ -383,9 +384,11 @@ class _Quiet:
         _TMP.clear()
 
 
-def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep: Path | None = None) -> Any:
+def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep: Path | None = None,
+              model_policy: Any = None) -> Any:
     """A bench's Setup (`aura bench logs`) on a vehicle commissioned on these recordings. With `keep`, the profile
-    is kept in that folder under `name`, and one already there made from the same logs is used as it is."""
+    is kept in that folder under `name`, and one already there made from the same logs is used as it is; with
+    `model_policy` too, only its twin fit is, the model made again under that policy into a folder of its own."""
     import tempfile
 
     from aura.common.profile import ProfileError, detector_settings, load_profile
@@ -401,10 +404,17 @@ def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep
             reuse = None
     except ProfileError:
         pass
-    if reuse is None or reuse.profile.fit.version != PROFILE_VERSION:
+    if model_policy is not None and keep is not None and (reuse is None or reuse.profile.fit.version !=
+                                                          PROFILE_VERSION):
+        setup_for(recordings, name, quick=quick, keep=keep)  # the kept profile stays one made as by default
+        reuse = load_profile(name, folder)
+    if reuse is None or reuse.profile.fit.version != PROFILE_VERSION or model_policy is not None:
         made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
                           fit_seconds=60.0 if quick else FIT_SECONDS,
-                          max_evaluations=15 if quick else MAX_EVALUATIONS, command="aura bench logs", reuse=reuse)
+                          max_evaluations=15 if quick else MAX_EVALUATIONS, command="aura bench logs", reuse=reuse,
+                          model_policy=model_policy)
+        if model_policy is not None:
+            folder = Path(tempfile.mkdtemp(prefix="aura-profile-"))
         write(made, folder / name)
     loaded = load_profile(name, folder)
     detector = {k: v for k, v in detector_settings(loaded).items() if k not in ("model", "frame")}

@@ -30,14 +30,18 @@ class ModelPolicy:
     """How commissioning turns the logs' residual sums into the profile's model (the defaults: as made)."""
 
     prior_samples: float = 0.0  # k: the prior's weight, in samples, against each regime's own
+    prior_narrows: bool = False  # whether the prior may narrow a channel (else it is a floor)
     fold_floor: bool = False  # scale each regime up to what the logs held out of it show
     across: bool = False  # widen at least as much as the check across logs asked (cli/crosscheck.py)
+    exceed_share: float | None = None  # the held-out part's share over the threshold that widens (None: commission's)
 
     @property
     def name(self) -> str:
-        parts = [f"prior {self.prior_samples:g}"] if self.prior_samples > 0 else []
+        parts = [f"prior {self.prior_samples:g}" + (" (may narrow)" if self.prior_narrows else "")
+                 ] if self.prior_samples > 0 else []
         parts += ["fold floor"] if self.fold_floor else []
         parts += ["across logs"] if self.across else []
+        parts += [f"held-out share {self.exceed_share:g}"] if self.exceed_share is not None else []
         return ", ".join(parts) or "as made"
 
 
@@ -60,11 +64,14 @@ def unwidened(model: NormativeModel) -> NormativeModel:
     return model if factor == 1.0 else widened(model, 1.0 / factor)
 
 
-def toward_prior(model: NormativeModel, prior: NormativeModel, pseudo_samples: float) -> NormativeModel:
+def toward_prior(model: NormativeModel, prior: NormativeModel, pseudo_samples: float, *,
+                 narrows: bool = False) -> NormativeModel:
     """`model` with each covariance pulled toward `prior`'s for the same regime (its pooled one where it has
     none) as if the prior were `pseudo_samples` samples more; regimes `prior` has and `model` lacks are added with
     the prior's covariance about `model`'s pooled mean. Means stay the model's own: a fitted twin's bias is not
-    the shipped twin's."""
+    the shipped twin's. Unless `narrows`, no channel's spread ends below the model's own: the prior is a floor
+    (pulled plainly, the yaw profile's false alarms doubled on development vehicles where the prior's yaw rate
+    was the tighter)."""
     if list(prior.channels) != list(model.channels):
         raise ValueError(f"the prior model's channels {prior.channels} are not the model's {model.channels}")
     if pseudo_samples < 0:
@@ -74,6 +81,9 @@ def toward_prior(model: NormativeModel, prior: NormativeModel, pseudo_samples: f
 
     def pulled(cov: np.ndarray, n: int, target: np.ndarray) -> list[list[float]]:
         out = (n * cov + pseudo_samples * target) / (n + pseudo_samples)
+        if not narrows:
+            scale = np.sqrt(np.maximum(1.0, np.diag(cov) / np.diag(out)))
+            out = out * np.outer(scale, scale)
         return ((out + out.T) / 2.0).tolist()  # type: ignore[no-any-return]
 
     regimes: dict[str, RegimeStats] = {}
@@ -143,5 +153,5 @@ def apply(policy: ModelPolicy, model: NormativeModel, *, prior: NormativeModel |
     if policy.prior_samples > 0:
         if prior is None:
             raise ValueError("a prior weight was given without a prior model")
-        out = toward_prior(out, unwidened(prior), policy.prior_samples)
+        out = toward_prior(out, unwidened(prior), policy.prior_samples, narrows=policy.prior_narrows)
     return out

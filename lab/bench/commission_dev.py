@@ -31,13 +31,22 @@ from aura.services.detector.model import load_model
 DEV_SEED = 1007  # not the bench's 1000
 # Nominal running per vehicle, by profile (s): transit held most of the false alarms on seed 1000.
 NOMINAL_S = {"transit": 1200.0, "mission": 600.0, "yaw": 600.0}
+# Run 1 (EVALUATION.md) flew the first six with the prior allowed to narrow; run 2 the rest.
+RUN1: dict[str, ModelPolicy] = {
+    "as made": ModelPolicy(),
+    "fold floor": ModelPolicy(fold_floor=True),
+    "prior 600": ModelPolicy(prior_samples=600.0, prior_narrows=True),
+    "prior 3000": ModelPolicy(prior_samples=3000.0, prior_narrows=True),
+    "fold floor, prior 600": ModelPolicy(prior_samples=600.0, prior_narrows=True, fold_floor=True),
+    "across logs": ModelPolicy(across=True),
+}
 POLICIES: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
     "fold floor": ModelPolicy(fold_floor=True),
-    "prior 600": ModelPolicy(prior_samples=600.0),
-    "prior 3000": ModelPolicy(prior_samples=3000.0),
-    "fold floor, prior 600": ModelPolicy(prior_samples=600.0, fold_floor=True),
-    "across logs": ModelPolicy(across=True),
+    "held-out share 0": ModelPolicy(exceed_share=0.0),
+    "fold floor, share 0": ModelPolicy(fold_floor=True, exceed_share=0.0),
+    "prior floor 3000": ModelPolicy(prior_samples=3000.0),
+    "fold floor, prior floor 3000": ModelPolicy(fold_floor=True, prior_samples=3000.0),
 }
 
 
@@ -169,9 +178,32 @@ def run(vehicles: int, *, seed: int = DEV_SEED, faults_per_vehicle: int | None =
             "policies": {k: v.name for k, v in chosen.items()}, "figures": summarise(done, chosen)}
 
 
+
+def sitl(folder: Path, keep: Path, policies: dict[str, ModelPolicy] | None = None) -> dict[str, Any]:
+    """The policies on the ArduSub SITL development recordings, as `aura bench logs` measures them (leave-one-out
+    on the nominal dives; the agents not asked): each twin fitted once, kept in `keep`, the model made per policy."""
+    from aura.commission import setup_for
+    from aura.lab.bench.logs import bench_logs
+
+    out: dict[str, Any] = {}
+    for name, policy in (policies or POLICIES).items():
+        def commissioner(logs: Any, basis: str, policy: ModelPolicy = policy) -> Any:
+            return setup_for(logs, basis, keep=keep, model_policy=None if policy == ModelPolicy() else policy)
+
+        c: dict[str, Any] = dict(bench_logs(folder, commissioner=commissioner, agents=False)["commissioned"])
+        out[name] = {k: c[k] for k in ("false_alarms", "nominal_hours", "false_alarms_per_hour", "detected_share",
+                                       "median_delay_s", "max_delay_s")}
+        out[name]["runs"] = {r["run"]: [r["false_alarms"], r.get("detected"), r.get("delay_s")] for r in c["runs"]}
+    return out
+
+
 if __name__ == "__main__":
     import json
     import sys
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2
-    print(json.dumps(run(n, seconds=float(sys.argv[2]) if len(sys.argv) > 2 else 120.0), indent=1))
+    if sys.argv[1:2] == ["sitl"]:
+        result = sitl(Path(sys.argv[2]), Path(sys.argv[3]))
+    else:
+        result = run(int(sys.argv[1]) if len(sys.argv) > 1 else 2,
+                     seconds=float(sys.argv[2]) if len(sys.argv) > 2 else 120.0)
+    print(json.dumps(result, indent=1))

@@ -102,3 +102,13 @@ def test_the_prior_is_taken_as_made_not_as_widened_to_ship() -> None:
     assert apply(ModelPolicy(), own, prior=None, ratios={POOLED: 4.0}) is own
     with pytest.raises(ValueError, match="prior"):
         apply(ModelPolicy(prior_samples=10.0), own, prior=None, ratios={})
+
+
+def test_a_prior_tighter_than_the_logs_is_a_floor_not_a_pull_unless_told() -> None:
+    own = _model(_sums(0.1, 1, n=200, regime="steady"))
+    prior = _model(_sums(0.01, 2, regime="steady"))  # a prior tighter than what the logs show
+    floored = toward_prior(own, prior, 3000.0)
+    pulled = toward_prior(own, prior, 3000.0, narrows=True)
+    own_var = np.diag(np.asarray(own.regimes["steady"].covariance))
+    assert np.all(np.diag(np.asarray(floored.regimes["steady"].covariance)) >= own_var * (1 - 1e-9))
+    assert np.all(np.diag(np.asarray(pulled.regimes["steady"].covariance)) < 0.2 * own_var)
