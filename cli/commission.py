@@ -36,12 +36,17 @@ FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the t
 FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
-PROFILE_VERSION = 4  # 4: each log held out of a model of the others (aura.crosscheck), said in the profile
+# 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it
+PROFILE_VERSION = 5
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
 MAX_EXCEED_SHARE = 1e-3
-POLICY = ModelPolicy()  # how the model is made from the logs' residual sums (aura.commission_model)
+# How the model is made from the logs' residual sums (aura.commission_model): each regime floored by the spread the
+# logs held out of a model of the others show. On development vehicles (seed 1007) it took the false alarms from
+# 12.9 to 5.7 per hour at 33 of 45 faults detected against 36 (EVALUATION.md, "Commissioned models that know how
+# little they saw").
+POLICY = ModelPolicy(fold_floor=True)
 
 
 def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
@@ -221,7 +226,9 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     if pooled.n < 10 * len(channels):
         raise ValueError(f"only {pooled.n} usable residual samples in the logs: too few to model the residuals "
                          "(were they armed and submerged?)")
-    prov = ModelProvenance(source="logs", command=command, logs=[str(p) for p in logs], rate_hz=10.0,
+    chosen = POLICY if model_policy is None else model_policy
+    made_as = command if chosen == ModelPolicy() else f"{command} (model: {chosen.name})".strip()
+    prov = ModelProvenance(source="logs", command=made_as, logs=[str(p) for p in logs], rate_hz=10.0,
                            vehicles=f"{name}: twin {base_name} fitted ({', '.join(KNOBS)}), driven by SERVO_OUTPUT_RAW",
                            aura_version=_version())
     def make_model(sums: dict[str, Accumulator]) -> Any:
@@ -231,13 +238,14 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                          phase_edges=PHASE_EDGES, heading=HEADING)
 
     model = make_model({POOLED: pooled, **accs})
-    chosen = POLICY if model_policy is None else model_policy
+    ratios: dict[str, float] = {}
     if chosen.prior_samples > 0 or chosen.fold_floor:
         from aura.commission_model import apply, fold_inflation
         from aura.services.detector.model import default_model
 
+        ratios = fold_inflation(per_log, make_model) if chosen.fold_floor else {}
         model = apply(chosen, model, prior=default_model(frame, twin_mode=settings.input) if chosen.prior_samples
-                      else None, ratios=fold_inflation(per_log, make_model) if chosen.fold_floor else {})
+                      else None, ratios=ratios)
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
@@ -296,7 +304,10 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                               created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"), base_params=base_name),
         fit=summary,
     )  # fmt: skip
-    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report))
+    floored = {k: round(v, 2) for k, v in sorted(ratios.items(), key=lambda kv: -kv[1]) if v > 1.0}
+    said = ["  the model's regimes widened to what each log held out of a model of the others showed: "
+            + ", ".join(f"{k} {v:g}x" for k, v in floored.items())] if floored else []
+    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report) + said)
 
 
 def _lines(profile: Any, report: Any) -> list[str]:

@@ -18,7 +18,7 @@ from typing import Any, TypedDict
 
 import msgspec
 
-from aura.commission import FIT_SECONDS, MAX_EVALUATIONS, commission, write
+from aura.commission import FIT_SECONDS, MAX_EVALUATIONS, POLICY, commission, write
 from aura.commission_model import ModelPolicy
 from aura.common.pool import pool_map
 from aura.common.profile import detector_settings, load_profile
@@ -188,7 +188,7 @@ def sitl(folder: Path, keep: Path, policies: dict[str, ModelPolicy] | None = Non
     out: dict[str, Any] = {}
     for name, policy in (policies or POLICIES).items():
         def commissioner(logs: Any, basis: str, policy: ModelPolicy = policy) -> Any:
-            return setup_for(logs, basis, keep=keep, model_policy=None if policy == ModelPolicy() else policy)
+            return setup_for(logs, basis, keep=keep, model_policy=None if policy == POLICY else policy)
 
         c: dict[str, Any] = dict(bench_logs(folder, commissioner=commissioner, agents=False)["commissioned"])
         out[name] = {k: c[k] for k in ("false_alarms", "nominal_hours", "false_alarms_per_hour", "detected_share",
