@@ -245,7 +245,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
         ratios = fold_inflation(per_log, make_model) if chosen.fold_floor else {}
         model = apply(chosen, model, prior=default_model(frame, twin_mode=settings.input) if chosen.prior_samples
-                      else None, ratios=ratios)
+                      else None, ratios={} if chosen.fold_after_widening else ratios)
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
@@ -276,6 +276,12 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
+    if chosen.fold_after_widening and ratios:
+        from aura.commission_model import at_least, inflated
+
+        model = inflated(base, at_least(ratios, widen, base.regimes))
+        samples, exceed, events, held_s = check(model)
+
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
         return quiet(n, over, raised, share)

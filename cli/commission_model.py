@@ -14,7 +14,7 @@ corrections, each pure and each measured in EVALUATION.md ("Commissioned models 
   model claims, the regime's covariance is scaled up by that ratio (never down).
 """
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import msgspec
@@ -32,6 +32,8 @@ class ModelPolicy:
     prior_samples: float = 0.0  # k: the prior's weight, in samples, against each regime's own
     prior_narrows: bool = False  # whether the prior may narrow a channel (else it is a floor)
     fold_floor: bool = False  # scale each regime up to what the logs held out of it show
+    # ... after the held-out widening, each regime at the larger of the two, so never narrower than that widening
+    fold_after_widening: bool = False
     across: bool = False  # widen at least as much as the check across logs asked (cli/crosscheck.py)
     exceed_share: float | None = None  # the held-out part's share over the threshold that widens (None: commission's)
 
@@ -39,7 +41,8 @@ class ModelPolicy:
     def name(self) -> str:
         parts = [f"prior {self.prior_samples:g}" + (" (may narrow)" if self.prior_narrows else "")
                  ] if self.prior_samples > 0 else []
-        parts += ["fold floor"] if self.fold_floor else []
+        parts += [("fold floor over the widening" if self.fold_after_widening else "fold floor")
+                  ] if self.fold_floor else []
         parts += ["across logs"] if self.across else []
         parts += [f"held-out share {self.exceed_share:g}"] if self.exceed_share is not None else []
         return ", ".join(parts) or "as made"
@@ -144,6 +147,12 @@ def inflated(model: NormativeModel, ratios: Mapping[str, float]) -> NormativeMod
                                                              * max(1.0, ratios.get(name, pooled))).tolist())
                for name, rs in model.regimes.items()}
     return msgspec.structs.replace(model, covariance=(model.sigma * pooled).tolist(), regimes=regimes)
+
+
+def at_least(ratios: Mapping[str, float], factor: float, regimes: Iterable[str]) -> dict[str, float]:
+    """Each regime's (and the pooled) ratio, no less than `factor`; a regime without one takes the pooled ratio."""
+    pooled = ratios.get(POOLED, 1.0)
+    return {POOLED: max(factor, pooled), **{r: max(factor, ratios.get(r, pooled)) for r in regimes}}
 
 
 def apply(policy: ModelPolicy, model: NormativeModel, *, prior: NormativeModel | None,

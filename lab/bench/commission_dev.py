@@ -31,7 +31,7 @@ from aura.services.detector.model import load_model
 DEV_SEED = 1007  # not the bench's 1000
 # Nominal running per vehicle, by profile (s): transit held most of the false alarms on seed 1000.
 NOMINAL_S = {"transit": 1200.0, "mission": 600.0, "yaw": 600.0}
-# Run 1 (EVALUATION.md) flew the first six with the prior allowed to narrow; run 2 the rest.
+# The policies of each development run (EVALUATION.md, "Commissioned models that know how little they saw").
 RUN1: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
     "fold floor": ModelPolicy(fold_floor=True),
@@ -40,13 +40,18 @@ RUN1: dict[str, ModelPolicy] = {
     "fold floor, prior 600": ModelPolicy(prior_samples=600.0, prior_narrows=True, fold_floor=True),
     "across logs": ModelPolicy(across=True),
 }
-POLICIES: dict[str, ModelPolicy] = {
+RUN2: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
     "fold floor": ModelPolicy(fold_floor=True),
     "held-out share 0": ModelPolicy(exceed_share=0.0),
     "fold floor, share 0": ModelPolicy(fold_floor=True, exceed_share=0.0),
     "prior floor 3000": ModelPolicy(prior_samples=3000.0),
     "fold floor, prior floor 3000": ModelPolicy(fold_floor=True, prior_samples=3000.0),
+}
+POLICIES: dict[str, ModelPolicy] = {
+    "as made": ModelPolicy(),
+    "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
+    "across logs": ModelPolicy(across=True),
 }
 
 

@@ -112,3 +112,13 @@ def test_a_prior_tighter_than_the_logs_is_a_floor_not_a_pull_unless_told() -> No
     own_var = np.diag(np.asarray(own.regimes["steady"].covariance))
     assert np.all(np.diag(np.asarray(floored.regimes["steady"].covariance)) >= own_var * (1 - 1e-9))
     assert np.all(np.diag(np.asarray(pulled.regimes["steady"].covariance)) < 0.2 * own_var)
+
+
+def test_a_floor_over_the_widening_never_narrows_what_the_widening_gave() -> None:
+    from aura.commission_model import at_least
+
+    got = at_least({POOLED: 1.5, "steady:0": 3.0}, 2.0, ["steady:0", "manoeuvre:1"])
+    # the widening (2x) where a regime's held-out spread asks less, its own where it asks more; a regime the other
+    # logs never showed takes the pooled ratio, then the widening
+    assert got == {POOLED: 2.0, "steady:0": 3.0, "manoeuvre:1": 2.0}
+    assert at_least({}, 1.0, ["steady:0"]) == {POOLED: 1.0, "steady:0": 1.0}
