@@ -42,11 +42,11 @@ WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, 
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
 MAX_EXCEED_SHARE = 1e-3
-# How the model is made from the logs' residual sums (aura.commission_model): each regime floored by the spread the
-# logs held out of a model of the others show. On development vehicles (seed 1007) it took the false alarms from
-# 12.9 to 5.7 per hour at 33 of 45 faults detected against 36 (EVALUATION.md, "Commissioned models that know how
-# little they saw").
-POLICY = ModelPolicy(fold_floor=True)
+# How the model is made from the logs' residual sums (aura.commission_model): each regime at least as wide as the
+# logs held out of a model of the others show, and at least as the held-out widening. On development vehicles
+# (seed 1007) it took the false alarms from 12.9 to 7.6 per hour at 33 of 45 faults detected against 36, and left
+# the SITL recordings' figures as they were (EVALUATION.md, "Commissioned models that know how little they saw").
+POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True)
 
 
 def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
