@@ -24,6 +24,7 @@ from typing import Annotated, Any
 
 import typer
 
+from aura.commission_model import ModelPolicy
 from aura.common.cli import ConfigOption, LogLevelOption
 
 # The knobs a servo-driven twin needs from a real vehicle: per-axis damping (speeds and rates at given outputs),
@@ -35,16 +36,22 @@ FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the t
 FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
-PROFILE_VERSION = 4  # 4: each log held out of a model of the others (aura.crosscheck), said in the profile
+# 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it
+PROFILE_VERSION = 5
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
 MAX_EXCEED_SHARE = 1e-3
+# How the model is made from the logs' residual sums (aura.commission_model): each regime at least as wide as the
+# logs held out of a model of the others show, and at least as the held-out widening. On development vehicles
+# (seed 1007) it took the false alarms from 12.9 to 7.6 per hour at 33 of 45 faults detected against 36, and left
+# the SITL recordings' figures as they were (EVALUATION.md, "Commissioned models that know how little they saw").
+POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True)
 
 
-def quiet(samples: int, exceed: int, events: int) -> bool:
+def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
     """What a model must do on nominal running held out of it: raise no event, and few samples over the threshold."""
-    return events == 0 and exceed <= MAX_EXCEED_SHARE * samples
+    return events == 0 and exceed <= share * samples
 
 
 # Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
@@ -151,11 +158,13 @@ class Commissioned:
 
 def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, params: str | None = None,
                fit_seconds: float = FIT_SECONDS, max_evaluations: int = MAX_EVALUATIONS,
-               holdout: float = HOLDOUT, command: str = "", reuse: Any = None) -> Commissioned:
+               holdout: float = HOLDOUT, command: str = "", reuse: Any = None,
+               model_policy: Any = None) -> Commissioned:
     """Identify the twin, build the detector's model, check both on the held-out part, as one profile.
 
     `reuse`: a profile already made from the same logs (`common.profile.Loaded`) whose fitted twin is taken as it
-    is, with its fit report; the residual model and the checks are made again."""
+    is, with its fit report; the residual model and the checks are made again. `model_policy`: an
+    `aura.commission_model.ModelPolicy` for the model (None: `POLICY`)."""
     import msgspec
 
     from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version
@@ -217,7 +226,9 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     if pooled.n < 10 * len(channels):
         raise ValueError(f"only {pooled.n} usable residual samples in the logs: too few to model the residuals "
                          "(were they armed and submerged?)")
-    prov = ModelProvenance(source="logs", command=command, logs=[str(p) for p in logs], rate_hz=10.0,
+    chosen = POLICY if model_policy is None else model_policy
+    made_as = command if chosen == ModelPolicy() else f"{command} (model: {chosen.name})".strip()
+    prov = ModelProvenance(source="logs", command=made_as, logs=[str(p) for p in logs], rate_hz=10.0,
                            vehicles=f"{name}: twin {base_name} fitted ({', '.join(KNOBS)}), driven by SERVO_OUTPUT_RAW",
                            aura_version=_version())
     def make_model(sums: dict[str, Accumulator]) -> Any:
@@ -227,6 +238,14 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                          phase_edges=PHASE_EDGES, heading=HEADING)
 
     model = make_model({POOLED: pooled, **accs})
+    ratios: dict[str, float] = {}
+    if chosen.prior_samples > 0 or chosen.fold_floor:
+        from aura.commission_model import apply, fold_inflation
+        from aura.services.detector.model import default_model
+
+        ratios = fold_inflation(per_log, make_model) if chosen.fold_floor else {}
+        model = apply(chosen, model, prior=default_model(frame, twin_mode=settings.input) if chosen.prior_samples
+                      else None, ratios={} if chosen.fold_after_widening else ratios)
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
@@ -249,19 +268,29 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
     samples, exceed, events, held_s = check(model)
     first_events = events
+    share = MAX_EXCEED_SHARE if chosen.exceed_share is None else chosen.exceed_share
     widen = 1.0
     base = model
     for factor in WIDENING:
-        if quiet(samples, exceed, events):
+        if quiet(samples, exceed, events, share):
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
+    if chosen.fold_after_widening and ratios:
+        from aura.commission_model import at_least, inflated
+
+        model = inflated(base, at_least(ratios, widen, base.regimes))
+        samples, exceed, events, held_s = check(model)
+
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
-        return quiet(n, over, raised)
+        return quiet(n, over, raised, share)
 
     across = cross_check([Path(p).stem for p in logs], per_log, pairs, make_model=make_model, passes=passes,
                          factors=WIDENING)
+    if chosen.across and across is not None and (need := across.widened or WIDENING[-1]) > widen:
+        widen, model = need, widened(base, need)
+        samples, exceed, events, held_s = check(model)
     seen = coverage([pair for p in pairs for pair in p])
     knobs = {k: Knob(value=round(v, 4), std=round(report.std.get(k, math.nan), 4), unit=ALL_KNOBS[k].unit,
                      at_bound=k in report.at_bound,
@@ -281,7 +310,10 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
                               created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"), base_params=base_name),
         fit=summary,
     )  # fmt: skip
-    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report))
+    floored = {k: round(v, 2) for k, v in sorted(ratios.items(), key=lambda kv: -kv[1]) if v > 1.0}
+    said = ["  the model's regimes widened to what each log held out of a model of the others showed: "
+            + ", ".join(f"{k} {v:g}x" for k, v in floored.items())] if floored else []
+    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report) + said)
 
 
 def _lines(profile: Any, report: Any) -> list[str]:
@@ -369,9 +401,11 @@ class _Quiet:
         _TMP.clear()
 
 
-def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep: Path | None = None) -> Any:
+def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep: Path | None = None,
+              model_policy: Any = None) -> Any:
     """A bench's Setup (`aura bench logs`) on a vehicle commissioned on these recordings. With `keep`, the profile
-    is kept in that folder under `name`, and one already there made from the same logs is used as it is."""
+    is kept in that folder under `name`, and one already there made from the same logs is used as it is; with
+    `model_policy` too, only its twin fit is, the model made again under that policy into a folder of its own."""
     import tempfile
 
     from aura.common.profile import ProfileError, detector_settings, load_profile
@@ -387,10 +421,17 @@ def setup_for(recordings: Sequence[Any], name: str, *, quick: bool = False, keep
             reuse = None
     except ProfileError:
         pass
-    if reuse is None or reuse.profile.fit.version != PROFILE_VERSION:
+    if model_policy is not None and keep is not None and (reuse is None or reuse.profile.fit.version !=
+                                                          PROFILE_VERSION):
+        setup_for(recordings, name, quick=quick, keep=keep)  # the kept profile stays one made as by default
+        reuse = load_profile(name, folder)
+    if reuse is None or reuse.profile.fit.version != PROFILE_VERSION or model_policy is not None:
         made = commission([r.path for r in recordings], name, frame=recordings[0].frame,
                           fit_seconds=60.0 if quick else FIT_SECONDS,
-                          max_evaluations=15 if quick else MAX_EVALUATIONS, command="aura bench logs", reuse=reuse)
+                          max_evaluations=15 if quick else MAX_EVALUATIONS, command="aura bench logs", reuse=reuse,
+                          model_policy=model_policy)
+        if model_policy is not None:
+            folder = Path(tempfile.mkdtemp(prefix="aura-profile-"))
         write(made, folder / name)
     loaded = load_profile(name, folder)
     detector = {k: v for k, v in detector_settings(loaded).items() if k not in ("model", "frame")}
