@@ -64,7 +64,7 @@ class HoldChange:
 
 def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float, float] | None:
     """(surge, sway, yaw) from the real sample's north/east velocity and yaw, or None if any is missing."""
-    values = _fresh(real, ("vn", "ve", "yaw"), max_age_s)
+    values = fresh_values(real, ("vn", "ve", "yaw"), max_age_s)
     if values is None:
         return None
     vn, ve, yaw = values
@@ -72,7 +72,7 @@ def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float, floa
     return c * vn + s * ve, -s * vn + c * ve, yaw
 
 
-def _fresh(real: Telemetry, names: tuple[str, ...], max_age_s: float) -> list[float] | None:
+def fresh_values(real: Telemetry, names: tuple[str, ...], max_age_s: float) -> list[float] | None:
     values = []
     for name in names:
         reading = real.values.get(name)
@@ -158,7 +158,7 @@ class HoldTest:
         if reading is None:
             return None
         surge, sway, yaw = reading
-        outputs = _fresh(real, HORIZONTAL_SERVOS, self.max_age_s) if self._outputs else None
+        outputs = fresh_values(real, HORIZONTAL_SERVOS, self.max_age_s) if self._outputs else None
         self._outputs = outputs is not None
         t = real.t
         if self._start is None:

@@ -29,7 +29,7 @@ import numpy as np
 
 from aura.common.channels import FRAME_THRUSTERS, PILOT_CHANNELS, SERVO_CHANNELS
 from aura.common.schemas import Telemetry
-from aura.services.detector.hold import _fresh  # the hold test's reading of fresh values, shared
+from aura.services.detector.hold import fresh_values
 
 
 @dataclass(frozen=True)
@@ -84,8 +84,8 @@ class OutputsTest:
     def update(self, real: Telemetry) -> OutputsStep | None:
         """This sample's step, or None while the stretch has not lasted long enough (or a reading is missing)."""
         s = self.settings
-        sticks = _fresh(real, PILOT_CHANNELS, self.max_age_s)
-        outputs = _fresh(real, self.outputs, self.max_age_s)
+        sticks = fresh_values(real, PILOT_CHANNELS, self.max_age_s)
+        outputs = fresh_values(real, self.outputs, self.max_age_s)
         if sticks is None or outputs is None:
             self.reset()
             return None
