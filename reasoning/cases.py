@@ -9,6 +9,7 @@ import msgspec
 from aura.common.channels import HORIZONTAL_SERVOS, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN
+from aura.common.vehicle.frames import to_body
 from aura.reasoning.clues import SIMILARITY_CUES, WINDOW_CUES, cues
 from aura.reasoning.signature import clamp, shares, si
 
@@ -64,8 +65,7 @@ def body_shares(anomaly: Anomaly) -> dict[str, float]:
             return out
         entries = {e.channel: e for e in anomaly.signature if math.isfinite(e.deviation)}
         north, east = (si(entries[n]) if n in entries else 0.0 for n in ("vn", "ve"))
-        c, s = math.cos(yaw), math.sin(yaw)
-        surge, sway = c * north + s * east, -s * north + c * east
+        surge, sway = to_body(north, east, yaw)
     size = surge * surge + sway * sway
     if size <= 0.0:
         return out

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Anomaly, Telemetry
+from aura.common.vehicle.frames import to_body
 from aura.common.vehicle.mixer import FRAMES, PWM_NEUTRAL, PWM_RANGE
 from aura.reasoning.signature import BEFORE_ONSET_GAP_S, ramp
 
@@ -33,8 +34,7 @@ def _body(tm: Telemetry) -> tuple[float, float, float] | None:
     vn, ve, yaw, rate = (tm.get(k) for k in ("vn", "ve", "yaw", "yaw_rate"))
     if vn is None or ve is None or yaw is None or rate is None or not all(map(math.isfinite, (vn, ve, yaw, rate))):
         return None
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (vn * c + ve * s, -vn * s + ve * c, rate)
+    return (*to_body(vn, ve, yaw), rate)
 
 
 def departure(anomaly: Anomaly) -> tuple[float, float, float] | None:

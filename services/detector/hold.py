@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Telemetry
+from aura.common.vehicle.frames import to_body
 
 CHANNELS: tuple[str, str] = ("vn", "ve")  # the change is stated on these, in the payload's frame
 HOLD_DOF = 2  # surge and sway
@@ -68,8 +69,7 @@ def body_velocity(real: Telemetry, max_age_s: float) -> tuple[float, float, floa
     if values is None:
         return None
     vn, ve, yaw = values
-    c, s = math.cos(yaw), math.sin(yaw)
-    return c * vn + s * ve, -s * vn + c * ve, yaw
+    return *to_body(vn, ve, yaw), yaw
 
 
 def fresh_values(real: Telemetry, names: tuple[str, ...], max_age_s: float) -> list[float] | None:
