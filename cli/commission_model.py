@@ -20,9 +20,8 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from aura.services.detector.detector import POOLED
 from aura.services.detector.model import Accumulator, NormativeModel, RegimeStats, widened
-
-POOLED = "pooled"  # the key of the pooled sums (services/detector/detector.POOLED)
 
 
 @dataclass(frozen=True)
