@@ -53,6 +53,10 @@ _CHANNELS: tuple[Channel, ...] = (
     Channel("vd", "m/s", "GLOBAL_POSITION_INT", "vz", "cm/s", 100.0),
     Channel("battery_voltage", "V", "SYS_STATUS", "voltage_battery", "mV", 1000.0),
     Channel("battery_current", "A", "SYS_STATUS", "current_battery", "cA", 100.0),
+    # The autopilot's first and second barometers: on a BlueROV2 the enclosure's (air) and the depth sensor (water);
+    # on some vehicles, ArduSub SITL among them, two water sensors. No residual of the twin's: the depths test's.
+    Channel("pressure", "Pa", "SCALED_PRESSURE", "press_abs", "hPa", 0.01),
+    Channel("pressure2", "Pa", "SCALED_PRESSURE2", "press_abs", "hPa", 0.01),
     *(_servo(n) for n in range(1, 9)),
     *(_pilot(n, axis) for n, axis in enumerate(PILOT_AXES, start=1)),
 )
@@ -72,6 +76,7 @@ VERTICAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[4:]
 # (MOT_n_DIRECTION normal), so an output above neutral pushes the vehicle down.
 VERTICAL_LIFT = -1.0
 PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
+PRESSURE_CHANNELS: tuple[str, ...] = ("pressure", "pressure2")
 
 
 def channel(name: str) -> Channel:

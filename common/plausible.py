@@ -34,6 +34,9 @@ RANGES: dict[str, tuple[float, float]] = {
     "vd": (-_SPEED, _SPEED),
     "battery_voltage": (3.0, 60.0),  # V: 1S at its emptiest to 14S full; volts sent as mV read as 0.016 V
     "battery_current": (-50.0, 300.0),  # A: eight T200 at full power draw about 200 A
+    # Pa: a vacuum to about 1,000 m of water
+    "pressure": (0.0, 1.1e7),
+    "pressure2": (0.0, 1.1e7),
     **{name: _PWM for name in CHANNELS if name.startswith(("servo", "pilot_"))},
 }
 assert set(RANGES) == set(CHANNELS), "every channel needs its plausible range"

@@ -111,6 +111,26 @@ class HeldVelocity(msgspec.Struct, kw_only=True):
     outputs_spread: dict[str, float] = {}  # each output's standard deviation over the baseline (µs)
 
 
+class DepthsApart(msgspec.Struct, kw_only=True):
+    """What the depths test saw of a vehicle's two water-pressure sensors (SCALED_PRESSURE, SCALED_PRESSURE2): each
+    one's pressure over the baseline and now (Pa), their difference's step in units of its standard error (`z`) and
+    its spread per sample over the baseline (Pa), the reported depth over the same spans (m), and why both count as
+    water sensors: each one's pressure per metre of reported depth over the dive (Pa/m) and the depths it spanned
+    (m)."""
+
+    first_before: float
+    first_now: float
+    second_before: float
+    second_now: float
+    z: float
+    spread: float
+    depth_before: float
+    depth_now: float
+    first_per_m: float
+    second_per_m: float
+    span_m: float
+
+
 class Gate(msgspec.Struct, kw_only=True):
     """A stretch during which detection was held off, and why."""
 
@@ -141,9 +161,11 @@ class Anomaly(Envelope, kw_only=True):
     # Which test raised it: the twin residual's MD², or the hold test (the settled velocity changed under
     # unchanged sticks; md2, threshold and dof are then the hold test's, and `held` says what changed), or the
     # outputs test (the autopilot's thruster outputs stepped from where they settled; md2 and threshold its own,
-    # dof the outputs', the shares the outputs').
-    test: Literal["residual", "hold", "outputs"] = "residual"
+    # dof the outputs', the shares the outputs'), or the depths test (two water-pressure sensors parted: md2 and
+    # threshold its own, squared; `depths` says how).
+    test: Literal["residual", "hold", "outputs", "depths"] = "residual"
     held: HeldVelocity | None = None
+    depths: DepthsApart | None = None  # on any event of a vehicle with two water-pressure sensors, once reckoned
     trace: list[TracePoint] = []  # MD² around onset, for plots
     window_real: list[Telemetry] = []
     window_twin: list[Telemetry] = []

@@ -5,7 +5,7 @@ import statistics
 from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS, FRAME_THRUSTERS, SERVO_CHANNELS, Channel
-from aura.common.schemas import Anomaly, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
+from aura.common.schemas import Anomaly, DepthsApart, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
 from aura.common.thruster import draw
 
 DRAW = CHANNELS["battery_current"]
@@ -149,9 +149,11 @@ def build_anomaly(
     held: HeldVelocity | None = None,
     current_scale: float | None = 1.0,
     by_outputs: bool = False,
+    depths: DepthsApart | None = None,
+    by_depths: bool = False,
 ) -> Anomaly:
     """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known);
-    `by_outputs`: the outputs test raised it."""
+    `by_outputs`, `by_depths`: the outputs or the depths test raised it; `depths`: the depths test's reading."""
     kept = _decimate(window, max_window)
     entries = signature(real, twin, contributions, share, baseline=_before(window, onset_t, frame or real.frame))
     drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
@@ -162,7 +164,8 @@ def build_anomaly(
         md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
         contributions=contributions, signature=entries,
         mode=real.mode, frame=frame or real.frame, gated=gated,
-        test="outputs" if by_outputs else "hold" if held is not None else "residual", held=held,
+        test="depths" if by_depths else "outputs" if by_outputs else "hold" if held is not None else "residual",
+        held=held, depths=depths,
         trace=[TracePoint(t, m) for t, m in trace],
         window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],
     )  # fmt: skip

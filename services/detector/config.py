@@ -43,6 +43,12 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # on ArduSub SITL at most 4.5 in 260 s of held stretches (p99.9 4.4), so 6.0 (EVALUATION.md).
     outputs: bool = True
     outputs_threshold: Positive = 6.0
+    # The depths test (services/detector/depths.py): an event when a vehicle's two water-pressure sensors part (a
+    # depth sensor drifting, which the depth hold hides); silent until the data show both follow the depth. Its
+    # threshold is on |z|, the difference's step in units of its standard error: on ArduSub SITL's nominal dives at
+    # most 3.4, so 5.0 (EVALUATION.md).
+    depths: bool = True
+    depths_threshold: Positive = 5.0
     # After an event, MD² must stay below the threshold this long (vehicle time) to re-arm.
     rearm_s: NonNegative = 5.0
     # No detection this long after arming or a mode change.

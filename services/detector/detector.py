@@ -25,10 +25,11 @@ import msgspec
 import numpy as np
 
 from aura.common.channels import HORIZONTAL_SERVOS
-from aura.common.schemas import Anomaly, Control, Gate, HeldVelocity, Telemetry
+from aura.common.schemas import Anomaly, Control, DepthsApart, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.debounce import Debouncer
+from aura.services.detector.depths import DepthsSettings, DepthsTest, departures
 from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
 from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise, without
@@ -73,6 +74,7 @@ class StepResult:
     skipped: bool = False  # a re-anchoring twin sample: not evaluated
     hold_md2: float | None = None  # the hold test's statistic, when the sticks have been held long enough
     outputs_md2: float | None = None  # the outputs test's, likewise
+    depths_md2: float | None = None  # the depths test's z², once the vehicle shows two water sensors
 
 
 class EventRecord(msgspec.Struct, kw_only=True):
@@ -118,6 +120,8 @@ class _Deferred:
     dof: int
     held: HoldChange | None
     stepped: OutputsStep | None = None
+    apart: DepthsApart | None = None
+    by_depths: bool = False
 
 
 @dataclass
@@ -229,6 +233,8 @@ class Detector:
         self.outputs = OutputsTest(model.frame, OutputsSettings(), s.max_age_s) \
             if s.outputs else None
         self.outputs_threshold = s.outputs_threshold**2
+        self.depths = DepthsTest(DepthsSettings(surface_depth=s.surface_depth), s.max_age_s) if s.depths else None
+        self.depths_threshold = s.depths_threshold**2
         self.nominal = False
         self.updates = 0
         self._pending: deque[tuple[float, str, np.ndarray]] = deque()
@@ -329,6 +335,7 @@ class Detector:
         self._set_gate(reason, t)
         self._remember(t, real, twin)
         r = self.builder.build(real, twin)  # also keeps the twin's history for age alignment
+        apart = self.depths.update(real) if self.depths is not None else None  # the water column knows no gate
         if regime not in self.stats:
             regime = POOLED
         self.regime = regime
@@ -350,10 +357,12 @@ class Detector:
         exceed = m2 > th
         held_exceeds = held is not None and held.md2 > self.hold_threshold
         stepped_exceeds = stepped is not None and stepped.md2 > self.outputs_threshold
+        apart_exceeds = apart is not None and apart.z**2 > self.depths_threshold
         self._trace.append((t, m2))
-        alarm = exceed or held_exceeds or stepped_exceeds
+        alarm = exceed or held_exceeds or stepped_exceeds or apart_exceeds
         result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None,
-                            outputs_md2=stepped.md2 if stepped else None)
+                            outputs_md2=stepped.md2 if stepped else None,
+                            depths_md2=apart.z**2 if apart is not None else None)
         was_active = self.debounce.active
         trigger = self.debounce.update(t, alarm)
         if trigger is not None:
@@ -361,11 +370,12 @@ class Detector:
             by_outputs = stepped if stepped_exceeds and not exceed and by_hold is None else None
             # an outputs event carries the hold test's velocities as they stand (what did not change), if reckoned
             self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof,
-                                       held if by_outputs is not None else by_hold, by_outputs)
+                                       held if by_outputs is not None else by_hold, by_outputs, apart,
+                                       apart_exceeds and not (exceed or held_exceeds or stepped_exceeds))
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
             result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held,
-                                         stepped=d.stepped)
+                                         stepped=d.stepped, apart=d.apart, by_depths=d.by_depths)
         elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -392,6 +402,8 @@ class Detector:
             self.hold.reset()
         if self.outputs is not None:
             self.outputs.reset()
+        if self.depths is not None:
+            self.depths.restart()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t
@@ -408,8 +420,10 @@ class Detector:
 
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
                m2: float, th: float, dof: int, held: HoldChange | None = None,
-               stepped: OutputsStep | None = None) -> Anomaly:
-        """The event's payload: the residual test's statistic, or the hold or outputs test's when it alone raised it."""
+               stepped: OutputsStep | None = None, apart: DepthsApart | None = None,
+               by_depths: bool = False) -> Anomaly:
+        """The event's payload: the residual test's statistic, or the hold, outputs or depths test's when it alone
+        raised it; the depths test's reading on any event that has one."""
         s = self.settings
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
@@ -424,7 +438,9 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
-        if stepped is not None:
+        if by_depths and apart is not None:
+            m2, th, dof, contributions, payload = apart.z**2, self.depths_threshold, 1, departures(apart), None
+        elif stepped is not None:
             m2, th, dof, contributions = stepped.md2, self.outputs_threshold, len(stepped.now), stepped.contributions()
             # The horizontal outputs' step as the outputs test reckoned it, beside the velocities that stayed.
             payload = None if held is None else HeldVelocity(
@@ -447,6 +463,7 @@ class Detector:
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
             current_scale=s.current_scale if s.draw else None, by_outputs=stepped is not None,
+            depths=apart, by_depths=by_depths,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:
