@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from aura.common.channels import HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_LIFT, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.common.thruster import table as t200
+from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
 from aura.reasoning.signature import (
     DRAW_CHANNEL,
@@ -55,6 +56,7 @@ CUE_TEXT: dict[str, str] = {
     "thrust_line": "surge, sway and yaw parted from the twin's as one front thruster's push would move them",
     "thrust_beyond": "... and that thruster pushes the way its output asks, harder than asked (or of itself, at rest)",
     "heading_off_gyro": "the reported heading did not turn as the gyro's yaw rate says the vehicle turned",
+    "depths_apart": "the vehicle's two water-pressure sensors parted, which no motion of the vehicle does",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
@@ -130,6 +132,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "thrust_line": line,
         "thrust_beyond": beyond,
         "heading_off_gyro": heading_off_gyro(anomaly),
+        "depths_apart": depths_apart(anomaly),
     }
 
 

@@ -3,6 +3,7 @@
 import math
 
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
+from aura.reasoning.depths import depths_apart, depths_fact
 from aura.reasoning.signature import held_outputs, ordered_signature, output_steps
 
 _NAMES: dict[str, str] = {"heading": "vehicle heading", "groundspeed": "ground speed", "climb": "climb rate",
@@ -66,4 +67,6 @@ def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
     if any(e.channel == "heading" for e in entries):
         entries = [e for e in entries if e.channel != "yaw"]  # the same angle twice says nothing new
     first = [held_fact(anomaly.held, anomaly.test)] if anomaly.held is not None else []
+    if anomaly.depths is not None and depths_apart(anomaly) > 0.0:
+        first.append(depths_fact(anomaly.depths))
     return [*first, *(fact(e) for e in entries)][:limit]
