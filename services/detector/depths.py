@@ -106,6 +106,11 @@ class DepthsTest:
         """Start the window afresh."""
         self._rows: deque[tuple[float, float, float, float]] = deque()  # t, pressure, pressure2, depth
 
+    def judged(self) -> tuple[float, float, float] | None:
+        """What the judgment has seen so far: each sensor's Pa per metre of depth and the depths spanned (m)."""
+        slopes = self._regression.slopes()
+        return None if slopes is None else (*slopes, self._regression.span)
+
     def _judge(self, p1: float, p2: float, depth: float) -> None:
         s = self.settings
         reg = self._regression

@@ -122,3 +122,32 @@ def test_the_detector_raises_a_depths_event_that_says_what_parted(model, enabled
     assert event.depths is not None and event.depths.z < -THRESHOLD
     assert max(event.contributions, key=event.contributions.__getitem__) == "pressure2"
     assert set(event.contributions) <= {"pressure", "pressure2"}  # no residual channel of the model
+
+
+def test_aura_s_simulated_bluerov2_has_an_enclosure_barometer_and_the_test_stays_silent_over_its_dives() -> None:
+    """The simulator's MAVLink, as `aura telemetry` assembles it: SCALED_PRESSURE is the enclosure's (1005 hPa at
+    any depth), SCALED_PRESSURE2 the depth sensor. Both reach the samples; the test never arms."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from aura.services.telemetry.assembler import Assembler
+    from aura.sim.simulation import Simulation
+    from aura.sim.vehicle_link import VehicleLink
+
+    link = VehicleLink(Simulation("bluerov2", pilot="descend", seed=3))
+    parser, assembler, test = mavlink.MAVLink(None), Assembler(), DepthsTest()
+    depths, seen = [], set()
+    for _ in range(round(100.0 / link.sim.dt)):  # two descents of 15 s and two climbs
+        for msg in link.step():
+            assembler.feed(parser.parse_char(link.encode(msg)), link.sim.t)
+        for real in assembler.samples():
+            seen |= set(real.values)
+            assert test.update(real) is None
+            if (depth := real.get("depth")) is not None:
+                depths.append(depth)
+    assert {"pressure", "pressure2"} <= seen
+    assert max(depths) - min(depths) > 2.0  # the dive spanned enough depth to judge
+    judged = test.judged()
+    assert judged is not None
+    first, second, span = judged
+    assert abs(first) < 0.05 * RHO_G and second == pytest.approx(RHO_G, rel=0.25) and span > 2.0
+    assert test.water is None
