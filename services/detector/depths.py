@@ -84,8 +84,30 @@ class _Regression:
         return self.high - self.low if self.n else 0.0
 
 
-def _mean(values: list[float]) -> float:
-    return math.fsum(values) / len(values)
+class _Span:
+    """Running sums over a span of the window's rows (t, pressure, pressure2, depth), about an origin (for
+    precision): what the means and the difference's spread need, at a constant cost a sample."""
+
+    def __init__(self) -> None:
+        self.rows: deque[tuple[float, float, float, float]] = deque()
+        self.sums = [0.0] * 5  # pressure, pressure2, depth, their difference, its square
+
+    def add(self, row: tuple[float, float, float, float], sign: float = 1.0) -> None:
+        _, a, b, d = row
+        for i, x in enumerate((a, b, d, a - b, (a - b) ** 2)):
+            self.sums[i] += sign * x
+
+    def push(self, row: tuple[float, float, float, float]) -> None:
+        self.rows.append(row)
+        self.add(row)
+
+    def pop(self) -> tuple[float, float, float, float]:
+        row = self.rows.popleft()
+        self.add(row, -1.0)
+        return row
+
+    def mean(self, i: int) -> float:
+        return self.sums[i] / len(self.rows)
 
 
 class DepthsTest:
@@ -104,7 +126,8 @@ class DepthsTest:
 
     def reset(self) -> None:
         """Start the window afresh."""
-        self._rows: deque[tuple[float, float, float, float]] = deque()  # t, pressure, pressure2, depth
+        self._base, self._now = _Span(), _Span()
+        self._origin: tuple[float, float, float] | None = None
 
     def judged(self) -> tuple[float, float, float] | None:
         """What the judgment has seen so far: each sensor's Pa per metre of depth and the depths spanned (m)."""
@@ -135,25 +158,27 @@ class DepthsTest:
             self.reset()
             return None
         t = real.t
-        rows = self._rows
-        rows.append((t, p1, p2, depth))
-        while rows and rows[0][0] < t - s.short_s - s.baseline_s:
-            rows.popleft()
+        if self._origin is None:
+            self._origin = (p1, p2, depth)
+        o1, o2, od = self._origin
+        base, now = self._base, self._now
+        now.push((t, p1 - o1, p2 - o2, depth - od))
         split = t - s.short_s
-        base = [r for r in rows if r[0] <= split]
-        now = [r for r in rows if r[0] > split]
-        if len(base) < s.min_baseline or len(now) < s.min_now:
+        while now.rows and now.rows[0][0] <= split:
+            base.push(now.pop())
+        while base.rows and base.rows[0][0] < split - s.baseline_s:
+            base.pop()
+        n_base, n_now = len(base.rows), len(now.rows)
+        if n_base < s.min_baseline or n_now < s.min_now:
             return None
-        apart_base = [r[1] - r[2] for r in base]
-        mean_base = _mean(apart_base)
-        spread = max(s.floor_pa, math.sqrt(_mean([(x - mean_base) ** 2 for x in apart_base])))
-        mean_now = _mean([r[1] - r[2] for r in now])
-        z = (mean_now - mean_base) / (spread * math.sqrt(1.0 / len(now) + 1.0 / len(base)))
+        mean_base = base.mean(3)
+        spread = max(s.floor_pa, math.sqrt(max(0.0, base.mean(4) - mean_base**2)))
+        z = (now.mean(3) - mean_base) / (spread * math.sqrt(1.0 / n_now + 1.0 / n_base))
         k1, k2, span = self.water
         return DepthsApart(
-            first_before=_mean([r[1] for r in base]), first_now=_mean([r[1] for r in now]),
-            second_before=_mean([r[2] for r in base]), second_now=_mean([r[2] for r in now]),
-            z=z, spread=spread, depth_before=_mean([r[3] for r in base]), depth_now=_mean([r[3] for r in now]),
+            first_before=base.mean(0) + o1, first_now=now.mean(0) + o1,
+            second_before=base.mean(1) + o2, second_now=now.mean(1) + o2,
+            z=z, spread=spread, depth_before=base.mean(2) + od, depth_now=now.mean(2) + od,
             first_per_m=k1, second_per_m=k2, span_m=span,
         )  # fmt: skip
 
