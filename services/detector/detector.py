@@ -105,6 +105,8 @@ class DetectorState(msgspec.Struct, kw_only=True):
     nominal: bool = False
     t: float = 0.0
     events: list[EventRecord] = []
+    # the depths test's judgment (both sensors' Pa/m and the depths spanned) once it found two water sensors
+    depths_water: list[float] = []
 
 
 @dataclass
@@ -527,6 +529,7 @@ class Detector:
                      for name, st in self.stats.items() if name != POOLED},
             updates=self.updates, nominal=self.nominal, t=self._last_t if math.isfinite(self._last_t) else 0.0,
             events=list(self.events.values()),
+            depths_water=list(self.depths.water) if self.depths is not None and self.depths.water else [],
         )  # fmt: skip
 
     def save_state(self, path: str | Path) -> None:
@@ -567,6 +570,9 @@ class Detector:
         self.updates = state.updates
         self.nominal = state.nominal
         self.events = {e.id: e for e in state.events}
+        if self.depths is not None and len(state.depths_water) == 3 and all(map(math.isfinite, state.depths_water)):
+            first, second, span = state.depths_water
+            self.depths.water = (first, second, span)  # a detector restarted at a held depth need not see a dive again
         self.dirty = False
 
     def load_state(self, path: str | Path) -> bool:

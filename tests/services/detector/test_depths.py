@@ -151,3 +151,25 @@ def test_aura_s_simulated_bluerov2_has_an_enclosure_barometer_and_the_test_stays
     first, second, span = judged
     assert abs(first) < 0.05 * RHO_G and second == pytest.approx(RHO_G, rel=0.25) and span > 2.0
     assert test.water is None
+
+
+def test_a_restarted_detector_keeps_the_judgment_and_does_not_need_a_dive_again(tmp_path, model) -> None:
+    det, rng = Detector(model), np.random.default_rng(10)
+    for i in range(300):  # the dive: armed once both sensors followed it
+        det.step(*_pair(i * DT, min(4.7, 0.05 + 0.31 * i * DT), rng))
+    assert det.depths is not None and det.depths.water is not None
+    path = tmp_path / "detector.json"
+    det.save_state(path)
+    again = Detector(model)
+    assert again.load_state(path)
+    assert again.depths is not None and again.depths.water == pytest.approx(det.depths.water)
+    # at a held depth, the drift is still found: no metre of depth needed first
+    events = []
+    for i in range(700):
+        t = 30.0 + i * DT
+        step = again.step(*_pair(t, 4.7, rng, drift=max(0.0, 0.05 * (t - 70.0))))
+        if step.anomaly is not None:
+            events.append(step.anomaly)
+    assert [e.test for e in events] == ["depths"] and events[0].detected_t <= 76.0
+    fresh = Detector(model)  # without the state, the test stays silent at a held depth
+    assert all(fresh.step(*_pair(30.0 + i * DT, 4.7, rng)).depths_md2 is None for i in range(400))
