@@ -18,8 +18,9 @@ The statistic is the step of the difference's mean over the last `short_s` from 
 before, in units of the step's standard error (the baseline's spread per sample, `floor_pa` at least): z =
 (mean_now - mean_base) / (s sqrt(1/n_now + 1/n_base)), about N(0, 1) under white noise. Its threshold is its own,
 on |z| (`[detector] depths_threshold`, EVALUATION.md). A ramp of rate a under noise sigma per sample at 10 Hz
-reaches z = a (tau - W/2) sqrt(10 W) / sigma at tau after onset (W = short_s): at most 0.77 tau^1.5 for the
-ArduSub SITL drift with any window, so the sensors' noise, not the test, bounds its delay (3-4 s at z = 5).
+reaches z = a (tau - W/2) sqrt(10 W) / sigma at tau after onset (W = short_s), and no test, even one told the
+onset, passes a sqrt(10 tau³ / 3) / sigma: about 0.8 tau^1.5 for the ArduSub SITL drift. The sensors' noise, not
+the test, bounds its delay (3-4 s at z = 5).
 
 Gates do not reset it (a mode change does not move the water column), but the window starts afresh at the surface,
 where a sensor may be out of the water.
