@@ -19,6 +19,7 @@ from aura.reasoning.signature import (
     significant,
 )
 from aura.reasoning.thrust import thrust_line
+from aura.reasoning.vertical import lift_against
 
 CUE_TEXT: dict[str, str] = {
     "heading": "the heading deviates from the twin's",
@@ -55,10 +56,13 @@ CUE_TEXT: dict[str, str] = {
     "thrust_line": "surge, sway and yaw parted from the twin's as one front thruster's push would move them",
     "thrust_beyond": "... and that thruster pushes the way its output asks, harder than asked (or of itself, at rest)",
     "heading_off_gyro": "the reported heading did not turn as the gyro's yaw rate says the vehicle turned",
+    "lift_against": "the vehicle sank or rose against its vertical outputs' push (a weight they hold it against)",
+    "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
-WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro"})
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
+                                         "lift_against", "lift_unopposed"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -95,6 +99,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     lost, reduced, normal = _draw(entries)
     lift = _lift_departure(entries) * clamp(v_even) if len(vertical) >= 2 else 0.0
     line, beyond = thrust_line(anomaly)
+    against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
         "heading_no_rate": clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,
@@ -130,6 +135,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "thrust_line": line,
         "thrust_beyond": beyond,
         "heading_off_gyro": heading_off_gyro(anomaly),
+        "lift_against": against,
+        "lift_unopposed": unopposed,
     }
 
 

@@ -1,0 +1,74 @@
+"""Whether the vehicle moved against its vertical outputs' step (aura.reasoning.vertical)."""
+
+import msgspec
+import pytest
+
+from aura import reasoning
+from aura.common.schemas import Anomaly, Reading, Telemetry
+from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.samples import build
+from aura.reasoning.clues import cues
+from aura.reasoning.vertical import climb_departure, lift_against
+
+
+def _sample(t: float, vd: float) -> Telemetry:
+    return Telemetry(t=t, values={"vd": Reading(value=vd, msg="GLOBAL_POSITION_INT", field="vz", unit="m/s")})
+
+
+def _moved(climb: float) -> Anomaly:
+    """The twin holds its depth; from onset the vehicle climbs at `climb` m/s (up positive) against it."""
+    base = build([("depth", 0.0, 0.1, 1.0)])
+    times = [base.onset_t - 2.0 + 0.1 * i for i in range(25)]
+    real = [_sample(t, -climb * (t >= base.onset_t)) for t in times]
+    twin = [_sample(t, 0.0) for t in times]
+    return msgspec.structs.replace(base, window_real=real, window_twin=twin)
+
+
+def test_the_climb_is_read_against_the_twin_since_before_onset() -> None:
+    assert climb_departure(_moved(-0.1)) == pytest.approx(-0.1)
+    assert climb_departure(_moved(0.05)) == pytest.approx(0.05)
+    assert climb_departure(build([("depth", 0.0, 0.1, 1.0)])) is None
+
+
+def test_a_vehicle_sinking_under_outputs_pushing_up_moves_against_them() -> None:
+    assert lift_against(_moved(-0.05), 40.0, 1.0) == (1.0, 0.0)  # heavier: sinks, held up
+    assert lift_against(_moved(0.05), -40.0, 1.0) == (1.0, 0.0)  # lighter: rises, held down
+    assert lift_against(_moved(0.05), 40.0, 1.0) == (0.0, 1.0)  # goes where it is pushed: a reading followed
+    assert lift_against(_moved(0.0), 40.0, 0.5) == (0.0, 0.5)  # does not move: the same, scaled by the push
+
+
+def test_no_push_or_no_window_says_nothing() -> None:
+    assert lift_against(_moved(-0.05), 0.0, 0.0) == (0.0, 0.0)
+    assert lift_against(build([("depth", 0.0, 0.1, 1.0)]), 40.0, 1.0) == (0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def held_events() -> dict[str, Anomaly]:
+    """A weight change and a depth drift in a hover, each raised by the outputs test (as `aura bench paper` flies
+    them; development seeds)."""
+    from aura.lab.bench.paper import ScenarioSpec, detect
+
+    class Quiet:
+        def put(self, key: str, payload: object) -> None:
+            pass
+
+    out = {}
+    for label, fault, seed in (("buoyancy_loss", "buoyancy_loss:mass=0.5", 52005),
+                               ("depth_sensor_drift", "depth_sensor_drift:rate=-0.12", 52055)):
+        anomaly = detect(ScenarioSpec(fault=fault, profile="hover", seed=seed), Quiet())  # type: ignore[arg-type]
+        assert anomaly is not None and anomaly.test == "outputs"
+        out[label] = anomaly
+    return out
+
+
+@pytest.mark.slow
+def test_the_simulators_weight_change_and_depth_drift_part_on_the_outputs_step(held_events: dict[str, Anomaly]) -> None:
+    """Both step the vertical outputs up under held sticks; the heavier vehicle sank first, the drifting reading
+    moved no vehicle against the step, and the rules tell them apart."""
+    heavier, drift = cues(held_events["buoyancy_loss"]), cues(held_events["depth_sensor_drift"])
+    assert heavier["lift_up"] > 0.5 and drift["lift_up"] > 0.5
+    assert heavier["lift_against"] > 0.5 > heavier["lift_unopposed"]
+    assert drift["lift_unopposed"] > 0.5 > drift["lift_against"]
+    taxonomy = load_taxonomy()
+    for label, anomaly in held_events.items():
+        assert reasoning.rank(anomaly, taxonomy)[0].label == label
