@@ -8,52 +8,55 @@ the controller follows the number, the vehicle goes the way the outputs push it 
 read from the same sensor, not at all), never against them. The velocity is GLOBAL_POSITION_INT's (`vd`), not
 VFR_HUD's climb, which is the pressure sensor's own rate and carries the drift.
 
-Measured on the detector's anomalies of both faults over the five pilot profiles (EVALUATION.md, "Telling a depth
-drift from a weight change"): a weight change moves the vehicle 0.03-0.2 m/s against its outputs' step, a depth
-drift raised by the outputs test at most 0.014 m/s.
+Measured on the detector's anomalies of both faults over the five pilot profiles while the commands held the depth
+(EVALUATION.md, "Telling a depth drift from a weight change"): raised by the outputs test, a weight change moved the
+vehicle 0.034-0.09 m/s against its outputs' step, a depth drift at most 0.011 m/s.
 """
 
 import math
 import statistics
 
-from aura.common.schemas import Anomaly
-from aura.reasoning.signature import BEFORE_ONSET_GAP_S, ramp
+from aura.common.schemas import Anomaly, Telemetry
+from aura.reasoning.signature import ramp
 
 # m/s of vertical velocity against the outputs' push (relative to the twin's) at which it starts and fully counts.
 AGAINST_MS = (0.015, 0.03)
+# The twin's median vertical speed over the window (m/s) up to which the commands held the depth (the cue counts
+# fully) and from which they moved the vehicle up or down (it is silent): in a commanded climb or descent the drag of
+# the manoeuvre, not a weight or a reading, parts the two, and line on the frame does that too.
+HOLDING_MS = (0.06, 0.03)
+
+
+def _speeds(samples: list[Telemetry], since: float = -math.inf) -> list[float]:
+    return [v for tm in samples if tm.t >= since and (v := tm.get("vd")) is not None and math.isfinite(v)]
 
 
 def climb_departure(anomaly: Anomaly) -> float | None:
-    """How much the vehicle's climb (from `vd`, up positive) parted from the twin's since before onset (m/s): the
-    mean from onset on less the mean before it (before the gap the outputs' level is read over, where it has
-    samples); None when the windows do not hold enough of them."""
-    twin = {tm.t: tm.get("vd") for tm in anomaly.window_twin}
-    before: list[float] = []
-    early: list[float] = []
-    after: list[float] = []
-    for tm in anomaly.window_real:
-        real, other = tm.get("vd"), twin.get(tm.t)
-        if real is None or other is None or not (math.isfinite(real) and math.isfinite(other)):
-            continue
-        up = other - real  # vd is down-positive
-        if tm.t >= anomaly.onset_t:
-            after.append(up)
-        elif tm.t < anomaly.onset_t - BEFORE_ONSET_GAP_S:
-            early.append(up)
-        else:
-            before.append(up)
-    reference = early if len(early) >= 2 else early + before
-    if not after or len(reference) < 2:
+    """How much faster the vehicle climbed from onset on than the twin over the window (m/s, up positive; `vd` is
+    down-positive): medians, as the twin's speed jumps for a sample where it is set back onto the vehicle's state,
+    which also makes the twin no reference for a departure since before onset. None without the speeds."""
+    real, twin = _speeds(anomaly.window_real, anomaly.onset_t), _speeds(anomaly.window_twin)
+    if not real or not twin:
         return None
-    return statistics.fmean(after) - statistics.fmean(reference)
+    return statistics.median(twin) - statistics.median(real)
+
+
+def depth_held(anomaly: Anomaly) -> float:
+    """How surely the pilot's commands held the depth over the window: 1 while the twin, which flies them, kept its
+    vertical speed under HOLDING_MS[1], 0 from HOLDING_MS[0]; 0 without the twin's vertical speed. The median, as
+    the twin's speed jumps for a sample where it is set back onto the vehicle's state."""
+    speeds = [abs(v) for v in _speeds(anomaly.window_twin)]
+    return ramp(statistics.median(speeds), HOLDING_MS) if speeds else 0.0
 
 
 def lift_against(anomaly: Anomaly, lift: float, size: float) -> tuple[float, float]:
     """(against, unopposed) for vertical outputs whose mean push departs by `lift` µs (up positive, as the `lift_up`
     cue reads it), which counts `size` in [0, 1] (the lift cues' own). Against: the vehicle's climb parted from the
     twin's the other way than the outputs push, as a weight moves it. Unopposed: the outputs pushed and the vehicle
-    did not move against them. Both scaled by `size`; 0, 0 without the windows."""
+    did not move against them. Both scaled by `size` and by how surely the commands held the depth (`depth_held`);
+    0, 0 without the windows."""
     climb = climb_departure(anomaly)
+    size *= depth_held(anomaly)
     if climb is None or size <= 0.0:
         return 0.0, 0.0
     against = ramp(-math.copysign(1.0, lift) * climb, AGAINST_MS)
