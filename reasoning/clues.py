@@ -61,8 +61,8 @@ CUE_TEXT: dict[str, str] = {
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset, which memory does not keep with a stored case.
-WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
-                                         "lift_against", "lift_unopposed"})
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro"})
+WINDOW_CUES |= {"lift_against", "lift_unopposed"}  # the vehicle's vertical speed around onset (reasoning.vertical)
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
