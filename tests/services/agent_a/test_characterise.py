@@ -1,6 +1,7 @@
 """Agent A's characterisation: rules, the ollama path through the real client, every fallback, injection."""
 
 import json
+import typing
 from collections.abc import Callable
 
 import msgspec
@@ -316,6 +317,14 @@ def test_the_system_prompt_speaks_of_every_answer_field() -> None:
     system = prompt("system.md")
     for name in msgspec.structs.fields(AgentAAnswer):
         assert f'"{name.name}"' in system, name.name
+
+
+def test_the_system_prompt_says_what_each_test_that_raises_an_anomaly_means() -> None:
+    system = prompt("system.md")
+    tests = typing.get_args(next(f.type for f in msgspec.structs.fields(Anomaly) if f.name == "test"))
+    assert len(tests) >= 4
+    for test in tests:
+        assert f'"{test}" (' in system, test
 
 
 def test_a_named_cause_without_a_check_gets_its_confirming_check() -> None:
