@@ -160,15 +160,16 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
 
 
 def _findings(examples: Sequence[Example], taxonomy: Taxonomy) -> dict[str, str]:
-    """A cause's telling findings: per catalogue check, the answer other than the normal one that the pilot gave on
-    most of the cases where it was asked (a normal answer tells nothing of a cause nobody catalogued)."""
+    """What the pilot found of a cause: per catalogue check, the answer given on most of the cases where it was asked.
+    Only a finding other than the normal answer tells the cause (:func:`with_learned`); a normal one says the check
+    was tried, so that the dialog tries another (aura.services.agent_b.taught)."""
     out: dict[str, str] = {}
     for check_id, check in taxonomy.checks.items():
         given = [e.answers[check_id] for e in examples if e.answers.get(check_id) in check.answers]
         if not given:
             continue
         top = max(sorted(set(given)), key=given.count)
-        if top != check.normal and 2 * given.count(top) > len(given):
+        if 2 * given.count(top) > len(given):
             out[check_id] = top
     return out
 
@@ -228,7 +229,8 @@ def with_learned(taxonomy: Taxonomy, models: Iterable[LabelModel]) -> Taxonomy:
         known = faults.get(model.label)
         if not model.learned or (known is not None and not known.learned):
             continue
-        telling = {c: a for c, a in model.findings.items() if c in checks and a in checks[c].answers}
+        telling = {c: a for c, a in model.findings.items()
+                   if c in checks and a in checks[c].answers and a != checks[c].normal}
         faults[model.label] = Fault(
             label=model.label, title=model.label.replace("_", " "), paper_class="other", learned=True,
             description=known.description if known else f"a cause an operator confirmed before ({model.cases} cases)",

@@ -39,6 +39,7 @@ from aura.services.agent_b.refusals import Refusals, closed_reply, sender_of
 from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
 from aura.services.agent_b.settled import settled
+from aura.services.agent_b.taught import taught_check
 
 log = logging.getLogger("aura.agent_b")
 
@@ -486,6 +487,9 @@ class Dialogs:
                     anomalies: Sequence[str] = (), refused: int | None = None) -> Outbox:
         belief = self.belief(session)
         check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
+        models = [m for c in session.characterisations for m in c.models]
+        shares = session.characterisations[-1].anomaly.contributions
+        check_id = taught_check(belief, self.taxonomy, models, session.asked, shares) or check_id  # a taught cause's
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
