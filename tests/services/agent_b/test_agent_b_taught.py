@@ -6,7 +6,7 @@ import msgspec
 
 from aura import reasoning
 from aura.common.schemas import CheckAnswer, DialogTurn, LabelModel
-from aura.common.taxonomy import load_taxonomy
+from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.lab.fakes.examples import characterisation_for
 from aura.reasoning import label_models
 from aura.services.agent_b import taught
@@ -22,7 +22,7 @@ def lost_model(findings: dict[str, str], cases: int = 2) -> LabelModel:
                       findings=findings)
 
 
-def taught_taxonomy(findings: dict[str, str]) -> tuple[LabelModel, object]:
+def taught_taxonomy(findings: dict[str, str]) -> tuple[LabelModel, Taxonomy]:
     model = lost_model(findings)
     return model, label_models.with_learned(TAX, [model])
 
@@ -31,20 +31,20 @@ def test_the_check_asked_is_the_one_whose_finding_the_other_leads_do_not_expect(
     model, tax = taught_taxonomy({"vertical_idle_pwm": "holding_down", "leak_check": "dry",
                                   "depth_surface_reading": "about_zero"})
     belief = reasoning.normalise({"depth_sensor_drift": 0.6, LOST: 0.3, "buoyancy_loss": 0.1})
-    assert taught.taught_check(belief, tax, [model], []) == "vertical_idle_pwm"  # type: ignore[arg-type]
+    assert taught.taught_check(belief, tax, [model], []) == "vertical_idle_pwm"
     # asked already: nothing else its cases found tells it (a normal answer tells nothing of it)
-    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"]) is None  # type: ignore[arg-type]
+    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"]) is None
     # not among the leads: the catalogue's own choice stands
     behind = reasoning.normalise({"depth_sensor_drift": 0.6, "buoyancy_loss": 0.35, LOST: 0.05})
-    assert taught.taught_check(behind, tax, [model], []) is None  # type: ignore[arg-type]
+    assert taught.taught_check(behind, tax, [model], []) is None
 
 
 def test_a_finding_every_other_lead_expects_as_well_tells_nothing() -> None:
     model, tax = taught_taxonomy({"vertical_idle_pwm": "holding_up"})
     belief = reasoning.normalise({"buoyancy_loss": 0.6, LOST: 0.4})
-    assert taught.telling(LOST, belief, tax, model.findings, []) is None  # type: ignore[arg-type]
+    assert taught.telling(LOST, belief, tax, model.findings, []) is None
     belief = reasoning.normalise({"depth_sensor_drift": 0.6, LOST: 0.4})
-    assert taught.telling(LOST, belief, tax, model.findings, []) == "vertical_idle_pwm"  # type: ignore[arg-type]
+    assert taught.telling(LOST, belief, tax, model.findings, []) == "vertical_idle_pwm"
 
 
 def test_without_a_finding_yet_a_check_its_cases_never_tried_on_the_anomalys_channels_is_asked() -> None:
@@ -52,22 +52,22 @@ def test_without_a_finding_yet_a_check_its_cases_never_tried_on_the_anomalys_cha
     belief = reasoning.normalise({"depth_sensor_drift": 0.55, LOST: 0.45})
     vertical = {"climb": 0.7, "vd": 0.2, "servo6": 0.1}
     # the vertical checks its cases were not asked; the one with the most answers first
-    assert taught.taught_check(belief, tax, [model], [], vertical) == "vertical_idle_pwm"  # type: ignore[arg-type]
-    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"], vertical) == "leak_check"  # type: ignore[arg-type]
+    assert taught.taught_check(belief, tax, [model], [], vertical) == "vertical_idle_pwm"
+    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"], vertical) == "leak_check"
     # an anomaly on the heading: the checks of the causes that show there
-    assert taught.taught_check(belief, tax, [model], [], {"heading": 0.9}) in (  # type: ignore[arg-type]
+    assert taught.taught_check(belief, tax, [model], [], {"heading": 0.9}) in (
         "compass_vs_visual", "nearby_steel", "motor_test", "esc_beeps", "prop_by_hand")
 
 
 def test_a_taught_cause_on_a_check_its_cases_never_showed_is_no_likelier_to_give_a_catalogued_finding() -> None:
-    model, tax = taught_taxonomy({})
+    _, tax = taught_taxonomy({})
     check = TAX.check("vertical_idle_pwm")
-    given = {a: reasoning.likelihood(check, LOST, a, 0.1, tax) for a in check.answers}  # type: ignore[arg-type]
+    given = {a: reasoning.likelihood(check, LOST, a, 0.1, tax) for a in check.answers}
     assert math.isclose(sum(given.values()), 1.0)
     assert math.isclose(given["holding_up"], given["holding_down"])
     assert given["near_neutral"] > 0.8
     # unknown keeps the average of the catalogued causes: holding_up, buoyancy_loss's finding, likelier
-    unknown = {a: reasoning.likelihood(check, "unknown", a, 0.1, tax) for a in check.answers}  # type: ignore[arg-type]
+    unknown = {a: reasoning.likelihood(check, "unknown", a, 0.1, tax) for a in check.answers}
     assert unknown["holding_up"] > unknown["holding_down"]
 
 
