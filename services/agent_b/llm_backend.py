@@ -82,9 +82,15 @@ def _labels_problem(labels: Sequence[str], taxonomy: Taxonomy) -> str | None:
     return None
 
 
-def taxonomy_view(taxonomy: Taxonomy) -> list[dict[str, str]]:
-    return [{"label": f.label, "title": f.title, "description": f.description, "pattern": f.pattern}
+def taxonomy_view(taxonomy: Taxonomy) -> list[dict[str, Any]]:
+    return [{"label": f.label, "title": f.title, "description": f.description, "pattern": f.pattern,
+             **({"telling_findings": taught_findings(f.label, taxonomy)} if f.learned else {})}
             for f in taxonomy.faults.values()]
+
+
+def taught_findings(label: str, taxonomy: Taxonomy) -> dict[str, str]:
+    """What tells a cause an operator taught: per check, the finding (not the normal answer) its cases showed."""
+    return {c.id: c.expect[label] for c in taxonomy.checks.values() if label in c.expect}
 
 
 def characterisation_view(c: Characterisation) -> dict[str, Any]:

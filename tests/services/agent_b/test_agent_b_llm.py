@@ -142,3 +142,23 @@ def test_the_ranking_prompt_carries_what_each_past_cases_similarity_means(server
     assert past == [{"case_id": "c7", "label": "water_current", "score": 0.95, "lesson": "",
                      "overturned": None, "same_cause_probability": 0.42}]
     assert "same_cause_probability" in prompt("rank")
+
+
+def test_the_ranking_prompt_carries_a_taught_causes_findings_and_what_tells_it(server: OllamaServer) -> None:
+    import msgspec
+
+    from aura.common.schemas import LabelModel
+
+    taught = LabelModel(label="ballast_weight_lost", cases=2, weights={"rising": 2.0}, learned=True,
+                        findings={"vertical_idle_pwm": "holding_down", "leak_check": "dry"})
+    c = msgspec.structs.replace(characterisation_for("depth_sensor_drift", TAX, seed=5), models=[taught])
+    dialogs(server.host).on_characterisation(c)
+    rank = next(call for call in server.calls if step(call) == "rank")
+    sent = json.loads(rank.user[rank.user.index("{"):rank.user.rindex("}") + 1])
+    learned = sent["anomaly"][0]["learned_from_cases"]
+    assert learned == [{"label": "ballast_weight_lost", "cases": 2, "outside_taxonomy": True,
+                        "findings": {"vertical_idle_pwm": "holding_down", "leak_check": "dry"}}]
+    (cause,) = [f for f in sent["taxonomy"] if f["label"] == "ballast_weight_lost"]
+    assert cause["telling_findings"] == {"vertical_idle_pwm": "holding_down"}  # a normal answer tells nothing
+    assert all("telling_findings" not in f for f in sent["taxonomy"] if f["label"] != "ballast_weight_lost")
+    assert "telling_findings" in prompt("rank")
