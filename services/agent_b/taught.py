@@ -13,6 +13,7 @@ raises the taught cause, a contrary one lowers it, and no case overrides the ope
 
 from collections.abc import Iterable, Mapping, Sequence
 
+from aura import reasoning
 from aura.common.channels import HORIZONTAL_SERVOS, VERTICAL_SERVOS
 from aura.common.schemas import LabelModel
 from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
@@ -22,6 +23,10 @@ from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
 TOP = 2
 LEAD = 0.1
 EXPLORE = True  # where its cases showed no telling finding, try a check none of them was asked
+EXPLORE_SHARE = 0.7  # ... if it tells at least this share of what the catalogue's own check would
+NOISE = 0.1  # the dialog's answer noise, for the gains compared
+# Whether a taught cause's check is asked where the catalogue would ask nothing (the leader put to the operator).
+WHEN_SETTLED = False
 
 
 def taught_leads(belief: Mapping[str, float], taxonomy: Taxonomy) -> list[str]:
@@ -55,10 +60,10 @@ def relevance(fault: Fault, contributions: Mapping[str, float]) -> float:
 
 
 def untried(label: str, taxonomy: Taxonomy, model: LabelModel | None, asked: Iterable[str],
-            contributions: Mapping[str, float]) -> str | None:
-    """A check none of ``label``'s cases was asked (nor this dialog): one that confirms a catalogued cause showing
-    on the channels this anomaly shows on, the most of them first; among those, the check with the most answers
-    (the most a finding could say), then the catalogue's order."""
+            contributions: Mapping[str, float]) -> list[str]:
+    """The checks none of ``label``'s cases was asked (nor this dialog) that confirm a catalogued cause showing on the
+    channels this anomaly shows on: the most of them first; among those, the checks with the most answers (the most
+    a finding could say), then the catalogue's order."""
     done = set(asked) | set(model.findings if model else {})
     order = {c: i for i, c in enumerate(taxonomy.checks)}
     best: dict[str, float] = {}
@@ -69,9 +74,11 @@ def untried(label: str, taxonomy: Taxonomy, model: LabelModel | None, asked: Ite
         for check_id in (*fault.confirm, *fault.rule_out):
             if check_id in taxonomy.checks and check_id not in done and share > 0.0:
                 best[check_id] = max(best.get(check_id, 0.0), share)
-    if not best:
-        return None
-    return max(best, key=lambda c: (round(best[c], 2), len(taxonomy.checks[c].answers), -order[c]))
+    return sorted(best, key=lambda c: (-round(best[c], 2), -len(taxonomy.checks[c].answers), order[c]))
+
+
+def _gain(check_id: str, belief: Mapping[str, float], taxonomy: Taxonomy) -> float:
+    return reasoning.information_gain(belief, taxonomy.checks[check_id], NOISE, taxonomy)
 
 
 def model_of(label: str, models: Sequence[LabelModel]) -> LabelModel | None:
@@ -81,17 +88,25 @@ def model_of(label: str, models: Sequence[LabelModel]) -> LabelModel | None:
 
 
 def taught_check(belief: Mapping[str, float], taxonomy: Taxonomy, models: Sequence[LabelModel],
-                 asked: Iterable[str], contributions: Mapping[str, float] | None = None) -> str | None:
+                 asked: Iterable[str], contributions: Mapping[str, float] | None = None, *,
+                 catalogue: str | None = "") -> str | None:
     """The check to ask for the likeliest taught cause among the leads (see the module), or None: then the
-    catalogue's own choice stands."""
+    catalogue's own choice ``catalogue`` stands. Where the catalogue asks nothing (None: no check tells the leads
+    apart, the leader is put to the operator), nothing is asked either: the operator confirms or names the cause.
+    A check none of its cases tried is asked once a dialog at most (each costs the pilot a look)."""
+    if catalogue is None and not WHEN_SETTLED:
+        return None
     done = list(asked)
     for label in taught_leads(belief, taxonomy):
         model = model_of(label, models)
         findings = model.findings if model else {}
         found = telling(label, belief, taxonomy, findings, done)
-        if found is None and EXPLORE and not any(a != taxonomy.checks[c].normal for c, a in findings.items()
-                                                 if c in taxonomy.checks):
-            found = untried(label, taxonomy, model, done, contributions or {})
+        shown = any(a != taxonomy.checks[c].normal for c, a in findings.items() if c in taxonomy.checks)
+        if found is None and EXPLORE and not shown and all(c in findings for c in done):
+            # tried where it costs the dialog little: told nearly as much as the catalogue's own check tells
+            floor = EXPLORE_SHARE * _gain(catalogue, belief, taxonomy) if catalogue else 0.0
+            found = next((c for c in untried(label, taxonomy, model, done, contributions or {})
+                          if _gain(c, belief, taxonomy) >= floor), None)
         if found is not None:
             return found
     return None

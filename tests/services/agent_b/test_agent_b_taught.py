@@ -53,7 +53,13 @@ def test_without_a_finding_yet_a_check_its_cases_never_tried_on_the_anomalys_cha
     vertical = {"climb": 0.7, "vd": 0.2, "servo6": 0.1}
     # the vertical checks its cases were not asked; the one with the most answers first
     assert taught.taught_check(belief, tax, [model], [], vertical) == "vertical_idle_pwm"
-    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"], vertical) == "leak_check"
+    # once a dialog at most: a check its cases never tried was asked already
+    assert taught.taught_check(belief, tax, [model], ["vertical_idle_pwm"], vertical) is None
+    # one its cases tried (and found normal) is not tried again: the next
+    tried = lost_model({**model.findings, "vertical_idle_pwm": "near_neutral"})
+    assert taught.taught_check(belief, tax, [tried], [], vertical) == "leak_check"
+    # only where it tells nearly as much as the catalogue's own check
+    assert taught.taught_check(belief, tax, [model], [], vertical, catalogue="depth_surface_reading") is None
     # an anomaly on the heading: the checks of the causes that show there
     assert taught.taught_check(belief, tax, [model], [], {"heading": 0.9}) in (
         "compass_vs_visual", "nearby_steel", "motor_test", "esc_beeps", "prop_by_hand")
@@ -82,29 +88,31 @@ def test_memory_records_the_normal_answers_too_and_only_a_finding_confirms() -> 
 
 
 def test_the_dialog_asks_the_taught_causes_telling_check_and_its_finding_raises_it() -> None:
-    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
-    plain = characterisation_for("depth_sensor_drift", dialogs.taxonomy, seed=3)
-    taught_cues = {k: v for k, v in reasoning.cues(plain.anomaly).items() if math.isfinite(v)}
-    models = label_models.fit([label_models.Example(LOST, taught_cues, {"vertical_idle_pwm": "holding_down"})] * 2,
-                              load_taxonomy())
-    out = dialogs.on_characterisation(msgspec.structs.replace(plain, models=models))
-    turn = out.turns[-1]
+    def opened(base: str) -> tuple[Dialogs, DialogTurn]:
+        dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
+        plain = characterisation_for(base, dialogs.taxonomy, seed=3)
+        taught_cues = {k: v for k, v in reasoning.cues(plain.anomaly).items() if math.isfinite(v)}
+        models = label_models.fit([label_models.Example(LOST, taught_cues, {"vertical_idle_pwm": "holding_down"})] * 2,
+                                  load_taxonomy())
+        return dialogs, dialogs.on_characterisation(msgspec.structs.replace(plain, models=models)).turns[-1]
+
+    def answered(dialogs: Dialogs, turn: DialogTurn, value: str) -> dict[str, float]:
+        reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=1, who="operator", kind="answer", text=value,
+                                               answer=CheckAnswer(check="vertical_idle_pwm", value=value)))
+        return {h.label: h.probability for h in reply.turns[-1].hypotheses}
+
+    dialogs, turn = opened("entanglement_drag")
     belief = {h.label: h.probability for h in turn.hypotheses}
-    # a depth drift leads, the taught cause second; the catalogue alone would ask nothing (no catalogued cause
-    # is left for a check to tell from the drift) and put the drift to the operator
-    assert max(belief, key=lambda k: belief[k]) == "depth_sensor_drift" and belief[LOST] >= taught.LEAD
-    assert reasoning.next_check(belief, dialogs.taxonomy, dialogs.noise)[0] != "vertical_idle_pwm"
+    # a drag leads, the taught cause second: the catalogue would ask the tether's tension (drag against a snag)
+    assert sorted(belief, key=lambda k: -belief[k])[:2] == ["entanglement_drag", LOST]
+    assert reasoning.next_check(belief, dialogs.taxonomy, dialogs.noise)[0] == "tether_tension"
     assert turn.check == "vertical_idle_pwm"
-    reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=1, who="operator", kind="answer",
-                                           text="holding down",
-                                           answer=CheckAnswer(check="vertical_idle_pwm", value="holding_down")))
-    after = {h.label: h.probability for h in reply.turns[-1].hypotheses}
-    assert after[LOST] > belief[LOST] and max(after, key=lambda k: after[k]) == LOST
-    # the contrary answer (what the other lead expects) lowers it: no case overrides the operator
-    again = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
-    first = again.on_characterisation(msgspec.structs.replace(plain, models=models)).turns[-1]
-    contrary = again.on_operator(DialogTurn(session=first.session, turn=1, who="operator", kind="answer",
-                                            text="near neutral",
-                                            answer=CheckAnswer(check="vertical_idle_pwm", value="near_neutral")))
-    lowered = {h.label: h.probability for h in contrary.turns[-1].hypotheses}
-    assert lowered.get(LOST, 0.0) < belief[LOST]
+    after = answered(dialogs, turn, "holding_down")
+    assert after[LOST] > 0.9 > belief[LOST]
+    # the contrary answer (what the other leads expect) lowers it: no case overrides the operator
+    dialogs, turn = opened("entanglement_drag")
+    assert answered(dialogs, turn, "near_neutral").get(LOST, 0.0) < belief[LOST]
+    # where the catalogue asks nothing (no catalogued cause left to tell from the leader), nothing is asked: the
+    # leader is put to the operator, who confirms it or names the cause
+    dialogs, turn = opened("depth_sensor_drift")
+    assert turn.check is None and LOST in [h.label for h in turn.hypotheses[:2]]
