@@ -489,7 +489,8 @@ class Dialogs:
         check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
         models = [m for c in session.characterisations for m in c.models]
         shares = session.characterisations[-1].anomaly.contributions
-        check_id = taught_check(belief, self.taxonomy, models, session.asked, shares, catalogue=check_id) or check_id
+        check_id = taught_check(belief, self.taxonomy, models, session.asked, shares, catalogue=check_id,
+                                noise=self.noise) or check_id
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,

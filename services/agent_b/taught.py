@@ -7,8 +7,11 @@ leads its telling check is asked instead: the check whose recorded finding for i
 most, by belief, from what the other leading causes expect. Where its cases showed no finding yet, a check none of
 its cases was asked is tried, first those that confirm the catalogued causes showing on the anomaly's channels (a
 lighter vehicle shows on the channels, and the checks, of a heavier one), so that its next case records what tells
-it. The answer is weighed as any other (:func:`aura.reasoning.update`): a matching finding
-raises the taught cause, a contrary one lowers it, and no case overrides the operator's answer.
+it: once a dialog at most, and only where it tells nearly as much as the catalogue's own check (each such look
+cost the development seasons more turns than the findings it recorded gave back). Where the catalogue asks nothing
+(the leader is put to the operator), nothing is asked. The answer is weighed as any other
+(:func:`aura.reasoning.update`): a matching finding raises the taught cause, a contrary one lowers it, and no case
+overrides the operator's answer.
 """
 
 from collections.abc import Iterable, Mapping, Sequence
@@ -24,7 +27,6 @@ TOP = 2
 LEAD = 0.1
 EXPLORE = True  # where its cases showed no telling finding, try a check none of them was asked
 EXPLORE_SHARE = 0.7  # ... if it tells at least this share of what the catalogue's own check would
-NOISE = 0.1  # the dialog's answer noise, for the gains compared
 # Whether a taught cause's check is asked where the catalogue would ask nothing (the leader put to the operator).
 WHEN_SETTLED = False
 
@@ -77,8 +79,8 @@ def untried(label: str, taxonomy: Taxonomy, model: LabelModel | None, asked: Ite
     return sorted(best, key=lambda c: (-round(best[c], 2), -len(taxonomy.checks[c].answers), order[c]))
 
 
-def _gain(check_id: str, belief: Mapping[str, float], taxonomy: Taxonomy) -> float:
-    return reasoning.information_gain(belief, taxonomy.checks[check_id], NOISE, taxonomy)
+def _gain(check_id: str, belief: Mapping[str, float], taxonomy: Taxonomy, noise: float) -> float:
+    return reasoning.information_gain(belief, taxonomy.checks[check_id], noise, taxonomy)
 
 
 def model_of(label: str, models: Sequence[LabelModel]) -> LabelModel | None:
@@ -89,7 +91,7 @@ def model_of(label: str, models: Sequence[LabelModel]) -> LabelModel | None:
 
 def taught_check(belief: Mapping[str, float], taxonomy: Taxonomy, models: Sequence[LabelModel],
                  asked: Iterable[str], contributions: Mapping[str, float] | None = None, *,
-                 catalogue: str | None = "") -> str | None:
+                 catalogue: str | None = "", noise: float = 0.1) -> str | None:
     """The check to ask for the likeliest taught cause among the leads (see the module), or None: then the
     catalogue's own choice ``catalogue`` stands. Where the catalogue asks nothing (None: no check tells the leads
     apart, the leader is put to the operator), nothing is asked either: the operator confirms or names the cause.
@@ -104,9 +106,9 @@ def taught_check(belief: Mapping[str, float], taxonomy: Taxonomy, models: Sequen
         shown = any(a != taxonomy.checks[c].normal for c, a in findings.items() if c in taxonomy.checks)
         if found is None and EXPLORE and not shown and all(c in findings for c in done):
             # tried where it costs the dialog little: told nearly as much as the catalogue's own check tells
-            floor = EXPLORE_SHARE * _gain(catalogue, belief, taxonomy) if catalogue else 0.0
+            floor = EXPLORE_SHARE * _gain(catalogue, belief, taxonomy, noise) if catalogue else 0.0
             found = next((c for c in untried(label, taxonomy, model, done, contributions or {})
-                          if _gain(c, belief, taxonomy) >= floor), None)
+                          if _gain(c, belief, taxonomy, noise) >= floor), None)
         if found is not None:
             return found
     return None
