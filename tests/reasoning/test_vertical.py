@@ -53,10 +53,13 @@ def held_events() -> dict[str, Anomaly]:
             pass
 
     out = {}
-    for label, fault, seed in (("buoyancy_loss", "buoyancy_loss:mass=0.5", 52005),
-                               ("depth_sensor_drift", "depth_sensor_drift:rate=-0.12", 52055)):
-        anomaly = detect(ScenarioSpec(fault=fault, profile="hover", seed=seed), Quiet())  # type: ignore[arg-type]
-        assert anomaly is not None and anomaly.test == "outputs"
+    for label, fault, seeds in (("buoyancy_loss", "buoyancy_loss:mass=0.5", range(52005, 52010)),
+                                ("depth_sensor_drift", "depth_sensor_drift:rate=-0.12", range(52055, 52060))):
+        # the first of a few dives that the outputs test raised (a residual can come first: the drift shows in climb)
+        raised = (detect(ScenarioSpec(fault=fault, profile="hover", seed=seed), Quiet())  # type: ignore[arg-type]
+                  for seed in seeds)
+        anomaly = next((a for a in raised if a is not None and a.test == "outputs"), None)
+        assert anomaly is not None, f"the outputs test raised none of {fault}'s dives"
         out[label] = anomaly
     return out
 
