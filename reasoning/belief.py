@@ -55,9 +55,6 @@ def indifferent(label: str, taxonomy: Taxonomy | None) -> bool:
 # An operator overlooks a sign that is there more often than they report one that is not (a snagged tether
 # felt slack is likelier than a free one felt caught): a finding that is not there is this share as likely.
 FALSE_FINDING_SHARE = 0.2
-# A taught cause on a check its cases showed no finding on: the abnormal answers spread evenly (measured:
-# EVALUATION.md, "The check that tells a taught cause").
-TAUGHT_SPREAD = True
 
 
 def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Taxonomy | None = None) -> float:
@@ -76,8 +73,9 @@ def likelihood(check: Check, label: str, answer: str, noise: float, taxonomy: Ta
         described = [k for k, f in taxonomy.faults.items() if not f.learned] if taxonomy is not None else []
         if not described:
             return 1.0 / n
-        if TAUGHT_SPREAD and label != UNKNOWN:  # a taught cause is none of the catalogued ones: it is as likely
-            # as they are to show nothing, but no likelier to show one of their findings than any other
+        if label != UNKNOWN:  # a taught cause is none of the catalogued ones: it is as likely as they are to show
+            # nothing, but no likelier to show one of their findings than any other (measured: EVALUATION.md, "The
+            # check that tells a taught cause")
             normal = sum(likelihood(check, k, check.normal, noise) for k in described) / len(described)
             return normal if answer == check.normal else (1.0 - normal) / (n - 1)
         return sum(likelihood(check, k, answer, noise) for k in described) / len(described)

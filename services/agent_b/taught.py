@@ -25,10 +25,9 @@ from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
 # the development seasons (EVALUATION.md).
 TOP = 2
 LEAD = 0.1
-EXPLORE = True  # where its cases showed no telling finding, try a check none of them was asked
-EXPLORE_SHARE = 0.7  # ... if it tells at least this share of what the catalogue's own check would
-# Whether a taught cause's check is asked where the catalogue would ask nothing (the leader put to the operator).
-WHEN_SETTLED = False
+# Where its cases showed no telling finding, a check none of them was asked is tried if it tells at least this share
+# of what the catalogue's own check would.
+EXPLORE_SHARE = 0.7
 
 
 def taught_leads(belief: Mapping[str, float], taxonomy: Taxonomy) -> list[str]:
@@ -96,7 +95,7 @@ def taught_check(belief: Mapping[str, float], taxonomy: Taxonomy, models: Sequen
     catalogue's own choice ``catalogue`` stands. Where the catalogue asks nothing (None: no check tells the leads
     apart, the leader is put to the operator), nothing is asked either: the operator confirms or names the cause.
     A check none of its cases tried is asked once a dialog at most (each costs the pilot a look)."""
-    if catalogue is None and not WHEN_SETTLED:
+    if catalogue is None:
         return None
     done = list(asked)
     for label in taught_leads(belief, taxonomy):
@@ -104,7 +103,7 @@ def taught_check(belief: Mapping[str, float], taxonomy: Taxonomy, models: Sequen
         findings = model.findings if model else {}
         found = telling(label, belief, taxonomy, findings, done)
         shown = any(a != taxonomy.checks[c].normal for c, a in findings.items() if c in taxonomy.checks)
-        if found is None and EXPLORE and not shown and all(c in findings for c in done):
+        if found is None and not shown and all(c in findings for c in done):
             # tried where it costs the dialog little: told nearly as much as the catalogue's own check tells
             floor = EXPLORE_SHARE * _gain(catalogue, belief, taxonomy, noise) if catalogue else 0.0
             found = next((c for c in untried(label, taxonomy, model, done, contributions or {})
