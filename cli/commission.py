@@ -54,8 +54,12 @@ def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHAR
     return events == 0 and exceed <= share * samples
 
 
-# Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered.
-NEEDED_MIN = {"hover": 1.0, "forward/reverse": 1.0, "strafe": 0.5, "yaw turn": 1.0, "descent": 0.5, "climb": 0.5}
+# Manoeuvres a commissioning should see, with the minutes each needs before the profile says it is covered: what
+# 10 min of each simulated pilot profile flies, where development vehicles' held-out nominal running raised 0.32
+# false alarms per hour (2 min per profile, a fifth of these: 7.6; EVALUATION.md, "Commissioned models that know
+# how little they saw"). Strafe is not measured alone and takes forward/reverse's: on ArduSub SITL a model whose
+# logs held 50 s of strafes raised four false alarms in a held-out dive's 97 s of them.
+NEEDED_MIN = {"hover": 20.0, "forward/reverse": 10.0, "strafe": 10.0, "yaw turn": 7.0, "descent": 4.0, "climb": 4.0}
 STICK_US = 25.0  # a stick further off neutral than this is commanded
 # The current sensor is fitted only where the table's draw varied at least this much (A, standard deviation).
 MIN_DRAW_SPREAD_A = 0.5

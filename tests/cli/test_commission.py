@@ -36,11 +36,13 @@ def test_manoeuvres_by_stick() -> None:
 
 
 def test_a_hover_only_commissioning_is_told_to_fly_turns() -> None:
-    seen = coverage([(_sample(0.1 * i), None) for i in range(1200)])  # two minutes of hover
-    assert seen == {"hover": pytest.approx(2.0, abs=0.01)}
+    seen = coverage([(_sample(0.1 * i), None) for i in range(12600)])  # 21 minutes of hover
+    assert seen == {"hover": pytest.approx(21.0, abs=0.01)}
     needs = still_needed(seen)
     assert any("yaw turn" in n for n in needs) and not any("hover" in n for n in needs)
     assert len(needs) == len(NEEDED_MIN) - 1
+    # two minutes of hover made models that raised false alarms on development vehicles: not covered
+    assert any("hover" in n for n in still_needed({"hover": 2.0}))
 
 
 def test_the_current_sensor_is_learnt_only_where_the_draw_varies() -> None:
