@@ -72,7 +72,7 @@ class Sensors:
             q=s.q + sg[4] * n[4],
             r=s.r + sg[5] * n[5],
             depth=s.depth - drift + sg[6] * n[6],
-            climb=-s.vd + e.depth_drift_rate * (drift > 0.0) + sg[8] * n[8],
+            climb=-s.vd + e.depth_drift_rate * (t > e.depth_drift_since) + sg[8] * n[8],
             heading=yaw % (2.0 * math.pi),
             pressure_depth=s.depth - drift + sg[7] * n[7],
             vn=s.vn + sg[9] * n[9],

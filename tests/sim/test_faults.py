@@ -82,6 +82,10 @@ def test_sensor_faults_bend_the_measurements_not_the_state() -> None:
     assert math.degrees(m.yaw) == pytest.approx(20.0) and m.r == 0.0
     assert m.depth == pytest.approx(5.0 - 0.05 * 20.0)
     assert m.climb == pytest.approx(0.05)
+    # a reading drifting deeper reads as a sink, as the climb an autopilot derives from its depth sensor does
+    deeper = sensors.measure(LEVEL, 30.0, 15.8, effects("depth_sensor_drift:rate=-0.05"))
+    assert deeper.depth == pytest.approx(5.0 + 0.05 * 20.0) and deeper.climb == pytest.approx(-0.05)
+    assert sensors.measure(LEVEL, 5.0, 15.8, effects("depth_sensor_drift:rate=-0.05")).climb == 0.0  # before onset
 
 
 def run_with(fault: str, mode: str, rc: tuple[float, ...], seconds: float = 20.0):  # type: ignore[no-untyped-def]
