@@ -16,7 +16,7 @@ import msgspec
 
 from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, LabelModel, RetrievedCase
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
-from aura.reasoning import alike, label_models
+from aura.reasoning import alike, label_models, standing
 from aura.reasoning.cases import DEFAULT_WEIGHTS, Weights, relevant
 from aura.reasoning.clues import CUE_TEXT, cues
 from aura.reasoning.signature import clamp, ramp
@@ -190,6 +190,7 @@ def rank(
     nearest: dict[str, float] = {}
     for case in near:
         nearest.setdefault(case.label, case.score)
+    lead = max(patterns, key=lambda k: patterns[k], default=None)
     for case in near:
         if case.label == "false_alarm":
             continue
@@ -204,6 +205,8 @@ def rank(
             # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
             floor = max([weights.min_case_score, *(v for k, v in nearest.items() if k != case.label)])
+            if case.score >= label_models.TWIN[0]:  # a twin is the operator's reading of this very signature
+                floor = weights.min_case_score
             closeness = clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
             if case.alike is not None:  # and only as far as a case this alike is of the anomaly's cause
                 closeness *= ramp(case.alike, weights.alike_ramp)
@@ -212,6 +215,7 @@ def rank(
         trust = ramp(case.score, weights.case_ramp)
         if case.alike is not None:
             trust = min(trust, ramp(case.alike, weights.alike_ramp))
+        trust *= standing.beyond_leaders_case(case, lead, nearest, weights.case_ramp)
         scores[case.label] += credence * weights.case_weight * trust / (1 + n)
         cited[case.label].append(case.case_id)
         means = "" if case.alike is None else f"; {case.alike:.0%} of anomalies this alike share its cause"

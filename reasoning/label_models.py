@@ -33,6 +33,7 @@ from aura.common.schemas import (
     from_builtins,
 )
 from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
+from aura.reasoning.signature import ramp
 
 # How strongly the taxonomy's weights hold (the L2 penalty per squared unit of weight change; each case counts
 # one unit of log loss). Chosen on the development season (`aura bench learning --seed 7`), see EVALUATION.md.
@@ -48,6 +49,10 @@ CATALOGUED = "none"
 # The fit reads at most this many cases of a cause, the most recent: its cost grows with them (a memory of 5,000
 # cases took 38 s, past the half second Agent A waits for memory), and by then the prior hardly counts.
 PER_CAUSE = 50
+# A cause outside the taxonomy holds its fitted weights as far as its cases agree (:func:`agreement`): none below the
+# first, in full from the second. On the development seasons a thruster spinning backwards, met on another thruster
+# each time, gave 0.0-0.2; a lost trim weight 0.6-0.7 (EVALUATION.md, "A memory that never makes a diagnosis worse").
+AGREE = (0.25, 0.5)
 KEEP = 0.01  # weight changes smaller than this are left out of the payload
 NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
 
@@ -150,13 +155,34 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     counts = {k: sum(1 for e in examples if e.label == k) for k in labels}
     models = []
     for i, label in enumerate(labels):
-        delta = {c: round(float(fitted[i, j] - w0[i, j]), 3) for j, c in enumerate(CUES)
-                 if abs(fitted[i, j] - w0[i, j]) >= KEEP}
+        # a cause outside the taxonomy has no pattern but its cases': it holds only as far as they agree
+        held = ramp(agreement([e for e in examples if e.label == label]), AGREE) if label in outside else 1.0
+        delta = {c: round(float(held * (fitted[i, j] - w0[i, j])), 3) for j, c in enumerate(CUES)
+                 if abs(held * (fitted[i, j] - w0[i, j])) >= KEEP}
         findings = _findings([e for e in examples if e.label == label], taxonomy) if label in outside else {}
         if delta or findings:
             models.append(LabelModel(label=label, cases=counts[label], weights=delta, learned=label in outside,
                                      findings=findings))
     return models
+
+
+def agreement(examples: Sequence[Example]) -> float:
+    """How far a cause's confirmed cases show the same cues: the mean cosine of their cue vectors over each pair, in
+    [0, 1]; 1 for a single case (nothing yet says it varies). A taught cause whose cases share no cue (a thruster
+    spinning backwards met on another thruster each time, 0.0-0.2 on the development seasons, where a lost trim
+    weight's are 0.6-0.7) has taught no pattern, only instances (EVALUATION.md, "A memory that never makes a
+    diagnosis worse")."""
+    if len(examples) < 2:
+        return 1.0
+    total, pairs = 0.0, 0
+    for i, a in enumerate(examples):
+        for b in examples[i + 1:]:
+            shared = [k for k in a.cues if k in b.cues and math.isfinite(a.cues[k]) and math.isfinite(b.cues[k])]
+            u, v = [a.cues[k] for k in shared], [b.cues[k] for k in shared]
+            nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
+            total += max(0.0, sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu and nv else 0.0
+            pairs += 1
+    return total / pairs
 
 
 def _findings(examples: Sequence[Example], taxonomy: Taxonomy) -> dict[str, str]:
