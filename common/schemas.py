@@ -199,6 +199,8 @@ class LabelModel(msgspec.Struct, kw_only=True):
     learned: bool = False  # a cause outside the taxonomy
     # a cause outside the taxonomy: what the pilot found on the catalogue's checks on its cases (check -> answer)
     findings: dict[str, str] = {}
+    # a cause outside the taxonomy: how far its cases show the same cues (1: one case, or all alike)
+    agreement: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1.0
 
 
 class Characterisation(Envelope, kw_only=True):

@@ -73,14 +73,19 @@ def parse(text: str, name: str = "alike.toml") -> Calibration:
     return found
 
 
-def probability(where: float, shown: float, label: str, calibration: Calibration | None = None) -> float:
+def probability(where: float, shown: float, label: str, calibration: Calibration | None = None, *,
+                agrees: bool = False) -> float:
     """The probability that an anomaly has the cause of a confirmed case of ``label``, from the two halves of their
     similarity (:func:`~aura.reasoning.cases.components`).
 
     A label the calibration never saw (a cause an operator taught) is trusted as the least reliable label it did
     see: nothing says its neighbours share its cause, and a taught cause whose signature differs from one case to
     the next (a thruster spinning backwards, met on another thruster each time) has cases alike to any cause's.
-    Measured on the development seasons (EVALUATION.md, "Where a second encounter loses its points").
+    Measured on the development seasons (EVALUATION.md, "Where a second encounter loses its points"). But a taught
+    cause whose several cases show the same cues (``agrees``, aura.reasoning.label_models.agreeing: a lost trim weight)
+    is trusted as the calibrated labels are on the whole: its cases 0.8 alike or more were of its cause 12 times in 12
+    on the development seasons, where the least reliable label's model said 0.1-0.4 (EVALUATION.md, "A memory that
+    never makes a diagnosis worse").
     """
     found = calibration or load()
     if not (math.isfinite(where) and math.isfinite(shown)):
@@ -88,7 +93,7 @@ def probability(where: float, shown: float, label: str, calibration: Calibration
     model = found.labels.get(label)
     if model is not None:
         return model.probability(where, shown)
-    if found.labels:
+    if found.labels and not agrees:
         return min(m.probability(where, shown) for m in found.labels.values())
     return found.overall.probability(where, shown)
 

@@ -2,7 +2,7 @@
 
 import contextlib
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import msgspec
 
@@ -113,12 +113,14 @@ def components(a: Anomaly, b: Anomaly) -> tuple[float, float]:
             _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
 
 
-def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCase | None:
+def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None,
+                  agreeing: Collection[str] = ()) -> RetrievedCase | None:
     """A memory hit as a retrieved case, or None when it carries no usable label.
 
     Memory's hit payload is the stored case: its confirmed label (``label``, or ``root_cause.label``),
     its lesson (``lesson`` or ``corrected_characterisation``) and its anomaly. Given the anomaly at hand
-    and a case that carries its own, the score is their :func:`similarity`; otherwise memory's score.
+    and a case that carries its own, the score is their :func:`similarity`; otherwise memory's score. ``agreeing``:
+    the taught causes whose cases agree (aura.reasoning.label_models.agreeing), as the calibration trusts them.
     """
     payload = hit.payload
     label = payload.get("label")
@@ -137,7 +139,7 @@ def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCa
 
         with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
             where, shown = components(anomaly, msgspec.convert(stored, Anomaly))
-            score, alike = blend(where, shown), probability(where, shown, label)
+            score, alike = blend(where, shown), probability(where, shown, label, agrees=label in agreeing)
     led = payload.get("led")
     overturned = led.get("label") if isinstance(led, Mapping) else None
     overturned = overturned if isinstance(overturned, str) and overturned not in (label, UNKNOWN) else None

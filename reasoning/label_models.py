@@ -156,13 +156,14 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     models = []
     for i, label in enumerate(labels):
         # a cause outside the taxonomy has no pattern but its cases': it holds only as far as they agree
-        held = ramp(agreement([e for e in examples if e.label == label]), AGREE) if label in outside else 1.0
+        agreed = agreement([e for e in examples if e.label == label]) if label in outside else 1.0
+        held = ramp(agreed, AGREE)
         delta = {c: round(float(held * (fitted[i, j] - w0[i, j])), 3) for j, c in enumerate(CUES)
                  if abs(held * (fitted[i, j] - w0[i, j])) >= KEEP}
         findings = _findings([e for e in examples if e.label == label], taxonomy) if label in outside else {}
         if delta or findings:
             models.append(LabelModel(label=label, cases=counts[label], weights=delta, learned=label in outside,
-                                     findings=findings))
+                                     findings=findings, agreement=round(min(1.0, max(0.0, agreed)), 3)))
     return models
 
 
@@ -183,6 +184,12 @@ def agreement(examples: Sequence[Example]) -> float:
             total += max(0.0, sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu and nv else 0.0
             pairs += 1
     return total / pairs
+
+
+def agreeing(models: Iterable[LabelModel]) -> frozenset[str]:
+    """The causes outside the taxonomy whose several cases agree (``AGREE[1]`` or more, :func:`agreement`): their
+    cases are trusted as cases of a calibrated cause are on the whole (aura.reasoning.alike.probability)."""
+    return frozenset(m.label for m in _causes(models) if m.learned and m.cases >= 2 and m.agreement >= AGREE[1])
 
 
 def _findings(examples: Sequence[Example], taxonomy: Taxonomy) -> dict[str, str]:

@@ -308,7 +308,7 @@ def cases_from_replies(replies: Sequence[bytes], timeout_s: float,
         if result.error:
             problems.append(f"memory reported: {result.error}")
         for hit in result.hits:
-            case = reasoning.case_from_hit(hit, anomaly)
+            case = reasoning.case_from_hit(hit, anomaly, label_models.agreeing(result.models))
             if anomaly is None and isinstance(hit.payload.get("anomaly"), dict):
                 _unscored.warning("unscored", "memory's hits are kept with memory's own scores (its fused rank, "
                                   "not a similarity): pass the anomaly to cases_from_replies to judge relevance")

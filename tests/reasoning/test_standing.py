@@ -3,12 +3,16 @@ no nearer than its own, a correction still teaches, and a taught cause whose cas
 
 import random
 
+import msgspec
+
 from aura import reasoning
-from aura.common.schemas import RetrievedCase
+from aura.common.schemas import Anomaly, RetrievedCase, SearchHit, SearchResult, encode, to_builtins
 from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.samples import TYPICAL, build, jittered
-from aura.reasoning import label_models, standing
+from aura.reasoning import alike, label_models, standing
+from aura.reasoning.cases import components
 from aura.reasoning.label_models import Example
+from aura.services.agent_a.characterise import cases_from_replies
 
 TAXONOMY = load_taxonomy()
 SNAG = build(jittered(TYPICAL["tether_snag"], random.Random(0)))
@@ -76,3 +80,25 @@ def test_a_taught_cause_whose_cases_share_no_cue_teaches_no_pattern() -> None:
     assert label_models.agreement(alike) >= label_models.AGREE[1]
     assert next(m for m in label_models.fit(alike, TAXONOMY) if m.label == "ballast_weight_lost").weights
     assert label_models.agreement(scattered[:1]) == 1.0
+
+
+def test_a_taught_cause_whose_cases_agree_is_trusted_as_a_calibrated_cause_and_one_whose_cases_scatter_is_not() -> None:
+    alike_ones = _examples("ballast_weight_lost", ["buoyancy_loss", "buoyancy_loss", "buoyancy_loss"])
+    scattered = _examples("thruster_spinning_backwards", ["magnetic_interference", "buoyancy_loss", "payload_shift"])
+    models = label_models.fit([*alike_ones, *scattered], TAXONOMY)
+    by_label = {m.label: m for m in models}
+    assert by_label["ballast_weight_lost"].agreement >= label_models.AGREE[1]
+    assert label_models.agreeing(models) == {"ballast_weight_lost"}
+    assert label_models.agreeing([msgspec.structs.replace(by_label["ballast_weight_lost"], cases=1)]) == frozenset()
+    stored = to_builtins(build(TYPICAL["buoyancy_loss"], anomaly_id="old"))
+    now = build(jittered(TYPICAL["buoyancy_loss"], random.Random(4)))
+    hit = SearchHit(id="c1", score=1 / 61, payload={"label": "ballast_weight_lost", "anomaly": stored})
+    trusted = reasoning.case_from_hit(hit, now, label_models.agreeing(models))
+    least = reasoning.case_from_hit(hit, now)
+    assert trusted is not None and least is not None and trusted.alike is not None and least.alike is not None
+    where, shown = components(now, msgspec.convert(stored, Anomaly))
+    assert trusted.alike == alike.load().overall.probability(where, shown) and trusted.alike > least.alike
+    # the memory's reply carries it to Agent A, which reads the cases with it
+    reply = encode(SearchResult(vehicle="rov1", t=0.0, hits=[hit], models=models))
+    cases, _ = cases_from_replies([reply], 1.0, now)
+    assert cases[0].alike == trusted.alike
