@@ -15,7 +15,9 @@ its dialogs worse: its hand-fitted pattern (118 simulated faults a seed) knows m
 the evidence: a cause whose hand-set pattern speaks against the anomaly (its taxonomy score below ``AGAINST``)
 takes no lift from what was learned, and a retrieved case of a cause the patterns rule out (``RULED_OUT`` nats
 below the best) loses its weight, unless it is a twin of the anomaly (``TWIN``): the operator's reading of this
-very signature, a correction the next anomaly like it must not repeat.
+very signature, a correction the next anomaly like it must not repeat. A cause outside the taxonomy holds its fitted
+weights only as far as its cases show the same cues (:func:`agreement`, ``AGREE``): one met on another thruster each
+time has taught instances, not a pattern.
 """
 
 import math
