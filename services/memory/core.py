@@ -271,7 +271,11 @@ class Memory:
         if not isinstance(example, Example):
             return example
         t = payload.get("t")
-        self._examples[str(payload.get("case_id"))] = (float(t) if isinstance(t, (int, float)) else 0.0, example)
+        dated = (float(t) if isinstance(t, (int, float)) else 0.0, example)
+        case = str(payload.get("case_id"))
+        if self._examples.get(case) == dated:
+            return None  # the same case delivered again: nothing to refit, and the next search is not kept waiting
+        self._examples[case] = dated
         if fit_now:
             self._models = None
             self.models()

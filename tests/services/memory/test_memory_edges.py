@@ -95,3 +95,13 @@ def test_memory_labels_shows_a_description_without_obeying_it(tmp_path: Any) -> 
     assert result.exit_code == 0, result.output
     assert "\x1b" not in result.output and "\x07" not in result.output
     assert "\\x1b[2J" in result.output and "weight gone" in result.output and "more characters" in result.output
+
+
+def test_the_same_diagnosis_delivered_again_is_not_fitted_again(memory: Memory, make_diagnosis: Any) -> None:
+    diagnosis = make_diagnosis(session="again-1")
+    assert memory.on_diagnosis(diagnosis).stored
+    fitted = memory.models()
+    assert memory.on_diagnosis(diagnosis).stored  # a redelivery (the sender did not see the ack) is acked again
+    assert memory.models() is fitted  # ... and leaves the cause models as they were, not refitted
+    assert memory.on_diagnosis(make_diagnosis(session="again-2")).stored
+    assert memory.models() is not fitted  # a new case is taken in
