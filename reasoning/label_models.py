@@ -62,7 +62,7 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
     """A stored case payload as a (label, cues) example; None for a case that names no cause (a false alarm), or
     why it cannot be read: a case from an older version may lack its anomaly or carry another shape of it, and is
     left out of the fit (never out of memory)."""
-    from aura.reasoning import cues
+    from aura.reasoning.stored_cues import case_cues
 
     label, raw = payload.get("label"), payload.get("anomaly")
     cid = str(payload.get("case_id", "?"))
@@ -74,7 +74,8 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
         anomaly = from_builtins(dict(raw), Anomaly)
     except (PayloadError, msgspec.ValidationError, TypeError, ValueError) as exc:
         return f"case {cid}: its anomaly cannot be read ({exc})"
-    values = {k: v for k, v in cues(anomaly).items() if math.isfinite(v)}
+    found, _ = case_cues(anomaly, payload)  # the window cues its case kept (what is left out: window_problems)
+    values = {k: v for k, v in found.items() if math.isfinite(v)}
     answers = payload.get("answers")
     said = {k: v for k, v in answers.items() if isinstance(k, str) and isinstance(v, str)} if isinstance(
         answers, Mapping) else {}
@@ -82,16 +83,25 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
 
 
 def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[Example], list[str]]:
-    """Stored case payloads as examples, and what could not be read (one line per case left out)."""
+    """Stored case payloads as examples, and what could not be read (one line per case left out, or per window cue
+    left out of a case's example)."""
     found: list[Example] = []
     problems: list[str] = []
     for payload in payloads:
         example = example_from_payload(payload)
         if isinstance(example, Example):
             found.append(example)
+            problems += window_problems(payload)
         elif example is not None:
             problems.append(example)
     return found, problems
+
+
+def window_problems(payload: Mapping[str, Any]) -> list[str]:
+    """What of a stored case's window cues cannot be read, and is left out of its example."""
+    from aura.reasoning.stored_cues import stored_window
+
+    return stored_window(payload)[1]
 
 
 def latest(dated: Iterable[tuple[float, Example]], per_cause: int | None = None) -> list[Example]:

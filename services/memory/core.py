@@ -26,7 +26,7 @@ from aura.common.schemas import (
     inflated,
 )
 from aura.common.taxonomy import load_taxonomy
-from aura.reasoning.label_models import Example, example_from_payload, fit, latest, prepare
+from aura.reasoning.label_models import Example, example_from_payload, fit, latest, prepare, window_problems
 from aura.services.memory.archive import Archive, ArchiveError, Labels, SessionRecord
 from aura.services.memory.config import MemorySettings
 from aura.services.memory.distill import case_from_payload, distil, verdict
@@ -270,6 +270,8 @@ class Memory:
         example = example_from_payload(payload)
         if not isinstance(example, Example):
             return example
+        for problem in window_problems(payload):
+            self._throttle.warning("window_cues", "%s (the case teaches the rest)", problem)
         t = payload.get("t")
         self._examples[str(payload.get("case_id"))] = (float(t) if isinstance(t, (int, float)) else 0.0, example)
         if fit_now:

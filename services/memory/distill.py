@@ -15,6 +15,8 @@ import msgspec
 
 from aura.common.schemas import Anomaly, Diagnosis, HeldVelocity, from_builtins, to_builtins
 from aura.common.taxonomy import UNKNOWN
+from aura.reasoning.stored_cues import KEY as WINDOW_CUES_KEY
+from aura.reasoning.stored_cues import read_window
 from aura.services.memory.signature import signature_of
 
 Verdict = Literal["distilled", "false_alarm", "rejected", "unknown_cause"]
@@ -122,6 +124,7 @@ def distil(diagnosis: Diagnosis) -> Case | None:
         "turns": diagnosis.turns,
         "anomaly_id": anomaly.id,
         "anomaly": anomaly_core(anomaly),
+        WINDOW_CUES_KEY: read_window(anomaly),  # read here: the stored anomaly loses its windows
         "first_characterisation": None if first is None else to_builtins(first),
         "corrected_characterisation": diagnosis.corrected_characterisation,
         "lesson": lesson_of(diagnosis),

@@ -122,3 +122,60 @@ def test_the_fit_reads_the_latest_cases_of_each_cause() -> None:
     kept = label_models.latest(dated, per_cause=2)
     assert [e.label for e in kept] == ["b", "b", "a", "a"]  # a's oldest (t=1) left out; oldest first
     assert label_models.latest(dated, per_cause=5) == [e for _, e in sorted(dated, key=lambda d: d[0])]
+
+
+MAG = "EKF3 IMU0 ground mag anomaly, yaw re-aligned"
+
+
+def stored_case(case_id: str, label: str, window_cues: object = None) -> dict[str, object]:
+    """A case as memory stores it: the anomaly without its window, and (if given) the window cues read from it."""
+    anomaly = to_builtins(build(TYPICAL["magnetic_interference"], statustext=MAG))
+    anomaly.pop("window_real")
+    payload: dict[str, object] = {"case_id": case_id, "label": label, "anomaly": anomaly}
+    if window_cues is not None:
+        payload["window_cues"] = window_cues
+    return payload
+
+
+def test_a_stored_case_teaches_the_cues_of_its_window_and_an_older_one_reads_as_before() -> None:
+    whole = build(TYPICAL["magnetic_interference"], statustext=MAG)
+    assert reasoning.cues(whole)["mag_statustext"] == 1.0
+    from aura.reasoning.stored_cues import read_window
+
+    kept = read_window(whole)
+    assert kept is not None
+    examples, problems = label_models.examples_from_payloads([stored_case("new", "compass_cable", kept),
+                                                              stored_case("old", "compass_cable")])
+    assert not problems
+    assert examples[0].cues["mag_statustext"] == 1.0  # read from the window when the case was distilled
+    assert examples[1].cues["mag_statustext"] == 0.0  # a case from before: its window is gone, as before
+    assert {k: v for k, v in examples[0].cues.items() if k != "mag_statustext"} == {
+        k: v for k, v in examples[1].cues.items() if k != "mag_statustext"}
+
+
+def test_window_cues_that_are_not_finite_or_not_cues_are_left_out_with_a_reason() -> None:
+    odd = {"mag_statustext": math.nan, "thrust_line": "high", "lift_against": 0.5, "heading": 1.0,
+           "thrust_beyond": 3.0, "heading_off_gyro": True}
+    examples, problems = label_models.examples_from_payloads([stored_case("odd", "compass_cable", odd),
+                                                              stored_case("list", "compass_cable", [1.0])])
+    assert len(examples) == 2  # nothing lost: each case still teaches what it can
+    assert examples[0].cues["lift_against"] == 0.5
+    assert examples[0].cues["mag_statustext"] == 0.0 and examples[0].cues["heading_off_gyro"] == 0.0
+    assert all(math.isfinite(v) and 0.0 <= v <= 1.0 for e in examples for v in e.cues.values())
+    assert len(problems) == 6 and all(p.startswith(("case odd", "case list")) for p in problems)
+    assert any("'mag_statustext'" in p and "nan" in p for p in problems)
+    assert any("not a table" in p for p in problems)
+
+
+def test_the_fit_learns_a_taught_cause_from_its_window_cues() -> None:
+    whole = build(TYPICAL["magnetic_interference"], statustext=MAG)
+    from aura.reasoning.stored_cues import read_window
+
+    taught = [stored_case(f"c{i}", "compass_cable", read_window(whole)) for i in range(3)]
+    others = [stored_case(f"o{i}", "magnetic_interference", {"mag_statustext": 0.0}) for i in range(3)]
+    examples, _ = label_models.examples_from_payloads([*taught, *others])
+    models = {m.label: m for m in label_models.fit(examples, TAXONOMY)}
+    assert models["compass_cable"].weights.get("mag_statustext", 0.0) > 0.5
+    old, _ = label_models.examples_from_payloads([stored_case(f"c{i}", "compass_cable") for i in range(3)])
+    before = {m.label: m for m in label_models.fit(old, TAXONOMY)}
+    assert "mag_statustext" not in before["compass_cable"].weights  # what a windowless case could not teach

@@ -1,6 +1,8 @@
 """Memory's logic against the real qdrant-client in local mode: storing, acknowledging, retrieving."""
 
+import dataclasses
 import json
+import math
 import random
 import uuid
 from pathlib import Path
@@ -288,6 +290,21 @@ def test_a_case_from_an_older_version_teaches_nothing_and_is_kept(memory: Memory
     assert taught["water_current"] == 1 and taught.get("tether_snag", 0) == 0  # unreadable: it teaches nothing
     assert "case old-1: its anomaly cannot be read" in caplog.text
     assert memory.store.count("cases") == 2
+
+
+def test_an_imported_case_with_window_cues_that_are_not_numbers_teaches_the_rest(
+        memory: Memory, make_diagnosis, caplog: pytest.LogCaptureFixture) -> None:
+    from aura.services.memory.distill import distil
+
+    case = distil(make_diagnosis("battery_sag", "s-w", new=True, description="sagged", pattern="tether_snag"))
+    assert case is not None and memory.store is not None
+    payload = {**case.payload, "window_cues": {"lift_against": math.inf, "thrust_line": 0.7}}
+    memory.store.upsert_cases([dataclasses.replace(case, payload=payload)])  # as `aura memory import` stores it
+    memory.close()
+    assert memory.open()
+    taught = {m.label: m.cases for m in memory.search("cases", SearchQuery(text="sag", k=5)).models}
+    assert taught["battery_sag"] == 1
+    assert "window_cues['lift_against'] = inf is not a cue in [0, 1], left out" in caplog.text
 
 
 def test_the_cause_models_read_the_latest_cases_of_each_cause_and_are_fitted_before_the_next_search(

@@ -84,3 +84,27 @@ def test_what_the_hold_test_saw_stays_with_the_case(make_diagnosis) -> None:
     d.anomaly.held = HeldVelocity(surge_before=math.inf, sway_before=0.0, surge_now=0.5, sway_now=0.0)
     case = distil(d)
     assert case is not None and case.payload["anomaly"]["held"] is None
+
+
+def test_a_case_keeps_the_cues_read_from_its_window(make_diagnosis) -> None:
+    import json
+
+    from aura.lab.fakes.samples import TYPICAL, build
+    from aura.reasoning import cues
+    from aura.reasoning.clues import WINDOW_CUES
+    from aura.services.memory.transfer import export_line, read_cases
+
+    anomaly = build(TYPICAL["magnetic_interference"], statustext="EKF3 IMU0 ground mag anomaly, yaw re-aligned")
+    case = distil(make_diagnosis("magnetic_interference", anomaly=anomaly))
+    assert case is not None
+    assert "window_real" not in case.payload["anomaly"]
+    kept = case.payload["window_cues"]
+    assert set(kept) == WINDOW_CUES and kept["mag_statustext"] == 1.0 == cues(anomaly)["mag_statustext"]
+    json.dumps(case.payload, allow_nan=False)
+    (again,), problems = read_cases(export_line(case.id, case.payload))  # an export and its import
+    assert not problems and again.payload["window_cues"] == kept
+
+
+def test_an_anomaly_without_a_window_keeps_no_window_cues(make_diagnosis) -> None:
+    case = distil(make_diagnosis("tether_snag"))
+    assert case is not None and case.payload["window_cues"] is None
