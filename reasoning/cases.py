@@ -30,6 +30,9 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
 
 DEFAULT_WEIGHTS = Weights()
+# A stored case is compared on the window cues it kept (reasoning.stored_cues): on the development seasons its
+# neighbours this alike share its cause more often (EVALUATION.md, "A stored case keeps its window's cues").
+COMPARE_KEPT_WINDOW = True
 
 
 def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
@@ -101,13 +104,17 @@ def blend(where: float, shown: float) -> float:
     return 0.5 * where + 0.5 * shown
 
 
-def components(a: Anomaly, b: Anomaly) -> tuple[float, float]:
-    """The two halves of :func:`similarity`: the cosine of where MD² sits, and that of the cues."""
+def components(a: Anomaly, b: Anomaly, kept: Mapping[str, float] | None = None) -> tuple[float, float]:
+    """The two halves of :func:`similarity`: the cosine of where MD² sits, and that of the cues. ``kept``: the
+    window cues a stored case ``b`` kept (reasoning.stored_cues), compared where ``b`` has lost its window."""
     sa, sb = compared_shares(a), compared_shares(b)
     names = sorted(set(sa) | set(sb))
     ca, cb = cues(a), cues(b)
+    windowed = bool(b.window_real)
+    if kept is not None and not windowed:
+        cb, windowed = {**cb, **kept}, True
     # a stored case has lost its window: compare only the cues both can show
-    keys = SIMILARITY_CUES if a.window_real and b.window_real else tuple(
+    keys = SIMILARITY_CUES if a.window_real and windowed else tuple(
         k for k in SIMILARITY_CUES if k not in WINDOW_CUES)
     return (_cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names]),
             _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
@@ -134,9 +141,11 @@ def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCa
     stored = payload.get("anomaly")
     if anomaly is not None and isinstance(stored, Mapping) and isinstance(label, str):
         from aura.reasoning.alike import probability
+        from aura.reasoning.stored_cues import stored_window
 
         with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
-            where, shown = components(anomaly, msgspec.convert(stored, Anomaly))
+            kept = stored_window(payload)[0] if COMPARE_KEPT_WINDOW else None
+            where, shown = components(anomaly, msgspec.convert(stored, Anomaly), kept)
             score, alike = blend(where, shown), probability(where, shown, label)
     led = payload.get("led")
     overturned = led.get("label") if isinstance(led, Mapping) else None

@@ -45,6 +45,13 @@ TWIN = (0.95, 0.98)
 # Which learned lifts a cause the taxonomy describes takes: "all", "down" (only what lowers it), or "none" (its
 # hand-fitted pattern stands; the cases still count by similarity, and causes outside the taxonomy are learned).
 CATALOGUED = "none"
+# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause's model is fitted against their
+# patterns as they stand: fitted together, a described cause gave way on the taught cause's cases in the fit only,
+# and the taught cause stayed behind it in the ranking (EVALUATION.md, "A stored case keeps its window's cues").
+FIT_OUTSIDE_ALONE = True
+AGREE = 0.5  # ... where its cases agree (the mean cosine of their cues): a cause met as a different signature each time
+# (a thruster spinning backwards, on another thruster each time) would otherwise be read into every cause's anomalies
+OUTSIDE_STRENGTH = 1.0  # ... and held this many times more strongly toward nothing than STRENGTH holds the others
 # The fit reads at most this many cases of a cause, the most recent: its cost grows with them (a memory of 5,000
 # cases took 38 s, past the half second Agent A waits for memory), and by then the prior hardly counts.
 PER_CAUSE = 50
@@ -144,7 +151,7 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     w0 = np.array([[taxonomy.faults[k].cues.get(c, 0.0) if k in described else 0.0 for c in CUES] for k in labels])
     rows = np.arange(len(y))
 
-    def loss(flat: Any) -> tuple[float, Any]:
+    def loss(flat: Any, free: Any, strength: float) -> tuple[float, Any]:
         w = flat.reshape(w0.shape)
         s = np.concatenate([x @ w.T, np.full((len(y), 1), unknown_score)], axis=1)
         s = s - s.max(axis=1, keepdims=True)
@@ -153,10 +160,19 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
         onehot = np.zeros_like(p)
         onehot[rows, y] = 1.0
         nll = -float(np.log(np.maximum(p[rows, y], 1e-300)).sum())
-        grad = (p - onehot)[:, :-1].T @ x + 2.0 * strength * (w - w0)
+        grad = ((p - onehot)[:, :-1].T @ x + 2.0 * strength * (w - w0)) * free[:, None]
         return nll + strength * float(((w - w0) ** 2).sum()), grad.ravel()
 
-    fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    every = np.ones(len(labels))
+    fitted = minimize(loss, w0.ravel(), args=(every, strength), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    agreeing = [k for k in outside if _agreement(x[y == index[k]]) >= AGREE]
+    if agreeing and CATALOGUED == "none" and FIT_OUTSIDE_ALONE:
+        alone = np.array([1.0 if k in agreeing else 0.0 for k in labels])
+        start = np.where(alone[:, None] > 0.0, w0, fitted)
+        start[: len(described)] = w0[: len(described)]
+        again = minimize(loss, start.ravel(), args=(alone, strength * OUTSIDE_STRENGTH), jac=True,
+                         method="L-BFGS-B").x.reshape(w0.shape)
+        fitted[alone > 0.0] = again[alone > 0.0]
     counts = {k: sum(1 for e in examples if e.label == k) for k in labels}
     models = []
     for i, label in enumerate(labels):
@@ -167,6 +183,19 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
             models.append(LabelModel(label=label, cases=counts[label], weights=delta, learned=label in outside,
                                      findings=findings))
     return models
+
+
+def _agreement(rows: Any) -> float:
+    """How alike a cause's cases are in the cues: the mean cosine over their pairs (0 for fewer than two)."""
+    import numpy as np
+
+    if len(rows) < 2:
+        return 0.0
+    norms = np.linalg.norm(rows, axis=1)
+    unit = rows / np.where(norms > 0.0, norms, 1.0)[:, None]
+    pairs = unit @ unit.T
+    n = len(rows)
+    return float((pairs.sum() - np.trace(pairs)) / (n * (n - 1)))
 
 
 def _findings(examples: Sequence[Example], taxonomy: Taxonomy) -> dict[str, str]:

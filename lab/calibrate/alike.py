@@ -62,13 +62,15 @@ def stored(anomaly: "Anomaly") -> "Anomaly":
 def pairs(queries: Sequence[tuple[str, "Anomaly"]], memory: Sequence[tuple[str, "Anomaly"]],
           relevant: float = RELEVANT) -> list[Pair]:
     """Every query against every case of ``memory``, the pairs at least ``relevant`` alike."""
-    from aura.reasoning.cases import components
+    from aura.reasoning.cases import COMPARE_KEPT_WINDOW, components
+    from aura.reasoning.stored_cues import read_window
 
-    cases = [(label, stored(a)) for label, a in memory]
+    # compared as a live query meets a stored case: with the window cues the case kept
+    cases = [(label, stored(a), read_window(a) if COMPARE_KEPT_WINDOW else None) for label, a in memory]
     out = []
     for truth, anomaly in queries:
-        for label, case in cases:
-            where, shown = components(anomaly, case)
+        for label, case, kept in cases:
+            where, shown = components(anomaly, case, kept)
             if 0.5 * where + 0.5 * shown >= relevant:
                 out.append(Pair(truth, label, where, shown))
     return out

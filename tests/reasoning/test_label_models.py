@@ -179,3 +179,35 @@ def test_the_fit_learns_a_taught_cause_from_its_window_cues() -> None:
     old, _ = label_models.examples_from_payloads([stored_case(f"c{i}", "compass_cable") for i in range(3)])
     before = {m.label: m for m in label_models.fit(old, TAXONOMY)}
     assert "mag_statustext" not in before["compass_cable"].weights  # what a windowless case could not teach
+
+
+def test_a_taught_cause_is_fitted_against_the_described_causes_patterns_as_the_rules_use_them(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the rules take no lift of a described cause (CATALOGUED), so the taught cause's model alone must outscore them
+    cases = [example("ballast_weight_lost", "buoyancy_loss", s) for s in (1, 2)]
+    anomaly = build(jittered(TYPICAL["buoyancy_loss"], random.Random(9)))
+
+    def belief(alone: bool) -> float:
+        monkeypatch.setattr(label_models, "FIT_OUTSIDE_ALONE", alone)
+        models = label_models.fit(cases, TAXONOMY)
+        ranked = reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, models), models=models)
+        assert any(m.label == "buoyancy_loss" and m.weights for m in models)  # the described cause still reported
+        return reasoning.belief_of(ranked)["ballast_weight_lost"]
+
+    assert belief(True) > belief(False) + 0.1
+
+
+def test_a_taught_cause_met_as_a_different_signature_each_time_is_not_read_into_another_causes_anomaly(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # a thruster spinning backwards looks like a snag, a payload shift, a dead thruster: its cases do not agree
+    cases = [example("thruster_spinning_backwards", p, i)
+             for i, p in enumerate(("tether_snag", "payload_shift", "thruster_failure"))]
+    anomaly = build(jittered(TYPICAL["payload_shift"], random.Random(9)))
+
+    def belief(agree: float) -> dict[str, float]:
+        monkeypatch.setattr(label_models, "AGREE", agree)
+        models = label_models.fit(cases, TAXONOMY)
+        return reasoning.belief_of(reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, models), models=models))
+
+    assert belief(label_models.AGREE)["payload_shift"] > 0.9
+    assert belief(-1.0)["payload_shift"] < 0.5  # fitted alone all the same, it would take the payload shift's lead

@@ -212,6 +212,27 @@ def test_a_stored_case_without_its_window_is_as_similar_as_it_was() -> None:
     assert reasoning.similarity(live, live) == pytest.approx(1.0)
 
 
+def test_a_stored_case_is_compared_on_the_window_cues_it_kept() -> None:
+    from aura.common.schemas import to_builtins
+    from aura.reasoning.cases import components
+    from aura.reasoning.stored_cues import read_window
+
+    said = "EKF3 IMU0 ground mag anomaly, yaw re-aligned"
+    live = build(TYPICAL["magnetic_interference"], statustext=said)
+    other = build(TYPICAL["magnetic_interference"], statustext=said)  # the same, its STATUSTEXT aside
+    stored = msgspec.structs.replace(build(TYPICAL["magnetic_interference"]), window_real=[])
+    kept = read_window(other)
+    assert kept is not None and kept["mag_statustext"] == 1.0
+    quiet = build(TYPICAL["magnetic_interference"], statustext="all well")
+    # the query's STATUSTEXT meets the one its case kept, and a query without it no longer looks the same
+    assert components(live, stored, kept)[1] == pytest.approx(1.0)
+    assert components(quiet, stored, kept)[1] < components(quiet, stored)[1] == pytest.approx(1.0)
+    payload = {"label": "magnetic_interference", "anomaly": to_builtins(stored), "window_cues": kept}
+    hit = reasoning.case_from_hit(SearchHit(id="c1", score=0.5, payload=payload), quiet)
+    old = reasoning.case_from_hit(SearchHit(id="c1", score=0.5, payload={**payload, "window_cues": None}), quiet)
+    assert hit is not None and old is not None and hit.score < old.score == pytest.approx(1.0)
+
+
 def test_hits_from_memory_become_cases() -> None:
     good = SearchHit(id="c1", score=0.8, payload={"label": "payload_shift", "lesson": "ballast moved"})
     nested = SearchHit(id="c2", score=0.7, payload={"root_cause": {"label": "tether_snag"},
