@@ -92,7 +92,8 @@ def test_the_dialog_asks_the_taught_causes_telling_check_and_its_finding_raises_
         dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
         plain = characterisation_for(base, dialogs.taxonomy, seed=3)
         taught_cues = {k: v for k, v in reasoning.cues(plain.anomaly).items() if math.isfinite(v)}
-        models = label_models.fit([label_models.Example(LOST, taught_cues, {"vertical_idle_pwm": "holding_down"})] * 2,
+        # one case (two that agree would be fitted against the patterns as they stand, and lead the drag outright)
+        models = label_models.fit([label_models.Example(LOST, taught_cues, {"vertical_idle_pwm": "holding_down"})],
                                   load_taxonomy())
         return dialogs, dialogs.on_characterisation(msgspec.structs.replace(plain, models=models)).turns[-1]
 
