@@ -30,9 +30,6 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
 
 DEFAULT_WEIGHTS = Weights()
-# A stored case is compared on the window cues it kept (reasoning.stored_cues): on the development seasons its
-# neighbours this alike share its cause more often (EVALUATION.md, "A stored case keeps its window's cues").
-COMPARE_KEPT_WINDOW = True
 
 
 def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
@@ -144,8 +141,9 @@ def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None) -> RetrievedCa
         from aura.reasoning.stored_cues import stored_window
 
         with contextlib.suppress(msgspec.ValidationError):  # another shape: memory's own score stands
-            kept = stored_window(payload)[0] if COMPARE_KEPT_WINDOW else None
-            where, shown = components(anomaly, msgspec.convert(stored, Anomaly), kept)
+            # compared on the window cues it kept: on the development seasons its neighbours this alike share its
+            # cause more often (EVALUATION.md, "A stored case keeps its window's cues")
+            where, shown = components(anomaly, msgspec.convert(stored, Anomaly), stored_window(payload)[0])
             score, alike = blend(where, shown), probability(where, shown, label)
     led = payload.get("led")
     overturned = led.get("label") if isinstance(led, Mapping) else None

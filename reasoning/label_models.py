@@ -45,13 +45,12 @@ TWIN = (0.95, 0.98)
 # Which learned lifts a cause the taxonomy describes takes: "all", "down" (only what lowers it), or "none" (its
 # hand-fitted pattern stands; the cases still count by similarity, and causes outside the taxonomy are learned).
 CATALOGUED = "none"
-# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause's model is fitted against their
-# patterns as they stand: fitted together, a described cause gave way on the taught cause's cases in the fit only,
-# and the taught cause stayed behind it in the ranking (EVALUATION.md, "A stored case keeps its window's cues").
-FIT_OUTSIDE_ALONE = True
-AGREE = 0.5  # ... where its cases agree (the mean cosine of their cues): a cause met as a different signature each time
-# (a thruster spinning backwards, on another thruster each time) would otherwise be read into every cause's anomalies
-OUTSIDE_STRENGTH = 1.0  # ... and held this many times more strongly toward nothing than STRENGTH holds the others
+# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause whose cases agree this well (the
+# mean cosine of their cues) is fitted against their patterns as they stand: fitted together, a described cause gave
+# way on the taught cause's cases in the fit only, and the taught cause stayed behind it in the ranking. One whose
+# cases disagree (a thruster spinning backwards, on another thruster each time) would be read into every cause's
+# anomalies, and keeps the joint fit (EVALUATION.md, "A stored case keeps its window's cues").
+AGREE = 0.5
 # The fit reads at most this many cases of a cause, the most recent: its cost grows with them (a memory of 5,000
 # cases took 38 s, past the half second Agent A waits for memory), and by then the prior hardly counts.
 PER_CAUSE = 50
@@ -166,11 +165,11 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     every = np.ones(len(labels))
     fitted = minimize(loss, w0.ravel(), args=(every, strength), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
     agreeing = [k for k in outside if _agreement(x[y == index[k]]) >= AGREE]
-    if agreeing and CATALOGUED == "none" and FIT_OUTSIDE_ALONE:
+    if agreeing and CATALOGUED == "none":
         alone = np.array([1.0 if k in agreeing else 0.0 for k in labels])
         start = np.where(alone[:, None] > 0.0, w0, fitted)
         start[: len(described)] = w0[: len(described)]
-        again = minimize(loss, start.ravel(), args=(alone, strength * OUTSIDE_STRENGTH), jac=True,
+        again = minimize(loss, start.ravel(), args=(alone, strength), jac=True,
                          method="L-BFGS-B").x.reshape(w0.shape)
         fitted[alone > 0.0] = again[alone > 0.0]
     counts = {k: sum(1 for e in examples if e.label == k) for k in labels}

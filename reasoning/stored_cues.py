@@ -26,7 +26,7 @@ def read_window(anomaly: Anomaly) -> dict[str, float] | None:
 
 
 def stored_window(payload: Mapping[str, Any]) -> tuple[dict[str, float] | None, list[str]]:
-    """A stored case's window cues (None when it carries none), and what was left out of them and why."""
+    """A stored case's window cues (None when it carries none it can read), and what was left out of them and why."""
     raw = payload.get(KEY)
     cid = str(payload.get("case_id", "?"))
     if raw is None:
@@ -44,7 +44,7 @@ def stored_window(payload: Mapping[str, Any]) -> tuple[dict[str, float] | None, 
             problems.append(f"case {cid}: {KEY}[{name!r}] = {value!r} is not a cue in [0, 1], left out")
         else:
             kept[name] = float(value)
-    return kept, problems
+    return kept or None, problems  # none kept: compared and learned as a case without them
 
 
 def case_cues(anomaly: Anomaly, payload: Mapping[str, Any]) -> tuple[dict[str, float], list[str]]:

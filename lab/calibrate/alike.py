@@ -62,11 +62,11 @@ def stored(anomaly: "Anomaly") -> "Anomaly":
 def pairs(queries: Sequence[tuple[str, "Anomaly"]], memory: Sequence[tuple[str, "Anomaly"]],
           relevant: float = RELEVANT) -> list[Pair]:
     """Every query against every case of ``memory``, the pairs at least ``relevant`` alike."""
-    from aura.reasoning.cases import COMPARE_KEPT_WINDOW, components
+    from aura.reasoning.cases import components
     from aura.reasoning.stored_cues import read_window
 
     # compared as a live query meets a stored case: with the window cues the case kept
-    cases = [(label, stored(a), read_window(a) if COMPARE_KEPT_WINDOW else None) for label, a in memory]
+    cases = [(label, stored(a), read_window(a)) for label, a in memory]
     out = []
     for truth, anomaly in queries:
         for label, case, kept in cases:

@@ -188,7 +188,7 @@ def test_a_taught_cause_is_fitted_against_the_described_causes_patterns_as_the_r
     anomaly = build(jittered(TYPICAL["buoyancy_loss"], random.Random(9)))
 
     def belief(alone: bool) -> float:
-        monkeypatch.setattr(label_models, "FIT_OUTSIDE_ALONE", alone)
+        monkeypatch.setattr(label_models, "AGREE", label_models.AGREE if alone else 2.0)  # 2: no cases agree so well
         models = label_models.fit(cases, TAXONOMY)
         ranked = reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, models), models=models)
         assert any(m.label == "buoyancy_loss" and m.weights for m in models)  # the described cause still reported
