@@ -54,6 +54,10 @@ PER_CAUSE = 50
 # A cause outside the taxonomy holds its fitted weights as far as its cases agree (:func:`agreement`): none below the
 # first, in full from the second. On the development seasons a thruster spinning backwards, met on another thruster
 # each time, gave 0.0-0.2; a lost trim weight 0.6-0.7 (EVALUATION.md, "A memory that never makes a diagnosis worse").
+# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause with two cases or more agreeing
+# from the second is also fitted against the described patterns as they stand: fitted together, a described cause
+# gave way on the taught cause's cases in the fit only, and the taught cause stayed behind it in the ranking
+# (EVALUATION.md, "A stored case keeps its window's cues").
 AGREE = (0.25, 0.5)
 KEEP = 0.01  # weight changes smaller than this are left out of the payload
 NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
@@ -69,7 +73,7 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
     """A stored case payload as a (label, cues) example; None for a case that names no cause (a false alarm), or
     why it cannot be read: a case from an older version may lack its anomaly or carry another shape of it, and is
     left out of the fit (never out of memory)."""
-    from aura.reasoning import cues
+    from aura.reasoning.stored_cues import case_cues
 
     label, raw = payload.get("label"), payload.get("anomaly")
     cid = str(payload.get("case_id", "?"))
@@ -81,7 +85,8 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
         anomaly = from_builtins(dict(raw), Anomaly)
     except (PayloadError, msgspec.ValidationError, TypeError, ValueError) as exc:
         return f"case {cid}: its anomaly cannot be read ({exc})"
-    values = {k: v for k, v in cues(anomaly).items() if math.isfinite(v)}
+    found, _ = case_cues(anomaly, payload)  # the window cues its case kept (what is left out: window_problems)
+    values = {k: v for k, v in found.items() if math.isfinite(v)}
     answers = payload.get("answers")
     said = {k: v for k, v in answers.items() if isinstance(k, str) and isinstance(v, str)} if isinstance(
         answers, Mapping) else {}
@@ -89,16 +94,25 @@ def example_from_payload(payload: Mapping[str, Any]) -> Example | str | None:
 
 
 def examples_from_payloads(payloads: Iterable[Mapping[str, Any]]) -> tuple[list[Example], list[str]]:
-    """Stored case payloads as examples, and what could not be read (one line per case left out)."""
+    """Stored case payloads as examples, and what could not be read (one line per case left out, or per window cue
+    left out of a case's example)."""
     found: list[Example] = []
     problems: list[str] = []
     for payload in payloads:
         example = example_from_payload(payload)
         if isinstance(example, Example):
             found.append(example)
+            problems += window_problems(payload)
         elif example is not None:
             problems.append(example)
     return found, problems
+
+
+def window_problems(payload: Mapping[str, Any]) -> list[str]:
+    """What of a stored case's window cues cannot be read, and is left out of its example."""
+    from aura.reasoning.stored_cues import stored_window
+
+    return stored_window(payload)[1]
 
 
 def latest(dated: Iterable[tuple[float, Example]], per_cause: int | None = None) -> list[Example]:
@@ -141,7 +155,7 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     w0 = np.array([[taxonomy.faults[k].cues.get(c, 0.0) if k in described else 0.0 for c in CUES] for k in labels])
     rows = np.arange(len(y))
 
-    def loss(flat: Any) -> tuple[float, Any]:
+    def loss(flat: Any, free: Any, strength: float) -> tuple[float, Any]:
         w = flat.reshape(w0.shape)
         s = np.concatenate([x @ w.T, np.full((len(y), 1), unknown_score)], axis=1)
         s = s - s.max(axis=1, keepdims=True)
@@ -150,10 +164,20 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
         onehot = np.zeros_like(p)
         onehot[rows, y] = 1.0
         nll = -float(np.log(np.maximum(p[rows, y], 1e-300)).sum())
-        grad = (p - onehot)[:, :-1].T @ x + 2.0 * strength * (w - w0)
+        grad = ((p - onehot)[:, :-1].T @ x + 2.0 * strength * (w - w0)) * free[:, None]
         return nll + strength * float(((w - w0) ** 2).sum()), grad.ravel()
 
-    fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    every = np.ones(len(labels))
+    fitted = minimize(loss, w0.ravel(), args=(every, strength), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
+    groups = {k: [e for e in examples if e.label == k] for k in outside}
+    together = [k for k in outside if len(groups[k]) >= 2 and agreement(groups[k]) >= AGREE[1]]
+    if together and CATALOGUED == "none":
+        alone = np.array([1.0 if k in together else 0.0 for k in labels])
+        start = np.where(alone[:, None] > 0.0, w0, fitted)
+        start[: len(described)] = w0[: len(described)]
+        again = minimize(loss, start.ravel(), args=(alone, strength), jac=True,
+                         method="L-BFGS-B").x.reshape(w0.shape)
+        fitted[alone > 0.0] = again[alone > 0.0]
     counts = {k: sum(1 for e in examples if e.label == k) for k in labels}
     models = []
     for i, label in enumerate(labels):
