@@ -54,11 +54,12 @@ PER_CAUSE = 50
 # A cause outside the taxonomy holds its fitted weights as far as its cases agree (:func:`agreement`): none below the
 # first, in full from the second. On the development seasons a thruster spinning backwards, met on another thruster
 # each time, gave 0.0-0.2; a lost trim weight 0.6-0.7 (EVALUATION.md, "A memory that never makes a diagnosis worse").
-# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause with two cases or more agreeing
-# from the second is also fitted against the described patterns as they stand: fitted together, a described cause
-# gave way on the taught cause's cases in the fit only, and the taught cause stayed behind it in the ranking
-# (EVALUATION.md, "A stored case keeps its window's cues").
 AGREE = (0.25, 0.5)
+# The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause whose two cases or more agree
+# this well is fitted against the described patterns as they stand: fitted together, a described cause gave way on
+# the taught cause's cases in the fit only, and the taught cause stayed behind it in the ranking. One whose cases
+# disagree would be read into every cause's anomalies (EVALUATION.md, "A stored case keeps its window's cues").
+ALONE = 0.5
 KEEP = 0.01  # weight changes smaller than this are left out of the payload
 NOT_CAUSES = frozenset({UNKNOWN, "false_alarm"})
 
@@ -170,7 +171,7 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     every = np.ones(len(labels))
     fitted = minimize(loss, w0.ravel(), args=(every, strength), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
     groups = {k: [e for e in examples if e.label == k] for k in outside}
-    together = [k for k in outside if len(groups[k]) >= 2 and agreement(groups[k]) >= AGREE[1]]
+    together = [k for k in outside if len(groups[k]) >= 2 and agreement(groups[k]) >= ALONE]
     if together and CATALOGUED == "none":
         alone = np.array([1.0 if k in together else 0.0 for k in labels])
         start = np.where(alone[:, None] > 0.0, w0, fitted)

@@ -188,7 +188,7 @@ def test_a_taught_cause_is_fitted_against_the_described_causes_patterns_as_the_r
     anomaly = build(jittered(TYPICAL["buoyancy_loss"], random.Random(9)))
 
     def belief(alone: bool) -> float:
-        monkeypatch.setattr(label_models, "AGREE", label_models.AGREE if alone else 2.0)  # 2: no cases agree so well
+        monkeypatch.setattr(label_models, "ALONE", label_models.ALONE if alone else 2.0)  # 2: no cases agree so well
         models = label_models.fit(cases, TAXONOMY)
         ranked = reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, models), models=models)
         assert any(m.label == "buoyancy_loss" and m.weights for m in models)  # the described cause still reported
@@ -204,10 +204,12 @@ def test_a_taught_cause_met_as_a_different_signature_each_time_is_not_read_into_
              for i, p in enumerate(("tether_snag", "payload_shift", "thruster_failure"))]
     anomaly = build(jittered(TYPICAL["payload_shift"], random.Random(9)))
 
-    def belief(agree: float) -> dict[str, float]:
-        monkeypatch.setattr(label_models, "AGREE", agree)
+    def belief(guarded: bool) -> dict[str, float]:
+        if not guarded:  # every cause fitted alone and held in full, however its cases disagree
+            monkeypatch.setattr(label_models, "ALONE", -1.0)
+            monkeypatch.setattr(label_models, "AGREE", (-2.0, -1.0))
         models = label_models.fit(cases, TAXONOMY)
         return reasoning.belief_of(reasoning.rank(anomaly, label_models.with_learned(TAXONOMY, models), models=models))
 
-    assert belief(label_models.AGREE)["payload_shift"] > 0.9
-    assert belief(-1.0)["payload_shift"] < 0.5  # fitted alone all the same, it would take the payload shift's lead
+    assert belief(True)["payload_shift"] > 0.9
+    assert belief(False)["payload_shift"] < 0.5  # unguarded, it would take the payload shift's lead
