@@ -36,8 +36,9 @@ FIT_SECONDS = 120.0  # at most this much of each log's fitting part enters the t
 FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
-# 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it
-PROFILE_VERSION = 5
+# 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it;
+# 6: the response test's statistics in the model
+PROFILE_VERSION = 6
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
@@ -291,6 +292,15 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     if chosen.across and across is not None and (need := across.widened or WIDENING[-1]) > widen:
         widen, model = need, widened(base, need)
         samples, exceed, events, held_s = check(model)
+    from aura.services.detector.response import checked, fit_responses, response_runs
+
+    def answers(parts: Sequence[Sequence[tuple[Any, Any]]]) -> Any:
+        return response_runs(parts, channels, transient_s=TRANSIENT_S, deadband_us=DEADBAND_US)
+
+    # The response test's statistics from the fitting part, checked (and widened) on the held-out part.
+    responses = checked(fit_responses(channels, answers(train)), channels, answers(held),
+                        DetectorSettings().response_threshold)
+    model = msgspec.structs.replace(model, responses=responses)
     seen = coverage([pair for p in pairs for pair in p])
     knobs = {k: Knob(value=round(v, 4), std=round(report.std.get(k, math.nan), 4), unit=ALL_KNOBS[k].unit,
                      at_bound=k in report.at_bound,
@@ -313,6 +323,9 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     floored = {k: round(v, 2) for k, v in sorted(ratios.items(), key=lambda kv: -kv[1]) if v > 1.0}
     said = ["  the model's regimes widened to what each log held out of a model of the others showed: "
             + ", ".join(f"{k} {v:g}x" for k, v in floored.items())] if floored else []
+    said += [f"  the response test learnt {axis}: gain {r.gain:+.3f}, spread {r.sigma:.4g} over {r.samples} samples"
+             + (f", widened {r.widened:g}x on the held-out part" if r.widened != 1.0 else "")
+             for axis, r in responses.items()]
     return Commissioned(fitted, model, profile, report, lines=_lines(profile, report) + said)
 
 

@@ -49,6 +49,12 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # most 3.4, so 5.0 (EVALUATION.md).
     depths: bool = True
     depths_threshold: Positive = 5.0
+    # The response test (services/detector/response.py): an event when, under one held stick, the vehicle answers it
+    # (turn rate, surge, climb) less than its twin for the same outputs, beyond what commissioning learnt of this
+    # twin; on a model without commissioning's response statistics it is silent. Its threshold is on the shortfall's
+    # window mean in units of its commissioning spread (EVALUATION.md).
+    response: bool = True
+    response_threshold: Positive = 6.0
     # After an event, MD² must stay below the threshold this long (vehicle time) to re-arm.
     rearm_s: NonNegative = 5.0
     # No detection this long after arming or a mode change.

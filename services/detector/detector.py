@@ -36,6 +36,7 @@ from aura.services.detector.model import ModelError, NormativeModel, RegimeStats
 from aura.services.detector.outputs import OutputsSettings, OutputsStep, OutputsTest
 from aura.services.detector.regimes import RegimeTracker
 from aura.services.detector.residuals import ResidualBuilder
+from aura.services.detector.response import ResponseSettings, ResponseStep, ResponseTest
 
 log = logging.getLogger("aura.detector")
 
@@ -75,6 +76,7 @@ class StepResult:
     hold_md2: float | None = None  # the hold test's statistic, when the sticks have been held long enough
     outputs_md2: float | None = None  # the outputs test's, likewise
     depths_md2: float | None = None  # the depths test's z², once the vehicle shows two water sensors
+    response_z: float | None = None  # the response test's shortfall, under one held stick (commissioned models)
 
 
 class EventRecord(msgspec.Struct, kw_only=True):
@@ -124,6 +126,7 @@ class _Deferred:
     stepped: OutputsStep | None = None
     apart: DepthsApart | None = None
     by_depths: bool = False
+    answered: ResponseStep | None = None
 
 
 @dataclass
@@ -237,6 +240,8 @@ class Detector:
         self.outputs_threshold = s.outputs_threshold**2
         self.depths = DepthsTest(DepthsSettings(surface_depth=s.surface_depth), s.max_age_s) if s.depths else None
         self.depths_threshold = s.depths_threshold**2
+        self.response = ResponseTest(model.responses, self.channels, ResponseSettings(deadband_us=model.deadband_us),
+                                     s.max_age_s) if s.response and model.responses else None
         self.nominal = False
         self.updates = 0
         self._pending: deque[tuple[float, str, np.ndarray]] = deque()
@@ -346,12 +351,15 @@ class Detector:
                 self.hold.reset()
             if self.outputs is not None:
                 self.outputs.reset()
+            if self.response is not None:
+                self.response.reset()
             return StepResult(t, None, gated=reason)
         held = self.hold.update(real, self.regimes.held_since) if self.hold is not None else None
         stepped = self.outputs.update(real) if self.outputs is not None else None
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
             return StepResult(t, None, skipped=True)
+        answered = self.response.update(real, twin, r, self.regimes.held_since) if self.response is not None else None
         m2, dof = self.stats[regime].md2(r)
         if dof == 0:
             return StepResult(t, r)
@@ -360,11 +368,13 @@ class Detector:
         held_exceeds = held is not None and held.md2 > self.hold_threshold
         stepped_exceeds = stepped is not None and stepped.md2 > self.outputs_threshold
         apart_exceeds = apart is not None and apart.z**2 > self.depths_threshold
+        answer_exceeds = answered is not None and answered.z > self.settings.response_threshold
         self._trace.append((t, m2))
-        alarm = exceed or held_exceeds or stepped_exceeds or apart_exceeds
+        alarm = exceed or held_exceeds or stepped_exceeds or apart_exceeds or answer_exceeds
         result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None,
                             outputs_md2=stepped.md2 if stepped else None,
-                            depths_md2=apart.z**2 if apart is not None else None)
+                            depths_md2=apart.z**2 if apart is not None else None,
+                            response_z=answered.z if answered is not None else None)
         was_active = self.debounce.active
         trigger = self.debounce.update(t, alarm)
         if trigger is not None:
@@ -373,11 +383,13 @@ class Detector:
             # an outputs event carries the hold test's velocities as they stand (what did not change), if reckoned
             self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof,
                                        held if by_outputs is not None else by_hold, by_outputs, apart,
-                                       apart_exceeds and not (exceed or held_exceeds or stepped_exceeds))
+                                       apart_exceeds and not (exceed or held_exceeds or stepped_exceeds),
+                                       answered if answer_exceeds and not (exceed or held_exceeds or stepped_exceeds)
+                                       else None)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
             result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held,
-                                         stepped=d.stepped, apart=d.apart, by_depths=d.by_depths)
+                                         stepped=d.stepped, apart=d.apart, by_depths=d.by_depths, answered=d.answered)
         elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -406,6 +418,8 @@ class Detector:
             self.outputs.reset()
         if self.depths is not None:
             self.depths.restart()
+        if self.response is not None:
+            self.response.reset()
         self._last_saved_t = -math.inf
         if self.active is not None:
             self.active.end_t = self._last_t
@@ -423,7 +437,7 @@ class Detector:
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
                m2: float, th: float, dof: int, held: HoldChange | None = None,
                stepped: OutputsStep | None = None, apart: DepthsApart | None = None,
-               by_depths: bool = False) -> Anomaly:
+               by_depths: bool = False, answered: ResponseStep | None = None) -> Anomaly:
         """The event's payload: the residual test's statistic, or the hold, outputs or depths test's when it alone
         raised it; the depths test's reading on any event that has one."""
         s = self.settings
@@ -442,6 +456,10 @@ class Detector:
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
         if by_depths and apart is not None:
             m2, th, dof, contributions, payload = apart.z**2, self.depths_threshold, 1, departures(apart), None
+        elif answered is not None and not by_depths:
+            # the residual on the held axis alone: a residual event, its statistic the axis's shortfall
+            m2, th, dof, contributions = answered.z**2, self.settings.response_threshold**2, 1, answered.contributions()
+            payload = None
         elif stepped is not None:
             m2, th, dof, contributions = stepped.md2, self.outputs_threshold, len(stepped.now), stepped.contributions()
             # The horizontal outputs' step as the outputs test reckoned it, beside the velocities that stayed.

@@ -17,6 +17,7 @@ import numpy as np
 
 from aura.services.detector.regimes import regime_names
 from aura.services.detector.residuals import check_heading
+from aura.services.detector.response import ResponseStats
 
 FORMAT = "aura.normative/1"
 
@@ -133,6 +134,8 @@ class NormativeModel(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     shrinkage: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
     min_std: dict[str, float] = {}
     provenance: Provenance = msgspec.field(default_factory=Provenance)
+    # The response test's statistics per axis (services/detector/response.py), from commissioning; empty: silent.
+    responses: dict[str, ResponseStats] = {}
 
     def __post_init__(self) -> None:
         if self.format != FORMAT:
