@@ -358,6 +358,8 @@ class Detector:
         stepped = self.outputs.update(real) if self.outputs is not None else None
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
+            if self.response is not None:
+                self.response.reanchored(t)
             return StepResult(t, None, skipped=True)
         answered = self.response.update(real, twin, r, self.regimes.held_since) if self.response is not None else None
         m2, dof = self.stats[regime].md2(r)

@@ -54,7 +54,9 @@ class ResponseStats(msgspec.Struct, kw_only=True, frozen=True):
 
 @dataclass(frozen=True)
 class ResponseSettings:
-    settle_s: float = 1.0  # after the stick's last change: the answer takes about this long to build
+    settle_s: float = 1.5  # after the stick's last change: the answer takes about this long to build
+    # after the twin re-anchors: its climb then jumps to the vehicle's reported one and comes back over about 0.5 s
+    anchor_s: float = 1.0
     window_s: float = 0.5
     min_answer: float = 0.1  # the twin's answer (rad/s, m/s) below which an axis says nothing
     deadband_us: float = 25.0  # a stick this close to neutral is not commanding
@@ -116,6 +118,7 @@ class ResponseTest:
         self.channels = list(channels)
         self.settings = settings
         self.max_age_s = max_age_s
+        self._anchor = -math.inf
         self.reset()
 
     def reset(self) -> None:
@@ -124,12 +127,18 @@ class ResponseTest:
         self._key: tuple[str, float] | None = None
         self._sum = 0.0
 
+    def reanchored(self, t: float) -> None:
+        """The twin took the real state at `t`: its answer is the vehicle's for a while, not its own."""
+        self._anchor = t
+        self.reset()
+
     def update(self, real: Telemetry, twin: Telemetry, r: Vector, held_since: float | None
                ) -> ResponseStep | None:
         """This sample's step, or None while no single axis has been held past settling (or its answer is small)."""
         s = self.settings
         axis = held_axis(real, s.deadband_us, self.max_age_s) if self.stats else None
-        if axis is None or axis not in self.stats or held_since is None or real.t - held_since < s.settle_s:
+        if (axis is None or axis not in self.stats or held_since is None or real.t - held_since < s.settle_s
+                or real.t - self._anchor < s.anchor_s):
             self.reset()
             return None
         if self._key != (axis, held_since):
@@ -167,6 +176,9 @@ def shortfalls(stats: dict[str, ResponseStats], channels: Sequence[str],
     for run in runs:
         test = ResponseTest(stats, channels, settings, max_age_s)
         for real, twin, r, held in run:
+            if twin.reanchored:
+                test.reanchored(real.t)
+                continue
             step = test.update(real, twin, r, held)
             if step is not None:
                 out.append(step.z)
@@ -182,9 +194,12 @@ def fit_responses(channels: Sequence[str],
     `min_samples` held samples is left out: the test does not judge what commissioning did not see."""
     rows: dict[str, list[tuple[float, float]]] = {}
     for run in runs:
+        anchor = -math.inf
         for real, twin, r, held in run:
+            if twin.reanchored:
+                anchor = real.t
             axis = held_axis(real, settings.deadband_us, max_age_s)
-            if axis is None or held is None or real.t - held < settings.settle_s:
+            if axis is None or held is None or real.t - held < settings.settle_s or real.t - anchor < settings.anchor_s:
                 continue
             got = answer(axis, channels, r, real, twin, max_age_s=max_age_s)
             if got is not None and abs(got[1]) >= settings.min_answer:
@@ -207,8 +222,8 @@ Run = list[tuple[Telemetry, Telemetry, list[float], float | None]]
 
 def response_runs(logs: Iterable[Iterable[tuple[Telemetry, Telemetry]]], channels: Sequence[str], *,
                   transient_s: float = 2.0, deadband_us: float = 25.0, max_age_s: float = 1.0) -> list[Run]:
-    """Each log's (real, twin) pairs as the test sees them: with the residual vector and when the sticks last moved,
-    re-anchoring samples left out (their residual is zero by construction)."""
+    """Each log's (real, twin) pairs as the test sees them: with the residual vector and when the sticks last moved
+    (a re-anchoring sample's residual is zero by construction: the test only notes when it came)."""
     from aura.services.detector.regimes import RegimeTracker
     from aura.services.detector.residuals import ResidualBuilder
 
@@ -220,8 +235,7 @@ def response_runs(logs: Iterable[Iterable[tuple[Telemetry, Telemetry]]], channel
         for real, twin in log:
             sticks.regime(real, twin)
             r = builder.build(real, twin)
-            if not twin.reanchored:
-                run.append((real, twin, r.tolist(), sticks.held_since))
+            run.append((real, twin, r.tolist(), sticks.held_since))
         out.append(run)
     return out
 

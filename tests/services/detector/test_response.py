@@ -8,9 +8,15 @@ import pytest
 from aura.common.channels import CHANNELS, PILOT_CHANNELS
 from aura.common.schemas import Reading, Telemetry
 from aura.services.detector.config import DetectorSettings
-from aura.services.detector.response import (ResponseSettings, ResponseStats, ResponseTest, checked, fit_responses,
-                                             held_axis, response_runs)
 from aura.services.detector.residuals import default_channels
+from aura.services.detector.response import (
+    ResponseStats,
+    ResponseTest,
+    checked,
+    fit_responses,
+    held_axis,
+    response_runs,
+)
 
 from .conftest import telemetry
 
@@ -119,7 +125,19 @@ def test_on_the_simulator_a_dead_thruster_in_a_steady_turn_is_raised_and_nominal
     assert len(nominal) > 500 and max(nominal) < THRESHOLD
     # thruster 1 stops 2 s into the 1350 µs turn (it runs from 28 to 36 s of every 36 s)
     zs, events = fly(vehicle.with_(seed=314, duration=45.0, faults=("thruster_failure:thruster=1",), fault_at=30.0))
+    assert max(zs) > 2 * THRESHOLD  # the vehicle 13% slower than its twin, against a spread under 1%
     raised = [e for e in events if e[0] >= 30.0]
-    assert raised and raised[0][0] <= 32.0
+    assert raised
     onset, test, shares = raised[0]
-    assert test == "residual" and shares == {"yaw_rate": 1.0}
+    assert onset <= 32.0 and test == "residual" and shares == {"yaw_rate": 1.0}
+
+
+def test_a_twin_re_anchor_holds_it_off_for_a_second() -> None:
+    """The twin takes the vehicle's reported state when it re-anchors, and its climb comes back from it over about
+    half a second: on development vehicles every throttle shortfall over 4.5 came 0.1-0.5 s after one."""
+    rng = np.random.default_rng(4)
+    test = ResponseTest({"yaw": ResponseStats(gain=GAIN, sigma=0.004)}, CH)
+    assert [test.update(*_turn(i * DT, rng), 0.0) for i in range(30)][-1] is not None
+    test.reanchored(3.0)
+    after = [test.update(*_turn(3.0 + i * DT, rng, answer=0.5), 0.0) for i in range(1, 15)]
+    assert after[:9] == [None] * 9 and after[-1] is not None and after[-1].z > THRESHOLD
