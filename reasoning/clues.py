@@ -62,9 +62,10 @@ CUE_TEXT: dict[str, str] = {
     "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
-# Cues read from the telemetry window around onset, which memory does not keep with a stored case.
-WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro"})
-WINDOW_CUES |= {"lift_against", "lift_unopposed"}  # the vehicle's vertical speed around onset (reasoning.vertical)
+# Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
+# (its `window_cues`, aura.reasoning.stored_cues).
+WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
+                                         "lift_against", "lift_unopposed"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
