@@ -2,7 +2,7 @@
 
 import contextlib
 import math
-from collections.abc import Collection, Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping
 
 import msgspec
 
@@ -11,7 +11,7 @@ from aura.common.schemas import Anomaly, RetrievedCase, SearchHit
 from aura.common.taxonomy import UNKNOWN
 from aura.common.vehicle.frames import to_body
 from aura.reasoning.clues import SIMILARITY_CUES, WINDOW_CUES, cues
-from aura.reasoning.signature import clamp, shares, si
+from aura.reasoning.signature import cosine, shares, si
 
 
 class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -30,11 +30,6 @@ class Weights(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
 
 DEFAULT_WEIGHTS = Weights()
-
-
-def _cosine(u: Sequence[float], v: Sequence[float]) -> float:
-    nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
-    return clamp(sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
 
 
 def _observed_yaw(anomaly: Anomaly) -> float | None:
@@ -113,8 +108,8 @@ def components(a: Anomaly, b: Anomaly, kept: Mapping[str, float] | None = None) 
     # a stored case has lost its window: compare only the cues both can show
     keys = SIMILARITY_CUES if a.window_real and windowed else tuple(
         k for k in SIMILARITY_CUES if k not in WINDOW_CUES)
-    return (_cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names]),
-            _cosine([ca[k] for k in keys], [cb[k] for k in keys]))
+    return (cosine([math.sqrt(sa.get(n, 0.0)) for n in names], [math.sqrt(sb.get(n, 0.0)) for n in names]),
+            cosine([ca[k] for k in keys], [cb[k] for k in keys]))
 
 
 def case_from_hit(hit: SearchHit, anomaly: Anomaly | None = None,

@@ -35,7 +35,7 @@ from aura.common.schemas import (
     from_builtins,
 )
 from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
-from aura.reasoning.signature import ramp
+from aura.reasoning.signature import cosine, ramp
 
 # How strongly the taxonomy's weights hold (the L2 penalty per squared unit of weight change; each case counts
 # one unit of log loss). Chosen on the development season (`aura bench learning --seed 7`), see EVALUATION.md.
@@ -171,7 +171,8 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     every = np.ones(len(labels))
     fitted = minimize(loss, w0.ravel(), args=(every, strength), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
     groups = {k: [e for e in examples if e.label == k] for k in outside}
-    together = [k for k in outside if len(groups[k]) >= 2 and agreement(groups[k]) >= ALONE]
+    agreed_by = {k: agreement(group) for k, group in groups.items()}
+    together = [k for k in outside if len(groups[k]) >= 2 and agreed_by[k] >= ALONE]
     if together and CATALOGUED == "none":
         alone = np.array([1.0 if k in together else 0.0 for k in labels])
         start = np.where(alone[:, None] > 0.0, w0, fitted)
@@ -183,7 +184,7 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
     models = []
     for i, label in enumerate(labels):
         # a cause outside the taxonomy has no pattern but its cases': it holds only as far as they agree
-        agreed = agreement([e for e in examples if e.label == label]) if label in outside else 1.0
+        agreed = agreed_by.get(label, 1.0)
         held = ramp(agreed, AGREE)
         delta = {c: round(float(held * (fitted[i, j] - w0[i, j])), 3) for j, c in enumerate(CUES)
                  if abs(held * (fitted[i, j] - w0[i, j])) >= KEEP}
@@ -206,9 +207,7 @@ def agreement(examples: Sequence[Example]) -> float:
     for i, a in enumerate(examples):
         for b in examples[i + 1:]:
             shared = [k for k in a.cues if k in b.cues and math.isfinite(a.cues[k]) and math.isfinite(b.cues[k])]
-            u, v = [a.cues[k] for k in shared], [b.cues[k] for k in shared]
-            nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
-            total += max(0.0, sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu and nv else 0.0
+            total += cosine([a.cues[k] for k in shared], [b.cues[k] for k in shared])
             pairs += 1
     return total / pairs
 

@@ -3,6 +3,7 @@ of MD², and the held-stick output changes both the facts and the cues read."""
 
 import math
 import statistics
+from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
@@ -91,6 +92,12 @@ def unpredicted_outputs(anomaly: Anomaly) -> dict[str, float]:
 
 def clamp(x: float) -> float:
     return 0.0 if not math.isfinite(x) else min(1.0, max(0.0, x))
+
+
+def cosine(u: Sequence[float], v: Sequence[float]) -> float:
+    """The cosine of two vectors, in [0, 1] (opposed ones 0); 0 where either is all zeros."""
+    nu, nv = math.sqrt(sum(x * x for x in u)), math.sqrt(sum(x * x for x in v))
+    return clamp(sum(x * y for x, y in zip(u, v, strict=True)) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
 
 
 def ramp(x: float, bounds: tuple[float, float]) -> float:
