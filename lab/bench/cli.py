@@ -110,9 +110,9 @@ def bench(  # noqa: PLR0917 (a typer command: one parameter per option)
     ] = None,
     commissioned: Annotated[bool, typer.Option(
         "--commissioned", help="detect, paper: on vehicles commissioned first (detect: each by `aura commission` on "
-        "ten minutes of its own nominal dives, scored with its profile beside the shipped twin, at the smallest "
-        "magnitudes; paper: each twin fitted to ten minutes of its vehicle's nominal running, the detector on the "
-        "model for fitted twins).")] = False,
+        "ten minutes of each profile's nominal dive, the minutes it asks for, scored with its profile beside the "
+        "shipped twin, at the smallest magnitudes; paper: each twin fitted to two minutes of each profile of its "
+        "vehicle's nominal running, the detector on the model for fitted twins).")] = False,
     adapted: Annotated[bool, typer.Option(
         "--adapted", help="detect: on vehicles whose detector adapted first in a dive the operator marked nominal "
         "(every profile for two minutes, each event marked a false alarm).")] = False,

@@ -39,6 +39,7 @@ import math
 import statistics
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, NotRequired, TypedDict, cast
@@ -54,7 +55,7 @@ from aura.common.taxonomy import load_taxonomy
 from aura.common.vehicle import load_params
 from aura.lab.bench.commissioning import commission_vehicle, profile_model, profile_settings, twin_overrides
 from aura.lab.bench.logs import poisson_upper
-from aura.pipeline import COMMISSION_S, Scenario, pairs, real_samples, twin_settings
+from aura.pipeline import Scenario, pairs, real_samples, twin_settings
 from aura.services.detector.baselines import Baseline, Cusum, FixedThreshold, tune
 from aura.services.detector.baselines import statistics as baseline_stats
 from aura.services.detector.config import DetectorSettings
@@ -75,6 +76,9 @@ SHIPPED = "chi2_shipped"  # with --commissioned: the chi-squared detector on the
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
 POOL_VEHICLES = 30  # the commissioned or adapted pool
 ADAPT_S = 120.0  # each profile's marked-nominal flight in a pool vehicle's adaptation dive
+# Each profile's nominal dive a pool vehicle is commissioned on: 10 min of each simulated profile flies the
+# minutes `aura commission` asks for (its NEEDED_MIN; strafes aside, which the simulated pilots barely fly).
+COMMISSION_DIVE_S = 600.0
 OBSERVABLE_SIGMAS = 3.0
 OBSERVABLE_SAMPLES = 3
 SERVO_SIGMA_US = 5.0  # the oracle's scale for the outputs: their sample-to-sample jitter in a hover is 2-6 µs
@@ -207,6 +211,7 @@ class CommissioningSummary(TypedDict):
     holdout_events_unwidened: int  # over the pool, before that widening
     at_bound: int  # knobs at a bound, over the pool
     ill_determined: int
+    still_needed: dict[str, int]  # by manoeuvre, the vehicles whose commissioning asked for more of it
     wall_s: float
     fitted: dict[str, dict[str, float]]  # by vehicle seed
 
@@ -326,7 +331,7 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
                       ) -> tuple[list[DetectRun], list[DetectRun], list[DetectRun], CommissioningSummary]:
     """The same cases on a commissioned pool of vehicles, each against a twin fitted to its nominal logs."""
     base = seed_base(seed)
-    seconds = 60.0 if quick else COMMISSION_S
+    seconds = 60.0 if quick else COMMISSION_DIVE_S
     start = time.perf_counter()
     jobs = [(v, base + 95_000 + 10 * i, folder, seconds, quick) for i, v in enumerate(pool_vehicles(quick, seed))]
     made = list(pool_map(_commission_job, jobs, workers, "commissioning: each vehicle's dives, `aura commission`"))
@@ -338,6 +343,7 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
         "holdout_events_unwidened": sum(m["holdout_events_unwidened"] for m in made),
         "at_bound": sum(len(m["at_bound"]) for m in made),
         "ill_determined": sum(len(m["ill_determined"]) for m in made),
+        "still_needed": dict(sorted(Counter(need.rsplit(" of ", 1)[-1] for m in made for need in m["needs"]).items())),
         "wall_s": round(time.perf_counter() - start, 1),
         "fitted": {str(m["vehicle_seed"]): {k: round(x, 3) for k, x in m["knobs"].items()} | {"widened": m["widened"]}
                    for m in made},
