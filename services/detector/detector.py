@@ -20,6 +20,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import msgspec
 import numpy as np
@@ -111,6 +112,16 @@ class DetectorState(msgspec.Struct, kw_only=True):
     depths_water: list[float] = []
 
 
+RaisedBy = Literal["residual", "hold", "outputs", "depths", "response"]
+# Which test an event is put down to when several exceed at once: the first of these that does (an outputs
+# event still carries the hold test's velocities as they stand, and any event the depths test's reading).
+PRECEDENCE: tuple[RaisedBy, ...] = ("residual", "hold", "outputs", "depths", "response")
+
+
+def raised_by(exceeding: dict[RaisedBy, bool]) -> RaisedBy:
+    return next(test for test in PRECEDENCE if exceeding[test])
+
+
 @dataclass
 class _Deferred:
     """A triggered event held back until the pilot's channels as of its onset are known."""
@@ -122,11 +133,11 @@ class _Deferred:
     m2: float
     th: float
     dof: int
+    by: RaisedBy
     held: HoldChange | None
-    stepped: OutputsStep | None = None
-    apart: DepthsApart | None = None
-    by_depths: bool = False
-    answered: ResponseStep | None = None
+    stepped: OutputsStep | None
+    apart: DepthsApart | None
+    answered: ResponseStep | None
 
 
 @dataclass
@@ -366,13 +377,15 @@ class Detector:
         if dof == 0:
             return StepResult(t, r)
         th = self._thresholds.get(dof) or self.threshold_for(dof)
-        exceed = m2 > th
-        held_exceeds = held is not None and held.md2 > self.hold_threshold
-        stepped_exceeds = stepped is not None and stepped.md2 > self.outputs_threshold
-        apart_exceeds = apart is not None and apart.z**2 > self.depths_threshold
-        answer_exceeds = answered is not None and answered.z > self.settings.response_threshold
+        exceeding: dict[RaisedBy, bool] = {
+            "residual": m2 > th,
+            "hold": held is not None and held.md2 > self.hold_threshold,
+            "outputs": stepped is not None and stepped.md2 > self.outputs_threshold,
+            "depths": apart is not None and apart.z**2 > self.depths_threshold,
+            "response": answered is not None and answered.z > self.settings.response_threshold,
+        }
         self._trace.append((t, m2))
-        alarm = exceed or held_exceeds or stepped_exceeds or apart_exceeds or answer_exceeds
+        alarm = any(exceeding.values())
         result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None,
                             outputs_md2=stepped.md2 if stepped else None,
                             depths_md2=apart.z**2 if apart is not None else None,
@@ -380,18 +393,12 @@ class Detector:
         was_active = self.debounce.active
         trigger = self.debounce.update(t, alarm)
         if trigger is not None:
-            by_hold = held if held_exceeds and not exceed else None
-            by_outputs = stepped if stepped_exceeds and not exceed and by_hold is None else None
-            # an outputs event carries the hold test's velocities as they stand (what did not change), if reckoned
-            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof,
-                                       held if by_outputs is not None else by_hold, by_outputs, apart,
-                                       apart_exceeds and not (exceed or held_exceeds or stepped_exceeds),
-                                       answered if answer_exceeds and not (exceed or held_exceeds or stepped_exceeds)
-                                       else None)
+            by = raised_by(exceeding)
+            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by, held, stepped, apart, answered)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
-            result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, held=d.held,
-                                         stepped=d.stepped, apart=d.apart, by_depths=d.by_depths, answered=d.answered)
+            result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, by=d.by,
+                                         held=d.held, stepped=d.stepped, apart=d.apart, answered=d.answered)
         elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -437,11 +444,11 @@ class Detector:
             self._trace.popleft()
 
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
-               m2: float, th: float, dof: int, held: HoldChange | None = None,
+               m2: float, th: float, dof: int, by: RaisedBy = "residual", held: HoldChange | None = None,
                stepped: OutputsStep | None = None, apart: DepthsApart | None = None,
-               by_depths: bool = False, answered: ResponseStep | None = None) -> Anomaly:
-        """The event's payload: the residual test's statistic, or the hold, outputs or depths test's when it alone
-        raised it; the depths test's reading on any event that has one."""
+               answered: ResponseStep | None = None) -> Anomaly:
+        """The event's payload: the statistic of the test it is put down to (`by`); the depths test's reading on
+        any event that has one."""
         s = self.settings
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
@@ -456,13 +463,13 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
-        if by_depths and apart is not None:
+        if by == "depths" and apart is not None:
             m2, th, dof, contributions, payload = apart.z**2, self.depths_threshold, 1, departures(apart), None
-        elif answered is not None and not by_depths:
+        elif by == "response" and answered is not None:
             # the residual on the held axis alone: a residual event, its statistic the axis's shortfall
             m2, th, dof, contributions = answered.z**2, self.settings.response_threshold**2, 1, answered.contributions()
             payload = None
-        elif stepped is not None:
+        elif by == "outputs" and stepped is not None:
             m2, th, dof, contributions = stepped.md2, self.outputs_threshold, len(stepped.now), stepped.contributions()
             # The horizontal outputs' step as the outputs test reckoned it, beside the velocities that stayed.
             payload = None if held is None else HeldVelocity(
@@ -470,7 +477,7 @@ class Detector:
                 outputs_before={k: stepped.before[k] for k in HORIZONTAL_SERVOS},
                 outputs_now={k: stepped.now[k] for k in HORIZONTAL_SERVOS},
                 outputs_spread={k: stepped.spread[k] for k in HORIZONTAL_SERVOS})
-        elif held is None:
+        elif by != "hold" or held is None:
             contributions, payload = self.contributions(r, self.regime), None
         else:
             m2, th, dof, contributions = held.md2, self.hold_threshold, HOLD_DOF, held.contributions()
@@ -484,8 +491,8 @@ class Detector:
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
-            current_scale=s.current_scale if s.draw else None, by_outputs=stepped is not None,
-            depths=apart, by_depths=by_depths,
+            current_scale=s.current_scale if s.draw else None, by_outputs=by == "outputs" and stepped is not None,
+            depths=apart, by_depths=by == "depths" and apart is not None,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:

@@ -268,3 +268,13 @@ def test_regime_statistics_adapt_and_survive_a_restart(tmp_path: Path, nominal, 
     for name in ("pooled", "steady:0", "steady:1"):
         assert np.allclose(again.stats[name].mu, det.stats[name].mu)
         assert np.allclose(again.stats[name].sigma, det.stats[name].sigma)
+
+
+def test_an_event_is_put_down_to_the_first_test_in_precedence_that_exceeds() -> None:
+    from aura.services.detector.detector import PRECEDENCE, raised_by
+
+    none = dict.fromkeys(PRECEDENCE, False)
+    assert raised_by(none | {"depths": True, "response": True}) == "depths"
+    assert raised_by(none | {"hold": True, "outputs": True, "depths": True}) == "hold"
+    assert raised_by(dict.fromkeys(PRECEDENCE, True)) == "residual"
+    assert raised_by(none | {"response": True}) == "response"
