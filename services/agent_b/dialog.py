@@ -40,6 +40,7 @@ from aura.services.agent_b.rules import Grounding, Ranking
 from aura.services.agent_b.rules import prior as rules_prior
 from aura.services.agent_b.settled import settled
 from aura.services.agent_b.taught import taught_check
+from aura.services.agent_b.uncatalogued import describing_check
 
 log = logging.getLogger("aura.agent_b")
 
@@ -489,8 +490,12 @@ class Dialogs:
         check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
         models = [m for c in session.characterisations for m in c.models]
         shares = session.characterisations[-1].anomaly.contributions
-        check_id = taught_check(belief, self.taxonomy, models, session.asked, shares, catalogue=check_id,
-                                noise=self.noise) or check_id
+        answered = [(e.check, e.value) for e in session.events if isinstance(e, AnswerEvent)]
+        check_id = (taught_check(belief, self.taxonomy, models, session.asked, shares, catalogue=check_id,
+                                 noise=self.noise)
+                    or describing_check(session.ranking.belief, self.taxonomy, answered, shares, catalogue=check_id,
+                                     cases=session.characterisations[-1].retrieved)
+                    or check_id)
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,
