@@ -164,12 +164,14 @@ class Commissioned:
 def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, params: str | None = None,
                fit_seconds: float = FIT_SECONDS, max_evaluations: int = MAX_EVALUATIONS,
                holdout: float = HOLDOUT, command: str = "", reuse: Any = None,
-               model_policy: Any = None) -> Commissioned:
+               model_policy: Any = None, replayed: list[Any] | None = None) -> Commissioned:
     """Identify the twin, build the detector's model, check both on the held-out part, as one profile.
 
     `reuse`: a profile already made from the same logs (`common.profile.Loaded`) whose fitted twin is taken as it
     is, with its fit report; the residual model and the checks are made again. `model_policy`: an
-    `aura.commission_model.ModelPolicy` for the model (None: `POLICY`)."""
+    `aura.commission_model.ModelPolicy` for the model (None: `POLICY`). `replayed`: the logs' pairs against this
+    twin from an earlier call with the same `reuse` (a bench remaking the model under several policies); an empty
+    list is filled."""
     import msgspec
 
     from aura.calibrate import DEADBAND_US, HEADING, PHASE_EDGES, TRANSIENT_S, _version
@@ -219,9 +221,11 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     policy = Twin(fitted, settings).policy
     channels = default_channels(frame, settings.input)
     with _Quiet():
-        pairs = []
-        for path in logs:
+        pairs = list(replayed or [])
+        for path in logs[len(pairs):]:
             pairs.append(list(replay(str(path), params=_save_tmp(fitted), twin=twin_overrides)))
+    if replayed is not None and not replayed:
+        replayed.extend(pairs)
     # Vehicle time of each log's cut: the Assembler's t and ATTITUDE.time_boot_ms are the same clock.
     train = [[(a, b) for a, b in p if a.t < c] for p, c in zip(pairs, cut, strict=True)]
     held = [[(a, b) for a, b in p if a.t >= c] for p, c in zip(pairs, cut, strict=True)]
@@ -250,7 +254,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
         ratios = fold_inflation(per_log, make_model) if chosen.fold_floor else {}
         model = apply(chosen, model, prior=default_model(frame, twin_mode=settings.input) if chosen.prior_samples
-                      else None, ratios={} if chosen.fold_after_widening else ratios)
+                      else None, ratios={} if chosen.fold_after_widening or chosen.per_regime else ratios)
     # The check on the held-out part: a detector on the new model, each log's rest from where the cut falls. A
     # model from a few minutes of logs understates the tails of the residuals; where the held-out part raises an
     # event (or too many samples over the threshold), the model is widened (variance x2, x4, ...) until it raises
@@ -276,12 +280,21 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     share = MAX_EXCEED_SHARE if chosen.exceed_share is None else chosen.exceed_share
     widen = 1.0
     base = model
-    for factor in WIDENING:
+    regime_factors: dict[str, Any] = {}
+    for factor in () if chosen.per_regime else WIDENING:
         if quiet(samples, exceed, events, share):
             break
         widen, model = factor, widened(base, factor)
         samples, exceed, events, held_s = check(model)
-    if chosen.fold_after_widening and ratios:
+    if chosen.per_regime and (ratios or not quiet(samples, exceed, events, share)):
+        from aura.commission_model import regime_widening
+
+        model, regime_factors, _ = regime_widening(
+            base, held, lambda m: Detector(m, DetectorSettings(frame=frame)), steps=WIDENING, share=share,
+            start=ratios, per_channel=chosen.per_channel, margin=chosen.margin)
+        widen = max(float(v.max()) for v in regime_factors.values())
+        samples, exceed, events, held_s = check(model)
+    elif chosen.fold_after_widening and ratios:
         from aura.commission_model import at_least, inflated
 
         model = inflated(base, at_least(ratios, widen, base.regimes))
@@ -326,14 +339,17 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     )  # fmt: skip
     floored = {k: round(v, 2) for k, v in sorted(ratios.items(), key=lambda kv: -kv[1]) if v > 1.0}
     said = ["  the model's regimes widened to what each log held out of a model of the others showed: "
-            + ", ".join(f"{k} {v:g}x" for k, v in floored.items())] if floored else []
+            + ", ".join(f"{k} {v:g}x" for k, v in floored.items())] if floored and not regime_factors else []
+    said += [f"  regime {k} widened on the held-out part: " + ", ".join(
+        f"{c} {f:.3g}x" for c, f in zip(channels, v, strict=True) if f > 1.0) for k, v in regime_factors.items()
+        if float(v.max()) > 1.0]
     said += [f"  the response test learnt {axis}: gain {r.gain:+.3f}, spread {r.sigma:.4g} over {r.samples} samples"
              + (f", widened {r.widened:g}x on the held-out part" if r.widened != 1.0 else "")
              for axis, r in responses.items()]
-    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report) + said)
+    return Commissioned(fitted, model, profile, report, lines=_lines(profile, report, bool(regime_factors)) + said)
 
 
-def _lines(profile: Any, report: Any) -> list[str]:
+def _lines(profile: Any, report: Any, per_regime: bool = False) -> list[str]:
     f = profile.fit
     out = [f"vehicle {profile.name} ({profile.frame}); twin driven by {profile.twin.get('input', 'pilot')}"]
     for name, k in f.knobs.items():
@@ -345,8 +361,9 @@ def _lines(profile: Any, report: Any) -> list[str]:
     if f.widened != 1.0:
         out.append(f"  the detector's model raised {f.holdout_events_unwidened} events on the held-out part, or had "
                    f"more "
-                   f"than {100 * MAX_EXCEED_SHARE:g}% of its samples over the threshold: its variance widened "
-                   f"{f.widened:g}x (longer nominal logs narrow it)")
+                   f"than {100 * MAX_EXCEED_SHARE:g}% of its samples over the threshold: "
+                   + ("the regimes that did widened, at most " if per_regime else "its variance widened ")
+                   + f"{f.widened:g}x (longer nominal logs narrow it)")
     out.append(f"  detector on the held-out {f.holdout_minutes:.1f} min: {f.holdout_events} events, "
                f"{100 * f.holdout_exceed_share:.2f}% of {f.holdout_samples} samples over the threshold")
     if f.across_logs:

@@ -14,8 +14,10 @@ corrections, each pure and each measured in EVALUATION.md ("Commissioned models 
   model claims, the regime's covariance is scaled up by that ratio (never down).
 """
 
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -35,6 +37,10 @@ class ModelPolicy:
     fold_after_widening: bool = False
     across: bool = False  # widen at least as much as the check across logs asked (cli/crosscheck.py)
     exceed_share: float | None = None  # the held-out part's share over the threshold that widens (None: commission's)
+    # widen only the regimes whose held-out samples raised an event (or passed too often), each by its own step
+    per_regime: bool = False
+    per_channel: bool = False  # ... and in them only the channels that carried those samples' MD²
+    margin: float = 1.0  # what asked for widening gets this much more than the held-out part asked
 
     @property
     def name(self) -> str:
@@ -44,6 +50,8 @@ class ModelPolicy:
                   ] if self.fold_floor else []
         parts += ["across logs"] if self.across else []
         parts += [f"held-out share {self.exceed_share:g}"] if self.exceed_share is not None else []
+        parts += [("widened per regime and channel" if self.per_channel else "widened per regime")
+                  + (f" x{self.margin:g}" if self.margin != 1.0 else "")] if self.per_regime else []
         return ", ".join(parts) or "as made"
 
 
@@ -163,3 +171,113 @@ def apply(policy: ModelPolicy, model: NormativeModel, *, prior: NormativeModel |
             raise ValueError("a prior weight was given without a prior model")
         out = toward_prior(out, unwidened(prior), policy.prior_samples, narrows=policy.prior_narrows)
     return out
+
+
+def scaled(model: NormativeModel, factors: Mapping[str, np.ndarray]) -> NormativeModel:
+    """Each named regime's covariance (POOLED: the pooled one) with channel i's variance times factors[regime][i],
+    its correlations kept; regimes not named as made."""
+    def one(cov: Any, v: np.ndarray) -> list[list[float]]:
+        s = np.sqrt(np.asarray(v, dtype=float))
+        return (np.asarray(cov) * np.outer(s, s)).tolist()  # type: ignore[no-any-return]
+
+    regimes = {name: msgspec.structs.replace(rs, covariance=one(rs.covariance, factors[name])) if name in factors
+               else rs for name, rs in model.regimes.items()}
+    covariance = one(model.sigma, factors[POOLED]) if POOLED in factors else model.covariance
+    return msgspec.structs.replace(model, covariance=covariance, regimes=regimes)
+
+
+@dataclass
+class HeldOut:
+    """A detector on the held-out part, per regime: samples, those over the threshold, the events each raised
+    (an event's regimes are those of its samples over the MD² threshold; "" when none was, another test's),
+    and each channel's summed share of MD² over the regime's samples past the threshold."""
+
+    samples: Counter[str] = field(default_factory=Counter)
+    exceed: Counter[str] = field(default_factory=Counter)
+    events: Counter[str] = field(default_factory=Counter)
+    shares: dict[str, np.ndarray] = field(default_factory=dict)
+    raised: int = 0
+
+    def quiet(self, share: float) -> bool:
+        return self.raised == 0 and sum(self.exceed.values()) <= share * sum(self.samples.values())
+
+    def asking(self, share: float) -> set[str]:
+        """The regimes a wider model would quiet: those that raised an event, and, if the part passes the
+        threshold too often as a whole, those that do so themselves."""
+        out = {r for r in self.events if r}
+        if sum(self.exceed.values()) > share * sum(self.samples.values()):
+            out |= {r for r, n in self.exceed.items() if n > share * self.samples[r]}
+        return out
+
+
+def held_out(model: NormativeModel, parts: Sequence[Sequence[tuple[Any, Any]]],
+             detector: Callable[[NormativeModel], Any]) -> HeldOut:
+    out = HeldOut()
+    dim = len(model.channels)
+    for part in parts:
+        det = detector(model)
+        recent: deque[tuple[float, str]] = deque(maxlen=50)
+        for real, twin in part:
+            result = det.step(real, twin)
+            if result.md2 is not None:
+                regime = det.regime
+                out.samples[regime] += 1
+                if result.threshold is not None and result.md2 > result.threshold:
+                    out.exceed[regime] += 1
+                    recent.append((result.t, regime))
+                    got = det.contributions(result.residual, regime)
+                    acc = out.shares.setdefault(regime, np.zeros(dim))
+                    for i, c in enumerate(model.channels):
+                        acc[i] += got.get(c, 0.0)
+            if result.anomaly is not None:
+                out.raised += 1
+                a = result.anomaly
+                regimes = {r for t, r in recent if a.onset_t - 0.1 <= t <= a.detected_t}
+                out.events.update(regimes or {""})
+    return out
+
+
+def _next(value: float, steps: Sequence[float]) -> float:
+    return next((s for s in steps if s > value * (1.0 + 1e-9)), steps[-1])
+
+
+def regime_widening(model: NormativeModel, parts: Sequence[Sequence[tuple[Any, Any]]],
+                    detector: Callable[[NormativeModel], Any], *, steps: Sequence[float], share: float,
+                    start: Mapping[str, float] | None = None, per_channel: bool = False, margin: float = 1.0,
+                    rounds: int = 24) -> tuple[NormativeModel, dict[str, np.ndarray], HeldOut]:
+    """`model` widened on the held-out `parts` only where they ask: each regime that raised an event (or passed
+    the threshold too often) steps to the next of `steps` (the variance factor), all its channels or, with
+    `per_channel`, those that carried at least half the largest channel's share of its MD² over the threshold;
+    until the held-out part is quiet, nothing asks that can still widen, or `rounds`. `start`: each regime's
+    factor to begin at (the fold floor; a regime without one the pooled one). What asked ends `margin` times
+    wider. Returns the model, each regime's channel factors and the last check."""
+    dim = len(model.channels)
+    begin = dict(start or {})
+    pooled = max(1.0, begin.get(POOLED, 1.0))
+    factors = {r: np.full(dim, max(1.0, begin.get(r, pooled)) if r != POOLED else pooled)
+               for r in [POOLED, *model.regimes]}
+    asked: dict[str, np.ndarray] = {}
+    got = held_out(scaled(model, factors), parts, detector)
+    for _ in range(rounds):
+        if got.quiet(share):
+            break
+        moved = False
+        for r in sorted(got.asking(share) & set(factors)):
+            v = factors[r]
+            if per_channel:
+                s = got.shares.get(r, np.zeros(dim)) * (v < steps[-1])
+                which = s >= 0.5 * s.max() if s.max() > 0 else v < steps[-1]
+            else:
+                which = np.full(dim, v.max() < steps[-1])
+            if which.any():
+                v[which] = [_next(x, steps) for x in v[which]] if per_channel else _next(float(v.max()), steps)
+                asked[r] = asked.get(r, np.zeros(dim, dtype=bool)) | which
+                moved = True
+        if not moved:
+            break
+        got = held_out(scaled(model, factors), parts, detector)
+    if margin != 1.0 and asked:
+        for r, which in asked.items():
+            factors[r][which] *= margin
+        got = held_out(scaled(model, factors), parts, detector)
+    return scaled(model, factors), factors, got

@@ -48,6 +48,18 @@ RUN2: dict[str, ModelPolicy] = {
     "prior floor 3000": ModelPolicy(prior_samples=3000.0),
     "fold floor, prior floor 3000": ModelPolicy(fold_floor=True, prior_samples=3000.0),
 }
+# 10 min per profile: where the held-out part asks for widening, only there (EVALUATION.md, "A commissioned model
+# widened where its held-out part asks").
+RUN3: dict[str, ModelPolicy] = {
+    "as made": ModelPolicy(),
+    "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
+    "per regime": ModelPolicy(per_regime=True),
+    "per regime, fold floor": ModelPolicy(per_regime=True, fold_floor=True),
+    "per channel": ModelPolicy(per_regime=True, per_channel=True),
+    "per channel, fold floor": ModelPolicy(per_regime=True, per_channel=True, fold_floor=True),
+    "per channel x2": ModelPolicy(per_regime=True, per_channel=True, margin=2.0),
+    "per channel, fold floor x2": ModelPolicy(per_regime=True, per_channel=True, fold_floor=True, margin=2.0),
+}
 POLICIES: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
     "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
@@ -64,7 +76,8 @@ class PolicyFigures(TypedDict):
     faults: int
     detected: int
     median_delay_s: float | None
-    widened: list[float]  # each vehicle's held-out widening under the policy
+    widened: list[float]  # each vehicle's held-out widening under the policy (per regime: the largest)
+    said: list[list[str]]  # each vehicle's commissioning lines on its widening
 
 
 def _case_pairs(scenario: Scenario) -> list[Any]:
@@ -103,14 +116,19 @@ def vehicle_job(job: tuple[int, int, float, int, list[Any], dict[str, ModelPolic
         folders: dict[str, str] = {}
         reuse = None
         widened: dict[str, float] = {}
+        said: dict[str, list[str]] = {}
+        replayed: list[Any] = []  # the logs against the fitted twin, replayed once for every policy
         for i, (name, policy) in enumerate(policies.items()):
             made = commission(logs, f"v{i}", fit_seconds=FIT_SECONDS, max_evaluations=evaluations,
-                              command="aura bench commission-dev", reuse=reuse, model_policy=policy)
+                              command="aura bench commission-dev", reuse=reuse, model_policy=policy,
+                              replayed=replayed if reuse is not None else None)
             folders[name] = str(write(made, Path(work) / f"v{i}").parent)
             widened[name] = made.profile.fit.widened
+            said[name] = [line.strip() for line in made.lines if "widened" in line]
             if reuse is None:
                 reuse = load_profile(folders[name])
         out["widened"] = widened
+        out["said"] = said
         twin = load_profile(next(iter(folders.values()))).twin_settings()
         runs: list[tuple[str, Scenario, float]] = [
             (pilot, Scenario(pilot=pilot, seed=log_seed + 500 + k, vehicle_seed=vehicle_seed,
@@ -155,7 +173,8 @@ def summarise(done: list[dict[str, Any]], policies: dict[str, ModelPolicy]) -> d
                      "by_profile": dict(profiles.most_common()), "by_channel": dict(alarms.most_common()),
                      "faults": faults, "detected": detected,
                      "median_delay_s": round(statistics.median(delays), 2) if delays else None,
-                     "widened": [v["widened"][name] for v in done]}
+                     "widened": [v["widened"][name] for v in done],
+                     "said": [v["said"][name] for v in done]}
     return out
 
 
@@ -207,8 +226,9 @@ if __name__ == "__main__":
     import sys
 
     if sys.argv[1:2] == ["sitl"]:
-        result = sitl(Path(sys.argv[2]), Path(sys.argv[3]))
+        result = sitl(Path(sys.argv[2]), Path(sys.argv[3]), policies=globals()[sys.argv[4]] if sys.argv[4:] else None)
     else:
         result = run(int(sys.argv[1]) if len(sys.argv) > 1 else 2,
-                     seconds=float(sys.argv[2]) if len(sys.argv) > 2 else 120.0)
+                     seconds=float(sys.argv[2]) if len(sys.argv) > 2 else 120.0,
+                     policies=globals()[sys.argv[3]] if sys.argv[3:] else None)
     print(json.dumps(result, indent=1))

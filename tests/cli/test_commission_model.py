@@ -122,3 +122,73 @@ def test_a_floor_over_the_widening_never_narrows_what_the_widening_gave() -> Non
     # logs never showed takes the pooled ratio, then the widening
     assert got == {POOLED: 2.0, "steady:0": 3.0, "manoeuvre:1": 2.0}
     assert at_least({}, 1.0, ["steady:0"]) == {POOLED: 1.0, "steady:0": 1.0}
+
+
+class _Step:
+    def __init__(self, t: float, r: np.ndarray, md2: float, anomaly: object | None) -> None:
+        self.t, self.residual, self.md2, self.threshold, self.anomaly = t, r, md2, 30.0, anomaly
+
+
+class _Anomaly:
+    def __init__(self, onset: float, detected: float) -> None:
+        self.onset_t, self.detected_t = onset, detected
+
+
+class _Detector:
+    """The real detector's interface on (t, regime, residual) rows: MD² in the row's regime, an event on 3
+    consecutive samples over the threshold (re-armed by one under it)."""
+
+    def __init__(self, model: NormativeModel) -> None:
+        self.model, self.regime, self.run, self.armed = model, POOLED, [], True
+
+    def _stats(self) -> tuple[np.ndarray, np.ndarray]:
+        rs = self.model.regimes.get(self.regime)
+        return (self.model.mu, self.model.sigma) if rs is None else (np.asarray(rs.mean), np.asarray(rs.covariance))
+
+    def step(self, real: tuple[float, str, np.ndarray], twin: object) -> _Step:
+        t, self.regime, r = real
+        mu, sigma = self._stats()
+        m2 = float((r - mu) @ np.linalg.solve(sigma, r - mu))
+        self.run = [*self.run, t] if m2 > 30.0 else []
+        raised = _Anomaly(self.run[0], t) if len(self.run) >= 3 and self.armed else None
+        self.armed = raised is None and (self.armed or not self.run)
+        return _Step(t, r, m2, raised)
+
+    def contributions(self, r: np.ndarray, regime: str) -> dict[str, float]:
+        mu, sigma = self._stats()
+        parts = np.maximum((r - mu) * np.linalg.solve(sigma, r - mu), 0.0)
+        return {c: float(p / parts.sum()) for c, p in zip(self.model.channels, parts, strict=True)}
+
+
+def test_only_the_regime_and_channel_whose_held_out_part_asks_are_widened() -> None:
+    from aura.commission_model import held_out, regime_widening, scaled
+
+    sums = {POOLED: _sums(0.01, 1)[POOLED], "steady": _sums(0.01, 2)[POOLED], "manoeuvre": _sums(0.01, 3)[POOLED]}
+    model = _model(sums)
+    rng = np.random.default_rng(4)
+    # held out: steady as modelled; in the manoeuvre ve three times as spread (variance 9x), vn as modelled
+    part = [(0.1 * i, "steady", rng.normal(0.0, 0.01, 2)) for i in range(3000)]
+    part += [(300.0 + 0.1 * i, "manoeuvre", rng.normal(0.0, [0.01, 0.03])) for i in range(3000)]
+    pairs = [[(row, None) for row in part]]
+    before = held_out(model, pairs, _Detector)
+    assert before.events["manoeuvre"] > 0 and before.events["steady"] == 0
+    assert before.shares["manoeuvre"][1] > 3 * before.shares["manoeuvre"][0]  # ve carries it
+    steps = (2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+    _, f_whole, got = regime_widening(model, pairs, _Detector, steps=steps, share=1e-3)
+    assert got.quiet(1e-3)
+    assert np.all(f_whole["steady"] == 1.0) and np.all(f_whole[POOLED] == 1.0)
+    assert np.all(f_whole["manoeuvre"] == f_whole["manoeuvre"][0]) and f_whole["manoeuvre"][0] >= 4.0
+    cut, f_cut, got = regime_widening(model, pairs, _Detector, steps=steps, share=1e-3, per_channel=True)
+    assert got.quiet(1e-3)
+    assert f_cut["manoeuvre"][0] == 1.0 and f_cut["manoeuvre"][1] >= 4.0  # vn kept as sharp as it was
+    cov = np.asarray(cut.regimes["manoeuvre"].covariance)
+    own = np.asarray(model.regimes["manoeuvre"].covariance)
+    assert cov[1][1] == pytest.approx(own[1][1] * f_cut["manoeuvre"][1])
+    assert cov[0][1] == pytest.approx(own[0][1] * np.sqrt(f_cut["manoeuvre"][1]))  # the correlation kept
+    assert cut.regimes["steady"] == model.regimes["steady"]
+    # the fold floor is where each regime starts; a margin on top of what asked, and nowhere else
+    _, f_start, _ = regime_widening(model, pairs, _Detector, steps=steps, share=1e-3, per_channel=True,
+                                    start={POOLED: 1.5, "steady": 3.0}, margin=2.0)
+    assert np.all(f_start["steady"] == 3.0) and np.all(f_start[POOLED] == 1.5)
+    assert f_start["manoeuvre"][0] == 1.5 and f_start["manoeuvre"][1] == 2.0 * f_cut["manoeuvre"][1]
+    assert scaled(model, {}) == model
