@@ -12,6 +12,9 @@ corrections, each pure and each measured in EVALUATION.md ("Commissioned models 
 - `fold_inflation` / `inflated`: a floor from the check across logs: each log's residuals against the model of
   the others, per regime, the mean MD² over the channels' count; where held-out logs show more spread than the
   model claims, the regime's covariance is scaled up by that ratio (never down).
+- `regime_widening`: the held-out check widening only the regimes (and, with `per_channel`, the channels) whose
+  held-out samples raised an event, instead of every regime by one factor: at 10 min per profile the uniform
+  factor (2-4x) blunted every channel of every regime for the tails of a few.
 """
 
 from collections import Counter, deque

@@ -51,14 +51,12 @@ RUN2: dict[str, ModelPolicy] = {
 # 10 min per profile: where the held-out part asks for widening, only there (EVALUATION.md, "A commissioned model
 # widened where its held-out part asks").
 RUN3: dict[str, ModelPolicy] = {
-    "as made": ModelPolicy(),
     "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
     "per regime": ModelPolicy(per_regime=True),
     "per regime, fold floor": ModelPolicy(per_regime=True, fold_floor=True),
     "per channel": ModelPolicy(per_regime=True, per_channel=True),
     "per channel, fold floor": ModelPolicy(per_regime=True, per_channel=True, fold_floor=True),
     "per channel x2": ModelPolicy(per_regime=True, per_channel=True, margin=2.0),
-    "per channel, fold floor x2": ModelPolicy(per_regime=True, per_channel=True, fold_floor=True, margin=2.0),
 }
 POLICIES: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
