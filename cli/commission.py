@@ -47,6 +47,9 @@ MAX_EXCEED_SHARE = 1e-3
 # logs held out of a model of the others show, and at least as the held-out widening. On development vehicles
 # (seed 1007) it took the false alarms from 12.9 to 7.6 per hour at 33 of 45 faults detected against 36, and left
 # the SITL recordings' figures as they were (EVALUATION.md, "Commissioned models that know how little they saw").
+# Widened only in the regimes or channels whose held-out part asked, the same logs (10 min per profile) raised 8-13
+# false alarms in 1.87 h where this raised 1, for 0-3 of 45 detections more ("A commissioned model widened where
+# its held-out part asks").
 POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True)
 
 
