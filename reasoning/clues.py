@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from aura.common.channels import HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_LIFT, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.common.thruster import table as t200
+from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
 from aura.reasoning.signature import (
@@ -60,12 +61,15 @@ CUE_TEXT: dict[str, str] = {
     "depths_apart": "the vehicle's two water-pressure sensors parted, which no motion of the vehicle does",
     "lift_against": "the vehicle sank or rose against its vertical outputs' push (a weight they hold it against)",
     "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
+    "climb_stepped": "the reported climb rate stepped at once, as a reading does and no weight moves the vehicle",
+    "climb_built": "the reported climb rate built up over several samples, as the vehicle's own speed does",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
 # (its `window_cues`, aura.reasoning.stored_cues).
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
-                                         "lift_against", "lift_unopposed"})
+                                         "lift_against", "lift_unopposed", "climb_stepped",
+                                         "climb_built"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -102,6 +106,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     lost, reduced, normal = _draw(entries)
     lift = _lift_departure(entries) * clamp(v_even) if len(vertical) >= 2 else 0.0
     line, beyond = thrust_line(anomaly)
+    stepped, built = climb_step(anomaly)
     against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
@@ -141,6 +146,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "depths_apart": depths_apart(anomaly),
         "lift_against": against,
         "lift_unopposed": unopposed,
+        "climb_stepped": stepped,
+        "climb_built": built,
     }
 
 
