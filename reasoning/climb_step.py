@@ -7,9 +7,9 @@ the change). A depth reading that starts to drift moves the reported climb rate 
 leaves it there: nearly all of the change in one sample.
 
 The reading is VFR_HUD's climb against the twin's, never GLOBAL_POSITION_INT's vertical speed (on a real ArduSub it
-follows the depth estimate too). The cue is one-sided: a climb that built up says nothing, for a real autopilot's
-estimator lags a drifting reading (ArduSub SITL F6: 0.05 m/s of drift shows in the climb over about 1.3 s), so it can
-be evidence for a sensor but never against one.
+follows the depth estimate too). A step can only be a reading's; a build is weaker evidence against one, for a real
+autopilot's estimator lags a drifting reading and its depth hold moves the vehicle (ArduSub SITL F6: 0.05 m/s of
+drift builds in the climb over about 1.3 s, `built` 0.3-0.54), so the taxonomy weighs `built` lightly.
 """
 
 import math
