@@ -13,7 +13,7 @@ def test_the_benchs_own_seed_is_refused() -> None:
 
 def test_each_policy_is_summed_over_the_same_runs() -> None:
     policies = {"a": ModelPolicy(), "b": ModelPolicy(fold_floor=True)}
-    vehicle = {"widened": {"a": 2.0, "b": 1.0}, "runs": [
+    vehicle = {"widened": {"a": 2.0, "b": 1.0}, "said": {"a": ["widened 2x"], "b": []}, "runs": [
         {"pilot": "transit", "fault": False, "label": "nominal",
          "scored": {"a": (["vn", "vn", "yaw_rate"], None, 1800.0), "b": (["vn"], None, 1800.0)}},
         {"pilot": "yaw", "fault": True, "label": "thruster_failure",
@@ -26,3 +26,4 @@ def test_each_policy_is_summed_over_the_same_runs() -> None:
     assert (got["a"]["faults"], got["a"]["detected"], got["a"]["median_delay_s"]) == (2, 2, 0.4)
     assert (got["b"]["detected"], got["b"]["median_delay_s"]) == (0, None)
     assert got["a"]["widened"] == [2.0, 2.0]
+    assert got["a"]["said"] == [["widened 2x"], ["widened 2x"]] and got["b"]["said"] == [[], []]
