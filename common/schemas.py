@@ -144,6 +144,9 @@ class TracePoint(msgspec.Struct, array_like=True):
     md2: float
 
 
+AnomalyTest = Literal["residual", "hold", "outputs", "depths"]  # which test raised an anomaly
+
+
 class Anomaly(Envelope, kw_only=True):
     SCHEMA: ClassVar[str] = "aura.anomaly/1"
     id: Name
@@ -163,7 +166,7 @@ class Anomaly(Envelope, kw_only=True):
     # outputs test (the autopilot's thruster outputs stepped from where they settled; md2 and threshold its own,
     # dof the outputs', the shares the outputs'), or the depths test (two water-pressure sensors parted: md2 and
     # threshold its own, squared; `depths` says how).
-    test: Literal["residual", "hold", "outputs", "depths"] = "residual"
+    test: AnomalyTest = "residual"
     held: HeldVelocity | None = None
     depths: DepthsApart | None = None  # on any event of a vehicle with two water-pressure sensors, once reckoned
     trace: list[TracePoint] = []  # MD² around onset, for plots

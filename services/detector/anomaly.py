@@ -5,7 +5,16 @@ import statistics
 from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS, FRAME_THRUSTERS, SERVO_CHANNELS, Channel
-from aura.common.schemas import Anomaly, DepthsApart, Gate, HeldVelocity, SignatureEntry, Telemetry, TracePoint
+from aura.common.schemas import (
+    Anomaly,
+    AnomalyTest,
+    DepthsApart,
+    Gate,
+    HeldVelocity,
+    SignatureEntry,
+    Telemetry,
+    TracePoint,
+)
 from aura.common.thruster import draw
 
 DRAW = CHANNELS["battery_current"]
@@ -148,12 +157,11 @@ def build_anomaly(
     share: float,
     held: HeldVelocity | None = None,
     current_scale: float | None = 1.0,
-    by_outputs: bool = False,
     depths: DepthsApart | None = None,
-    by_depths: bool = False,
+    test: AnomalyTest = "residual",
 ) -> Anomaly:
     """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known);
-    `by_outputs`, `by_depths`: the outputs or the depths test raised it; `depths`: the depths test's reading."""
+    `test`: the test that raised it; `depths`: the depths test's reading."""
     kept = _decimate(window, max_window)
     entries = signature(real, twin, contributions, share, baseline=_before(window, onset_t, frame or real.frame))
     drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
@@ -164,7 +172,7 @@ def build_anomaly(
         md2=md2, threshold=threshold, dof=dof, p_value=min(1.0, max(0.0, p_value)),
         contributions=contributions, signature=entries,
         mode=real.mode, frame=frame or real.frame, gated=gated,
-        test="depths" if by_depths else "outputs" if by_outputs else "hold" if held is not None else "residual",
+        test=test,
         held=held, depths=depths,
         trace=[TracePoint(t, m) for t, m in trace],
         window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],

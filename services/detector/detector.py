@@ -26,7 +26,7 @@ import msgspec
 import numpy as np
 
 from aura.common.channels import HORIZONTAL_SERVOS
-from aura.common.schemas import Anomaly, Control, DepthsApart, Gate, HeldVelocity, Telemetry
+from aura.common.schemas import Anomaly, AnomalyTest, Control, DepthsApart, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.debounce import Debouncer
@@ -463,14 +463,17 @@ class Detector:
         self.active = event
         self.dirty = True
         window = [(a, b) for a, b in self._window if a.t >= onset - s.window_before_s]
+        test: AnomalyTest = "residual"  # a response event is a residual event on the held axis
         if by == "depths" and apart is not None:
             m2, th, dof, contributions, payload = apart.z**2, self.depths_threshold, 1, departures(apart), None
+            test = "depths"
         elif by == "response" and answered is not None:
             # the residual on the held axis alone: a residual event, its statistic the axis's shortfall
             m2, th, dof, contributions = answered.z**2, self.settings.response_threshold**2, 1, answered.contributions()
             payload = None
         elif by == "outputs" and stepped is not None:
             m2, th, dof, contributions = stepped.md2, self.outputs_threshold, len(stepped.now), stepped.contributions()
+            test = "outputs"
             # The horizontal outputs' step as the outputs test reckoned it, beside the velocities that stayed.
             payload = None if held is None else HeldVelocity(
                 surge_before=held.before[0], sway_before=held.before[1], surge_now=held.now[0], sway_now=held.now[1],
@@ -486,13 +489,13 @@ class Detector:
             payload = HeldVelocity(surge_before=held.before[0], sway_before=held.before[1],
                                    surge_now=held.now[0], sway_now=held.now[1], outputs_before=before, outputs_now=now,
                                    outputs_spread=spread)
+            test = "hold"
         return build_anomaly(
             event_id=event.id, vehicle=self.vehicle, seq=self._seq, onset_t=onset, detected_t=t,
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
-            current_scale=s.current_scale if s.draw else None, by_outputs=by == "outputs" and stepped is not None,
-            depths=apart, by_depths=by == "depths" and apart is not None,
+            current_scale=s.current_scale if s.draw else None, depths=apart, test=test,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:
