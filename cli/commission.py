@@ -17,7 +17,7 @@ import datetime as dt
 import math
 import sys
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -107,9 +107,13 @@ def coverage(pairs: Sequence[tuple[Any, Any]]) -> dict[str, float]:
     return {k: round(v / 60.0, 2) for k, v in sorted(counts.items())}
 
 
-def still_needed(seen: dict[str, float]) -> list[str]:
-    return [f"fly {math.ceil(10.0 * (need - seen.get(what, 0.0))) / 10.0:.1f} more minutes of {what}"
-            for what, need in NEEDED_MIN.items() if seen.get(what, 0.0) < need]
+def short_of(seen: Mapping[str, float]) -> dict[str, float]:
+    """The manoeuvres seen for fewer minutes than NEEDED_MIN asks, with the minutes each still lacks."""
+    return {what: need - seen.get(what, 0.0) for what, need in NEEDED_MIN.items() if seen.get(what, 0.0) < need}
+
+
+def still_needed(seen: Mapping[str, float]) -> list[str]:
+    return [f"fly {math.ceil(10.0 * more) / 10.0:.1f} more minutes of {what}" for what, more in short_of(seen).items()]
 
 
 def current_sensor(pairs: Sequence[tuple[Any, Any]], frame: str) -> Any:

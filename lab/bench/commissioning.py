@@ -15,7 +15,7 @@ from typing import Any, TypedDict
 
 import msgspec
 
-from aura.commission import FIT_SECONDS, MAX_EVALUATIONS, commission, write
+from aura.commission import FIT_SECONDS, MAX_EVALUATIONS, commission, short_of, write
 from aura.common.profile import Loaded, detector_settings, load_profile
 from aura.pipeline import Scenario, record_tlog
 from aura.services.detector.config import DetectorSettings
@@ -37,7 +37,7 @@ class Commissioned(TypedDict):
     holdout_events_unwidened: int
     holdout_events: int
     holdout_minutes: float
-    needs: list[str]
+    short_of: list[str]  # the manoeuvres it saw for fewer minutes than `aura commission` asks
 
 
 def record_dives(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float) -> list[Path]:
@@ -68,7 +68,8 @@ def commission_vehicle(vehicle_seed: int, log_seed: int, folder: str | Path, sec
             "at_bound": [k for k, v in f.knobs.items() if v.at_bound],
             "ill_determined": [k for k, v in f.knobs.items() if not v.determined and not v.at_bound],
             "widened": f.widened, "holdout_events_unwidened": f.holdout_events_unwidened,
-            "holdout_events": f.holdout_events, "holdout_minutes": f.holdout_minutes, "needs": list(f.needs)}
+            "holdout_events": f.holdout_events, "holdout_minutes": f.holdout_minutes,
+            "short_of": sorted(short_of(f.coverage_min))}
 
 
 @cache

@@ -343,7 +343,7 @@ def commissioned_pool(faults: list[DetectRun], nominal: list[DetectRun], tuning:
         "holdout_events_unwidened": sum(m["holdout_events_unwidened"] for m in made),
         "at_bound": sum(len(m["at_bound"]) for m in made),
         "ill_determined": sum(len(m["ill_determined"]) for m in made),
-        "still_needed": dict(sorted(Counter(need.rsplit(" of ", 1)[-1] for m in made for need in m["needs"]).items())),
+        "still_needed": dict(sorted(Counter(what for m in made for what in m["short_of"]).items())),
         "wall_s": round(time.perf_counter() - start, 1),
         "fitted": {str(m["vehicle_seed"]): {k: round(x, 3) for k, x in m["knobs"].items()} | {"widened": m["widened"]}
                    for m in made},
