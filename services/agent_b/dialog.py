@@ -95,8 +95,13 @@ class Session(msgspec.Struct, kw_only=True):
         return self.status == "open"
 
     @property
+    def answers(self) -> list[tuple[str, str]]:
+        """(check, answer) of each check the operator answered, in turn."""
+        return [(e.check, e.value) for e in self.events if isinstance(e, AnswerEvent)]
+
+    @property
     def asked(self) -> list[str]:
-        return [e.check for e in self.events if isinstance(e, AnswerEvent)]
+        return [check for check, _ in self.answers]
 
     @property
     def rejected(self) -> set[str]:
@@ -490,11 +495,10 @@ class Dialogs:
         check_id, _gain = reasoning.next_check(belief, self.taxonomy, self.noise, session.asked)
         models = [m for c in session.characterisations for m in c.models]
         shares = session.characterisations[-1].anomaly.contributions
-        answered = [(e.check, e.value) for e in session.events if isinstance(e, AnswerEvent)]
         check_id = (taught_check(belief, self.taxonomy, models, session.asked, shares, catalogue=check_id,
                                  noise=self.noise)
-                    or describing_check(session.ranking.belief, self.taxonomy, answered, shares, catalogue=check_id,
-                                     cases=session.characterisations[-1].retrieved)
+                    or describing_check(session.ranking.belief, self.taxonomy, session.answers, shares,
+                                        catalogue=check_id, cases=session.characterisations[-1].retrieved)
                     or check_id)
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
