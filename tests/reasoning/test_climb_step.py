@@ -1,7 +1,7 @@
 """Whether the reported climb rate stepped, as a reading does, or built up, as a vehicle's speed does
 (aura.reasoning.climb_step)."""
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import msgspec
 import pytest
@@ -12,6 +12,8 @@ from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.samples import build
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.clues import cues
+
+FirstRaised = Callable[[str, str, Iterable[int], str], Anomaly]  # the fixture of tests/reasoning/conftest.py
 
 
 def _sample(t: float, climb: float) -> Telemetry:
@@ -62,24 +64,12 @@ def test_the_cues_carry_it() -> None:
 
 
 @pytest.fixture(scope="module")
-def stabilize_events() -> dict[str, Anomaly]:
+def stabilize_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
     """A weight change and a depth drift reading deeper in the yaw profile (STABILIZE: nothing holds the depth, so
-    the outputs do not move for either), as `aura bench paper` flies them; development seeds."""
-    from aura.lab.bench.paper import ScenarioSpec, detect
-
-    class Quiet:
-        def put(self, key: str, payload: object) -> None:
-            pass
-
-    out = {}
-    for label, fault, seeds in (("buoyancy_loss", "buoyancy_loss:mass=0.6", range(73001, 73006)),
-                                ("depth_sensor_drift", "depth_sensor_drift:rate=-0.12", range(73011, 73016))):
-        raised = (detect(ScenarioSpec(fault=fault, profile="yaw", seed=seed), Quiet())  # type: ignore[arg-type]
-                  for seed in seeds)
-        anomaly = next((a for a in raised if a is not None and a.test == "residual"), None)
-        assert anomaly is not None, f"no residual event among {fault}'s dives"
-        out[label] = anomaly
-    return out
+    the outputs do not move for either), each the first residual event of a few dives; development seeds."""
+    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.6", "yaw", range(73001, 73006), "residual"),
+            "depth_sensor_drift": first_raised("depth_sensor_drift:rate=-0.12", "yaw", range(73011, 73016),
+                                               "residual")}
 
 
 @pytest.mark.slow

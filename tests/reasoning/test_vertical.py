@@ -1,5 +1,7 @@
 """Whether the vehicle moved against its vertical outputs' step (aura.reasoning.vertical)."""
 
+from collections.abc import Callable, Iterable
+
 import msgspec
 import pytest
 
@@ -9,6 +11,8 @@ from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.samples import build
 from aura.reasoning.clues import cues
 from aura.reasoning.vertical import climb_departure, lift_against
+
+FirstRaised = Callable[[str, str, Iterable[int], str], Anomaly]  # the fixture of tests/reasoning/conftest.py
 
 
 def _sample(t: float, vd: float) -> Telemetry:
@@ -43,25 +47,12 @@ def test_no_push_or_no_window_says_nothing() -> None:
 
 
 @pytest.fixture(scope="module")
-def held_events() -> dict[str, Anomaly]:
-    """A weight change and a depth drift in a hover, each raised by the outputs test (as `aura bench paper` flies
-    them; development seeds)."""
-    from aura.lab.bench.paper import ScenarioSpec, detect
-
-    class Quiet:
-        def put(self, key: str, payload: object) -> None:
-            pass
-
-    out = {}
-    for label, fault, seeds in (("buoyancy_loss", "buoyancy_loss:mass=0.5", range(52005, 52010)),
-                                ("depth_sensor_drift", "depth_sensor_drift:rate=-0.12", range(52055, 52060))):
-        # the first of a few dives that the outputs test raised (a residual can come first: the drift shows in climb)
-        raised = (detect(ScenarioSpec(fault=fault, profile="hover", seed=seed), Quiet())  # type: ignore[arg-type]
-                  for seed in seeds)
-        anomaly = next((a for a in raised if a is not None and a.test == "outputs"), None)
-        assert anomaly is not None, f"the outputs test raised none of {fault}'s dives"
-        out[label] = anomaly
-    return out
+def held_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
+    """A weight change and a depth drift in a hover, each the first of a few dives that the outputs test raised (a
+    residual can come first: the drift shows in climb); development seeds."""
+    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.5", "hover", range(52005, 52010), "outputs"),
+            "depth_sensor_drift": first_raised("depth_sensor_drift:rate=-0.12", "hover", range(52055, 52060),
+                                               "outputs")}
 
 
 @pytest.mark.slow
