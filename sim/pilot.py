@@ -51,13 +51,24 @@ _SCRIPTS: dict[str, tuple[tuple[float, str, Rc], ...]] = {
     ),
 }
 PROFILES = tuple(_SCRIPTS)
+# Flown only to commission a vehicle: `aura commission` asks for 10 min of strafes, which the profiles above
+# barely fly (the mission's 10 s in 110). Not a profile the benches score.
+_COMMISSIONING_SCRIPTS = {
+    "strafe": (
+        (1.0, "ALT_HOLD", NEUTRAL),
+        (29.0, "ALT_HOLD", _rc(lateral=1650)),
+        (1.0, "ALT_HOLD", NEUTRAL),
+        (29.0, "ALT_HOLD", _rc(lateral=1350)),
+    ),
+}
+COMMISSIONING_PROFILES = PROFILES + tuple(_COMMISSIONING_SCRIPTS)
 
 
 def profile(name: str) -> Pilot:
     try:
-        script = _SCRIPTS[name]
+        script = _SCRIPTS.get(name) or _COMMISSIONING_SCRIPTS[name]
     except KeyError:
-        raise ValueError(f"unknown pilot profile {name!r}; valid: {', '.join(PROFILES)}") from None
+        raise ValueError(f"unknown pilot profile {name!r}; valid: {', '.join(COMMISSIONING_PROFILES)}") from None
     period = sum(seg[0] for seg in script)
 
     def pilot(t: float) -> tuple[str, Rc]:

@@ -1,10 +1,11 @@
 """A simulated vehicle commissioned as a team commissions a real one: `aura commission` on its own nominal dives.
 
-The vehicle (`Scenario.vehicle_seed`) is flown through every pilot profile with nothing wrong, each flight
-recorded as a ground station's .tlog of AURA's link; `aura.commission.commission` (what `aura commission LOG...`
-runs) then identifies its twin, models the detector's residuals on the logs' own residuals against that twin,
-checks both on the logs' held-out part and writes the vehicle profile, which the bench loads by its folder as a
-service loads it by name (`common.profile.load_profile`). Nothing of the simulator's truth enters: only the logs.
+The vehicle (`Scenario.vehicle_seed`) is flown through every pilot profile and a strafing dive with nothing
+wrong, each flight recorded as a ground station's .tlog of AURA's link; `aura.commission.commission` (what
+`aura commission LOG...` runs) then identifies its twin, models the detector's residuals on the logs' own
+residuals against that twin, checks both on the logs' held-out part and writes the vehicle profile, which the
+bench loads by its folder as a service loads it by name (`common.profile.load_profile`). Nothing of the
+simulator's truth enters: only the logs.
 """
 
 import logging
@@ -20,7 +21,7 @@ from aura.common.profile import Loaded, detector_settings, load_profile
 from aura.pipeline import Scenario, record_tlog
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.model import NormativeModel, load_model
-from aura.sim.pilot import PROFILES
+from aura.sim.pilot import COMMISSIONING_PROFILES
 
 COMMAND = "aura bench detect --commissioned"
 
@@ -41,10 +42,10 @@ class Commissioned(TypedDict):
 
 
 def record_dives(vehicle_seed: int, log_seed: int, folder: str | Path, seconds: float) -> list[Path]:
-    """`seconds` of nominal running of every profile on the vehicle `vehicle_seed` draws (flight j on seed
-    `log_seed + j`), each a .tlog in `folder`."""
+    """`seconds` of nominal running of every profile, and of the strafing dive `aura commission` asks for, on the
+    vehicle `vehicle_seed` draws (flight j on seed `log_seed + j`), each a .tlog in `folder`."""
     logs = []
-    for j, pilot in enumerate(PROFILES):
+    for j, pilot in enumerate(COMMISSIONING_PROFILES):
         path = Path(folder) / f"{pilot}.tlog"
         record_tlog(Scenario(pilot=pilot, seed=log_seed + j, vehicle_seed=vehicle_seed, duration=seconds), path)
         logs.append(path)
