@@ -8,6 +8,7 @@ from aura.calibrate import BENCH_SEED_BASE
 from aura.common.taxonomy import load_taxonomy
 from aura.lab.bench.detect import DETECTORS, cases, fault_spec
 from aura.sim.faults import parse_fault
+from aura.sim.pilot import PROFILES
 
 
 def given(figure: float | None) -> float:
@@ -81,7 +82,9 @@ def test_commissioning_makes_each_pool_vehicle_a_profile_from_its_own_logs(tmp_p
     assert scenario.vehicle_seed == faults2[0].vehicle_seed
     model = profile_model(profile.folder)
     assert model.provenance.source == "logs" and model.twin_mode == "servo"
-    assert len(model.provenance.logs) == 5 and "--commissioned" in model.provenance.command
+    # Every pilot profile's dive and the strafing one `aura commission` asks for.
+    assert [Path(p).stem for p in model.provenance.logs] == [*PROFILES, "strafe"]
+    assert "--commissioned" in model.provenance.command
 
 
 def test_the_oracle_sees_what_the_telemetry_shows_and_not_what_it_cannot() -> None:
