@@ -32,6 +32,10 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # k of the last n samples must exceed the threshold before an event is raised.
     persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
     persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5
+    # Evidence-weighted persistence (services/detector/evidence.py): an event also when the window's statistics over
+    # their thresholds (MD² scale) sum to k, over at least evidence_min exceedances. false: the plain k-of-n.
+    evidence: bool = True
+    evidence_min: Annotated[int, msgspec.Meta(ge=1)] = 2
     # The hold test (services/detector/hold.py): an event when the vehicle's own settled velocity changes
     # under unchanged sticks. hold_sigma (m/s) is that change's spread in nominal running, which
     # `aura bench detect` reports as hold.nominal_sigma; raise it for a noisier velocity source.

@@ -29,8 +29,8 @@ from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Anomaly, AnomalyTest, Control, DepthsApart, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
 from aura.services.detector.config import DetectorSettings
-from aura.services.detector.debounce import Debouncer
 from aura.services.detector.depths import DepthsSettings, DepthsTest, departures
+from aura.services.detector.evidence import EvidenceDebouncer, chi2_evidence, evidence
 from aura.services.detector.gating import Gatekeeper
 from aura.services.detector.hold import HOLD_DOF, HoldChange, HoldSettings, HoldTest
 from aura.services.detector.model import ModelError, NormativeModel, RegimeStats, min_std_of, regularise, without
@@ -243,7 +243,8 @@ class Detector:
         self._thresholds: dict[int, float] = {}
         self.dim = len(self.channels)
         self.threshold = self.threshold_for(self.dim)
-        self.debounce = Debouncer(s.persistence_k, s.persistence_n, s.rearm_s)
+        self.debounce = EvidenceDebouncer(s.persistence_k, s.persistence_n, s.rearm_s,
+                                          min(s.evidence_min, s.persistence_k))
         self.hold = HoldTest(HoldSettings(sigma=s.hold_sigma), s.max_age_s) if s.hold else None
         self.hold_threshold = self.threshold_for(HOLD_DOF)
         self.outputs = OutputsTest(model.frame, OutputsSettings(), s.max_age_s) \
@@ -390,8 +391,15 @@ class Detector:
                             outputs_md2=stepped.md2 if stepped else None,
                             depths_md2=apart.z**2 if apart is not None else None,
                             response_z=answered.z if answered is not None else None)
+        # each test's statistic over its threshold on the MD² scale: the sample's evidence (the response test one-sided)
+        weight = evidence((chi2_evidence(m2, dof, s.false_alarm_probability),
+                           held.md2 / self.hold_threshold if held else None,
+                           stepped.md2 / self.outputs_threshold if stepped else None,
+                           apart.z**2 / self.depths_threshold if apart is not None else None,
+                           (max(answered.z, 0.0) / s.response_threshold) ** 2 if answered is not None else None),
+                          s.persistence_k) if s.evidence else None
         was_active = self.debounce.active
-        trigger = self.debounce.update(t, alarm)
+        trigger = self.debounce.update(t, alarm, weight)
         if trigger is not None:
             by = raised_by(exceeding)
             self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by, held, stepped, apart, answered)
