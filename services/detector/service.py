@@ -73,9 +73,9 @@ class Handler:
             if step.anomaly is not None:
                 self.stats["events"] += 1
                 a = step.anomaly
+                self.publish(a)  # logged after: a line in the log means the anomaly is on disk and on the bus
                 log.warning("anomaly %s (%s test): MD² %.1f > %.1f (%d dof) from t=%.2f s, detected t=%.2f s; top: %s",
                             a.id, a.test, a.md2, a.threshold, a.dof, a.onset_t, a.detected_t, _top(a))
-                self.publish(step.anomaly)
             if step.ended:
                 log.info("event %s is over: re-armed at t=%.2f s", step.ended, step.t)
 
