@@ -10,6 +10,7 @@ from aura.common.thruster import table as t200
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
+from aura.reasoning.pull import pull
 from aura.reasoning.signature import (
     DRAW_CHANNEL,
     FLOORS,
@@ -63,13 +64,15 @@ CUE_TEXT: dict[str, str] = {
     "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
     "climb_stepped": "the reported climb rate stepped at once, as a reading does and no weight moves the vehicle",
     "climb_built": "the reported climb rate built up over several samples, as the vehicle's own speed does",
+    "way_slowed": "the vehicle lost part of its own way and nothing else, as line on the frame slows it",
+    "way_pushed": "the vehicle was pushed as no drag does: across its way, ahead, or from rest (a current or a pull)",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
 # (its `window_cues`, aura.reasoning.stored_cues).
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
-                                         "climb_built"})
+                                         "climb_built", "way_slowed", "way_pushed"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -107,6 +110,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     lift = _lift_departure(entries) * clamp(v_even) if len(vertical) >= 2 else 0.0
     line, beyond = thrust_line(anomaly)
     stepped, built = climb_step(anomaly)
+    slowed, pushed = pull(anomaly)
     against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
@@ -148,6 +152,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "lift_unopposed": unopposed,
         "climb_stepped": stepped,
         "climb_built": built,
+        "way_slowed": slowed,
+        "way_pushed": pushed,
     }
 
 
