@@ -6,7 +6,9 @@ from collections.abc import Callable, Iterable
 import msgspec
 import pytest
 
+from aura import reasoning
 from aura.common.schemas import Anomaly, HeldVelocity, Reading, Telemetry
+from aura.common.taxonomy import load_taxonomy
 from aura.lab.fakes.samples import build
 from aura.reasoning.clues import WINDOW_CUES, cues
 from aura.reasoning.pull import pull, way_and_change
@@ -78,3 +80,21 @@ def test_the_cues_carry_it_as_window_cues() -> None:
     assert read["way_slowed"] == pytest.approx(1.0)
     assert read["way_pushed"] == 0.0
     assert {"way_slowed", "way_pushed"} <= WINDOW_CUES
+
+
+@pytest.fixture(scope="module")
+def flown(first_raised: FirstRaised) -> dict[str, Anomaly]:
+    """Line on the frame in transit and a current across a hovering vehicle, each the first event its test raised
+    among a few dives; development seeds."""
+    return {"entanglement_drag": first_raised("entanglement_drag:factor=3.0", "transit", range(74001, 74006), "hold"),
+            "water_current": first_raised("water_current:speed=0.4,direction=90", "hover", range(74011, 74016),
+                                          "residual")}
+
+
+@pytest.mark.slow
+def test_in_the_simulator_the_drag_slows_and_the_current_pushes(flown: dict[str, Anomaly]) -> None:
+    drag, current = cues(flown["entanglement_drag"]), cues(flown["water_current"])
+    assert drag["way_slowed"] > 0.5 > drag["way_pushed"]
+    assert current["way_pushed"] > 0.5 > current["way_slowed"]
+    belief = reasoning.belief_of(reasoning.rank(flown["water_current"], load_taxonomy()))
+    assert belief["entanglement_drag"] < 0.05  # no drag moves a vehicle at rest
