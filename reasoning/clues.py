@@ -10,6 +10,7 @@ from aura.common.thruster import table as t200
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
+from aura.reasoning.lost_thrust import draw_deficit, moment_fit
 from aura.reasoning.signature import (
     DRAW_CHANNEL,
     FLOORS,
@@ -63,13 +64,18 @@ CUE_TEXT: dict[str, str] = {
     "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
     "climb_stepped": "the reported climb rate stepped at once, as a reading does and no weight moves the vehicle",
     "climb_built": "the reported climb rate built up over several samples, as the vehicle's own speed does",
+    "draw_all": "since onset the battery lacks about all the draw of the busiest thruster's output (it gives nothing)",
+    "draw_part": "since onset the battery lacks part of the draw of the busiest thruster's output (it gives part)",
+    "moment_within_lift": "roll or pitch stepped by no more than losing a vertical thruster's thrust could give",
+    "moment_beyond_lift": "roll or pitch stepped by more than losing any vertical thruster's thrust could give",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
 # (its `window_cues`, aura.reasoning.stored_cues).
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
-                                         "climb_built"})
+                                         "climb_built", "draw_all", "draw_part", "moment_within_lift",
+                                         "moment_beyond_lift"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -107,6 +113,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     lift = _lift_departure(entries) * clamp(v_even) if len(vertical) >= 2 else 0.0
     line, beyond = thrust_line(anomaly)
     stepped, built = climb_step(anomaly)
+    whole, part = draw_deficit(anomaly)
+    within_lift, beyond_lift = moment_fit(anomaly)
     against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
@@ -148,6 +156,10 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "lift_unopposed": unopposed,
         "climb_stepped": stepped,
         "climb_built": built,
+        "draw_all": whole,
+        "draw_part": part,
+        "moment_within_lift": within_lift,
+        "moment_beyond_lift": beyond_lift,
     }
 
 
