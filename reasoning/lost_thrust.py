@@ -161,7 +161,9 @@ def moment_fit(anomaly: Anomaly) -> tuple[float, float]:
         return 0.0, 0.0
     bound = STEP_FLOOR + STEP_PER_N * thrust
     # On a frame whose vertical thrusters sit abeam (the BlueROV2's), losing one pitches the vehicle not at all.
-    ratios = [(roll, bound), (pitch, bound if _pitches(anomaly.frame) else STEP_FLOOR)]
-    step, ratio = max(((s, s / b) for s, b in ratios if s is not None), key=lambda p: p[1])
-    size = ramp(step, RATE_STEP)
-    return size * ramp(ratio, WITHIN), size * ramp(ratio, BEYOND)
+    axes = [(s, b) for s, b in ((roll, bound), (pitch, bound if _pitches(anomaly.frame) else STEP_FLOOR))
+            if s is not None]
+    # Each axis by its own step's size: a rate that barely moved says nothing either way.
+    beyond = max(ramp(s, RATE_STEP) * ramp(s / b, BEYOND) for s, b in axes)
+    within = max(ramp(s, RATE_STEP) * ramp(s / b, WITHIN) for s, b in axes)
+    return within * (1.0 - beyond), beyond

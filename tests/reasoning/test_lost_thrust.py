@@ -81,6 +81,16 @@ def test_a_moment_beyond_any_vertical_thrusters_is_no_thrusters() -> None:
     assert moment_fit(_rolled(0.01, 1530.0)) == (0.0, 0.0)  # within a healthy vehicle's rates
 
 
+def test_a_rate_that_barely_moved_does_not_hide_one_that_stepped() -> None:
+    # a dead vertical thruster in a descent rolls the vehicle; its pitch rate wobbles by 0.01 rad/s, which on the
+    # BlueROV2 is a larger share of its (smaller) bound than the roll's of its own
+    def real(s: float) -> dict[str, float]:
+        return {"servo5": 1420.0, "servo6": 1420.0, "roll_rate": 0.12 if s >= 0.0 else 0.0,
+                "pitch_rate": 0.012 if s >= 0.0 else 0.0}
+
+    assert moment_fit(_window(real)) == (pytest.approx(1.0), 0.0)
+
+
 def test_on_the_bluerov2_no_vertical_thruster_pitches_it() -> None:
     # its vertical thrusters sit abeam: a pitch step is beyond them whatever they push; a Heavy's pitch it
     assert moment_fit(_rolled(0.3, 1420.0, "pitch_rate")) == (0.0, pytest.approx(1.0))
