@@ -10,6 +10,7 @@ from aura.common.thruster import table as t200
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
+from aura.reasoning.lost_thrust import draw_deficit, moment_fit
 from aura.reasoning.pull import pull
 from aura.reasoning.signature import (
     DRAW_CHANNEL,
@@ -66,13 +67,19 @@ CUE_TEXT: dict[str, str] = {
     "climb_built": "the reported climb rate built up over several samples, as the vehicle's own speed does",
     "way_slowed": "the vehicle lost part of its own way and nothing else, as line on the frame slows it",
     "way_pushed": "the vehicle was pushed as no drag does: across its way, ahead, or from rest (a current or a pull)",
+
+    "draw_all": "since onset the battery lacks about all the draw of the busiest thruster's output (it gives nothing)",
+    "draw_part": "since onset the battery lacks part of the draw of the busiest thruster's output (it gives part)",
+    "moment_within_lift": "roll or pitch stepped by no more than losing a vertical thruster's thrust could give",
+    "moment_beyond_lift": "roll or pitch stepped by more than losing any vertical thruster's thrust could give",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
 # (its `window_cues`, aura.reasoning.stored_cues).
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
-                                         "climb_built", "way_slowed", "way_pushed"})
+                                         "climb_built", "way_slowed", "way_pushed", "draw_all", "draw_part",
+                                         "moment_within_lift", "moment_beyond_lift"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -111,6 +118,8 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     line, beyond = thrust_line(anomaly)
     stepped, built = climb_step(anomaly)
     slowed, pushed = pull(anomaly)
+    whole, part = draw_deficit(anomaly)
+    within_lift, beyond_lift = moment_fit(anomaly)
     against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
@@ -154,6 +163,10 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "climb_built": built,
         "way_slowed": slowed,
         "way_pushed": pushed,
+        "draw_all": whole,
+        "draw_part": part,
+        "moment_within_lift": within_lift,
+        "moment_beyond_lift": beyond_lift,
     }
 
 
