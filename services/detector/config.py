@@ -33,8 +33,10 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
     persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5
     # Evidence-weighted persistence (services/detector/evidence.py): an event also when the window's statistics over
-    # their thresholds (MD² scale) sum to k, over at least evidence_min exceedances. false: the plain k-of-n.
-    evidence: bool = True
+    # their thresholds (MD² scale) sum to k, over at least evidence_min exceedances. Off by default: 0.1 s sooner on
+    # every event, but on the simulator's 29.8 h of commissioned nominal running 31 false alarms against the
+    # k-of-n's 8 (EVALUATION.md, "The evidence rule over 30 hours").
+    evidence: bool = False
     evidence_min: Annotated[int, msgspec.Meta(ge=1)] = 2
     # The hold test (services/detector/hold.py): an event when the vehicle's own settled velocity changes
     # under unchanged sticks. hold_sigma (m/s) is that change's spread in nominal running, which

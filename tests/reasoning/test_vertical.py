@@ -48,12 +48,11 @@ def test_no_push_or_no_window_says_nothing() -> None:
 
 @pytest.fixture(scope="module")
 def held_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
-    """A weight change and a depth drift in a hover, each the first of a few dives that the residual test raised
-    (with evidence-weighted persistence it raises them a sample before the outputs test would, the outputs step
-    already in the window); development seeds."""
-    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.5", "hover", range(52005, 52010), "residual"),
+    """A weight change and a depth drift in a hover, each the first of a few dives that the outputs test raised (a
+    residual can come first: the drift shows in climb); development seeds."""
+    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.5", "hover", range(52005, 52010), "outputs"),
             "depth_sensor_drift": first_raised("depth_sensor_drift:rate=-0.12", "hover", range(52055, 52060),
-                                               "residual")}
+                                               "outputs")}
 
 
 @pytest.mark.slow
