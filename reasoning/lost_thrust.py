@@ -25,7 +25,7 @@ from aura.common.channels import SERVO_CHANNELS, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, Telemetry
 from aura.common.thruster import table as t200
 from aura.common.vehicle.mixer import FRAMES
-from aura.reasoning.signature import ramp
+from aura.reasoning.signature import median_reading, ramp
 
 # Seconds before onset over which the level before the change is read (the fault starts up to 0.3 s before the
 # detector's onset), and after onset from which a sample counts as after it.
@@ -58,11 +58,6 @@ def _before_after(anomaly: Anomaly) -> tuple[list[Telemetry], list[Telemetry]]:
     return before, [tm for tm in real if tm.t >= anomaly.onset_t + AFTER_S]
 
 
-def _median(samples: list[Telemetry], name: str) -> float | None:
-    values = [v for tm in samples if (v := tm.get(name)) is not None and math.isfinite(v)]
-    return statistics.median(values) if values else None
-
-
 def _servos(tm: Telemetry) -> dict[str, float]:
     return {n: v for n in SERVO_CHANNELS if (v := tm.get(n)) is not None and math.isfinite(v)}
 
@@ -72,8 +67,8 @@ def missing_draw(anomaly: Anomaly) -> tuple[float, float, float] | None:
     draw (the mean over the samples after onset), the busiest thruster's draw after onset, and the missing current's
     spread; None without the current and the outputs both before and after onset."""
     before, after = _before_after(anomaly)
-    current = _median(before, "battery_current")
-    levels = {n: v for n in SERVO_CHANNELS if (v := _median(before, n)) is not None}
+    current = median_reading(before, "battery_current")
+    levels = {n: v for n in SERVO_CHANNELS if (v := median_reading(before, n)) is not None}
     if current is None or not levels:
         return None
     table = t200()

@@ -15,11 +15,10 @@ medians, since the twin's jumps for a sample where it is set back onto the vehic
 """
 
 import math
-import statistics
 from collections.abc import Sequence
 
 from aura.common.schemas import Anomaly, Telemetry
-from aura.reasoning.signature import ramp
+from aura.reasoning.signature import median_reading, ramp
 
 # Seconds before onset over which the vehicle's way is taken (a fault's start lies up to about 0.3 s before onset).
 BEFORE_S = (1.5, 0.4)
@@ -34,14 +33,9 @@ CHANNELS = ("vn", "ve", "vd")
 
 def _medians(samples: Sequence[Telemetry], since: float, until: float) -> tuple[float, ...] | None:
     """The median of each of CHANNELS over the samples in [since, until), or None where one has none."""
-    out: list[float] = []
-    for name in CHANNELS:
-        values = [v for tm in samples if since <= tm.t < until and (v := tm.get(name)) is not None
-                  and math.isfinite(v)]
-        if not values:
-            return None
-        out.append(statistics.median(values))
-    return tuple(out)
+    within = [tm for tm in samples if since <= tm.t < until]
+    out = tuple(median_reading(within, name) for name in CHANNELS)
+    return None if any(v is None for v in out) else tuple(v for v in out if v is not None)
 
 
 def way_and_change(anomaly: Anomaly) -> tuple[tuple[float, ...], tuple[float, ...]] | None:

@@ -6,7 +6,7 @@ import statistics
 from collections.abc import Sequence
 
 from aura.common.channels import CHANNELS
-from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
+from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry, Telemetry
 
 # What counts as a deviation worth stating, per MAVLink unit of a signature entry.
 FLOORS: dict[str, float] = {"deg": 3.0, "us": 20.0, "mm": 100.0, "cm/s": 10.0, "m/s": 0.1, "rad": 0.05,
@@ -88,6 +88,12 @@ def unpredicted_outputs(anomaly: Anomaly) -> dict[str, float]:
         if len(before) >= 2:
             out[e.channel] = (si(e) / max(statistics.pstdev(before), OUTPUT_RESOLUTION_US)) ** 2
     return out
+
+
+def median_reading(samples: Sequence[Telemetry], name: str) -> float | None:
+    """The median of a channel's finite readings over the samples, or None where it has none."""
+    values = [v for tm in samples if (v := tm.get(name)) is not None and math.isfinite(v)]
+    return statistics.median(values) if values else None
 
 
 def clamp(x: float) -> float:
