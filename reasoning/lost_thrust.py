@@ -104,22 +104,33 @@ def draw_deficit(anomaly: Anomaly) -> tuple[float, float]:
 
 def rate_step(anomaly: Anomaly, names: tuple[str, ...] = ("roll_rate", "pitch_rate")) -> float | None:
     """The largest step (rad/s) of the roll or pitch rate's departure from the twin's after onset, from its level
-    before; None without the rates of both."""
+    before; None without the rates of both. Departure and level are read within one anchoring of the twin: one it
+    re-anchored in between (set to the vehicle's state, and then off its own balance) steps of itself, so there the
+    vehicle's own rate's step is read instead."""
     twin = {tm.t: tm for tm in anomaly.window_twin}
-    step: float | None = None
-    for name in names:
-        apart: list[tuple[float, float]] = []
-        for tm in anomaly.window_real:
-            other = twin.get(tm.t)
-            a, b = tm.get(name), other.get(name) if other is not None else None
+    anchoring = 0
+    rates: dict[str, list[tuple[float, int, float, float]]] = {name: [] for name in names}
+    for tm in anomaly.window_real:
+        other = twin.get(tm.t)
+        if other is None:
+            continue
+        anchoring += other.reanchored
+        for name in names:
+            a, b = tm.get(name), other.get(name)
             if a is not None and b is not None and math.isfinite(a) and math.isfinite(b):
-                apart.append((tm.t, a - b))
-        level = [v for t, v in apart if anomaly.onset_t - BEFORE_S[0] <= t < anomaly.onset_t - BEFORE_S[1]]
-        after = [v for t, v in apart if t >= anomaly.onset_t - AFTER_S]
-        if level and after:
-            base = statistics.median(level)
-            found = max(abs(v - base) for v in after)
-            step = found if step is None else max(step, found)
+                rates[name].append((tm.t, anchoring, a, a - b))  # the vehicle's, its departure from the twin's
+    start, end = anomaly.onset_t - BEFORE_S[0], anomaly.onset_t - BEFORE_S[1]
+    step: float | None = None
+    for series in rates.values():
+        since = next((k for t, k, _, _ in series if t >= anomaly.onset_t - AFTER_S), None)
+        level = [(k, a, d) for t, k, a, d in series if start <= t < end]
+        if since is None or not level:
+            continue
+        after = [(a, d) for t, k, a, d in series if t >= anomaly.onset_t - AFTER_S and k == since]
+        apart = [d for k, _, d in level if k == since]
+        found = (max(abs(d - statistics.median(apart)) for _, d in after) if apart else
+                 max(abs(a - statistics.median(a for _, a, _ in level)) for a, _ in after))
+        step = found if step is None else max(step, found)
     return step
 
 

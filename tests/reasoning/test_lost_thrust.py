@@ -133,3 +133,23 @@ def test_a_dead_vertical_thruster_in_a_descent_is_no_payload_shift(vertical_even
     assert reasoning.rank(vertical_events["thruster_failure"], without)[0].label == "payload_shift"
     assert reasoning.rank(vertical_events["thruster_failure"], taxonomy)[0].label.startswith("thruster_")
     assert reasoning.rank(vertical_events["payload_shift"], taxonomy)[0].label == "payload_shift"
+
+
+def test_a_twin_reanchored_between_level_and_step_steps_of_itself() -> None:
+    # set level to the vehicle's 0.2 s before onset, the twin pitches back to its own balance: no moment on the hull
+    def real(s: float) -> dict[str, float]:
+        return {"servo5": 1530.0, "servo6": 1530.0, "roll_rate": 0.0, "pitch_rate": 0.0}
+
+    def twin(s: float) -> dict[str, float]:
+        return real(s) | {"pitch_rate": 0.3 if s >= -0.1 else 0.0}
+
+    reanchored = _window(real, twin, frame="vectored_6dof")
+    at = next(i for i, tm in enumerate(reanchored.window_twin) if tm.t >= reanchored.onset_t - 0.25)
+    reanchored.window_twin[at] = msgspec.structs.replace(reanchored.window_twin[at], reanchored=True)
+    assert moment_fit(reanchored) == (0.0, 0.0)
+    # the vehicle's own step reads the moment there
+    rolled = _rolled(0.3, 1530.0)
+    rolled.window_twin[at] = msgspec.structs.replace(rolled.window_twin[at], reanchored=True)
+    assert moment_fit(rolled) == (0.0, pytest.approx(1.0))
+    # the same departure in one anchoring is the controller's answer to a moment the twin did not feel
+    assert moment_fit(_window(real, twin, frame="vectored_6dof"))[1] == pytest.approx(1.0)
