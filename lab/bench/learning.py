@@ -71,7 +71,8 @@ OUTSIDE: dict[str, Outside] = {
     "ballast_lost": Outside("ballast_weight_lost", "a trim weight came off the frame: the vehicle is lighter than "
                             "it was trimmed", "vertical_motion", (("vertical_idle_pwm", "holding_down"),)),
     "thruster_reversed": Outside("thruster_spinning_backwards", "a thruster spins the wrong way round (wiring or "
-                                 "propeller reversed): it pushes against its command", "thruster_disturbance"),
+                                 "propeller reversed): it pushes against its command", "thruster_disturbance",
+                                 (("motor_test", "one_reversed"),)),
 }
 
 

@@ -41,6 +41,7 @@ from aura.services.agent_b.rules import prior as rules_prior
 from aura.services.agent_b.settled import settled
 from aura.services.agent_b.taught import taught_check
 from aura.services.agent_b.uncatalogued import describing_check
+from aura.services.agent_b.unexplained import unexplained
 
 log = logging.getLogger("aura.agent_b")
 
@@ -500,6 +501,9 @@ class Dialogs:
                     or describing_check(session.ranking.belief, self.taxonomy, session.answers, shares,
                                         catalogue=check_id, cases=session.characterisations[-1].retrieved)
                     or check_id)
+        latest = session.events[-1] if session.events else None
+        if isinstance(latest, AnswerEvent) and unexplained((latest.check, latest.value), self.taxonomy):
+            check_id = None  # a finding no catalogued cause gives: the leads go to the operator (unexplained.py)
         hyps = self.hypotheses(session)
         text = self._present(preface, hyps, check_id)
         turn = DialogTurn(vehicle=session.vehicle, t=session.t, seq=next(self._seq), session=session.session,

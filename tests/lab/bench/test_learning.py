@@ -79,3 +79,14 @@ def test_a_run_is_placed_by_what_memory_held_of_its_cause_and_the_points_it_lost
                     "far": {"runs": 1, "css_lost": 1, "extra_turns": 1},
                     "near": {"runs": 1, "css_lost": 2, "extra_turns": 0}}
     assert summary(dives)["runs"][2]["own_case"] == far
+
+
+def test_what_the_pilot_finds_under_a_cause_outside_the_taxonomy_is_a_finding_of_a_catalogue_check() -> None:
+    taxonomy = load_taxonomy()
+    for outside in OUTSIDE.values():
+        assert outside.findings, f"{outside.truth}: the scripted pilot finds nothing that tells it"
+        for check_id, value in outside.findings:
+            check = taxonomy.check(check_id)
+            assert value in check.answers and value != check.normal
+    # a reversed thruster shows in the motor test, the check a pilot runs for it
+    assert dict(OUTSIDE["thruster_reversed"].findings) == {"motor_test": "one_reversed"}

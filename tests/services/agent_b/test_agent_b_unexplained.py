@@ -1,0 +1,53 @@
+"""A finding the catalogue cannot explain (services/agent_b/unexplained.py): pure, no Zenoh."""
+
+from aura.common.schemas import CheckAnswer, DialogTurn, LabelModel
+from aura.common.taxonomy import load_taxonomy
+from aura.lab.fakes.examples import characterisation_for
+from aura.reasoning import label_models
+from aura.services.agent_b.backend import RulesReasoner
+from aura.services.agent_b.dialog import Dialogs, RamSessionStore
+from aura.services.agent_b.unexplained import unexplained
+
+TAX = load_taxonomy()
+TAUGHT = LabelModel(label="thruster_spinning_backwards", cases=1, learned=True, findings={"motor_test": "one_reversed"})
+
+
+def test_a_finding_no_described_cause_gives_is_unexplained() -> None:
+    # the motor test can show a thruster pushing the wrong way round; no catalogued cause expects it
+    assert "one_reversed" in TAX.check("motor_test").answers
+    assert not any(TAX.check("motor_test").expected_answer(k) == "one_reversed" for k in TAX.faults)
+    assert unexplained(("motor_test", "one_reversed"), TAX)
+    # a finding a described cause gives, the normal answer, no answer, an answer the check does not have: explained
+    assert not unexplained(("motor_test", "one_dead"), TAX)
+    assert not unexplained(("motor_test", "all_normal"), TAX)
+    assert not unexplained(None, TAX)
+    assert not unexplained(("motor_test", "sideways"), TAX)
+    assert not unexplained(("no_such_check", "one_reversed"), TAX)
+    # a taught cause that expects it does not make it explained by the catalogue
+    taught = label_models.with_learned(TAX, [TAUGHT])
+    assert taught.check("motor_test").expected_answer("thruster_spinning_backwards") == "one_reversed"
+    assert unexplained(("motor_test", "one_reversed"), taught)
+
+
+def _dialog(answer: str) -> tuple[Dialogs, DialogTurn]:
+    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
+    turn = dialogs.on_characterisation(characterisation_for("thruster_failure", dialogs.taxonomy, seed=3)).turns[-1]
+    assert turn.check == "motor_test"
+    reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=1, who="operator", kind="answer", text=answer,
+                                           answer=CheckAnswer(check="motor_test", value=answer)))
+    return dialogs, reply.turns[-1]
+
+
+def test_after_an_unexplained_finding_the_leads_go_to_the_operator() -> None:
+    _, turn = _dialog("one_reversed")
+    assert turn.check is None and turn.kind == "hypotheses"
+    # an explained finding: the catalogue goes on asking where it has something to ask
+    _, normal = _dialog("all_normal")
+    assert normal.check is not None
+
+
+def test_once_the_operator_rejects_the_leads_the_catalogue_asks_again() -> None:
+    dialogs, turn = _dialog("one_reversed")
+    reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=2, who="operator", kind="reject",
+                                           text="That is not it.")).turns[-1]
+    assert reply.check is not None
