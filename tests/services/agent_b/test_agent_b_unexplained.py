@@ -51,3 +51,21 @@ def test_once_the_operator_rejects_the_leads_the_catalogue_asks_again() -> None:
     reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=2, who="operator", kind="reject",
                                            text="That is not it.")).turns[-1]
     assert reply.check is not None
+
+
+def test_a_taught_cause_whose_cases_showed_the_finding_rises_and_the_leads_go_to_the_operator() -> None:
+    import msgspec
+
+    dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
+    c = characterisation_for("thruster_failure", dialogs.taxonomy, seed=3)
+    turn = dialogs.on_characterisation(msgspec.structs.replace(c, models=[TAUGHT])).turns[-1]
+    assert turn.hypotheses[0].label == "thruster_failure"
+    before = {h.label: h.probability for h in turn.hypotheses}
+    reply = dialogs.on_operator(DialogTurn(session=turn.session, turn=1, who="operator", kind="answer",
+                                           text="one_reversed", answer=CheckAnswer(check="motor_test",
+                                                                                    value="one_reversed"))).turns[-1]
+    assert reply.check is None
+    after = {h.label: h.probability for h in reply.hypotheses}
+    # the answer its case recorded raises it (as far as the patterns' prior lets it: Bayes, not an override)
+    assert after["thruster_spinning_backwards"] > 50 * before["thruster_spinning_backwards"]
+    assert after["thruster_spinning_backwards"] > after["thruster_degradation"]
