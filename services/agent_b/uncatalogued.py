@@ -20,6 +20,7 @@ from aura import reasoning
 from aura.common.schemas import RetrievedCase
 from aura.common.taxonomy import UNKNOWN, Taxonomy
 from aura.services.agent_b.taught import untried
+from aura.services.agent_b.unexplained import can_show_unexplained
 
 # A memory case this alike (where a case starts to carry weight) says the anomaly is one memory has met: no look.
 NEAR = reasoning.DEFAULT_WEIGHTS.case_ramp[0]
@@ -44,7 +45,8 @@ def describing_check(before: Mapping[str, float], taxonomy: Taxonomy, answers: S
                      cases: Sequence[RetrievedCase] = ()) -> str | None:
     """The check to ask instead of the catalogue's ``catalogue``, or None: right after the first answer that went
     against ``before``'s leader (the belief before any answer), a check that confirms a catalogued cause showing on
-    the anomaly's channels and none of the leads expects anything of (see the module)."""
+    the anomaly's channels and none of the leads expects anything of, or that can show a finding no catalogued cause
+    gives (aura.services.agent_b.unexplained; see the module)."""
     if catalogue is None or not answers or any(c.score >= NEAR for c in reasoning.relevant(cases)):
         return None
     ordered = sorted((k for k, p in before.items() if p > 0.0 and k != UNKNOWN), key=lambda k: (-before[k], k))
@@ -56,6 +58,7 @@ def describing_check(before: Mapping[str, float], taxonomy: Taxonomy, answers: S
     leads = ordered[:2]
     for check_id in untried("", taxonomy, None, asked, contributions):
         check = taxonomy.checks[check_id]
-        if all(check.expected_answer(k) == check.normal for k in leads):
+        # or one with a finding no catalogued cause gives, which describes a new cause whatever the leads expect
+        if all(check.expected_answer(k) == check.normal for k in leads) or can_show_unexplained(check_id, taxonomy):
             return check_id
     return None

@@ -27,3 +27,11 @@ def unexplained(answer: tuple[str, str] | None, taxonomy: Taxonomy) -> bool:
         return False
     return not any(check.expected_answer(label) == value for label, fault in taxonomy.faults.items()
                    if not fault.learned)
+
+
+def can_show_unexplained(check_id: str, taxonomy: Taxonomy) -> bool:
+    """Whether check ``check_id`` has a finding no described cause gives (the motor test's thruster pushing the wrong
+    way round): a check that can describe a cause the catalogue lacks, whatever the catalogued causes expect of it."""
+    check = taxonomy.checks.get(check_id)
+    return check is not None and any(unexplained((check_id, value), taxonomy) for value in check.answers)
+

@@ -33,11 +33,13 @@ def test_once_a_dialog_and_never_a_check_the_leads_expect_something_of() -> None
     assert describing_check(DRIFT, TAX, twice, VERTICAL, catalogue="thrust_response") is None
     assert describing_check(DRIFT, TAX, [*against, ("vertical_idle_pwm", "near_neutral")], VERTICAL,
                             catalogue="thrust_response") is None
-    # a buoyancy loss among the two leads expects the vertical thrusters to hold the vehicle up: not that check,
-    # nor the leak check it expects water on
+    # a buoyancy loss among the two leads expects the vertical thrusters to hold the vehicle up, yet that check can
+    # also show a finding no catalogued cause gives (holding a lighter vehicle down): it describes a new cause still;
+    # not the leak check the buoyancy loss expects water on
     heavier = {"depth_sensor_drift": 0.9, "buoyancy_loss": 0.08, "unknown": 0.02}
-    found = describing_check(heavier, TAX, against, VERTICAL, catalogue="leak_check")
-    assert found is not None and found not in ("vertical_idle_pwm", "leak_check", "depth_surface_reading")
+    assert describing_check(heavier, TAX, against, VERTICAL, catalogue="leak_check") == "vertical_idle_pwm"
+    asked = [*against, ("vertical_idle_pwm", "near_neutral")]
+    assert describing_check(heavier, TAX, asked, VERTICAL, catalogue="leak_check") is None  # once a dialog
     # memory holds a case this near: the anomaly is one memory has met, not a new cause; the catalogue goes on
     near = RetrievedCase(case_id="c1", label="buoyancy_loss", score=0.9)
     assert describing_check(DRIFT, TAX, against, VERTICAL, catalogue="x", cases=[near]) is None

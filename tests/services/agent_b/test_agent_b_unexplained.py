@@ -69,3 +69,17 @@ def test_a_taught_cause_whose_cases_showed_the_finding_rises_and_the_leads_go_to
     # the answer its case recorded raises it (as far as the patterns' prior lets it: Bayes, not an override)
     assert after["thruster_spinning_backwards"] > 50 * before["thruster_spinning_backwards"]
     assert after["thruster_spinning_backwards"] > after["thruster_degradation"]
+
+
+def test_a_check_that_can_show_such_a_finding_describes_a_new_cause_whatever_the_leads_expect() -> None:
+    from aura.services.agent_b.uncatalogued import describing_check
+    from aura.services.agent_b.unexplained import can_show_unexplained
+
+    assert can_show_unexplained("motor_test", TAX) and can_show_unexplained("vertical_idle_pwm", TAX)
+    assert not can_show_unexplained("leak_check", TAX) and not can_show_unexplained("tether_tension", TAX)
+    assert not can_show_unexplained("no_such_check", TAX)
+    # a payload shift led and the trim came back level: the motor test, though a weak thruster (the second lead)
+    # expects one_weak of it, can show a thruster pushing the wrong way round
+    leads = {"payload_shift": 0.9, "thruster_degradation": 0.06, "unknown": 0.04}
+    horizontal = {"yaw_rate": 0.5, "servo1": 0.3, "roll": 0.2}
+    assert describing_check(leads, TAX, [("still_water_trim", "level")], horizontal, catalogue="x") == "motor_test"
