@@ -7,7 +7,6 @@ from collections.abc import Mapping, Sequence
 from aura.common.channels import HORIZONTAL_SERVOS, HORIZONTAL_YAW, VERTICAL_LIFT, VERTICAL_SERVOS
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.common.thruster import table as t200
-from aura.reasoning.climb_source import climb_source
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
 from aura.reasoning.gyro import heading_off_gyro
@@ -73,8 +72,6 @@ CUE_TEXT: dict[str, str] = {
     "draw_part": "since onset the battery lacks part of the draw of the busiest thruster's output (it gives part)",
     "moment_within_lift": "roll or pitch stepped by no more than losing a vertical thruster's thrust could give",
     "moment_beyond_lift": "roll or pitch stepped by more than losing any vertical thruster's thrust could give",
-    "climb_apart": "the climb reading parted from the vehicle's own vertical velocity, as only a drifting reading does",
-    "climb_shared": "the climb departed from the twin's and the vehicle's own vertical velocity went with it",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
@@ -82,8 +79,7 @@ CUES: tuple[str, ...] = tuple(CUE_TEXT)
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
                                          "climb_built", "way_slowed", "way_pushed", "draw_all", "draw_part",
-                                         "moment_within_lift", "moment_beyond_lift", "climb_apart",
-                                         "climb_shared"})
+                                         "moment_within_lift", "moment_beyond_lift"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -124,7 +120,6 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     slowed, pushed = pull(anomaly)
     whole, part = draw_deficit(anomaly)
     within_lift, beyond_lift = moment_fit(anomaly)
-    apart, shared = climb_source(anomaly)
     against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
     return {
         "heading": heading,
@@ -172,8 +167,6 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "draw_part": part,
         "moment_within_lift": within_lift,
         "moment_beyond_lift": beyond_lift,
-        "climb_apart": apart,
-        "climb_shared": shared,
     }
 
 
