@@ -37,8 +37,8 @@ FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
 # 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it;
-# 6: the response test's statistics in the model
-PROFILE_VERSION = 6
+# 6: the response test's statistics in the model; 7: the model bounded by its effective sample counts
+PROFILE_VERSION = 7
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
@@ -306,6 +306,24 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
         model = inflated(base, at_least(ratios, widen, base.regimes))
         samples, exceed, events, held_s = check(model)
+    bounded: list[str] = []
+    worth: dict[str, dict[str, float]] = {}
+    if chosen.effective and not regime_factors:
+        from aura.commission_model import at_least, scaled
+        from aura.effective_n import effective, honest_factors, residual_logs
+        from aura.effective_n import report as said_of
+
+        counted = effective(residual_logs(train, channels, HEADING), channels)
+        floor = at_least(ratios if chosen.fold_after_widening else {}, widen, base.regimes)
+        honest = honest_factors(counted, floor, base.regimes)
+        model = scaled(base, honest)
+        if chosen.correlations:
+            from aura.effective_n import shrunk
+
+            model = shrunk(model, counted)
+        samples, exceed, events, held_s = check(model)
+        bounded = said_of(counted, honest, floor)
+        worth = {r: {c: round(float(n), 1) for c, n in zip(channels, v, strict=True)} for r, v in counted.n_eff.items()}
 
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
@@ -337,6 +355,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
         holdout_events=events, holdout_minutes=round(held_s / 60.0, 2), coverage_min=seen, needs=still_needed(seen),
         widened=widen, holdout_events_unwidened=first_events, version=PROFILE_VERSION,
         across_logs_widened=across.widened if across else None, across_logs=across.folds if across else {},
+        effective_samples=worth,
     )  # fmt: skip
     profile = VehicleProfile(
         name=name, frame=frame, twin=twin_overrides, current=current_sensor([p for part in pairs for p in part], frame),
@@ -350,6 +369,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     said += [f"  regime {k} widened on the held-out part: " + ", ".join(
         f"{c} {f:.3g}x" for c, f in zip(channels, v, strict=True) if f > 1.0) for k, v in regime_factors.items()
         if float(v.max()) > 1.0]
+    said += bounded
     said += [f"  the response test learnt {axis}: gain {r.gain:+.3f}, spread {r.sigma:.4g} over {r.samples} samples"
              + (f", widened {r.widened:g}x on the held-out part" if r.widened != 1.0 else "")
              for axis, r in responses.items()]

@@ -44,6 +44,9 @@ class ModelPolicy:
     per_regime: bool = False
     per_channel: bool = False  # ... and in them only the channels that carried those samples' MD²
     margin: float = 1.0  # what asked for widening gets this much more than the held-out part asked
+    # each regime's channels at least as wide as their effective sample counts allow (aura.effective_n)
+    effective: bool = False
+    correlations: bool = False  # ... and their correlations shrunk as far as those counts ask
 
     @property
     def name(self) -> str:
@@ -55,6 +58,8 @@ class ModelPolicy:
         parts += [f"held-out share {self.exceed_share:g}"] if self.exceed_share is not None else []
         parts += [("widened per regime and channel" if self.per_channel else "widened per regime")
                   + (f" x{self.margin:g}" if self.margin != 1.0 else "")] if self.per_regime else []
+        parts += ["bounded by the effective samples" + (", correlations shrunk" if self.correlations else "")
+                  ] if self.effective else []
         return ", ".join(parts) or "as made"
 
 

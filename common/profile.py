@@ -73,6 +73,8 @@ class FitSummary(msgspec.Struct, kw_only=True):
     # any tried), and the largest of them; empty with one log.
     across_logs: dict[str, float | None] = {}
     across_logs_widened: float | None = None
+    # Per regime, what each channel's autocorrelated residuals were worth in independent samples (aura.effective_n).
+    effective_samples: dict[str, dict[str, float]] = {}
     version: int = 1  # of the commissioning that made it
 
 

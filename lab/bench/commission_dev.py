@@ -58,6 +58,11 @@ RUN3: dict[str, ModelPolicy] = {
     "per channel, fold floor": ModelPolicy(per_regime=True, per_channel=True, fold_floor=True),
     "per channel x2": ModelPolicy(per_regime=True, per_channel=True, margin=2.0),
 }
+# The model bounded by what its autocorrelated samples are worth (aura.effective_n), against main's.
+RUN4: dict[str, ModelPolicy] = {
+    "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
+    "bounded by the effective samples": ModelPolicy(fold_floor=True, fold_after_widening=True, effective=True),
+}
 POLICIES: dict[str, ModelPolicy] = {
     "as made": ModelPolicy(),
     "fold floor over the widening": ModelPolicy(fold_floor=True, fold_after_widening=True),
