@@ -49,8 +49,11 @@ MAX_EXCEED_SHARE = 1e-3
 # the SITL recordings' figures as they were (EVALUATION.md, "Commissioned models that know how little they saw").
 # Widened only in the regimes or channels whose held-out part asked, the same logs (10 min per profile) raised 8-13
 # false alarms in 1.87 h where this raised 1, for 0-3 of 45 detections more ("A commissioned model widened where
-# its held-out part asks").
-POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True)
+# its held-out part asks"). Each regime's channels are then at least as wide as the 95% upper bound of their variance
+# on the samples they are worth (aura.effective_n): on ArduSub SITL a dive held out of commissioning raised 4 false
+# alarms on a model whose strafes' ve was worth 14 samples, and none with it ("A commissioned model honest about
+# how much it saw").
+POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True, effective=True)
 
 
 def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:

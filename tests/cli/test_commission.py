@@ -89,6 +89,11 @@ def test_commissioning_a_real_autopilot_log_writes_a_profile_every_part_loads(tm
     assert detector_settings(loaded)["draw"] is True
     assert any(line.startswith("  seen:") for line in made.lines)
     assert fit.across_logs == {} and fit.across_logs_widened is None  # one log: none to hold out of the others
+    # what the autocorrelated residuals were worth, said and kept: far fewer than the samples
+    worth = fit.effective_samples["pooled"]
+    assert set(worth) == set(model.channels)
+    assert all(0 < n < model.provenance.samples / 3 for n in worth.values())
+    assert any("worth" in line for line in made.lines)
 
 
 def test_the_command_refuses_a_missing_log(tmp_path: Path) -> None:
