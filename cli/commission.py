@@ -312,6 +312,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     bounded: list[str] = []
     worth: dict[str, dict[str, float]] = {}
     if chosen.effective and not regime_factors:
+        bounded_thin: list[str] = []
         from aura.commission_model import at_least, scaled
         from aura.effective_n import effective, honest_factors, residual_logs
         from aura.effective_n import report as said_of
@@ -324,8 +325,15 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
             from aura.effective_n import shrunk
 
             model = shrunk(model, counted)
+        if chosen.thin:
+            from aura.effective_n import thin_regimes
+
+            model = thin_regimes(model, counted)
+            added = sorted(set(model.regimes) - set(base.regimes))
+            bounded_thin = ["  too thin for statistics of their own, the pooled ones widened by their own samples: "
+                            + ", ".join(added)] if added else []
         samples, exceed, events, held_s = check(model)
-        bounded = said_of(counted, honest, floor)
+        bounded = said_of(counted, honest, floor) + (bounded_thin if chosen.thin else [])
         worth = {r: {c: round(float(n), 1) for c, n in zip(channels, v, strict=True)} for r, v in counted.n_eff.items()}
 
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:

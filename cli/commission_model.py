@@ -47,6 +47,7 @@ class ModelPolicy:
     # each regime's channels at least as wide as their effective sample counts allow (aura.effective_n)
     effective: bool = False
     correlations: bool = False  # ... and their correlations shrunk as far as those counts ask
+    thin: bool = False  # ... and regimes too thin for statistics of their own get the pooled ones, bounded by theirs
 
     @property
     def name(self) -> str:
@@ -59,7 +60,7 @@ class ModelPolicy:
         parts += [("widened per regime and channel" if self.per_channel else "widened per regime")
                   + (f" x{self.margin:g}" if self.margin != 1.0 else "")] if self.per_regime else []
         parts += ["bounded by the effective samples" + (", correlations shrunk" if self.correlations else "")
-                  ] if self.effective else []
+                  + (", thin regimes bounded" if self.thin else "")] if self.effective else []
         return ", ".join(parts) or "as made"
 
 

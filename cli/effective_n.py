@@ -19,7 +19,7 @@ commissioned model honest about how much it saw").
 """
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -110,6 +110,7 @@ class Effective:
     samples: dict[str, int]
     tau: dict[str, np.ndarray]
     n_eff: dict[str, np.ndarray]
+    spread: dict[str, np.ndarray] = field(default_factory=dict)  # each channel's mean square about the pooled mean
 
     def factors(self, confidence: float = CONFIDENCE) -> dict[str, np.ndarray]:
         return {r: np.array([variance_factor(float(n), confidence) for n in v]) for r, v in self.n_eff.items()}
@@ -126,6 +127,9 @@ def effective(logs: Sequence[tuple[np.ndarray, Sequence[str]]], channels: Sequen
     samples: dict[str, int] = {}
     tau: dict[str, np.ndarray] = {}
     n_eff: dict[str, np.ndarray] = {}
+    spread: dict[str, np.ndarray] = {}
+    valid = [rows[np.isfinite(rows).all(axis=1)] for rows, _ in logs if len(rows)]
+    centre = np.concatenate(valid).mean(axis=0) if valid and sum(len(v) for v in valid) else np.zeros(dim)
     names = [*sorted({label for _, labels in logs for label in labels} - {POOLED}), POOLED]
     for regime in names:
         segments: list[np.ndarray] = []  # (run length, dim) blocks over every log
@@ -141,7 +145,8 @@ def effective(logs: Sequence[tuple[np.ndarray, Sequence[str]]], channels: Sequen
         samples[regime] = sum(len(s) for s in segments)
         tau[regime] = taus
         n_eff[regime] = np.array([variance_dof([s[:, i] for s in segments], t) for i, t in enumerate(taus)])
-    return Effective(tuple(channels), samples, tau, n_eff)
+        spread[regime] = np.mean(np.square(np.vstack(segments) - centre), axis=0)
+    return Effective(tuple(channels), samples, tau, n_eff, spread)
 
 
 def residual_logs(parts: Sequence[Iterable[tuple[Any, Any]]], channels: Sequence[str],
@@ -211,3 +216,30 @@ def shrunk(model: Any, eff: Effective) -> Any:
 
     regimes = {r: msgspec.structs.replace(rs, covariance=one(rs.covariance, r)) for r, rs in model.regimes.items()}
     return msgspec.structs.replace(model, covariance=one(model.covariance, POOLED), regimes=regimes)
+
+
+def thin_regimes(model: Any, eff: Effective, confidence: float = CONFIDENCE) -> Any:
+    """`model` with an entry for each regime the logs flew too little of for statistics of its own (the detector
+    would judge its samples by the pooled ones): the pooled mean and covariance, each channel's variance raised to
+    the upper bound of the regime's own spread about that mean on the samples it is worth, where that is wider.
+    A regime whose few samples were as quiet as the pooled ones is left to the pooled statistics."""
+    import msgspec
+
+    from aura.services.detector.model import RegimeStats
+    from aura.services.detector.regimes import regime_names
+
+    known = set(regime_names(model.phase_edges))
+    pooled = np.asarray(model.covariance)
+    regimes = dict(model.regimes)
+    for r in sorted(set(eff.spread) - set(model.regimes) - {POOLED}):
+        if r not in known:
+            continue
+        bound = eff.spread[r] * np.array([variance_factor(float(n), confidence) for n in eff.n_eff[r]])
+        ratio = np.maximum(1.0, bound / np.diag(pooled))
+        if not np.any(ratio > 1.0):
+            continue
+        s = np.sqrt(ratio)
+        cov = pooled * np.outer(s, s)
+        regimes[r] = RegimeStats(mean=list(model.mean), covariance=((cov + cov.T) / 2.0).tolist(),
+                                 samples=eff.samples[r])
+    return msgspec.structs.replace(model, regimes=regimes)

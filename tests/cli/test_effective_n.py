@@ -15,6 +15,7 @@ from aura.effective_n import (
     report,
     runs,
     shrunk,
+    thin_regimes,
     variance_dof,
     variance_factor,
 )
@@ -165,3 +166,26 @@ def test_correlations_from_few_effective_samples_are_shrunk_and_from_many_are_no
     x = np.array([1.0, -1.0]) - np.asarray(model.regimes["manoeuvre:0"].mean)
     md2 = [float(x @ np.linalg.solve(np.asarray(m.regimes["manoeuvre:0"].covariance), x)) for m in (model, out)]
     assert md2[1] < md2[0] / 3
+
+
+def test_a_thin_regime_wider_than_the_pooled_gets_its_own_bounded_entry_and_a_quiet_one_does_not() -> None:
+    """transient:1 (90 samples, too few for statistics of its own) is 3x as spread in vn as the pooled model and
+    half in ve; steady:1 (90 samples) is quieter: only the first gets an entry, the pooled one widened in vn alone."""
+    rng = np.random.default_rng(8)
+    main = rng.normal(size=(3000, 2))
+    loud = np.column_stack([3.0 * rng.normal(size=90), 0.5 * rng.normal(size=90)])
+    quiet = 0.3 * rng.normal(size=(90, 2))
+    rows = np.vstack([main, loud, quiet])
+    labels = ["manoeuvre:0"] * 3000 + ["transient:1"] * 90 + ["steady:1"] * 90
+    pooled, regime = Accumulator(2), Accumulator(2)
+    pooled.add(rows)
+    regime.add(main)
+    model = fit(pooled, ("vn", "ve"), frame="vectored", twin_mode="servo", reanchor="none",
+                regimes={"manoeuvre:0": regime}, phase_edges=(0.0, 3.0, 6.0))
+    out = thin_regimes(model, effective([(rows, labels)], ("vn", "ve")))
+    assert set(out.regimes) == {"manoeuvre:0", "transient:1"}
+    cov, base = np.asarray(out.regimes["transient:1"].covariance), np.asarray(model.covariance)
+    assert cov[0, 0] > 1.1 * float(np.mean(np.square(loud[:, 0]))) > 5.0 * base[0, 0]  # its own spread, bounded
+    assert cov[1, 1] == pytest.approx(base[1, 1])  # quieter than the pooled, bound and all: left as it was
+    assert out.regimes["transient:1"].samples == 90
+    assert out.regimes["manoeuvre:0"] == model.regimes["manoeuvre:0"]
