@@ -37,8 +37,9 @@ FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
 # 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it;
-# 6: the response test's statistics in the model; 7: the model bounded by its effective sample counts
-PROFILE_VERSION = 7
+# 6: the response test's statistics in the model; 7: the model bounded by its effective sample counts, 8: and
+# its thin regimes
+PROFILE_VERSION = 8
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
@@ -52,8 +53,9 @@ MAX_EXCEED_SHARE = 1e-3
 # its held-out part asks"). Each regime's channels are then at least as wide as the 95% upper bound of their variance
 # on the samples they are worth (aura.effective_n): on ArduSub SITL a dive held out of commissioning raised 4 false
 # alarms on a model whose strafes' ve was worth 14 samples, and none with it ("A commissioned model honest about
-# how much it saw").
-POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True, effective=True)
+# how much it saw"); a regime too thin for statistics of its own gets the pooled ones, bounded by its own samples
+# (the last held-out false alarm there, in a transient regime, went with it).
+POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True, effective=True, thin=True)
 
 
 def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
