@@ -37,8 +37,9 @@ FIT_WINDOW_S = 10.0
 MAX_EVALUATIONS = 40
 # What a bench may reuse of a kept profile: its twin fit always; the rest only if made by this commissioning.
 # 4: each log held out of a model of the others (aura.crosscheck), said in the profile; 5: the model floored by it;
-# 6: the response test's statistics in the model
-PROFILE_VERSION = 6
+# 6: the response test's statistics in the model; 7: the model bounded by its effective sample counts, 8: and
+# its thin regimes
+PROFILE_VERSION = 8
 WIDENING = (2.0, 4.0, 8.0, 16.0, 32.0)  # the model's variance scaled, in turn, while the held-out part raises events
 # ... or while more than this share of its samples pass the threshold (at a per-sample false-alarm probability of
 # 1e-8, a share this high says the model's tails are too thin, even where persistence raised nothing).
@@ -49,8 +50,12 @@ MAX_EXCEED_SHARE = 1e-3
 # the SITL recordings' figures as they were (EVALUATION.md, "Commissioned models that know how little they saw").
 # Widened only in the regimes or channels whose held-out part asked, the same logs (10 min per profile) raised 8-13
 # false alarms in 1.87 h where this raised 1, for 0-3 of 45 detections more ("A commissioned model widened where
-# its held-out part asks").
-POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True)
+# its held-out part asks"). Each regime's channels are then at least as wide as the 95% upper bound of their variance
+# on the samples they are worth (aura.effective_n): on ArduSub SITL a dive held out of commissioning raised 4 false
+# alarms on a model whose strafes' ve was worth 14 samples, and none with it ("A commissioned model honest about
+# how much it saw"); a regime too thin for statistics of its own gets the pooled ones, bounded by its own samples
+# (the last held-out false alarm there, in a transient regime, went with it).
+POLICY = ModelPolicy(fold_floor=True, fold_after_widening=True, effective=True, thin=True)
 
 
 def quiet(samples: int, exceed: int, events: int, share: float = MAX_EXCEED_SHARE) -> bool:
@@ -306,6 +311,32 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
 
         model = inflated(base, at_least(ratios, widen, base.regimes))
         samples, exceed, events, held_s = check(model)
+    bounded: list[str] = []
+    worth: dict[str, dict[str, float]] = {}
+    if chosen.effective and not regime_factors:
+        bounded_thin: list[str] = []
+        from aura.commission_model import at_least, scaled
+        from aura.effective_n import effective, honest_factors, residual_logs
+        from aura.effective_n import report as said_of
+
+        counted = effective(residual_logs(train, channels, HEADING), channels)
+        floor = at_least(ratios if chosen.fold_after_widening else {}, widen, base.regimes)
+        honest = honest_factors(counted, floor, base.regimes)
+        model = scaled(base, honest)
+        if chosen.correlations:
+            from aura.effective_n import shrunk
+
+            model = shrunk(model, counted)
+        if chosen.thin:
+            from aura.effective_n import thin_regimes
+
+            model = thin_regimes(model, counted)
+            added = sorted(set(model.regimes) - set(base.regimes))
+            bounded_thin = ["  too thin for statistics of their own, the pooled ones widened by their own samples: "
+                            + ", ".join(added)] if added else []
+        samples, exceed, events, held_s = check(model)
+        bounded = said_of(counted, honest, floor) + (bounded_thin if chosen.thin else [])
+        worth = {r: {c: round(float(n), 1) for c, n in zip(channels, v, strict=True)} for r, v in counted.n_eff.items()}
 
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:
         n, over, raised, _ = check(candidate, [part])
@@ -337,6 +368,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
         holdout_events=events, holdout_minutes=round(held_s / 60.0, 2), coverage_min=seen, needs=still_needed(seen),
         widened=widen, holdout_events_unwidened=first_events, version=PROFILE_VERSION,
         across_logs_widened=across.widened if across else None, across_logs=across.folds if across else {},
+        effective_samples=worth,
     )  # fmt: skip
     profile = VehicleProfile(
         name=name, frame=frame, twin=twin_overrides, current=current_sensor([p for part in pairs for p in part], frame),
@@ -350,6 +382,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
     said += [f"  regime {k} widened on the held-out part: " + ", ".join(
         f"{c} {f:.3g}x" for c, f in zip(channels, v, strict=True) if f > 1.0) for k, v in regime_factors.items()
         if float(v.max()) > 1.0]
+    said += bounded
     said += [f"  the response test learnt {axis}: gain {r.gain:+.3f}, spread {r.sigma:.4g} over {r.samples} samples"
              + (f", widened {r.widened:g}x on the held-out part" if r.widened != 1.0 else "")
              for axis, r in responses.items()]
