@@ -335,7 +335,7 @@ def commission(logs: Sequence[Path], name: str, *, frame: str | None = None, par
             bounded_thin = ["  too thin for statistics of their own, the pooled ones widened by their own samples: "
                             + ", ".join(added)] if added else []
         samples, exceed, events, held_s = check(model)
-        bounded = said_of(counted, honest, floor) + (bounded_thin if chosen.thin else [])
+        bounded = said_of(counted, honest, floor) + bounded_thin
         worth = {r: {c: round(float(n), 1) for c, n in zip(channels, v, strict=True)} for r, v in counted.n_eff.items()}
 
     def passes(candidate: Any, part: Sequence[tuple[Any, Any]]) -> bool:

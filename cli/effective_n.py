@@ -131,14 +131,15 @@ def effective(logs: Sequence[tuple[np.ndarray, Sequence[str]]], channels: Sequen
     valid = [rows[np.isfinite(rows).all(axis=1)] for rows, _ in logs if len(rows)]
     centre = np.concatenate(valid).mean(axis=0) if valid and sum(len(v) for v in valid) else np.zeros(dim)
     names = [*sorted({label for _, labels in logs for label in labels} - {POOLED}), POOLED]
+    marked = []  # each log's rows and labels, a row with a non-finite value unlabelled
+    for rows, labels in logs:
+        keep = np.isfinite(rows).all(axis=1) if len(rows) else np.zeros(0, dtype=bool)
+        marked.append((rows, [lab if ok else "" for lab, ok in zip(labels, keep, strict=True)]))
     for regime in names:
         segments: list[np.ndarray] = []  # (run length, dim) blocks over every log
-        for rows, labels in logs:
-            keep = np.isfinite(rows).all(axis=1) if len(rows) else np.zeros(0, dtype=bool)
-            marks = [lab if ok else "" for lab, ok in zip(labels, keep, strict=True)]
-            if regime == POOLED:
-                marks = [POOLED if m else "" for m in marks]
-            segments += [rows[s] for s in runs(marks, regime)]
+        for rows, marks in marked:
+            pooled = [POOLED if m else "" for m in marks] if regime == POOLED else marks
+            segments += [rows[s] for s in runs(pooled, regime)]
         if not segments:
             continue
         taus = np.array([autocorrelation_time([s[:, i] for s in segments]) for i in range(dim)])
