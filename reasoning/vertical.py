@@ -4,13 +4,15 @@ reading they follow.
 A weight change and a drifting depth sensor both step the vertical outputs under held sticks. A vehicle grown
 heavier (or lighter) sinks (rises) first, and the depth controller's step answers that motion: the vehicle's own
 vertical velocity parts from the twin's against the way the outputs now push. A drifting reading moves no vehicle:
-the controller follows the number, the vehicle goes the way the outputs push it (or, where the vertical velocity is
-read from the same sensor, not at all), never against them. The velocity is GLOBAL_POSITION_INT's (`vd`), not
-VFR_HUD's climb, which is the pressure sensor's own rate and carries the drift.
+the controller follows the number, the vehicle goes the way the outputs push it, never against them. But ArduSub's
+vertical speed (GLOBAL_POSITION_INT's `vd`, VFR_HUD's climb: one EKF state) follows the depth reading, so a drift
+that has just started reads as a vehicle moving against the step until the controller has followed it; what tells
+the two apart then is how the climb changed (`climb_step`).
 
 Measured on the detector's anomalies of both faults over the five pilot profiles while the commands held the depth
 (EVALUATION.md, "Telling a depth drift from a weight change"): raised by the outputs test, a weight change moved the
-vehicle 0.034-0.09 m/s against its outputs' step, a depth drift at most 0.011 m/s.
+vehicle 0.034-0.09 m/s against its outputs' step, a depth drift at most 0.011 m/s; that was with a simulator whose
+`vd` was the true speed (EVALUATION.md, "The simulator's vertical speed as the autopilot estimates it").
 """
 
 import math

@@ -64,6 +64,10 @@ class Sensors:
         sg = self._sigma
         drift = e.depth_drift_rate * max(0.0, t - e.depth_drift_since)
         yaw = (s.yaw + e.heading_bias + sg[2] * n[2] + math.pi) % (2.0 * math.pi) - math.pi
+        # ArduSub's EKF gives VFR_HUD's climb and GLOBAL_POSITION_INT's vz from one vertical-velocity state that
+        # follows the depth sensor (SITL: climb + vz = 0.000 +- 0.001 m/s through a depth drift), so both carry
+        # the drift and the same noise. n[11] is still drawn: the other streams stay as they were.
+        climb = -s.vd + e.depth_drift_rate * (t > e.depth_drift_since) + sg[8] * n[8]
         return Measurement(
             roll=s.roll + sg[0] * n[0],
             pitch=s.pitch + sg[1] * n[1],
@@ -72,12 +76,12 @@ class Sensors:
             q=s.q + sg[4] * n[4],
             r=s.r + sg[5] * n[5],
             depth=s.depth - drift + sg[6] * n[6],
-            climb=-s.vd + e.depth_drift_rate * (t > e.depth_drift_since) + sg[8] * n[8],
+            climb=climb,
             heading=yaw % (2.0 * math.pi),
             pressure_depth=s.depth - drift + sg[7] * n[7],
             vn=s.vn + sg[9] * n[9],
             ve=s.ve + sg[10] * n[10],
-            vd=s.vd + sg[11] * n[11],
+            vd=-climb,
             voltage=voltage + sg[12] * n[12],
             current=max(0.0, self.noise.electronics + self._current_gain * current
                         + self.noise.current * float(self._power_rng.standard_normal())),

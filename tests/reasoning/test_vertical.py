@@ -57,12 +57,14 @@ def held_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
 
 @pytest.mark.slow
 def test_the_simulators_weight_change_and_depth_drift_part_on_the_outputs_step(held_events: dict[str, Anomaly]) -> None:
-    """Both step the vertical outputs up under held sticks; the heavier vehicle sank first, the drifting reading
-    moved no vehicle against the step, and the rules tell them apart."""
+    """Both step the vertical outputs up under held sticks and, as ArduSub's vertical speed follows the depth
+    reading, both read as sinking against the step; the heavier vehicle's climb built up, the reading's stepped, and
+    the rules tell them apart."""
     heavier, drift = cues(held_events["buoyancy_loss"]), cues(held_events["depth_sensor_drift"])
     assert heavier["lift_up"] > 0.5 and drift["lift_up"] > 0.5
     assert heavier["lift_against"] > 0.5 > heavier["lift_unopposed"]
-    assert drift["lift_unopposed"] > 0.5 > drift["lift_against"]
+    assert heavier["climb_built"] > 0.5 > heavier["climb_stepped"]
+    assert drift["climb_stepped"] > 0.5 > drift["climb_built"]
     taxonomy = load_taxonomy()
     for label, anomaly in held_events.items():
         assert reasoning.rank(anomaly, taxonomy)[0].label == label
