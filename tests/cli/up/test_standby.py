@@ -142,7 +142,14 @@ def test_aura_up_with_standby_promotes_a_spare_and_leaves_none_behind(
                 pass
             first, spare = sorted(_children(up.pid))
             os.killpg(first, signal.SIGKILL)
-            while time.monotonic() < end and (first in _children(up.pid) or "agent_a" not in bus.alive(timeout=0.3)):
+            # The killed one's token can outlive it for a moment: the token seen must be the spare's, after a gap
+            # in which none was, or past Zenoh's 10 s lease if the spare's came before the dead one's went.
+            killed, gap_seen = time.monotonic(), False
+            while time.monotonic() < end:
+                alive = "agent_a" in bus.alive(timeout=0.3)
+                gap_seen = gap_seen or not alive
+                if first not in _children(up.pid) and alive and (gap_seen or time.monotonic() - killed > 11.0):
+                    break
                 time.sleep(0.05)
             assert "agent_a" in bus.alive(timeout=1.0) and spare in _children(up.pid)  # the spare serves now
             while len(_children(up.pid)) < 2 and time.monotonic() < end:
