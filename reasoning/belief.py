@@ -16,7 +16,7 @@ import msgspec
 
 from aura.common.schemas import Anomaly, CheckAnswer, Hypothesis, LabelModel, RetrievedCase
 from aura.common.taxonomy import UNKNOWN, Check, Taxonomy
-from aura.reasoning import alike, label_models, standing
+from aura.reasoning import alike, label_models, standing, twins
 from aura.reasoning.cases import DEFAULT_WEIGHTS, Weights, relevant
 from aura.reasoning.clues import CUE_TEXT, cues
 from aura.reasoning.signature import clamp, ramp
@@ -208,13 +208,15 @@ def rank(
             if case.score >= label_models.TWIN[0]:  # a twin is the operator's reading of this very signature
                 floor = weights.min_case_score
             closeness = clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
-            if case.alike is not None:  # and only as far as a case this alike is of the anomaly's cause
-                closeness *= ramp(case.alike, weights.alike_ramp)
+            capped = twins.calibrated(case, lead)
+            if capped is not None:  # and only as far as a case this alike is of the anomaly's cause
+                closeness *= ramp(capped, weights.alike_ramp)
             scores[case.label] = max(scores[case.label], credence * closeness * best_pattern)
         # what the calibration says a case this alike means can only take from what its similarity gives
         trust = ramp(case.score, weights.case_ramp)
-        if case.alike is not None:
-            trust = min(trust, ramp(case.alike, weights.alike_ramp))
+        capped = twins.calibrated(case, lead)  # (a twin of a correction the patterns repeat: not capped)
+        if capped is not None:
+            trust = min(trust, ramp(capped, weights.alike_ramp))
         trust *= standing.beyond_leaders_case(case, lead, nearest, weights.case_ramp)
         scores[case.label] += credence * weights.case_weight * trust / (1 + n)
         cited[case.label].append(case.case_id)
