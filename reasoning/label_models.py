@@ -35,6 +35,7 @@ from aura.common.schemas import (
     from_builtins,
 )
 from aura.common.taxonomy import UNKNOWN, Fault, Taxonomy
+from aura.reasoning.families import by_family
 from aura.reasoning.signature import cosine, ramp
 
 # How strongly the taxonomy's weights hold (the L2 penalty per squared unit of weight change; each case counts
@@ -53,7 +54,8 @@ CATALOGUED = "none"
 PER_CAUSE = 50
 # A cause outside the taxonomy holds its fitted weights as far as its cases agree (:func:`agreement`): none below the
 # first, in full from the second. On the development seasons a thruster spinning backwards, met on another thruster
-# each time, gave 0.0-0.2; a lost trim weight 0.6-0.7 (EVALUATION.md, "A memory that never makes a diagnosis worse").
+# each time, gave 0.0-0.2; a lost trim weight 0.6-0.7 (EVALUATION.md, "A memory that never makes a diagnosis worse");
+# compared by family (seasons 5-9 at a later tree), their pairs 0.0-0.78 (six of eight under 0.5) and 0.47-1.0.
 AGREE = (0.25, 0.5)
 # The rules take no lift of a described cause (CATALOGUED "none"), so a taught cause whose two cases or more agree
 # this well is fitted against the described patterns as they stand: fitted together, a described cause gave way on
@@ -196,18 +198,22 @@ def fit(examples: Sequence[Example], taxonomy: Taxonomy, *, strength: float | No
 
 
 def agreement(examples: Sequence[Example]) -> float:
-    """How far a cause's confirmed cases show the same cues: the mean cosine of their cue vectors over each pair, in
-    [0, 1]; 1 for a single case (nothing yet says it varies). A taught cause whose cases share no cue (a thruster
-    spinning backwards met on another thruster each time, 0.0-0.2 on the development seasons, where a lost trim
-    weight's are 0.6-0.7) has taught no pattern, only instances (EVALUATION.md, "A memory that never makes a
-    diagnosis worse")."""
+    """How far a cause's confirmed cases show the same cues: the mean cosine over each pair of their cues by family
+    (each family's strongest, :mod:`aura.reasoning.families`), in [0, 1]; 1 for a single case (nothing yet says it
+    varies). A taught cause whose cases share no cue (a thruster spinning backwards met on another thruster each
+    time) has taught no pattern, only instances (EVALUATION.md, "A memory that never makes a diagnosis worse"); a lost
+    trim weight met in two profiles lights other cues of the same families (its pairs 0.06-1.0 by cue, 0.47-1.0 by
+    family on the development seasons 5-9; EVALUATION.md, "A taught cause on its 2nd encounter, run by run")."""
     if len(examples) < 2:
         return 1.0
+    # compared on each family's strongest cue: one profile lights one cue of a kind, the next another
+    # (EVALUATION.md, "A taught cause on its 2nd encounter, run by run")
+    shown = [by_family({k: v for k, v in e.cues.items() if math.isfinite(v)}) for e in examples]
     total, pairs = 0.0, 0
-    for i, a in enumerate(examples):
-        for b in examples[i + 1:]:
-            shared = [k for k in a.cues if k in b.cues and math.isfinite(a.cues[k]) and math.isfinite(b.cues[k])]
-            total += cosine([a.cues[k] for k in shared], [b.cues[k] for k in shared])
+    for i, a in enumerate(shown):
+        for b in shown[i + 1:]:
+            shared = [k for k in a if k in b]
+            total += cosine([a[k] for k in shared], [b[k] for k in shared])
             pairs += 1
     return total / pairs
 
