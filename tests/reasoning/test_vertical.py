@@ -41,6 +41,29 @@ def test_a_vehicle_sinking_under_outputs_pushing_up_moves_against_them() -> None
     assert lift_against(_moved(0.0), 40.0, 0.5) == (0.0, 0.5)  # does not move: the same, scaled by the push
 
 
+def _read(climb: Callable[[float], float]) -> Anomaly:
+    """The twin holds its depth; from onset the climb reading (VFR_HUD) is `climb(t - onset)` and GLOBAL_POSITION_INT's
+    vertical speed its negative, one estimate as ArduSub sends it."""
+    base = build([("depth", 0.0, 0.1, 1.0)])
+    times = [base.onset_t - 2.0 + 0.1 * i for i in range(23)]
+
+    def sample(t: float, c: float) -> Telemetry:
+        return Telemetry(t=t, values={"climb": Reading(value=c, msg="VFR_HUD", field="climb", unit="m/s"),
+                                      "vd": Reading(value=-c, msg="GLOBAL_POSITION_INT", field="vz", unit="m/s")})
+
+    return msgspec.structs.replace(base, window_real=[sample(t, climb(t - base.onset_t)) for t in times],
+                                   window_twin=[sample(t, 0.0) for t in times])
+
+
+def test_a_climb_that_stepped_is_a_readings_and_says_nothing_of_a_weight() -> None:
+    # a reading drifting deeper: the climb steps at once by its rate, the outputs push up to follow it
+    assert lift_against(_read(lambda s: -0.12 * (s >= 0.0)), 40.0, 1.0) == (0.0, 0.0)
+    # a heavier vehicle: the same sink built over samples is the vehicle's own, against the outputs' push
+    against, unopposed = lift_against(_read(lambda s: -max(0.0, min(0.12, 0.4 * (s + 0.3)))), 40.0, 1.0)
+    assert against == pytest.approx(1.0)
+    assert unopposed == 0.0
+
+
 def test_no_push_or_no_window_says_nothing() -> None:
     assert lift_against(_moved(-0.05), 0.0, 0.0) == (0.0, 0.0)
     assert lift_against(build([("depth", 0.0, 0.1, 1.0)]), 40.0, 1.0) == (0.0, 0.0)
