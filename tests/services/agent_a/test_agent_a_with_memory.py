@@ -25,8 +25,12 @@ def test_a_confirmed_case_makes_the_next_characterisation_specific(
     memory_args = ["memory", "--data-dir", str(tmp_path / "memory"), "--listen", f"tcp/127.0.0.1:{m_port}",
                    "--connect", f"tcp/127.0.0.1:{a_port}"]
 
+    # What the case changes is the point here, not the search's deadline (its own tests): a loaded machine answers
+    # the first search slower than the vehicle's 0.5 s.
+    env = {"AURA_BUS__ROOT": root, "AURA_AGENT_A__SEARCH_TIMEOUT_S": "10"}
+
     def process(args: list[str], log: Path) -> Any:
-        return aura([*args, "--log-level", "DEBUG"], env={"AURA_BUS__ROOT": root}, log=log, clean=False)
+        return aura([*args, "--log-level", "DEBUG"], env=env, log=log, clean=False)
 
     with process(memory_args, tmp_path / "memory.log") as memory, \
             process(agent_args, tmp_path / "agent_a.log") as agent, \
