@@ -23,7 +23,7 @@ from aura.reasoning.signature import (
     significant,
 )
 from aura.reasoning.thrust import thrust_line
-from aura.reasoning.thrust_share import attitude_runaway, yaw_beyond_loss
+from aura.reasoning.thrust_share import thrust_reversed
 from aura.reasoning.vertical import lift_against
 
 CUE_TEXT: dict[str, str] = {
@@ -73,8 +73,8 @@ CUE_TEXT: dict[str, str] = {
     "draw_part": "since onset the battery lacks part of the draw of the busiest thruster's output (it gives part)",
     "moment_within_lift": "roll or pitch stepped by no more than losing a vertical thruster's thrust could give",
     "moment_beyond_lift": "roll or pitch stepped by more than losing any vertical thruster's thrust could give",
-    "attitude_runaway": "roll or pitch kept building against the stabiliser (a thruster pushing the wrong way)",
-    "yaw_beyond_loss": "the yaw kick was beyond losing a thruster while the battery drew all the outputs ask",
+    "thrust_reversed": "a thruster pushes against its output: a roll or pitch building against the stabiliser, or a "
+                       "yaw kick beyond losing a thruster with its draw kept",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
@@ -82,8 +82,7 @@ CUES: tuple[str, ...] = tuple(CUE_TEXT)
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
                                          "climb_built", "way_slowed", "way_pushed", "draw_all", "draw_part",
-                                         "moment_within_lift", "moment_beyond_lift", "attitude_runaway",
-                                         "yaw_beyond_loss"})
+                                         "moment_within_lift", "moment_beyond_lift", "thrust_reversed"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -171,8 +170,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "draw_part": part,
         "moment_within_lift": within_lift,
         "moment_beyond_lift": beyond_lift,
-        "attitude_runaway": attitude_runaway(anomaly),
-        "yaw_beyond_loss": yaw_beyond_loss(anomaly),
+        "thrust_reversed": thrust_reversed(anomaly),
     }
 
 

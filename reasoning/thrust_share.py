@@ -148,3 +148,10 @@ def on_a_line(anomaly: Anomaly) -> float:
         return 0.0
     ratio = (du / dv) / (forward / lateral)
     return ramp(math.hypot(du, dv), LINE_MS) * ramp(min(ratio, 1.0 / ratio), LINE_RATIO)
+
+
+def thrust_reversed(anomaly: Anomaly) -> float:
+    """A thruster pushes against its output, vertical or horizontal: one cue whichever thruster it is, so that the
+    cases of the cause agree across thrusters and profiles (each on another thruster, they share this and little
+    else)."""
+    return max(attitude_runaway(anomaly), yaw_beyond_loss(anomaly))

@@ -82,10 +82,12 @@ def test_a_yaw_kick_beyond_a_lost_thruster_with_its_draw_kept_is_one_pushing_the
     assert yaw_beyond_loss(build([("roll", 0.0, 0.05, 1.0)])) == 0.0  # no window
 
 
-def test_the_cues_carry_them_and_a_stored_case_keeps_them() -> None:
-    assert cues(_rolling({0.0: 0.03, 0.1: 0.08, 0.2: 0.15, 0.3: 0.25}))["attitude_runaway"] == pytest.approx(1.0)
-    assert cues(_turned(1.0))["yaw_beyond_loss"] == pytest.approx(1.0)
-    assert {"attitude_runaway", "yaw_beyond_loss"} <= WINDOW_CUES
+def test_one_cue_carries_both_and_a_stored_case_keeps_it() -> None:
+    # the same cue for a vertical and a horizontal thruster: the cases of the cause agree whichever thruster it was
+    assert cues(_rolling({0.0: 0.03, 0.1: 0.08, 0.2: 0.15, 0.3: 0.25}))["thrust_reversed"] == pytest.approx(1.0)
+    assert cues(_turned(1.0))["thrust_reversed"] == pytest.approx(1.0)
+    assert cues(_turned(0.35))["thrust_reversed"] == 0.0
+    assert "thrust_reversed" in WINDOW_CUES
 
 
 @pytest.mark.slow
@@ -94,11 +96,11 @@ def test_a_reversed_vertical_thruster_is_no_shifted_payload(first_raised: FirstR
     read as a shifted payload without the cue; with it, as no catalogued cause. A shifted payload stays one."""
     reversed_ = first_raised("thruster_reversed:thruster=6", "transit", range(74102, 74105), "residual")
     payload = first_raised("payload_shift:roll=-20", "hover", range(74011, 74016), "residual")
-    assert cues(reversed_)["attitude_runaway"] > 0.5
-    assert cues(payload)["attitude_runaway"] == 0.0
+    assert cues(reversed_)["thrust_reversed"] > 0.5
+    assert cues(payload)["thrust_reversed"] == 0.0
     taxonomy = load_taxonomy()
     without = taxonomy.__class__({k: msgspec.structs.replace(f, cues={c: w for c, w in f.cues.items()
-                                                                       if c != "attitude_runaway"})
+                                                                       if c != "thrust_reversed"})
                                   for k, f in taxonomy.faults.items()}, taxonomy.checks)
     assert reasoning.rank(reversed_, without)[0].label == "payload_shift"
     assert reasoning.rank(reversed_, taxonomy)[0].label == "unknown"
