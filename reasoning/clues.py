@@ -23,6 +23,7 @@ from aura.reasoning.signature import (
     significant,
 )
 from aura.reasoning.thrust import thrust_line
+from aura.reasoning.thrust_share import thrust_reversed
 from aura.reasoning.vertical import lift_against
 
 CUE_TEXT: dict[str, str] = {
@@ -72,6 +73,8 @@ CUE_TEXT: dict[str, str] = {
     "draw_part": "since onset the battery lacks part of the draw of the busiest thruster's output (it gives part)",
     "moment_within_lift": "roll or pitch stepped by no more than losing a vertical thruster's thrust could give",
     "moment_beyond_lift": "roll or pitch stepped by more than losing any vertical thruster's thrust could give",
+    "thrust_reversed": "a thruster pushes against its output: a roll or pitch building against the stabiliser, or a "
+                       "yaw kick beyond losing a thruster with its draw kept",
 }
 CUES: tuple[str, ...] = tuple(CUE_TEXT)
 # Cues read from the telemetry window around onset: memory keeps no window, so a stored case keeps these apart
@@ -79,7 +82,7 @@ CUES: tuple[str, ...] = tuple(CUE_TEXT)
 WINDOW_CUES: frozenset[str] = frozenset({"mag_statustext", "thrust_line", "thrust_beyond", "heading_off_gyro",
                                          "lift_against", "lift_unopposed", "climb_stepped",
                                          "climb_built", "way_slowed", "way_pushed", "draw_all", "draw_part",
-                                         "moment_within_lift", "moment_beyond_lift"})
+                                         "moment_within_lift", "moment_beyond_lift", "thrust_reversed"})
 # Cues that speak of the conditions more than of the fault (a normal draw needs busy thrusters): evidence for
 # ranking causes, but no part of how alike two anomalies are.
 CONDITION_CUES: frozenset[str] = frozenset({"draw_normal"})
@@ -167,6 +170,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "draw_part": part,
         "moment_within_lift": within_lift,
         "moment_beyond_lift": beyond_lift,
+        "thrust_reversed": thrust_reversed(anomaly),
     }
 
 
