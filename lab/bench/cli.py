@@ -63,6 +63,8 @@ def measure_paper(quick: bool, seed: int, scenarios: Path | None, llm: str, olla
 
     if llm not in ("rules", "ollama"):
         raise typer.BadParameter(f"--llm must be rules or ollama, not {llm!r}")
+    if scenarios is not None and not scenarios.is_file():
+        raise typer.BadParameter(f"no scenario file at {scenarios}", param_hint="--scenarios")
     choice = LLMChoice(backend="ollama" if llm == "ollama" else "rules", host=ollama_host)
     return {"bench": "paper", "quick": quick, "seed": seed,
             **run(quick, seed, scenarios, choice, commissioned=commissioned)}

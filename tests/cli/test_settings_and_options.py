@@ -54,6 +54,12 @@ def test_a_bad_llm_or_speed_is_refused_before_anything_starts(tmp_path: Path) ->
     assert "WARN" in _refused(["telemetry", "--log-level", "WARN"])
 
 
+def test_a_missing_scenario_file_is_refused_naming_it(tmp_path: Path) -> None:
+    missing = tmp_path / "paper-mine.toml"
+    out = _refused(["bench", "paper", "--scenarios", str(missing)], env={"COLUMNS": "300"})
+    assert "no scenario file at" in out and "paper-mine.toml" in out and "Traceback" not in out
+
+
 def test_the_demo_keeps_the_users_settings_under_its_own_folders(tmp_path: Path) -> None:
     user = {"memory": {"data_dir": "/somewhere", "k": 5}, "agent_a": {"llm": {"model": "m"}}, "bus": {"root": "x"}}
     over = {"memory": {"data_dir": str(tmp_path)}, "agent_a": {"llm.backend": "rules"}}
