@@ -201,6 +201,7 @@ def rank(
         evidence.setdefault(case.label, [])
         # the best case counts fully, further ones with the same label a little less each
         n = len(cited.setdefault(case.label, []))
+        capped = twins.calibrated(case, lead)  # what caps the case (a twin of a correction the patterns repeat: none)
         if n == 0:  # this signature, as the operator read it: it inherits the pattern that fits it best,
             # fully for a twin of this anomaly, not at all for one just past the relevance floor or no nearer
             # than the nearest case of another cause (the cases cannot tell those two apart: the patterns must)
@@ -208,13 +209,11 @@ def rank(
             if case.score >= label_models.TWIN[0]:  # a twin is the operator's reading of this very signature
                 floor = weights.min_case_score
             closeness = clamp((case.score - floor) / max(1e-9, 1.0 - weights.min_case_score))
-            capped = twins.calibrated(case, lead)
             if capped is not None:  # and only as far as a case this alike is of the anomaly's cause
                 closeness *= ramp(capped, weights.alike_ramp)
             scores[case.label] = max(scores[case.label], credence * closeness * best_pattern)
         # what the calibration says a case this alike means can only take from what its similarity gives
         trust = ramp(case.score, weights.case_ramp)
-        capped = twins.calibrated(case, lead)  # (a twin of a correction the patterns repeat: not capped)
         if capped is not None:
             trust = min(trust, ramp(capped, weights.alike_ramp))
         trust *= standing.beyond_leaders_case(case, lead, nearest, weights.case_ramp)

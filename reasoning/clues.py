@@ -123,7 +123,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
     slowed, pushed = pull(anomaly)
     whole, part = draw_deficit(anomaly)
     within_lift, beyond_lift = moment_fit(anomaly)
-    against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)))
+    against, unopposed = lift_against(anomaly, lift, max(ramp(lift, LIFT_US), ramp(-lift, LIFT_US)), stepped)
     return {
         "heading": heading,
         "heading_no_rate": clamp(heading - 2.0 * yaw_rate) if heading > 0.0 else 0.0,

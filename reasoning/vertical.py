@@ -52,15 +52,16 @@ def depth_held(anomaly: Anomaly) -> float:
     return ramp(statistics.median(speeds), HOLDING_MS) if speeds else 0.0
 
 
-def lift_against(anomaly: Anomaly, lift: float, size: float) -> tuple[float, float]:
+def lift_against(anomaly: Anomaly, lift: float, size: float, stepped: float | None = None) -> tuple[float, float]:
     """(against, unopposed) for vertical outputs whose mean push departs by `lift` µs (up positive, as the `lift_up`
     cue reads it), which counts `size` in [0, 1] (the lift cues' own). Against: the vehicle's climb parted from the
     twin's the other way than the outputs push, as a weight moves it. Unopposed: the outputs pushed and the vehicle
     did not move against them. Both scaled by `size` and by how surely the commands held the depth (`depth_held`),
     and silent as far as the climb stepped (`climb_step`): a stepped climb is a reading's, not the vehicle's motion,
-    so it says nothing of what the vehicle did against its outputs; 0, 0 without the windows."""
+    so it says nothing of what the vehicle did against its outputs (`stepped`: `climb_step`'s first, where the caller
+    has it already); 0, 0 without the windows."""
     climb = climb_departure(anomaly)
-    size *= depth_held(anomaly) * (1.0 - climb_step(anomaly)[0])
+    size *= depth_held(anomaly) * (1.0 - (climb_step(anomaly)[0] if stepped is None else stepped))
     if climb is None or size <= 0.0:
         return 0.0, 0.0
     against = ramp(-math.copysign(1.0, lift) * climb, AGAINST_MS)
