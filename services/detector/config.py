@@ -1,9 +1,11 @@
 """The detector's settings: the `[detector]` section of AURA's configuration file."""
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
+# The detector's tests, as an event is put down to them.
+TestName = Literal["residual", "hold", "outputs", "depths", "response"]
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 
@@ -33,10 +35,12 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     persistence_k: Annotated[int, msgspec.Meta(ge=1)] = 3
     persistence_n: Annotated[int, msgspec.Meta(ge=1)] = 5
     # Evidence-weighted persistence (services/detector/evidence.py): an event also when the window's statistics over
-    # their thresholds (MD² scale) sum to k, over at least evidence_min exceedances. Off by default: 0.1 s sooner on
-    # every event, but on the simulator's 29.8 h of commissioned nominal running 31 false alarms against the
-    # k-of-n's 8 (EVALUATION.md, "The evidence rule over 30 hours").
-    evidence: bool = False
+    # their thresholds (MD² scale) sum to k, over at least evidence_min exceedances, for the tests listed here; the
+    # others count as the k-of-n. Not the residual test: on the simulator's 29.8 h of commissioned nominal running
+    # its misfit with the twin gave 31 false alarms on the rule against the k-of-n's 8, where the tests that need no
+    # twin's state are 0.1 s sooner at no measured cost (EVALUATION.md, "The evidence rule for the tests that do not
+    # read the twin"). [] is the plain k-of-n.
+    evidence: list[TestName] = msgspec.field(default_factory=lambda: ["hold", "outputs", "depths"])
     evidence_min: Annotated[int, msgspec.Meta(ge=1)] = 2
     # The hold test (services/detector/hold.py): an event when the vehicle's own settled velocity changes
     # under unchanged sticks. hold_sigma (m/s) is that change's spread in nominal running, which

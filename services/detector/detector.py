@@ -20,7 +20,6 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import msgspec
 import numpy as np
@@ -28,7 +27,7 @@ import numpy as np
 from aura.common.channels import HORIZONTAL_SERVOS
 from aura.common.schemas import Anomaly, AnomalyTest, Control, DepthsApart, Gate, HeldVelocity, Telemetry
 from aura.services.detector.anomaly import build_anomaly
-from aura.services.detector.config import DetectorSettings
+from aura.services.detector.config import DetectorSettings, TestName
 from aura.services.detector.depths import DepthsSettings, DepthsTest, departures
 from aura.services.detector.evidence import EvidenceDebouncer, chi2_evidence, evidence
 from aura.services.detector.gating import Gatekeeper
@@ -112,7 +111,7 @@ class DetectorState(msgspec.Struct, kw_only=True):
     depths_water: list[float] = []
 
 
-RaisedBy = Literal["residual", "hold", "outputs", "depths", "response"]
+RaisedBy = TestName
 # Which test an event is put down to when several exceed at once: the first of these that does (an outputs
 # event still carries the hold test's velocities as they stand, and any event the depths test's reading).
 PRECEDENCE: tuple[RaisedBy, ...] = ("residual", "hold", "outputs", "depths", "response")
@@ -392,12 +391,14 @@ class Detector:
                             depths_md2=apart.z**2 if apart is not None else None,
                             response_z=answered.z if answered is not None else None)
         # each test's statistic over its threshold on the MD² scale: the sample's evidence (the response test one-sided)
-        weight = evidence((chi2_evidence(m2, dof, s.false_alarm_probability),
-                           held.md2 / self.hold_threshold if held else None,
-                           stepped.md2 / self.outputs_threshold if stepped else None,
-                           apart.z**2 / self.depths_threshold if apart is not None else None,
-                           (max(answered.z, 0.0) / s.response_threshold) ** 2 if answered is not None else None),
-                          s.persistence_k) if s.evidence else None
+        ratios: dict[RaisedBy, float | None] = {
+            "residual": chi2_evidence(m2, dof, s.false_alarm_probability) if "residual" in s.evidence else None,
+            "hold": held.md2 / self.hold_threshold if held else None,
+            "outputs": stepped.md2 / self.outputs_threshold if stepped else None,
+            "depths": apart.z**2 / self.depths_threshold if apart is not None else None,
+            "response": (max(answered.z, 0.0) / s.response_threshold) ** 2 if answered is not None else None,
+        }
+        weight = evidence((ratios[test] for test in s.evidence), s.persistence_k) if s.evidence else None
         was_active = self.debounce.active
         trigger = self.debounce.update(t, alarm, weight)
         if trigger is not None:

@@ -44,7 +44,7 @@ def test_exceedances_follow_the_configured_probability(model, nominal, make_pair
 
 
 def test_one_spike_never_triggers_but_a_step_gives_one_event(model, nominal, make_pair) -> None:
-    det = detector(model, persistence_k=3, persistence_n=5, rearm_s=1.0, evidence=False)  # the plain k-of-n
+    det = detector(model, persistence_k=3, persistence_n=5, rearm_s=1.0, evidence=[])  # the plain k-of-n
     rows = nominal(600, 3)
     rows[100, CH.index("servo1")] += 400.0  # one wild sample
     fault = CH.index("yaw_rate")

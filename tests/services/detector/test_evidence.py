@@ -84,9 +84,12 @@ def test_a_far_step_is_raised_a_sample_sooner_and_a_spike_still_never(model, nom
     rows[100, CH.index("servo1")] += 400.0  # one wild sample
     rows[300:400, CH.index("yaw_rate")] += 0.3  # a 20 sigma step: far past the threshold
     found = {}
-    for on in (False, True):
-        det = detector(model, persistence_k=3, persistence_n=5, rearm_s=1.0, evidence=on)
+    for tests in ([], ["residual"], None):
+        kwargs = {} if tests is None else {"evidence": tests}
+        det = detector(model, persistence_k=3, persistence_n=5, rearm_s=1.0, **kwargs)
         events = [s.anomaly for s in run(det, make_pair, rows) if s.anomaly is not None]
-        found[on] = [(round(e.onset_t / DT), round(e.detected_t / DT)) for e in events]
-    assert found[False] == [(300, 302)]
-    assert found[True] == [(300, 301)]  # and the spike at 100 raised nothing
+        found[str(tests)] = [(round(e.onset_t / DT), round(e.detected_t / DT)) for e in events]
+    assert found["[]"] == [(300, 302)]
+    assert found["['residual']"] == [(300, 301)]  # and the spike at 100 raised nothing
+    # by default the residual test, which reads the twin, keeps the k-of-n (its misfit's false alarms)
+    assert found["None"] == [(300, 302)]
