@@ -72,8 +72,8 @@ def test_no_push_or_no_window_says_nothing() -> None:
 @pytest.fixture(scope="module")
 def held_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
     """A weight change and a depth drift in a hover, each the first of a few dives that the outputs test raised (a
-    residual can come first: the drift shows in climb); development seeds."""
-    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.5", "hover", range(52005, 52010), "outputs"),
+    residual can come first: the drift shows in climb, the weight in the vertical speed); development seeds."""
+    return {"buoyancy_loss": first_raised("buoyancy_loss:mass=0.5", "hover", range(52005, 52025), "outputs"),
             "depth_sensor_drift": first_raised("depth_sensor_drift:rate=-0.12", "hover", range(52055, 52060),
                                                "outputs")}
 
