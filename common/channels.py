@@ -57,6 +57,11 @@ _CHANNELS: tuple[Channel, ...] = (
     # on some vehicles, ArduSub SITL among them, two water sensors. No residual of the twin's: the depths test's.
     Channel("pressure", "Pa", "SCALED_PRESSURE", "press_abs", "hPa", 0.01),
     Channel("pressure2", "Pa", "SCALED_PRESSURE2", "press_abs", "hPa", 0.01),
+    # The magnetic field the autopilot's first compass reads, in its own frame (RAW_IMU, mGauss). No residual of
+    # the twin's: the compass test's.
+    Channel("mag_x", "T", "RAW_IMU", "xmag", "mG", 1e7),
+    Channel("mag_y", "T", "RAW_IMU", "ymag", "mG", 1e7),
+    Channel("mag_z", "T", "RAW_IMU", "zmag", "mG", 1e7),
     *(_servo(n) for n in range(1, 9)),
     *(_pilot(n, axis) for n, axis in enumerate(PILOT_AXES, start=1)),
 )
@@ -77,6 +82,9 @@ VERTICAL_SERVOS: tuple[str, ...] = SERVO_CHANNELS[4:]
 VERTICAL_LIFT = -1.0
 PILOT_CHANNELS: tuple[str, ...] = tuple(f"pilot_{axis}" for axis in PILOT_AXES)
 PRESSURE_CHANNELS: tuple[str, ...] = ("pressure", "pressure2")
+FIELD_CHANNELS: tuple[str, ...] = ("mag_x", "mag_y", "mag_z")
+# What the twin does not model: read by the tests of the vehicle's own sensors against each other.
+SENSOR_CHANNELS: tuple[str, ...] = PRESSURE_CHANNELS + FIELD_CHANNELS
 
 
 def channel(name: str) -> Channel:

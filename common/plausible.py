@@ -37,6 +37,8 @@ RANGES: dict[str, tuple[float, float]] = {
     # Pa: a vacuum to about 1,000 m of water
     "pressure": (0.0, 1.1e7),
     "pressure2": (0.0, 1.1e7),
+    # T: RAW_IMU's int16 mGauss, about 50 times the Earth's field either way
+    **dict.fromkeys(("mag_x", "mag_y", "mag_z"), (-3.3e-3, 3.3e-3)),
     **{name: _PWM for name in CHANNELS if name.startswith(("servo", "pilot_"))},
 }
 assert set(RANGES) == set(CHANNELS), "every channel needs its plausible range"

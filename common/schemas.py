@@ -131,6 +131,16 @@ class DepthsApart(msgspec.Struct, kw_only=True):
     span_m: float
 
 
+class FieldStep(msgspec.Struct, kw_only=True):
+    """What the compass test saw: the strength of the magnetic field the compass reads over the baseline and now
+    (T), the step in units of its standard error (`z`), and its spread per sample over the baseline (T)."""
+
+    before: float
+    now: float
+    z: float
+    spread: float
+
+
 class Gate(msgspec.Struct, kw_only=True):
     """A stretch during which detection was held off, and why."""
 
@@ -144,7 +154,7 @@ class TracePoint(msgspec.Struct, array_like=True):
     md2: float
 
 
-AnomalyTest = Literal["residual", "hold", "outputs", "depths"]  # which test raised an anomaly
+AnomalyTest = Literal["residual", "hold", "outputs", "depths", "compass"]  # which test raised an anomaly
 
 
 class Anomaly(Envelope, kw_only=True):
@@ -165,10 +175,12 @@ class Anomaly(Envelope, kw_only=True):
     # unchanged sticks; md2, threshold and dof are then the hold test's, and `held` says what changed), or the
     # outputs test (the autopilot's thruster outputs stepped from where they settled; md2 and threshold its own,
     # dof the outputs', the shares the outputs'), or the depths test (two water-pressure sensors parted: md2 and
-    # threshold its own, squared; `depths` says how).
+    # threshold its own, squared; `depths` says how), or the compass test (the field's strength stepped: md2 and
+    # threshold its own, squared; `field` says how).
     test: AnomalyTest = "residual"
     held: HeldVelocity | None = None
     depths: DepthsApart | None = None  # on any event of a vehicle with two water-pressure sensors, once reckoned
+    field: FieldStep | None = None  # on any event of a vehicle that reports its compass's field, once reckoned
     trace: list[TracePoint] = []  # MD² around onset, for plots
     window_real: list[Telemetry] = []
     window_twin: list[Telemetry] = []

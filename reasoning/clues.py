@@ -9,6 +9,7 @@ from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.common.thruster import table as t200
 from aura.reasoning.climb_step import climb_step
 from aura.reasoning.depths import depths_apart
+from aura.reasoning.field import field_stepped
 from aura.reasoning.gyro import heading_off_gyro
 from aura.reasoning.lost_thrust import draw_deficit, moment_fit
 from aura.reasoning.pull import pull
@@ -62,6 +63,7 @@ CUE_TEXT: dict[str, str] = {
     "thrust_beyond": "... and that thruster pushes the way its output asks, harder than asked (or of itself, at rest)",
     "heading_off_gyro": "the reported heading did not turn as the gyro's yaw rate says the vehicle turned",
     "depths_apart": "the vehicle's two water-pressure sensors parted, which no motion of the vehicle does",
+    "field_stepped": "the strength of the magnetic field the compass reads stepped, which no turn of the vehicle does",
     "lift_against": "the vehicle sank or rose against its vertical outputs' push (a weight they hold it against)",
     "lift_unopposed": "the vertical outputs pushed and the vehicle did not move against them (they follow a reading)",
     "climb_stepped": "the reported climb rate stepped at once, as a reading does and no weight moves the vehicle",
@@ -160,6 +162,7 @@ def cues(anomaly: Anomaly) -> dict[str, float]:
         "thrust_beyond": beyond,
         "heading_off_gyro": heading_off_gyro(anomaly),
         "depths_apart": depths_apart(anomaly),
+        "field_stepped": field_stepped(anomaly),
         "lift_against": against,
         "lift_unopposed": unopposed,
         "climb_stepped": stepped,

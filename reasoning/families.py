@@ -12,7 +12,7 @@ from collections.abc import Mapping
 
 FAMILIES: dict[str, tuple[str, ...]] = {
     "yaw": ("heading", "heading_no_rate", "yaw_rate", "yaw_within_thrust", "yaw_resisted", "yaw_driven",
-            "heading_off_gyro", "mag_statustext"),
+            "heading_off_gyro", "mag_statustext", "field_stepped"),
     "vertical_motion": ("depth", "deeper", "shallower", "vertical_rate", "sinking", "rising", "climb_stepped",
                         "climb_built", "depths_apart"),
     "lift": ("lift_up", "lift_down", "lift_against", "lift_unopposed", "moment_within_lift", "moment_beyond_lift"),

@@ -4,6 +4,7 @@ import math
 
 from aura.common.schemas import Anomaly, HeldVelocity, SignatureEntry
 from aura.reasoning.depths import depths_apart, depths_fact
+from aura.reasoning.field import field_fact, field_stepped
 from aura.reasoning.signature import held_outputs, ordered_signature, output_steps
 
 _NAMES: dict[str, str] = {"heading": "vehicle heading", "groundspeed": "ground speed", "climb": "climb rate",
@@ -69,4 +70,6 @@ def facts(anomaly: Anomaly, limit: int = 6) -> list[str]:
     first = [held_fact(anomaly.held, anomaly.test)] if anomaly.held is not None else []
     if anomaly.depths is not None and depths_apart(anomaly) > 0.0:
         first.append(depths_fact(anomaly.depths))
+    if anomaly.field is not None and field_stepped(anomaly) > 0.0:
+        first.append(field_fact(anomaly.field))
     return [*first, *(fact(e) for e in entries)][:limit]

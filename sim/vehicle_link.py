@@ -375,6 +375,10 @@ class VehicleLink:
         if msg_id == mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE2:
             press = (_ATMOSPHERE_PA + _WATER_RHO_G * m.pressure_depth) / 100.0
             return [mavlink.MAVLink_scaled_pressure2_message(ms, press, 0.0, 1500)]
+        if msg_id == mavlink.MAVLINK_MSG_ID_RAW_IMU:
+            # the compass alone: AURA reads no raw accelerometer or gyro
+            mag = [_int(b * 1e7, -32768, 32767) for b in m.field]
+            return [mavlink.MAVLink_raw_imu_message(_int(s.t * 1e6, 0, 2**63), 0, 0, -1000, 0, 0, 0, *mag)]
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE

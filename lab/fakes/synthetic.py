@@ -14,7 +14,7 @@ from importlib.resources import files
 
 import msgspec
 
-from aura.common.channels import CHANNELS, PRESSURE_CHANNELS, wrap_angle
+from aura.common.channels import CHANNELS, SENSOR_CHANNELS, wrap_angle
 from aura.common.schemas import Anomaly, SignatureEntry
 
 
@@ -94,7 +94,7 @@ def anomaly(draw: Draw, rng: random.Random, *, anomaly_id: str = "a1", t: float 
     # A larger fault spills into channels it does not drive.
     spill_total = spec.spill * draw.magnitude
     # the barometers carry no share of a residual's MD², so no spill either
-    background = rng.sample([c for c in CHANNELS if not c.startswith("pilot_") and c not in PRESSURE_CHANNELS], 6)
+    background = rng.sample([c for c in CHANNELS if not c.startswith("pilot_") and c not in SENSOR_CHANNELS], 6)
     for name in background:
         shares[name] = shares.get(name, 0.0) + spill_total / len(background)
     total = sum(shares.values())
@@ -122,7 +122,7 @@ def anomaly(draw: Draw, rng: random.Random, *, anomaly_id: str = "a1", t: float 
             channel=name, mavlink_msg=ch.mavlink_msg, field=ch.field, unit=ch.mavlink_unit,
             expected=ch.as_mavlink(expected), observed=ch.as_mavlink(observed), deviation=deviation * ch.to_mavlink))
     return Anomaly(id=anomaly_id, t=t, onset_t=t - 2.0, detected_t=t, md2=md2, threshold=threshold,
-                   dof=len(CHANNELS) - len(PRESSURE_CHANNELS),
+                   dof=len(CHANNELS) - len(SENSOR_CHANNELS),
                    p_value=math.exp(-md2 / 2), contributions=contributions, signature=entries,
                    mode="ALT_HOLD" if draw.profile != "turning" else "STABILIZE",
                    frame="vectored_6dof" if draw.heavy else "vectored")

@@ -170,6 +170,7 @@ def llm_input(anomaly: Anomaly, cases: Sequence[RetrievedCase], settings: AgentA
             "onset_t": anomaly.onset_t, "detected_t": anomaly.detected_t, "md2": round(anomaly.md2, 3),
             "threshold": round(anomaly.threshold, 3), "p_value": anomaly.p_value, "test": anomaly.test,
             "held": msgspec.to_builtins(anomaly.held), "depths": msgspec.to_builtins(anomaly.depths),
+            "field": msgspec.to_builtins(anomaly.field),
             "signature": [{"channel": e.channel, "mavlink_msg": e.mavlink_msg, "field": e.field, "unit": e.unit,
                            "expected": round(e.expected, 3), "observed": round(e.observed, 3),
                            "deviation": round(e.deviation, 3), "share_of_md2": round(share.get(e.channel, 0.0), 3)}

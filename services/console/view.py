@@ -173,6 +173,7 @@ def anomaly_card(anomaly: Anomaly, picture: Picture = anomaly_svg) -> str:
     test = "the settled velocity changed under unchanged sticks" if anomaly.test == "hold" else \
         "the autopilot's outputs stepped under unchanged sticks" if anomaly.test == "outputs" else \
         "the two water-pressure sensors parted" if anomaly.test == "depths" else \
+        "the compass's field stepped under unchanged sticks" if anomaly.test == "compass" else \
         "vehicle and twin parted"
     return (f'<section class="card anomaly" data-anomaly="{esc(anomaly.id)}"><h3>Anomaly {esc(anomaly.id)}</h3>'
             f'<p>{test}: MD² {anomaly.md2:.1f} against a threshold of {anomaly.threshold:.1f} '

@@ -9,6 +9,7 @@ from aura.common.schemas import (
     Anomaly,
     AnomalyTest,
     DepthsApart,
+    FieldStep,
     Gate,
     HeldVelocity,
     SignatureEntry,
@@ -158,10 +159,11 @@ def build_anomaly(
     held: HeldVelocity | None = None,
     current_scale: float | None = 1.0,
     depths: DepthsApart | None = None,
+    field: FieldStep | None = None,
     test: AnomalyTest = "residual",
 ) -> Anomaly:
     """The event's payload; `current_scale` None leaves the battery current's entry out (a sensor not known);
-    `test`: the test that raised it; `depths`: the depths test's reading."""
+    `test`: the test that raised it; `depths`, `field`: the depths and compass tests' readings."""
     kept = _decimate(window, max_window)
     entries = signature(real, twin, contributions, share, baseline=_before(window, onset_t, frame or real.frame))
     drawn = None if current_scale is None else draw_entry(window, onset_t, frame or real.frame, current_scale)
@@ -173,7 +175,7 @@ def build_anomaly(
         contributions=contributions, signature=entries,
         mode=real.mode, frame=frame or real.frame, gated=gated,
         test=test,
-        held=held, depths=depths,
+        held=held, depths=depths, field=field,
         trace=[TracePoint(t, m) for t, m in trace],
         window_real=[a for a, _ in kept], window_twin=[b for _, b in kept],
     )  # fmt: skip

@@ -5,7 +5,7 @@ from typing import Annotated, Literal
 import msgspec
 
 # The detector's tests, as an event is put down to them.
-TestName = Literal["residual", "hold", "outputs", "depths", "response"]
+TestName = Literal["residual", "hold", "outputs", "depths", "compass", "response"]
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 
@@ -40,7 +40,7 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # its misfit with the twin gave 31 false alarms on the rule against the k-of-n's 8, where the tests that need no
     # twin's state are 0.1 s sooner at no measured cost (EVALUATION.md, "The evidence rule for the tests that do not
     # read the twin"). [] is the plain k-of-n.
-    evidence: list[TestName] = msgspec.field(default_factory=lambda: ["hold", "outputs", "depths"])
+    evidence: list[TestName] = msgspec.field(default_factory=lambda: ["hold", "outputs", "depths", "compass"])
     evidence_min: Annotated[int, msgspec.Meta(ge=1)] = 2
     # The hold test (services/detector/hold.py): an event when the vehicle's own settled velocity changes
     # under unchanged sticks. hold_sigma (m/s) is that change's spread in nominal running, which
@@ -59,6 +59,12 @@ class DetectorSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True)
     # most 3.4, so 5.0 (EVALUATION.md).
     depths: bool = True
     depths_threshold: Positive = 5.0
+    # The compass test (services/detector/compass.py): an event when the strength of the field the compass reads
+    # (RAW_IMU) steps under held sticks: steel, a magnet or a current near the compass, which the heading shows only
+    # as the EKF turns to it. Its threshold is on |z|, the strength's step in units of its standard error, with a
+    # step of 15 mG at least (EVALUATION.md, "The compass's field").
+    compass: bool = True
+    compass_threshold: Positive = 8.0
     # The response test (services/detector/response.py): an event when, under one held stick, the vehicle answers it
     # (turn rate, surge, climb) less than its twin for the same outputs, beyond what commissioning learnt of this
     # twin; on a model without commissioning's response statistics it is silent. Its threshold is on the shortfall's

@@ -25,8 +25,18 @@ import msgspec
 import numpy as np
 
 from aura.common.channels import HORIZONTAL_SERVOS
-from aura.common.schemas import Anomaly, AnomalyTest, Control, DepthsApart, Gate, HeldVelocity, Telemetry
+from aura.common.schemas import (
+    Anomaly,
+    AnomalyTest,
+    Control,
+    DepthsApart,
+    FieldStep,
+    Gate,
+    HeldVelocity,
+    Telemetry,
+)
 from aura.services.detector.anomaly import build_anomaly
+from aura.services.detector.compass import SHARES, CompassSettings, CompassTest
 from aura.services.detector.config import DetectorSettings, TestName
 from aura.services.detector.depths import DepthsSettings, DepthsTest, departures
 from aura.services.detector.evidence import EvidenceDebouncer, chi2_evidence, evidence
@@ -76,6 +86,7 @@ class StepResult:
     hold_md2: float | None = None  # the hold test's statistic, when the sticks have been held long enough
     outputs_md2: float | None = None  # the outputs test's, likewise
     depths_md2: float | None = None  # the depths test's z², once the vehicle shows two water sensors
+    compass_md2: float | None = None  # the compass test's z², under held sticks on a vehicle that sends RAW_IMU
     response_z: float | None = None  # the response test's shortfall, under one held stick (commissioned models)
 
 
@@ -114,7 +125,7 @@ class DetectorState(msgspec.Struct, kw_only=True):
 RaisedBy = TestName
 # Which test an event is put down to when several exceed at once: the first of these that does (an outputs
 # event still carries the hold test's velocities as they stand, and any event the depths test's reading).
-PRECEDENCE: tuple[RaisedBy, ...] = ("residual", "hold", "outputs", "depths", "response")
+PRECEDENCE: tuple[RaisedBy, ...] = ("residual", "hold", "outputs", "depths", "compass", "response")
 
 
 def raised_by(exceeding: dict[RaisedBy, bool]) -> RaisedBy:
@@ -136,6 +147,7 @@ class _Deferred:
     held: HoldChange | None
     stepped: OutputsStep | None
     apart: DepthsApart | None
+    field: FieldStep | None
     answered: ResponseStep | None
 
 
@@ -251,6 +263,8 @@ class Detector:
         self.outputs_threshold = s.outputs_threshold**2
         self.depths = DepthsTest(DepthsSettings(surface_depth=s.surface_depth), s.max_age_s) if s.depths else None
         self.depths_threshold = s.depths_threshold**2
+        self.compass = CompassTest(CompassSettings(threshold=s.compass_threshold), s.max_age_s) if s.compass else None
+        self.compass_threshold = s.compass_threshold**2
         self.response = ResponseTest(model.responses, self.channels, ResponseSettings(deadband_us=model.deadband_us),
                                      s.max_age_s) if s.response and model.responses else None
         self.nominal = False
@@ -364,9 +378,12 @@ class Detector:
                 self.outputs.reset()
             if self.response is not None:
                 self.response.reset()
+            if self.compass is not None:
+                self.compass.reset()
             return StepResult(t, None, gated=reason)
         held = self.hold.update(real, self.regimes.held_since) if self.hold is not None else None
         stepped = self.outputs.update(real) if self.outputs is not None else None
+        field = self.compass.update(real, self.regimes.held_since) if self.compass is not None else None
         if twin.reanchored:
             # The twin adopted the real state on this sample: its state residual is zero by construction.
             if self.response is not None:
@@ -382,6 +399,7 @@ class Detector:
             "hold": held is not None and held.md2 > self.hold_threshold,
             "outputs": stepped is not None and stepped.md2 > self.outputs_threshold,
             "depths": apart is not None and apart.z**2 > self.depths_threshold,
+            "compass": field is not None and field.z**2 > self.compass_threshold,
             "response": answered is not None and answered.z > self.settings.response_threshold,
         }
         self._trace.append((t, m2))
@@ -389,6 +407,7 @@ class Detector:
         result = StepResult(t, r, m2, th, dof, alarm, hold_md2=held.md2 if held else None,
                             outputs_md2=stepped.md2 if stepped else None,
                             depths_md2=apart.z**2 if apart is not None else None,
+                            compass_md2=field.z**2 if field is not None else None,
                             response_z=answered.z if answered is not None else None)
         # each test's statistic over its threshold on the MD² scale: the sample's evidence (the response test one-sided)
         ratios: dict[RaisedBy, float | None] = {
@@ -396,6 +415,7 @@ class Detector:
             "hold": held.md2 / self.hold_threshold if held else None,
             "outputs": stepped.md2 / self.outputs_threshold if stepped else None,
             "depths": apart.z**2 / self.depths_threshold if apart is not None else None,
+            "compass": field.z**2 / self.compass_threshold if field is not None else None,
             "response": (max(answered.z, 0.0) / s.response_threshold) ** 2 if answered is not None else None,
         }
         weight = evidence((ratios[test] for test in s.evidence), s.persistence_k) if s.evidence else None
@@ -403,11 +423,13 @@ class Detector:
         trigger = self.debounce.update(t, alarm, weight)
         if trigger is not None:
             by = raised_by(exceeding)
-            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by, held, stepped, apart, answered)
+            self._deferred = _Deferred(trigger.onset_t, real, twin, r, m2, th, dof, by, held, stepped, apart, field,
+                                       answered)
         if self._deferred is not None and not self.regimes.sticks_pending(self._deferred.onset):
             d, self._deferred = self._deferred, None
             result.anomaly = self._raise(d.onset, t, d.real, d.twin, r=d.r, m2=d.m2, th=d.th, dof=d.dof, by=d.by,
-                                         held=d.held, stepped=d.stepped, apart=d.apart, answered=d.answered)
+                                         held=d.held, stepped=d.stepped, apart=d.apart, field=d.field,
+                                         answered=d.answered)
         elif trigger is None and was_active and not self.debounce.active and self.active is not None:
             self.active.end_t = t
             result.ended = self.active.id
@@ -454,10 +476,10 @@ class Detector:
 
     def _raise(self, onset: float, t: float, real: Telemetry, twin: Telemetry, *, r: np.ndarray,
                m2: float, th: float, dof: int, by: RaisedBy = "residual", held: HoldChange | None = None,
-               stepped: OutputsStep | None = None, apart: DepthsApart | None = None,
+               stepped: OutputsStep | None = None, apart: DepthsApart | None = None, field: FieldStep | None = None,
                answered: ResponseStep | None = None) -> Anomaly:
-        """The event's payload: the statistic of the test it is put down to (`by`); the depths test's reading on
-        any event that has one."""
+        """The event's payload: the statistic of the test it is put down to (`by`); the depths and compass tests'
+        readings on any event that has them."""
         s = self.settings
         self._seq += 1
         event = EventRecord(id=self._new_id(t), onset_t=onset, detected_t=t)
@@ -476,6 +498,9 @@ class Detector:
         if by == "depths" and apart is not None:
             m2, th, dof, contributions, payload = apart.z**2, self.depths_threshold, 1, departures(apart), None
             test = "depths"
+        elif by == "compass" and field is not None:
+            m2, th, dof, contributions, payload = field.z**2, self.compass_threshold, 1, dict(SHARES), None
+            test = "compass"
         elif by == "response" and answered is not None:
             # the residual on the held axis alone: a residual event, its statistic the axis's shortfall
             m2, th, dof, contributions = answered.z**2, self.settings.response_threshold**2, 1, answered.contributions()
@@ -504,7 +529,7 @@ class Detector:
             md2=m2, threshold=th, dof=dof, p_value=chi2_sf(m2, dof), contributions=contributions,
             real=real, twin=twin, frame=self.model.frame, gated=self.gates_since(onset - s.trace_s),
             trace=list(self._trace), window=window, max_window=s.max_window, share=s.signature_share, held=payload,
-            current_scale=s.current_scale if s.draw else None, depths=apart, test=test,
+            current_scale=s.current_scale if s.draw else None, depths=apart, field=field, test=test,
         )  # fmt: skip
 
     def _keep_event_residual(self, event: EventRecord, t: float, regime: str, r: np.ndarray) -> None:

@@ -11,9 +11,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from aura.services.telemetry.config import TelemetrySettings
 
-# The messages the samples are made of (SCALED_PRESSURE2: the depth sensor, for the operator's checks).
+# The messages the samples are made of (SCALED_PRESSURE2: the depth sensor, for the operator's checks; RAW_IMU:
+# the compass's field, for the compass test).
 NEEDED = ("ATTITUDE", "VFR_HUD", "GLOBAL_POSITION_INT", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "SYS_STATUS",
-          "SCALED_PRESSURE2")  # fmt: skip
+          "SCALED_PRESSURE2", "RAW_IMU")  # fmt: skip
 # ArduPilot's stream groups that carry them, for REQUEST_DATA_STREAM.
 NEEDED_STREAMS = (
     mavlink.MAV_DATA_STREAM_RAW_SENSORS, mavlink.MAV_DATA_STREAM_EXTENDED_STATUS, mavlink.MAV_DATA_STREAM_RC_CHANNELS,

@@ -24,9 +24,12 @@ COUNT = 60
 
 
 def with_windows(anomaly: Anomaly, rng: random.Random) -> Anomaly:
-    """The anomaly with raw windows the size the detector's are (32 samples each side, every channel)."""
+    """The anomaly with raw windows the size the detector's are (32 samples each side, every channel), steady: the
+    cues read from a window say nothing (noise windows read as a thrust line or a stepped climb at random)."""
+    steady = {name: rng.gauss(0.0, 1.0) for name in CHANNELS}
+
     def sample(t: float, source: str) -> Telemetry:
-        values = {name: Reading(value=rng.gauss(0.0, 1.0), msg=c.mavlink_msg, field=c.field, unit=c.unit, age=0.01)
+        values = {name: Reading(value=steady[name], msg=c.mavlink_msg, field=c.field, unit=c.unit, age=0.01)
                   for name, c in CHANNELS.items()}
         return Telemetry(t=t, source=source, mode="ALT_HOLD", armed=True, values=values)  # type: ignore[arg-type]
 
@@ -55,18 +58,21 @@ def test_a_burst_of_anomalies_each_ends_in_a_session(tmp_path: Path, free_port: 
             for anomaly in anomalies:
                 anomaly.seq = bus.next_seq()
                 bus.put(bus.keys.anomaly, anomaly)
-            accounted: set[str] = set()
-            sessions: set[str] = set()
+            held_by: dict[str, set[str]] = {}  # anomaly -> the sessions that brought it in
 
             def all_in() -> bool:
                 while (m := inbox.get(timeout=0)) is not None:
                     turn = decode(m.payload, DialogTurn)
-                    accounted.update(turn.anomalies)
-                    sessions.add(turn.session)
-                return accounted >= {a.id for a in anomalies}
+                    for anomaly_id in turn.anomalies:
+                        held_by.setdefault(anomaly_id, set()).add(turn.session)
+                return set(held_by) >= {a.id for a in anomalies}
 
             wait_for(all_in, "every anomaly in a session", deadline=120.0)
     assert bus.misses.total == 0
-    assert len(sessions) >= len(LABELS)  # four kinds of fault: at least one session each
+    assert all(len(held) == 1 for held in held_by.values())  # one session each
+    # a current may join a snag's session (their signatures are alike), but a dead thruster's yaw and a lost
+    # buoyancy's sink never share one
+    kinds = {label: held_by[f"burst-{i:03d}"] for i, label in enumerate(LABELS)}
+    assert kinds["thruster_failure"] != kinds["buoyancy_loss"]
     log = (tmp_path / "agent_a.log").read_text() + (tmp_path / "agent_b.log").read_text()
     assert "Traceback" not in log
