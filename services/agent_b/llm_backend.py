@@ -98,6 +98,8 @@ def characterisation_view(c: Characterisation) -> dict[str, Any]:
         "anomaly_id": c.anomaly.id, "mode": c.anomaly.mode, "md2": round(c.anomaly.md2, 3),
         "threshold": round(c.anomaly.threshold, 3), "test": c.anomaly.test,
         "held": msgspec.to_builtins(c.anomaly.held),
+        # the vehicle's sensors against each other: two water-pressure sensors parting, the compass's field stepping
+        "depths": msgspec.to_builtins(c.anomaly.depths), "field": msgspec.to_builtins(c.anomaly.field),
         "signature": [{"channel": e.channel, "mavlink": f"{e.mavlink_msg}.{e.field}", "unit": e.unit,
                        "expected": e.expected, "observed": e.observed, "deviation": e.deviation,
                        "share_of_md2": round(c.anomaly.contributions.get(e.channel, 0.0), 4)}

@@ -162,3 +162,18 @@ def test_the_ranking_prompt_carries_a_taught_causes_findings_and_what_tells_it(s
     assert cause["telling_findings"] == {"vertical_idle_pwm": "holding_down"}  # a normal answer tells nothing
     assert all("telling_findings" not in f for f in sent["taxonomy"] if f["label"] != "ballast_weight_lost")
     assert "telling_findings" in prompt("rank")
+
+
+def test_the_ranking_prompt_carries_the_compass_s_field_as_the_detector_read_it(server: OllamaServer) -> None:
+    import msgspec
+
+    from aura.common.schemas import FieldStep
+
+    c = characterisation_for("magnetic_interference", TAX, seed=5)
+    step_read = FieldStep(before=4.61e-5, now=5.53e-5, z=30.0, spread=1e-7)
+    anomaly = msgspec.structs.replace(c.anomaly, test="compass", field=step_read)
+    dialogs(server.host).on_characterisation(msgspec.structs.replace(c, anomaly=anomaly))
+    rank = next(call for call in server.calls if step(call) == "rank")
+    sent = json.loads(rank.user[rank.user.index("{"):rank.user.rindex("}") + 1])["anomaly"][0]
+    assert sent["test"] == "compass" and sent["depths"] is None
+    assert sent["field"] == {"before": 4.61e-5, "now": 5.53e-5, "z": 30.0, "spread": 1e-7}
