@@ -151,7 +151,7 @@ def vertical_thrust(anomaly: Anomaly) -> float | None:
     return thrust
 
 
-def _pitches(frame: str | None) -> bool:
+def pitches(frame: str | None) -> bool:
     """Whether the frame's vertical thrusters pitch the vehicle (an unknown frame: as if they did)."""
     factors = FRAMES.get(frame or "")
     return factors is None or any(f[1] != 0.0 for f in factors if f[3] != 0.0)
@@ -167,7 +167,7 @@ def moment_fit(anomaly: Anomaly) -> tuple[float, float]:
         return 0.0, 0.0
     bound = STEP_FLOOR + STEP_PER_N * thrust
     # On a frame whose vertical thrusters sit abeam (the BlueROV2's), losing one pitches the vehicle not at all.
-    axes = [(s, b) for s, b in ((roll, bound), (pitch, bound if _pitches(anomaly.frame) else STEP_FLOOR))
+    axes = [(s, b) for s, b in ((roll, bound), (pitch, bound if pitches(anomaly.frame) else STEP_FLOOR))
             if s is not None]
     # Each axis by its own step's size: a rate that barely moved says nothing either way.
     beyond = max(ramp(s, RATE_STEP) * ramp(s / b, BEYOND) for s, b in axes)

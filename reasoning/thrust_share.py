@@ -26,7 +26,7 @@ import statistics
 from aura.common.channels import HORIZONTAL_SERVOS, HORIZONTAL_YAW
 from aura.common.schemas import Anomaly
 from aura.common.vehicle.mixer import PWM_NEUTRAL, PWM_RANGE
-from aura.reasoning.lost_thrust import BEFORE_S, missing_draw
+from aura.reasoning.lost_thrust import BEFORE_S, missing_draw, pitches
 from aura.reasoning.signature import ramp
 from aura.reasoning.thrust import HORIZONTAL_AXES, along_thruster, departure
 
@@ -37,10 +37,14 @@ SINCE_S = 0.25
 RUNAWAY_RATE = (0.06, 0.12)
 # The rate's growth over each of the last two sample steps (rad/s) at which it starts and fully counts as building:
 # a healthy answer slows it to nothing within a few samples of a step.
-RUNAWAY_GROWTH = (0.0, 0.03)
+RUNAWAY_GROWTH = (0.0, 0.02)
 # The last step's growth as a share of the step before: below the first it slows (an answered moment), from the
 # second it builds at least as fast.
 RUNAWAY_KEEPS = (0.6, 0.9)
+RUNAWAY_SPANS = (1, 2)  # the sample steps (of 0.1 s) over which the build-up is read
+# The last sample's growth as a share of the step's mean growth per sample, below which the build-up has stopped: the
+# seasons' shifted payloads 0.13 (their roll steps over two samples, then holds), reversed thrusters 0.67-1.7.
+RUNAWAY_STILL = (0.2, 0.5)
 # The yaw rate's step (rad/s) beside the roll up to which the roll is the only axis moving, and from which it is not.
 NO_YAW_KICK = (0.3, 0.1)
 # The yaw kick per unit of the busiest horizontal output (rad/s): losing one thruster gives up to about 0.6-1.0
@@ -90,23 +94,33 @@ def rate_departures(anomaly: Anomaly, name: str) -> list[float]:
 
 def runaway(departures: list[float]) -> float:
     """How surely a rate's departure is still building at the window's end, at least as fast as a step before: 0 for
-    one that steps and is slowed (or too few samples)."""
-    if len(departures) < 3:
-        return 0.0
-    a, b, c = departures[-3:]
+    one that steps and is slowed (or too few samples). Read over steps of one sample and of two (the rate's samples
+    jitter by about 0.01 rad/s, so a roll that builds steadily may stall for one sample and jump the next)."""
+    return max((_building(departures[-1 - 2 * span::span], span, departures[-2]) for span in RUNAWAY_SPANS
+                if len(departures) > 2 * span), default=0.0)
+
+
+def _building(three: list[float], span: int, last: float) -> float:
+    """`runaway` over three departures ``span`` samples apart, ``last`` the departure one sample before the end."""
+    a, b, c = three
     sense = math.copysign(1.0, c)
     g1, g2 = sense * (b - a), sense * (c - b)
     size = ramp(abs(c), RUNAWAY_RATE)
-    growing = ramp(min(g1, g2), RUNAWAY_GROWTH)
+    growing = ramp(min(g1, g2) / span, RUNAWAY_GROWTH)
     keeps = ramp(g2 / g1, RUNAWAY_KEEPS) if g1 > 0.0 else 0.0
-    return size * growing * keeps
+    # ... and still over the last sample: a shifted payload's roll steps over two samples, then stops
+    still = ramp(sense * (c - last) * span / g2, RUNAWAY_STILL) if g2 > 0.0 else 0.0
+    return size * growing * keeps * still
 
 
 def attitude_runaway(anomaly: Anomaly) -> float:
     """The roll (or pitch) rate kept building against the stabiliser through the window with no yaw kick beside it, as
     when a vertical thruster pushes the other way; 0 where it was slowed or barely moved. A vertical thruster has no
     yaw arm; a tether's pull leaves the hull off its axis at the rear and turns it as it rolls it."""
-    building = max((runaway(rate_departures(anomaly, n)) for n in ("roll_rate", "pitch_rate")), default=0.0)
+    # Only the axes the vertical thrusters hold: on a frame whose vertical thrusters sit abeam (the BlueROV2's) no
+    # thruster holds the pitch, and a pitch moment (a shifted payload's) builds its rate whatever the cause.
+    axes = ("roll_rate", "pitch_rate") if pitches(anomaly.frame) else ("roll_rate",)
+    building = max((runaway(rate_departures(anomaly, n)) for n in axes), default=0.0)
     yaw = rate_departures(anomaly, "yaw_rate")
     return building * ramp(max((abs(d) for d in yaw), default=0.0), NO_YAW_KICK)
 

@@ -52,6 +52,27 @@ def test_a_roll_that_keeps_building_runs_away_and_one_that_is_slowed_does_not() 
     assert attitude_runaway(_rolling({0.0: 0.03, 0.1: 0.08, 0.2: 0.15, 0.3: 0.25}, yaw=0.6)) == 0.0
 
 
+def test_a_roll_that_stalls_one_sample_still_builds_and_one_that_stepped_and_stopped_does_not() -> None:
+    # the rate's samples jitter: a build-up read over two samples keeps going where one sample's growth stalled
+    assert attitude_runaway(_rolling({0.0: 0.03, 0.1: 0.10, 0.2: 0.10, 0.3: 0.20})) == pytest.approx(1.0)
+    # a shifted payload's roll steps over two samples and then holds: no longer building at the window's end
+    assert attitude_runaway(_rolling({0.0: 0.05, 0.1: 0.15, 0.2: 0.25, 0.3: 0.25})) == 0.0
+
+
+@pytest.mark.parametrize(("frame", "expected"), [("vectored", 0.0), ("vectored_6dof", 1.0)])
+def test_a_pitch_that_builds_counts_only_where_the_vertical_thrusters_hold_the_pitch(frame: str,
+                                                                                     expected: float) -> None:
+    """The BlueROV2's vertical thrusters sit abeam: none holds the pitch, so a pitch moment builds its rate whatever
+    the cause; the Heavy's four do."""
+    building = {0.0: 0.03, 0.1: 0.08, 0.2: 0.15, 0.3: 0.25}
+
+    def real(s: float) -> dict[str, float]:
+        rate = next((r for at, r in sorted(building.items(), reverse=True) if s >= at - 1e-9), 0.0)
+        return {"servo5": 1530.0, "servo6": 1530.0} | RATES | {"pitch_rate": rate}
+
+    assert attitude_runaway(msgspec.structs.replace(_window(real), frame=frame)) == pytest.approx(expected)
+
+
 def _turned(kick: float, level: float = 1700.0, drawn: float = 1.0, answer: float = -50.0,
             pushed: tuple[float, float] = (-0.3, 0.3)) -> Anomaly:
     """The horizontal outputs at `level` before onset; from onset the yaw rate kicks by `kick` rad/s and the vehicle is
