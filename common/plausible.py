@@ -10,7 +10,7 @@ on purpose (sensor limits, not what a dive is like), so a real vehicle in troubl
 import math
 from typing import Any
 
-from aura.common.channels import CHANNELS
+from aura.common.channels import CHANNELS, FIELD_CHANNELS
 
 _PWM = (800.0, 2200.0)  # µs: every ESC and RC pulse ArduSub emits or reads lies in this band
 _SPEED = 15.0  # m/s: ten times a BlueROV2's top speed; a bigger value is metres in a m/s field or worse
@@ -38,7 +38,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "pressure": (0.0, 1.1e7),
     "pressure2": (0.0, 1.1e7),
     # T: RAW_IMU's int16 mGauss, about 50 times the Earth's field either way
-    **dict.fromkeys(("mag_x", "mag_y", "mag_z"), (-3.3e-3, 3.3e-3)),
+    **dict.fromkeys(FIELD_CHANNELS, (-3.3e-3, 3.3e-3)),
     **{name: _PWM for name in CHANNELS if name.startswith(("servo", "pilot_"))},
 }
 assert set(RANGES) == set(CHANNELS), "every channel needs its plausible range"

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from aura.common.channels import CHANNELS, FIELD_CHANNELS, PILOT_CHANNELS
-from aura.common.schemas import Reading, Telemetry
+from aura.common.channels import FIELD_CHANNELS, PILOT_CHANNELS
+from aura.common.schemas import Telemetry
 from aura.services.detector.compass import CompassSettings, CompassTest
 from aura.services.detector.config import DetectorSettings
 from aura.services.detector.detector import Detector
@@ -27,11 +27,8 @@ def _sample(t: float, rng: np.random.Generator, *, extra: tuple[float, float, fl
     horizontal, down = EARTH * math.cos(math.radians(64.0)), EARTH * math.sin(math.radians(64.0))
     axes = (horizontal * math.cos(yaw), -horizontal * math.sin(yaw), down)
     values = {name: a + e + rng.normal(0.0, NOISE) for name, a, e in zip(FIELD_CHANNELS, axes, extra, strict=True)}
-    real = telemetry(t, {"depth": 5.0, **(values if field else {})}, mode="STABILIZE")
-    for name in PILOT_CHANNELS:
-        real.values[name] = Reading(value=1650.0 if name == "pilot_yaw" else 1500.0, msg="RC_CHANNELS",
-                                    field=CHANNELS[name].field, unit="us")
-    return real
+    sticks = {name: 1650.0 if name == "pilot_yaw" else 1500.0 for name in PILOT_CHANNELS}
+    return telemetry(t, {"depth": 5.0, **sticks, **(values if field else {})}, mode="STABILIZE")
 
 
 def _zs(test: CompassTest, n: int, rng: np.random.Generator, *, t0: float = 0.0, held_since: float | None = 0.0,

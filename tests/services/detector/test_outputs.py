@@ -25,11 +25,8 @@ def _outputs(t: float, rng: np.random.Generator, *, lost: float = 0.0, heavier: 
     roll = rng.normal(0.0, 0.7)
     values = {f"servo{n}": 1500.0 + round(rng.normal(0.0, 0.4)) for n in range(1, 5)}
     values.update(servo5=round(common + roll + lost), servo6=round(common - roll))
-    real = telemetry(t, values, mode=mode)
-    for name in PILOT_CHANNELS:
-        value = throttle_us if name == "pilot_throttle" else 1500.0
-        real.values[name] = Reading(value=value, msg="RC_CHANNELS", field=CHANNELS[name].field, unit="us")
-    return real
+    sticks = {name: throttle_us if name == "pilot_throttle" else 1500.0 for name in PILOT_CHANNELS}
+    return telemetry(t, values | sticks, mode=mode)
 
 
 def _fly(test: OutputsTest, n: int, *, t0: float = 0.0, seed: int = 1, **kwargs: float) -> list[float | None]:
