@@ -72,6 +72,9 @@ SCALES = (0.25, 0.5, 1.0, 2.0)  # magnitude / the taxonomy's smallest
 DETECTORS: tuple[Literal["chi2", "fixed_threshold", "cusum"], ...] = ("chi2", "fixed_threshold", "cusum")
 UNADAPTED = "chi2_unadapted"  # with --adapted: the chi-squared detector on the same runs from the model alone
 SHIPPED = "chi2_shipped"  # with --commissioned: the chi-squared detector on the same telemetry, shipped twin and model
+# With --commissioned, the same detector at other per-sample false-alarm probabilities beside the configured one, on
+# the same telemetry: what the false alarms cost in detection either way (`trade_off`).
+SWEEP = (1e-6, 1e-10, 1e-12)
 # Where the dead-thruster delay target applies: a manoeuvre of these profiles (RC channel index, 1-based).
 MANOEUVRES = {"yaw": (4,), "transit": (4, 5)}
 POOL_VEHICLES = 30  # the commissioned or adapted pool
@@ -82,6 +85,14 @@ COMMISSION_DIVE_S = 600.0
 OBSERVABLE_SIGMAS = 3.0
 OBSERVABLE_SAMPLES = 3
 SERVO_SIGMA_US = 5.0  # the oracle's scale for the outputs: their sample-to-sample jitter in a hover is 2-6 µs
+
+
+def swept(p: float) -> str:
+    """The name a swept detector is scored under."""
+    return f"chi2_p{p:g}"
+
+
+_SCORED = (*DETECTORS, UNADAPTED, SHIPPED, *(swept(p) for p in SWEEP))
 
 
 @dataclass(frozen=True)
@@ -110,8 +121,8 @@ class Outcome:
     case: DetectRun
     samples: int = 0
     seconds_pre_onset: float = 0.0  # evaluated (ungated) nominal time before onset
-    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED, SHIPPED), 0))
-    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys((*DETECTORS, UNADAPTED, SHIPPED)))
+    false_alarms: dict[str, int] = field(default_factory=lambda: dict.fromkeys(_SCORED, 0))
+    delay: dict[str, float | None] = field(default_factory=lambda: dict.fromkeys(_SCORED))
     detector_s: float = 0.0  # wall time spent in the online detector
     observable: float | None = None  # s after onset when the oracle first sees the fault (None: never)
     leaves_trace: bool = False  # some channel after onset differs from the same run without the fault
@@ -238,6 +249,15 @@ class DetectorFigures(TypedDict):
     false_alarms_per_hour_95_upper: float | None
 
 
+class TradeOff(TypedDict):
+    false_alarm_probability: float
+    detection_rate_observable: float | None
+    dead_thruster_manoeuvre_median_delay_s: float | None
+    false_alarms: int
+    false_alarms_per_hour: float | None
+    false_alarms_per_hour_95_upper: float | None
+
+
 class Chi2Figures(DetectorFigures):
     samples_per_s: int
     samples_per_s_in_runs: int | None
@@ -303,6 +323,7 @@ class DetectFigures(TypedDict):
     chi2_unadapted: NotRequired[DetectorFigures]  # with --adapted
     chi2_shipped: NotRequired[DetectorFigures]  # with --commissioned
     bounds: NotRequired["Bounds"]  # with --commissioned
+    trade_off: NotRequired[list[TradeOff]]  # with --commissioned
     detection_rate: float | None
     detection_rate_observable: float | None
     median_delay_s: dict[str, float | None]
@@ -398,10 +419,13 @@ def _model(case: DetectRun, model: Any) -> Any:
     return profile_model(case.profile) if case.profile is not None else model
 
 
-def _detector(model: Any, state: Any, profile: str | None = None) -> Any:
+def _detector(model: Any, state: Any, profile: str | None = None, false_alarm_probability: float | None = None) -> Any:
     """The detector a case runs: the model's (with a vehicle profile, the profile's, as a service loads it), or a
-    pool vehicle's adapted one."""
-    det = Detector(profile_model(profile), profile_settings(profile)) if profile is not None else Detector(model)
+    pool vehicle's adapted one; at another per-sample false-alarm probability where one is given."""
+    settings = profile_settings(profile) if profile is not None else DetectorSettings()
+    if false_alarm_probability is not None:
+        settings = msgspec.structs.replace(settings, false_alarm_probability=false_alarm_probability)
+    det = Detector(profile_model(profile) if profile is not None else model, settings)
     if state is not None:
         det.restore(state)
     return det
@@ -433,6 +457,7 @@ def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
     unadapted = _detector(model, None, case.profile) if state is not None else None
     # Beside a commissioned vehicle's detector, the shipped twin and model on the same telemetry.
     shipped = (Detector(model), Twin(load_params("bluerov2"), twin_settings(Scenario()))) if case.profile else None
+    sweep = {swept(p): _detector(model, state, case.profile, p) for p in SWEEP} if case.profile else {}
     s = det.settings
     k, n, rearm = s.persistence_k, s.persistence_n, s.rearm_s
     own = det.model
@@ -472,6 +497,8 @@ def _run_job(job: tuple[DetectRun, Any, dict[str, float], Any]) -> Outcome:
             out.raised_by = step.anomaly.test
         if unadapted is not None:
             _score(out, UNADAPTED, t, onset, unadapted.step(real, twin).anomaly is not None)
+        for name, other in sweep.items():
+            _score(out, name, t, onset, other.step(real, twin).anomaly is not None)
         for name, b in baselines.items():
             if step.skipped:
                 continue
@@ -610,6 +637,7 @@ def _run(quick: bool, seed: int, commission_folder: str | None, adapted: bool = 
         result[name] = _figures(name, fault_out, outcomes, hours)
     if commissioning is not None:
         result["bounds"] = bounds(fault_out, outcomes)
+        result["trade_off"] = trade_off(settings.false_alarm_probability, fault_out, outcomes, hours)
     det_time = sum(o.detector_s for o in outcomes)
     result["chi2"]["samples_per_s"] = round(throughput(model, 60.0 if quick else 300.0))
     result["chi2"]["samples_per_s_in_runs"] = round(samples / det_time) if det_time > 0 else None
@@ -652,6 +680,22 @@ def _figures(name: str, fault_out: list[Outcome], outcomes: list[Outcome], hours
         "false_alarms_per_hour": round(count / hours, 4) if hours > 0 else None,
         "false_alarms_per_hour_95_upper": round(poisson_upper(count) / hours, 4) if hours > 0 else None,
     }
+
+
+def trade_off(configured: float, fault_out: list[Outcome], outcomes: list[Outcome],
+              hours: float) -> list[TradeOff]:
+    """The detector at each per-sample false-alarm probability on the same telemetry, the configured one among them,
+    most sensitive first: whether any setting meets both the detection and the false-alarm figure."""
+    points = []
+    for p, name in sorted([(configured, "chi2"), *((p, swept(p)) for p in SWEEP)], reverse=True):
+        figures = _figures(name, fault_out, outcomes, hours)
+        points.append(TradeOff(false_alarm_probability=p,
+                               detection_rate_observable=figures["detection_rate_observable"],
+                               dead_thruster_manoeuvre_median_delay_s=figures["dead_thruster_manoeuvre_median_delay_s"],
+                               false_alarms=figures["false_alarms"],
+                               false_alarms_per_hour=figures["false_alarms_per_hour"],
+                               false_alarms_per_hour_95_upper=figures["false_alarms_per_hour_95_upper"]))
+    return points
 
 
 def _hold(sigma: float, outcomes: list[Outcome], fault_out: list[Outcome]) -> HoldFigures:

@@ -6,7 +6,7 @@ import pytest
 
 from aura.calibrate import BENCH_SEED_BASE
 from aura.common.taxonomy import load_taxonomy
-from aura.lab.bench.detect import DETECTORS, cases, fault_spec
+from aura.lab.bench.detect import DETECTORS, SWEEP, cases, fault_spec
 from aura.sim.faults import parse_fault
 from aura.sim.pilot import PROFILES
 
@@ -143,6 +143,14 @@ def test_the_quick_commissioned_bench_scores_each_vehicle_profile_beside_the_shi
     missed = sum(bounds["missed_observable"].values())
     assert round(1.0 - missed / seen, 3) == result["detection_rate_observable"]
     assert sum(bounds["false_alarms_by_profile"].values()) == result["chi2"]["false_alarms"]
+    # The configured detector among the swept ones, most sensitive first, each scored on the same runs.
+    configured = result["settings"]["false_alarm_probability"]
+    points = result["trade_off"]
+    assert [p["false_alarm_probability"] for p in points] == sorted([configured, *SWEEP], reverse=True)
+    mine = next(p for p in points if p["false_alarm_probability"] == configured)
+    assert (mine["false_alarms"], mine["detection_rate_observable"]) == (
+        result["chi2"]["false_alarms"], result["detection_rate_observable"])
+    assert all(0.0 <= given(p["detection_rate_observable"]) <= 1.0 for p in points)
 
 
 def test_an_adaptation_dive_leaves_an_adapted_detector_with_nominal_running_off() -> None:
