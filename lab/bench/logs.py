@@ -319,8 +319,7 @@ def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool 
     }
     if onset is None:
         return out
-    caught = next((a for a in flight.anomalies if onset - ONSET_SLACK_S <= a.onset_t
-                   and a.detected_t <= onset + DETECT_WITHIN_S), None)
+    caught = first_caught(flight, onset)
     out |= {"detected": caught is not None, "delay_s": None, "anomaly": None}
     if caught is None:
         return out
@@ -334,6 +333,26 @@ def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool 
         out |= {"agent_a": d["agent_a"], "agent_b_first": d["agent_b_first"],
                 "agent_b_after_check": d["agent_b_after_check"], "agent_b_leads": d["agent_b_leads"],
                 "max_wrong_probability": d["max_wrong_probability"], "confirmed": d["confirmed"], "turns": d["turns"]}
+    return out
+
+
+def first_caught(flight: Flight, onset: float) -> Anomaly | None:
+    """The flight's first anomaly of the fault that started at ``onset`` (vehicle time), if raised in time."""
+    return next((a for a in flight.anomalies if onset - ONSET_SLACK_S <= a.onset_t
+                 and a.detected_t <= onset + DETECT_WITHIN_S), None)
+
+
+def caught_anomalies(folder: Path) -> list[tuple[str, Anomaly]]:
+    """(label, the anomaly raised) for each fault recording in the folder the shipped setup detects: what a real
+    autopilot gives the rules to read, for `aura calibrate-cues --recordings`."""
+    out = []
+    for recording in discover(folder):
+        if recording.onset_s is None:
+            continue
+        flight = fly(recording, shipped(_frame(recording)))
+        caught = first_caught(flight, flight.vehicle_t(recording.onset_s))
+        if caught is not None:
+            out.append((recording.label, caught))
     return out
 
 

@@ -9,11 +9,21 @@ service does, and the first one the fault causes is kept (as `aura bench memory`
 run without the fault raises too is skipped). The rules backend's cues of those anomalies
 (aura.reasoning.cues), plus the typical samples (lab/fakes/data/samples.toml, with and without shares of
 MD², counted `SAMPLE_REPEATS` times), are fitted by fit_cue_weights, pulled toward the present
-weights. The same spread at a held-out seed tells top-1 accuracy before and after.
+weights (`--pull`), on the seeds `FITTED_SEEDS` (or those `--seed` names). The same spread at a held-out seed
+(`--check-seed`, 14) tells top-1 accuracy before and after. `--recordings DIR` adds the anomalies a real
+autopilot's labelled recordings raise (out of the box, as `aura bench logs` replays them), `RECORDING_REPEATS` times
+each: the simulator is not the only vehicle the rules must read.
 
 Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
 `--write` rewrites only the `cues = {...}` lines of faults.toml, and only when the check seed's top-1 is
 no worse than with the present weights.
+
+`--ceiling` writes nothing: it asks what a cause model fitted on the spread can name at all. The same fit at each
+pull of `CEILING_PULLS`, down to almost none (nearly free of the hand-set weights), is scored by its top-1 at the
+fitted seeds and at the check seed; the best check-seed top-1 p bounds the characterisation score of a fault met
+at a magnitude and profile not fitted on: at most 2 + 3p (each one named right at 5, each other at 2, no lead), the
+bound `aura bench learning`'s second encounters meet, whose memory has seen a handful of its cause's cases where
+this fit saw the spread.
 
 `--scale-only` keeps the weights' shape and fits one factor for all of them: how confident the rules
 backend should be. The fit above leaves `unknown` (and the hand-set cues) out of its softmax, so the
@@ -68,9 +78,18 @@ SPREAD: dict[str, tuple[str, ...]] = {
                            [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225), (0.4, 180), (0.4, 0)]),
 }
 SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each
+# A real autopilot's fault (`--recordings`) counts as this many simulated runs: ten recordings among 245 simulated
+# anomalies, at 3 the fit names 9 of the development recordings where the simulator's alone named 6, at no cost on
+# the held-out seed's top-1 (EVALUATION.md, "The cue weights refitted").
+RECORDING_REPEATS = 3
 ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
 SEEDS_PER_RUN_SEED = 1000  # run i of seed S flies scenario seed S * 1000 + i
 SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(26))  # --scale-only tries these factors, 0.5 to 3.0
+# The fit's pull toward the present weights: at 0.001 on seeds 11-13 the held-out seed 14's top-1 and log loss were
+# better than at 0.003 and the development seasons' dialogs shorter (EVALUATION.md, "The cue weights refitted").
+PULL = 0.001
+FITTED_SEEDS = (11, 12, 13)
+CEILING_PULLS = (1e-4, 1e-3, 3e-3, 1e-2, 3e-2)  # --ceiling fits at these pulls toward the present weights
 
 
 @dataclass(frozen=True)
@@ -159,15 +178,17 @@ def fit_cue_weights(
     examples: Sequence[tuple[str, Any]],
     taxonomy: Any,
     *,
-    pull: float = 0.003,
+    pull: float = PULL,
     keep: float = 0.3,
+    decimals: int | None = 1,
 ) -> dict[str, dict[str, float]]:
     """Cue weights for each taxonomy fault, fitted to labelled anomalies (e.g. the detector's, on the
     simulator with known injected faults), for the ``cues`` tables of faults.toml.
 
     A multinomial logistic fit of the labels on the cues, pulled toward the taxonomy's present weights
     by ``pull`` (an L2 penalty), so that faults with few or no examples keep their hand-set pattern.
-    Weights are rounded to 0.1 and those below ``keep`` in size dropped, so the file stays readable.
+    Weights are rounded to ``decimals`` (None: not rounded) and those below ``keep`` in size dropped, so the file
+    stays readable.
     """
     import numpy as np
     from scipy.optimize import minimize
@@ -195,16 +216,17 @@ def fit_cue_weights(
         return nll + pull * float(((w - w0) ** 2).sum()), grad.ravel()
 
     fitted = minimize(loss, w0.ravel(), jac=True, method="L-BFGS-B").x.reshape(w0.shape)
-    return {label: {c: round(float(fitted[i, j]), 1) for j, c in enumerate(reasoning.CUES) if abs(fitted[i, j]) >= keep}
+    return {label: {c: float(fitted[i, j]) if decimals is None else round(float(fitted[i, j]), decimals)
+                    for j, c in enumerate(reasoning.CUES) if abs(fitted[i, j]) >= keep}
             for i, label in enumerate(labels)}
 
 
 def fit(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
-        samples: Sequence[tuple[str, Any]]) -> Fit:
+        samples: Sequence[tuple[str, Any]], pull: float = PULL) -> Fit:
 
     if not checked_on:
         raise ValueError("the check seed gave no anomaly to check on")
-    weights = fit_cue_weights([*fitted_on, *samples], taxonomy)
+    weights = fit_cue_weights([*fitted_on, *samples], taxonomy, pull=pull)
     fitted = with_cues(taxonomy, weights)
     before, after = right(checked_on, taxonomy), right(checked_on, fitted)
     per_fault: dict[str, tuple[int, int, int]] = {}
@@ -215,6 +237,33 @@ def fit(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequenc
     return Fit(weights=weights, examples=len(fitted_on) + len(samples), simulated=len(fitted_on),
                checked=len(checked_on), before=sum(before) / len(before), after=sum(after) / len(after),
                samples_first=(sum(right(distinct, fitted)), len(distinct)), per_fault=per_fault)
+
+
+@dataclass(frozen=True)
+class CeilingPoint:
+    pull: float
+    top1_fitted: float  # on the anomalies it was fitted on
+    top1_checked: float  # at the check seed
+
+
+def ceiling(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
+            samples: Sequence[tuple[str, Any]], pulls: Sequence[float] = CEILING_PULLS) -> list[CeilingPoint]:
+    """The fit at each pull (unrounded, every weight kept), scored at the fitted and the check seed."""
+    if not fitted_on or not checked_on:
+        raise ValueError("each seed must give anomalies to fit and check on")
+    points = []
+    for pull in pulls:
+        fitted = with_cues(taxonomy, fit_cue_weights([*fitted_on, *samples], taxonomy, pull=pull, keep=0.0,
+                                                     decimals=None))
+        points.append(CeilingPoint(pull=pull, top1_fitted=sum(right(fitted_on, fitted)) / len(fitted_on),
+                                   top1_checked=sum(right(checked_on, fitted)) / len(checked_on)))
+    return points
+
+
+def css_bound(top1: float) -> float:
+    """The most a characterisation score can average where a share ``top1`` can be named right: 5 for those, 2 (no
+    lead) for the rest."""
+    return 2.0 + 3.0 * top1
 
 
 def scaled(weights: Mapping[str, Mapping[str, float]], factor: float) -> dict[str, dict[str, float]]:
@@ -304,7 +353,7 @@ def distance(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[str, 
 # --- the command -------------------------------------------------------------------------------------
 
 
-def _report(result: Fit, committed: Mapping[str, Mapping[str, float]], seed: int, check_seed: int) -> None:
+def _report(result: Fit, committed: Mapping[str, Mapping[str, float]], seed: str, check_seed: int) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -318,15 +367,18 @@ def _report(result: Fit, committed: Mapping[str, Mapping[str, float]], seed: int
     mean, largest = distance(result.weights, committed)
     first, samples = result.samples_first
     console.print(
-        f"fitted on {result.simulated} anomalies at seed {seed} and {result.examples - result.simulated} typical "
+        f"fitted on {result.simulated} anomalies at seeds {seed} and {result.examples - result.simulated} typical "
         f"samples; checked on {result.checked} at seed {check_seed}: top-1 {result.before:.0%} -> "
         f"{result.after:.0%}; typical samples first {first}/{samples}; against faults.toml's weights the fit "
         f"differs by {mean:.2f} on average, {largest:.1f} at most")
 
 
 def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the runs fitted on.")] = 11,
-    check_seed: Annotated[int, typer.Option("--check-seed", min=0, help="Held-out seed of the runs checked on.")] = 12,
+    seed: Annotated[list[int] | None, typer.Option("--seed", min=0, help="Seed of the runs fitted on (repeatable; "
+                                                   "default 11, 12, 13).")] = None,
+    check_seed: Annotated[int, typer.Option("--check-seed", min=0, help="Held-out seed of the runs checked on.")] = 14,
+    pull: Annotated[float, typer.Option("--pull", min=0.0, help="The fit's pull toward the present weights (an L2 "
+                                        "penalty per squared unit).")] = PULL,
     write: Annotated[bool, typer.Option("--write", help="Rewrite faults.toml's cue weights when the check seed's "
                                         "top-1 is no worse.")] = False,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Write a copy of faults.toml with the fitted "
@@ -340,12 +392,19 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     scale_only: Annotated[bool, typer.Option("--scale-only", help="Keep the weights' shape: fit one factor for "
                                              "all of them by the log loss (written when the check seed's is "
                                              "lower).")] = False,
+    recordings: Annotated[list[Path] | None, typer.Option("--recordings", help="A folder of labelled recordings of a "
+                                                          "real autopilot (as `aura bench logs` reads them): the "
+                                                          "anomalies raised on its faults join the fit (repeatable)."
+                                                          )] = None,
+    bound: Annotated[bool, typer.Option("--ceiling", help="Write nothing: the top-1 a fit on the spread reaches at "
+                                        "each pull, down to almost none, and the score that bounds.")] = False,
 ) -> None:
     """Fit the taxonomy's cue weights to the detector's anomalies on simulated faults."""
     from aura.common.taxonomy import load_taxonomy
 
-    if seed == check_seed:
-        raise typer.BadParameter("the check seed must differ from the fitted seed", param_hint="--check-seed")
+    seeds = seed or list(FITTED_SEEDS)
+    if check_seed in seeds:
+        raise typer.BadParameter("the check seed must differ from the fitted seeds", param_hint="--check-seed")
     unknown = sorted(set(fault or ()) - set(SPREAD))
     if unknown:
         raise typer.BadParameter(f"{', '.join(unknown)}: not in the spread ({', '.join(SPREAD)})",
@@ -356,26 +415,62 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     if base is not None:
         taxonomy = with_cues(taxonomy, weights_in(base.read_text(encoding="utf-8")))
     try:
-        runs = spread_runs(seed, fault, per_fault), spread_runs(check_seed, fault, per_fault)
+        fitting = [run for s in seeds for run in spread_runs(s, fault, per_fault)]
+        checking = spread_runs(check_seed, fault, per_fault)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--seed") from None
-    fitted_on = simulate(runs[0], jobs, f"seed {seed}")
-    checked_on = simulate(runs[1], jobs, f"check seed {check_seed}")
+    named = ", ".join(str(s) for s in seeds)
+    recorded = _recorded(recordings or [])
+    fitted_on = simulate(fitting, jobs, f"seeds {named}")
+    checked_on = simulate(checking, jobs, f"check seed {check_seed}")
     if scale_only:
         _write_scale(taxonomy, fitted_on, checked_on, text, path, out=out, write=write)
         return
+    if bound:
+        _report_ceiling(taxonomy, fitted_on, checked_on, typical_examples(fault), seeds=named,
+                        check_seed=check_seed)
+        return
     try:
-        result = fit(taxonomy, fitted_on, checked_on, typical_examples(fault))
+        result = fit(taxonomy, [*fitted_on, *recorded * RECORDING_REPEATS], checked_on, typical_examples(fault), pull)
     except ValueError as exc:
         typer.echo(f"calibration failed: {exc}", err=True)
         raise typer.Exit(1) from None
-    _report(result, weights_in(text), seed, check_seed)
+    _report(result, weights_in(text), named, check_seed)
+    if recorded:
+        typer.echo(f"the recordings' {len(recorded)} anomalies (fitted on, x{RECORDING_REPEATS}): top-1 "
+                   f"{sum(right(recorded, taxonomy))} -> {sum(right(recorded, with_cues(taxonomy, result.weights)))}")
     present = result.before if base is None else sum(right(checked_on, load_taxonomy())) / result.checked
     if base is not None:
         typer.echo(f"faults.toml's own weights: top-1 {present:.0%} on the check seed")
     refused = (f"top-1 {result.after:.0%} is below faults.toml's own {present:.0%} on the check seed"
                if result.after < present else None)
     _save(text, result.weights, path, out=out, write=write, refused=refused, what="fitted")
+
+
+def _recorded(folders: Sequence[Path]) -> list[tuple[str, Any]]:
+    from aura.lab.bench.logs import RecordingError, caught_anomalies
+
+    try:
+        return [example for folder in folders for example in caught_anomalies(folder)]
+    except RecordingError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--recordings") from None
+
+
+def _report_ceiling(taxonomy: Any, fitted_on: Sequence[tuple[str, Any]], checked_on: Sequence[tuple[str, Any]],
+                    samples: Sequence[tuple[str, Any]], *, seeds: str, check_seed: int) -> None:
+    try:
+        points = ceiling(taxonomy, fitted_on, checked_on, samples)
+    except ValueError as exc:
+        typer.echo(f"calibration failed: {exc}", err=True)
+        raise typer.Exit(1) from None
+    present = sum(right(checked_on, taxonomy)) / len(checked_on)
+    for point in points:
+        typer.echo(f"pull {point.pull:g}: top-1 {point.top1_fitted:.1%} on the {len(fitted_on)} anomalies of seeds "
+                   f"{seeds} fitted on, {point.top1_checked:.1%} on the {len(checked_on)} of check seed {check_seed}")
+    best = max(p.top1_checked for p in points)
+    typer.echo(f"faults.toml's own weights: {present:.1%} at the check seed; the best fit {best:.1%}, so a fault met "
+               f"at a magnitude and profile not fitted on scores at most {css_bound(best):.2f} (CSS, {best:.1%} named "
+               f"right at 5, the rest 2)")
 
 
 def _save(text: str, weights: Mapping[str, Mapping[str, float]], path: Path, *, out: Path | None, write: bool,

@@ -93,3 +93,20 @@ def test_a_real_autopilot_thruster_fault_is_caught_after_its_onset_out_of_the_bo
     assert out["false_alarms"] == 0
     assert out["log_s"] == pytest.approx(83.4, abs=1.0)
     assert out["agent_b_first"] is not None and out["turns"] is not None
+
+
+@needs_dev
+def test_a_recordings_fault_gives_the_anomaly_its_run_is_scored_on_and_a_nominal_one_none(tmp_path: Path) -> None:
+    from aura.lab.bench.logs import caught_anomalies
+
+    assert DEV is not None
+    for name in ("F2", "N2"):
+        for part in (f"{name}.tlog", f"{name}.meta.json"):
+            (tmp_path / part).symlink_to(DEV / part)
+    found = caught_anomalies(tmp_path)
+    assert [label for label, _ in found] == ["thruster_degradation"]
+    with EmptyTopside() as parts:
+        scored = measure_run(read_sidecar(DEV / "F2.tlog"), shipped("vectored"), parts, agents=False)
+    anomaly = found[0][1]
+    assert scored["anomaly"] is not None and anomaly.test == scored["anomaly"]["test"]
+    assert round(anomaly.md2, 1) == scored["anomaly"]["md2"]

@@ -130,3 +130,46 @@ def test_a_strong_pull_keeps_the_hand_set_weights() -> None:
             assert fitted[label][cue] == pytest.approx(w, abs=0.11)
     with pytest.raises(ValueError, match="no example"):
         fit_cue_weights([("gremlins", examples[0][1])], TAXONOMY)
+
+
+def test_the_ceiling_fits_a_taxonomy_that_knows_nothing_and_writes_nothing(monkeypatch: pytest.MonkeyPatch,
+                                                                          tmp_path: Path) -> None:
+    samples = typical_examples()
+    # with every pattern blank, only the fit can name a cause: at almost no pull it names its own examples
+    blank = with_cues(TAXONOMY, {label: {} for label in TAXONOMY.faults})
+    points = calibrate_cues.ceiling(blank, samples, samples, [], pulls=(1e-4, 10.0))
+    assert [p.pull for p in points] == [1e-4, 10.0]
+    assert points[0].top1_fitted == points[0].top1_checked > 0.9
+    assert points[1].top1_fitted < points[0].top1_fitted  # pulled hard toward nothing, it names less
+    assert calibrate_cues.css_bound(1.0) == 5.0 and calibrate_cues.css_bound(0.0) == 2.0
+    with pytest.raises(ValueError, match="anomalies"):
+        calibrate_cues.ceiling(blank, samples, [], [])
+    target = tmp_path / "faults.toml"
+    original = faults_file().read_text(encoding="utf-8")
+    target.write_text(original, encoding="utf-8")
+    monkeypatch.setattr(calibrate_cues, "faults_file", lambda: target)
+    monkeypatch.setattr(calibrate_cues, "simulate", lambda runs, jobs, label: samples)
+    result = CliRunner().invoke(app, ["calibrate-cues", "--ceiling", "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("pull ") == len(calibrate_cues.CEILING_PULLS) and "scores at most" in result.output
+    assert target.read_text(encoding="utf-8") == original
+
+
+def test_a_real_autopilots_recordings_join_the_fit_and_a_missing_folder_is_said(monkeypatch: pytest.MonkeyPatch,
+                                                                              tmp_path: Path) -> None:
+    from aura.lab.bench import logs
+
+    samples = typical_examples()
+    monkeypatch.setattr(calibrate_cues, "simulate", lambda runs, jobs, label: samples)
+    missing = CliRunner().invoke(app, ["calibrate-cues", "--recordings", str(tmp_path / "nowhere"), "--jobs", "1"])
+    assert missing.exit_code == 2 and "no such folder" in missing.output
+    recorded = samples[:4]
+    monkeypatch.setattr(logs, "caught_anomalies", lambda folder: recorded)
+    out = tmp_path / "faults.toml"
+    result = CliRunner().invoke(app, ["calibrate-cues", "--recordings", str(tmp_path), "--out", str(out),
+                                      "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    assert "the recordings' 4 anomalies" in result.output
+    # they count RECORDING_REPEATS times among the simulated runs
+    expected = fit(TAXONOMY, [*samples, *recorded * calibrate_cues.RECORDING_REPEATS], samples, samples)
+    assert weights_in(out.read_text(encoding="utf-8")) == expected.weights
