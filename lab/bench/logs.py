@@ -336,23 +336,38 @@ def measure_run(recording: Recording, setup: Setup, parts: Any, *, agents: bool 
     return out
 
 
+Commissioner = Callable[[Sequence[Recording], str], Setup]
+
+
 def first_caught(flight: Flight, onset: float) -> Anomaly | None:
     """The flight's first anomaly of the fault that started at ``onset`` (vehicle time), if raised in time."""
     return next((a for a in flight.anomalies if onset - ONSET_SLACK_S <= a.onset_t
                  and a.detected_t <= onset + DETECT_WITHIN_S), None)
 
 
-def caught_anomalies(folder: Path) -> list[tuple[str, Anomaly]]:
-    """(label, the anomaly raised) for each fault recording in the folder the shipped setup detects: what a real
+def caught_anomalies(folder: Path, commissioner: Commissioner | None = None) -> list[tuple[str, Anomaly]]:
+    """(label, the anomaly raised) for each fault recording in the folder the shipped setup detects and, with a
+    commissioner, each one a vehicle commissioned on the folder's nominal recordings of its frame detects: what a real
     autopilot gives the rules to read, for `aura calibrate-cues --recordings`."""
+    recordings = discover(folder)
+    frames = {r.name: _frame(r) for r in recordings}
+    commissioned: dict[str, Setup] = {}
     out = []
-    for recording in discover(folder):
+    for recording in recordings:
         if recording.onset_s is None:
             continue
-        flight = fly(recording, shipped(_frame(recording)))
-        caught = first_caught(flight, flight.vehicle_t(recording.onset_s))
-        if caught is not None:
-            out.append((recording.label, caught))
+        frame = frames[recording.name]
+        setups = [shipped(frame)]
+        pool = [r for r in recordings if r.nominal and frames[r.name] == frame]
+        if commissioner is not None and pool:
+            if frame not in commissioned:
+                commissioned[frame] = commissioner(pool, "+".join(r.name for r in pool))
+            setups.append(commissioned[frame])
+        for setup in setups:
+            flight = fly(recording, setup)
+            caught = first_caught(flight, flight.vehicle_t(recording.onset_s))
+            if caught is not None:
+                out.append((recording.label, caught))
     return out
 
 
@@ -443,8 +458,6 @@ class EmptyTopside:
         self._tmp.cleanup()
 
 
-Commissioner = Callable[[Sequence[Recording], str], Setup]
-
 
 def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commissioner: Commissioner | None = None,
                only: Sequence[str] | None = None, agents: bool = True,
@@ -511,13 +524,14 @@ def run(quick: bool, seed: int, folder: Path | None = None, *, commission: Seque
     if folder is None:
         raise RecordingError("give the folder of recordings (no development set found beside the checkout)")
     console = Console(stderr=True)
-    commissioner = None if shipped_only else _commissioner(quick, profiles)
+    commissioner = None if shipped_only else commissioning(quick, profiles)
     only = ("F1", "F4", "N2", "N3") if quick and (folder / "F1.tlog").is_file() else None
     return bench_logs(folder, commission=commission, commissioner=commissioner, only=only,
                       progress=console.log)
 
 
-def _commissioner(quick: bool, profiles: Path | None) -> Commissioner:
+def commissioning(quick: bool = False, profiles: Path | None = None) -> Commissioner:
+    """`aura commission`'s setup from nominal recordings (its profile kept in ``profiles`` if given)."""
     from aura.commission import setup_for
 
     return lambda logs, name: setup_for(logs, name, quick=quick, keep=profiles)

@@ -11,8 +11,9 @@ run without the fault raises too is skipped). The rules backend's cues of those 
 MD², counted `SAMPLE_REPEATS` times), are fitted by fit_cue_weights, pulled toward the present
 weights (`--pull`), on the seeds `FITTED_SEEDS` (or those `--seed` names). The same spread at a held-out seed
 (`--check-seed`, 14) tells top-1 accuracy before and after. `--recordings DIR` adds the anomalies a real
-autopilot's labelled recordings raise (out of the box, as `aura bench logs` replays them), `RECORDING_REPEATS` times
-each: the simulator is not the only vehicle the rules must read.
+autopilot's labelled recordings raise (out of the box and commissioned on the folder's nominal recordings, as
+`aura bench logs` replays them), `RECORDING_REPEATS` times each: the simulator is not the only vehicle the rules must
+read, and a commissioned vehicle's anomaly is not its shipped one's.
 
 Seeds: fault run i of `--seed S` uses seed S*1000+i, all below BENCH_SEED_BASE where the benchmarks' start.
 `--write` rewrites only the `cues = {...}` lines of faults.toml, and only when the check seed's top-1 is
@@ -448,10 +449,10 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
 
 
 def _recorded(folders: Sequence[Path]) -> list[tuple[str, Any]]:
-    from aura.lab.bench.logs import RecordingError, caught_anomalies
+    from aura.lab.bench.logs import RecordingError, caught_anomalies, commissioning
 
     try:
-        return [example for folder in folders for example in caught_anomalies(folder)]
+        return [example for folder in folders for example in caught_anomalies(folder, commissioning())]
     except RecordingError as exc:
         raise typer.BadParameter(str(exc), param_hint="--recordings") from None
 

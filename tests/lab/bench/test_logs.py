@@ -1,6 +1,7 @@
 """`aura bench logs`: sidecars, the figures over runs, and a real ArduSub SITL recording through the pipeline."""
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -8,7 +9,9 @@ import pytest
 from aura.lab.bench.logs import (
     NOMINAL,
     EmptyTopside,
+    Recording,
     RecordingError,
+    Setup,
     default_folder,
     discover,
     measure_run,
@@ -110,3 +113,13 @@ def test_a_recordings_fault_gives_the_anomaly_its_run_is_scored_on_and_a_nominal
     anomaly = found[0][1]
     assert scored["anomaly"] is not None and anomaly.test == scored["anomaly"]["test"]
     assert round(anomaly.md2, 1) == scored["anomaly"]["md2"]
+    # commissioned on the folder's nominal recordings of the fault's frame: a second anomaly, from that setup
+    asked: list[tuple[list[str], str]] = []
+
+    def commissioner(pool: Sequence[Recording], name: str) -> Setup:
+        asked.append(([r.name for r in pool], name))
+        return shipped("vectored")
+
+    both = caught_anomalies(tmp_path, commissioner)
+    assert asked == [(["N2"], "N2")]
+    assert [label for label, _ in both] == ["thruster_degradation"] * 2

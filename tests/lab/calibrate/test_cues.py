@@ -164,7 +164,7 @@ def test_a_real_autopilots_recordings_join_the_fit_and_a_missing_folder_is_said(
     missing = CliRunner().invoke(app, ["calibrate-cues", "--recordings", str(tmp_path / "nowhere"), "--jobs", "1"])
     assert missing.exit_code == 2 and "no such folder" in missing.output
     recorded = samples[:4]
-    monkeypatch.setattr(logs, "caught_anomalies", lambda folder: recorded)
+    monkeypatch.setattr(logs, "caught_anomalies", lambda folder, commissioner: recorded)
     out = tmp_path / "faults.toml"
     result = CliRunner().invoke(app, ["calibrate-cues", "--recordings", str(tmp_path), "--out", str(out),
                                       "--jobs", "1"])
