@@ -79,9 +79,10 @@ SPREAD: dict[str, tuple[str, ...]] = {
                            [(0.2, d) for d in range(0, 360, 45)] + [(0.4, 45), (0.4, 225), (0.4, 180), (0.4, 0)]),
 }
 SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth a few simulated runs each
-# A real autopilot's fault (`--recordings`) counts as this many simulated runs: ten recordings among 245 simulated
-# anomalies, at 3 the fit names 9 of the development recordings where the simulator's alone named 6, at no cost on
-# the held-out seed's top-1 (EVALUATION.md, "The cue weights refitted").
+# A real autopilot's fault (`--recordings`) counts as this many simulated runs: the development recordings' 20
+# anomalies (10 faults, shipped and commissioned) among 275 simulated ones, at 3 each one left out of the fit in turn is
+# named 18 of 20 times, against 13 by the simulator's alone, at no cost on the held-out seed's top-1 (EVALUATION.md,
+# "The cue weights refitted").
 RECORDING_REPEATS = 3
 ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
 SEEDS_PER_RUN_SEED = 1000  # run i of seed S flies scenario seed S * 1000 + i
