@@ -82,14 +82,13 @@ SAMPLE_REPEATS = 3  # the typical samples stand for the patterns' authors: worth
 # A real autopilot's fault (`--recordings`) counts as this many simulated runs: the development recordings' 20
 # anomalies (10 faults, shipped and commissioned) among 275 simulated ones, at 3 each one left out of the fit in turn is
 # named 18 of 20 times, against 13 by the simulator's alone, at no cost on the held-out seed's top-1 (EVALUATION.md,
-# "The cue weights fitted on three seeds").
+# "The cue weights refitted").
 RECORDING_REPEATS = 3
 ONSET_S = (35.0, 70.0)  # the fault starts at a random time in here, after the detector has settled
 SEEDS_PER_RUN_SEED = 1000  # run i of seed S flies scenario seed S * 1000 + i
 SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(26))  # --scale-only tries these factors, 0.5 to 3.0
 # The fit's pull toward the present weights: at 0.001 on seeds 11-13 the held-out seed 14's top-1 and log loss were
-# better than at 0.003 and the development seasons' dialogs shorter (EVALUATION.md, "The cue weights fitted on three
-# seeds").
+# better than at 0.003 and the development seasons' dialogs shorter (EVALUATION.md, "The cue weights refitted").
 PULL = 0.001
 FITTED_SEEDS = (11, 12, 13)
 CEILING_PULLS = (1e-4, 1e-3, 3e-3, 1e-2, 3e-2)  # --ceiling fits at these pulls toward the present weights

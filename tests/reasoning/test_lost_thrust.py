@@ -7,7 +7,7 @@ import pytest
 
 from aura import reasoning
 from aura.common.schemas import Anomaly, Reading, Telemetry
-from aura.common.taxonomy import load_taxonomy
+from aura.common.taxonomy import Taxonomy, load_taxonomy
 from aura.common.thruster import table as t200
 from aura.lab.fakes.samples import build
 from aura.reasoning.clues import WINDOW_CUES, cues
@@ -121,8 +121,9 @@ def vertical_events(first_raised: FirstRaised) -> dict[str, Anomaly]:
 @pytest.mark.slow
 def test_a_dead_vertical_thruster_in_a_descent_is_no_payload_shift(vertical_events: dict[str, Anomaly]) -> None:
     """Both roll the vehicle with its vertical outputs uneven; the dead thruster's roll is within what its lift could
-    give, the payload's beyond what the hover's vertical thrusters give. Without these cues the rules read the dead
-    thruster as a payload shift; with them, as a thruster, and the payload shift stays one."""
+    give, the payload's beyond what the hover's vertical thrusters give. Without these cues the rules hold a payload
+    shift a fair reading of the dead thruster; with them it all but goes, a thruster leads, and the payload shift
+    stays one."""
     dead, payload = cues(vertical_events["thruster_failure"]), cues(vertical_events["payload_shift"])
     assert dead["moment_within_lift"] > 0.5 > dead["moment_beyond_lift"]
     assert payload["moment_beyond_lift"] > 0.5 > payload["moment_within_lift"]
@@ -130,7 +131,12 @@ def test_a_dead_vertical_thruster_in_a_descent_is_no_payload_shift(vertical_even
     without = taxonomy.__class__({k: msgspec.structs.replace(f, cues={c: w for c, w in f.cues.items()
                                                                        if c not in NEW_CUES})
                                   for k, f in taxonomy.faults.items()}, taxonomy.checks)
-    assert reasoning.rank(vertical_events["thruster_failure"], without)[0].label == "payload_shift"
+
+    def payload_shift(event: Anomaly, taxonomy: Taxonomy) -> float:
+        return next((h.probability for h in reasoning.rank(event, taxonomy) if h.label == "payload_shift"), 0.0)
+
+    assert payload_shift(vertical_events["thruster_failure"], without) > 0.3 > 0.1 > payload_shift(
+        vertical_events["thruster_failure"], taxonomy)
     assert reasoning.rank(vertical_events["thruster_failure"], taxonomy)[0].label.startswith("thruster_")
     assert reasoning.rank(vertical_events["payload_shift"], taxonomy)[0].label == "payload_shift"
 

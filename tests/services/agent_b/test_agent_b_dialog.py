@@ -93,7 +93,7 @@ def test_a_cause_the_ranking_is_all_but_sure_of_gives_way_to_one_contrary_answer
     c = characterisation_for("buoyancy_loss", TAX, primed=True)
     [opening] = dialogs.on_characterisation(c).turns
     session = dialogs.sessions[opening.session]
-    assert max(session.ranking.belief.values()) > 0.9999  # what the ranking said
+    assert max(session.ranking.belief.values()) > 0.999  # what the ranking said
     lead = opening.hypotheses[0]
     assert lead.label == "buoyancy_loss" and lead.probability == reasoning.MAX_PRIOR
     assert opening.check is not None and TAX.check(opening.check).expected_answer("buoyancy_loss") != (

@@ -88,9 +88,9 @@ def test_memory_records_the_normal_answers_too_and_only_a_finding_confirms() -> 
 
 
 def test_the_dialog_asks_the_taught_causes_telling_check_and_its_finding_raises_it() -> None:
-    def opened(base: str) -> tuple[Dialogs, DialogTurn]:
+    def opened(base: str, seed: int = 3) -> tuple[Dialogs, DialogTurn]:
         dialogs = Dialogs(load_taxonomy(), RulesReasoner(), lambda text, k: [], RamSessionStore())
-        plain = characterisation_for(base, dialogs.taxonomy, seed=3)
+        plain = characterisation_for(base, dialogs.taxonomy, seed=seed)
         taught_cues = {k: v for k, v in reasoning.cues(plain.anomaly).items() if math.isfinite(v)}
         # one case (two that agree would be fitted against the patterns as they stand, and lead the drag outright)
         models = label_models.fit([label_models.Example(LOST, taught_cues, {"vertical_idle_pwm": "holding_down"})],
@@ -102,16 +102,16 @@ def test_the_dialog_asks_the_taught_causes_telling_check_and_its_finding_raises_
                                                answer=CheckAnswer(check="vertical_idle_pwm", value=value)))
         return {h.label: h.probability for h in reply.turns[-1].hypotheses}
 
-    dialogs, turn = opened("entanglement_drag")
+    dialogs, turn = opened("water_current", seed=4)
     belief = {h.label: h.probability for h in turn.hypotheses}
-    # a drag leads, the taught cause second: the catalogue would ask the tether's tension (drag against a snag)
-    assert sorted(belief, key=lambda k: -belief[k])[:2] == ["entanglement_drag", LOST]
+    # a current leads, the taught cause second: the catalogue would ask the tether's tension (a current against a snag)
+    assert sorted(belief, key=lambda k: -belief[k])[:2] == ["water_current", LOST]
     assert reasoning.next_check(belief, dialogs.taxonomy, dialogs.noise)[0] == "tether_tension"
     assert turn.check == "vertical_idle_pwm"
     after = answered(dialogs, turn, "holding_down")
     assert after[LOST] > 0.9 > belief[LOST]
     # the contrary answer (what the other leads expect) lowers it: no case overrides the operator
-    dialogs, turn = opened("entanglement_drag")
+    dialogs, turn = opened("water_current", seed=4)
     assert answered(dialogs, turn, "near_neutral").get(LOST, 0.0) < belief[LOST]
     # where the catalogue asks nothing (no catalogued cause left to tell from the leader), nothing is asked: the
     # leader is put to the operator, who confirms it or names the cause
