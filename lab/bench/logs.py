@@ -458,7 +458,6 @@ class EmptyTopside:
         self._tmp.cleanup()
 
 
-
 def bench_logs(folder: Path, *, commission: Sequence[str] | None = None, commissioner: Commissioner | None = None,
                only: Sequence[str] | None = None, agents: bool = True,
                progress: Callable[[str], None] | None = None) -> LogsFigures:

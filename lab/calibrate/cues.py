@@ -422,7 +422,9 @@ def calibrate_cues(  # noqa: PLR0917 (a typer command: one parameter per option)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--seed") from None
     named = ", ".join(str(s) for s in seeds)
-    recorded = _recorded(recordings or [])
+    # only the fit reads the recordings (not --scale-only's factor, nor --ceiling's spread): their minutes of replay and
+    # commissioning are spent for it alone, and before the simulation's, so that a bad folder is said at once
+    recorded = [] if scale_only or bound else _recorded(recordings or [])
     fitted_on = simulate(fitting, jobs, f"seeds {named}")
     checked_on = simulate(checking, jobs, f"check seed {check_seed}")
     if scale_only:
